@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# Run the test suite: creates or reuses .venv, installs the project, runs ruff and pytest.
+# Extra arguments go to pytest (e.g. scripts/test.sh -k physics).
+set -euo pipefail
+ROOT=$(cd "$(dirname "$0")/.." && pwd)
+source "$ROOT/scripts/_venv.sh"
+cd "$ROOT"
+echo "[test] ruff check" >&2
+ruff check --quiet .
+exec python -m pytest -q "$@"
