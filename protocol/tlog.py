@@ -1,0 +1,60 @@
+"""Writing .tlog files: per record an 8-byte big-endian Unix-microsecond timestamp and the raw packet.
+
+That is the format pymavlink and MAVProxy write and read. Records go to the file with one unbuffered
+`os.write` per call, so every record handed over before a SIGKILL is on disk (at worst the last one is
+partial). A failing write (disk full, directory gone) never raises into the caller's control loop: the
+writer counts it, logs it once, and keeps trying on later calls.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import struct
+import time
+
+log = logging.getLogger(__name__)
+
+_TS = struct.Struct(">Q")
+
+
+class TlogWriter:
+    """Append-only .tlog writer. `write(packet)` or `write_many([packet, ...])`, stamped with wall time."""
+
+    def __init__(self, path: str, clock=time.time) -> None:
+        self.path = path
+        self._clock = clock
+        self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        self.records = 0
+        self.write_errors = 0
+        self.last_error: str | None = None
+
+    def write(self, packet: bytes) -> None:
+        self.write_many((packet,))
+
+    def write_many(self, packets) -> None:
+        """Write several packets, all with the current timestamp, in one system call."""
+        if self._fd is None:
+            return
+        ts = _TS.pack(int(self._clock() * 1e6))
+        buf = b"".join(ts + p for p in packets)
+        if not buf:
+            return
+        try:
+            n = os.write(self._fd, buf)
+            while n < len(buf):  # a short write on a nearly full disk: keep the record boundaries honest
+                n += os.write(self._fd, buf[n:])
+            self.records += len(packets) if isinstance(packets, (list, tuple)) else 0
+        except OSError as exc:
+            self.write_errors += 1
+            if self.last_error is None:
+                log.error("tlog %s: write failed (%s); logging continues to be attempted", self.path, exc)
+            self.last_error = str(exc)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            try:
+                os.close(self._fd)
+            except OSError:
+                pass
+            self._fd = None
