@@ -19,12 +19,12 @@ _TS = struct.Struct(">Q")
 
 
 class TlogWriter:
-    """Append-only .tlog writer. `write(packet)` or `write_many([packet, ...])`, stamped with wall time."""
+    """A new .tlog file (truncated on open). `write(packet)` or `write_many([packet, ...])`, stamped with wall time."""
 
     def __init__(self, path: str, clock=time.time) -> None:
         self.path = path
         self._clock = clock
-        self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
         self.records = 0
         self.write_errors = 0
         self.last_error: str | None = None
@@ -36,6 +36,7 @@ class TlogWriter:
         """Write several packets, all with the current timestamp, in one system call."""
         if self._fd is None:
             return
+        packets = tuple(packets)
         ts = _TS.pack(int(self._clock() * 1e6))
         buf = b"".join(ts + p for p in packets)
         if not buf:
@@ -44,7 +45,7 @@ class TlogWriter:
             n = os.write(self._fd, buf)
             while n < len(buf):  # a short write on a nearly full disk: keep the record boundaries honest
                 n += os.write(self._fd, buf[n:])
-            self.records += len(packets) if isinstance(packets, (list, tuple)) else 0
+            self.records += len(packets)
         except OSError as exc:
             self.write_errors += 1
             if self.last_error is None:

@@ -1,0 +1,240 @@
+#!/usr/bin/env python3
+"""Start the simulator (`sitl`) and the flight stack (`flightstack`) as two processes and supervise them.
+
+Called by scripts/start_sitl.sh (which first creates or reuses the virtual environment). It prints the
+connection strings, writes the run folder (sim.tlog by the simulator, gcs.tlog by the flight stack,
+run.json here), and stops both processes on Ctrl-C, on SIGTERM, or as soon as one of them exits, printing
+why. Exit status: 0 when the run completed (its --duration or scenario ended), 130 on Ctrl-C, 1 when a
+process failed, 2 on bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import platform
+import signal
+import subprocess
+import sys
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from protocol import ids  # noqa: E402
+
+SCENARIOS = ("hover", "paper-sim1", "paper-sim2", "paper-sim3")
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(
+        prog="start_sitl.sh",
+        description="Run the aerial-manipulator SITL: the simulator and the flight stack in lockstep at 1 kHz.",
+        epilog="Ground stations: QGroundControl / MAVProxy listen on UDP 14550+N, MAVSDK on 14540+N. "
+        "Exit status: 0 completed, 1 a process failed, 2 bad arguments, 130 interrupted.",
+    )
+    ap.add_argument("--instance", type=int, default=0, help="instance N: ports +N, system id N+1 (default 0)")
+    ap.add_argument("--speed", type=float, default=1.0,
+                    help="simulated seconds per wall second; 0 = as fast as possible (default 1)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    grp = ap.add_mutually_exclusive_group()
+    grp.add_argument("--scenario", choices=SCENARIOS, help="a scenario armed and started at simulated time 0")
+    grp.add_argument("--mission", metavar="FILE", help="a mission (.plan or QGC WPL 110) flown from time 0")
+    ap.add_argument("--duration", type=float, default=None, metavar="S",
+                    help="end the run after S simulated seconds (default: the scenario's, else run until stopped)")
+    ap.add_argument("--log-dir", metavar="DIR", default=None,
+                    help="folder of this run's logs (default logs/<date>-<time>-i<N>)")
+    ap.add_argument("--sim-link", metavar="URL", default=None,
+                    help="sim link: tcp (default, port 4560+N) or zenoh:<key prefix>[?connect=...&listen=...]")
+    ap.add_argument("--signing-key", metavar="FILE", default=None,
+                    help="MAVLink 2 signing key for the GCS link: 32 raw bytes or 64 hex characters")
+    ap.add_argument("--headless", action="store_true",
+                    help="no visualisation (the SITL has none yet; accepted for compatibility)")
+    ap.add_argument("--sim-config", metavar="FILE", default=None, help="TOML file of simulator values")
+    ap.add_argument("--sim-set", metavar="KEY=VALUE", action="append", default=[],
+                    help="one simulator value, e.g. body.mass_kg=2.1 (repeatable)")
+    ap.add_argument("--params", metavar="FILE", default=None, help="flight-stack parameter file (NAME VALUE)")
+    ap.add_argument("--param", metavar="NAME=VALUE", action="append", default=[],
+                    help="one flight-stack parameter, e.g. DOB_EN=0 (repeatable)")
+    args = ap.parse_args(argv)
+    if args.instance < 0 or args.instance > 200:
+        ap.error("--instance must be in 0..200")
+    if not (args.speed >= 0.0) or args.speed == float("inf"):
+        ap.error("--speed must be a finite number >= 0")
+    if args.duration is not None and not (0.0 < args.duration < 1e7):
+        ap.error("--duration must be a positive number of seconds")
+    for f in (args.sim_config, args.params, args.mission, args.signing_key):
+        if f is not None and not os.path.isfile(f):
+            ap.error(f"no such file: {f}")
+    return args
+
+
+def versions() -> dict:
+    out = {"python": platform.python_version()}
+    try:
+        out["git"] = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True,
+                                    text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        out["git"] = None
+    for mod in ("numpy", "pymavlink", "zenoh", "numba"):
+        try:
+            from importlib.metadata import version
+
+            out[mod] = version({"zenoh": "eclipse-zenoh"}.get(mod, mod))
+        except Exception:  # noqa: BLE001 - a missing package is just not listed
+            out[mod] = None
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    n = args.instance
+    if args.log_dir is None:
+        log_dir = ROOT / "logs" / time.strftime(f"%Y%m%d-%H%M%S-i{n}")
+    else:
+        log_dir = pathlib.Path(args.log_dir)
+    try:
+        log_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"start_sitl: cannot create log folder {log_dir}: {exc}", file=sys.stderr)
+        return 2
+    sim_link = args.sim_link or f"tcp:127.0.0.1:{ids.sim_port(n)}"
+    if sim_link.startswith("tcp:"):
+        sim_server = "tcpin:" + sim_link[4:]
+    elif sim_link.startswith("zenoh:"):
+        sim_server = sim_link
+    else:
+        print(f"start_sitl: --sim-link must be tcp:HOST:PORT or zenoh:PREFIX, not {sim_link!r}", file=sys.stderr)
+        return 2
+
+    common = ["--instance", str(n), "--seed", str(args.seed), "--log-dir", str(log_dir)]
+    if args.scenario:
+        common += ["--scenario", args.scenario]
+    if args.duration is not None:
+        common += ["--duration", repr(args.duration)]
+    sitl_cmd = [sys.executable, "-m", "sitl", *common, "--speed", repr(args.speed), "--sim-link", sim_server]
+    if args.sim_config:
+        sitl_cmd += ["--sim-config", args.sim_config]
+    for kv in args.sim_set:
+        sitl_cmd += ["--sim-set", kv]
+    fs_cmd = [sys.executable, "-m", "flightstack", *common, "--sim-link", sim_link]
+    if args.mission:
+        fs_cmd += ["--mission", args.mission]
+    if args.params:
+        fs_cmd += ["--params", args.params]
+    for kv in args.param:
+        fs_cmd += ["--param", kv]
+    if args.signing_key:
+        fs_cmd += ["--signing-key", args.signing_key]
+
+    run = {
+        "seed": args.seed,
+        "scenario": args.scenario,
+        "mission": args.mission,
+        "instance": n,
+        "speed": args.speed,
+        "duration_s": args.duration,
+        "sim_link": sim_link,
+        "sim_config_file": args.sim_config,
+        "sim_set": args.sim_set,
+        "params_file": args.params,
+        "param_set": args.param,
+        "signing": bool(args.signing_key),
+        "versions": versions(),
+        "started_unix_s": time.time(),
+    }
+    (log_dir / "run.json").write_text(json.dumps(run, indent=2))
+
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    procs: dict[str, subprocess.Popen] = {}
+    stop_reason = {"signal": None}
+
+    def on_signal(signum, _frame):
+        stop_reason["signal"] = signum
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    # Each child in its own process group, so that a Ctrl-C on the terminal reaches only us and we stop
+    # them in order; start_new_session also keeps them from being orphaned silently.
+    procs["sitl"] = subprocess.Popen(sitl_cmd, env=env, start_new_session=True)
+    procs["flightstack"] = subprocess.Popen(fs_cmd, env=env, start_new_session=True)
+    sysid = ids.vehicle_sysid(n)
+    print(f"[start_sitl] instance {n}, system id {sysid}, speed {args.speed:g}, seed {args.seed}, "
+          f"scenario {args.scenario or '-'}", flush=True)
+    print(f"[start_sitl] sim link      : {sim_link}", flush=True)
+    print(f"[start_sitl] GCS (QGC, MAVProxy): udpin:0.0.0.0:{ids.gcs_port(n)}   "
+          f"e.g. mavproxy.py --master=udpin:127.0.0.1:{ids.gcs_port(n)}", flush=True)
+    print(f"[start_sitl] API (MAVSDK, ground CLI): udpin://0.0.0.0:{ids.api_port(n)}   "
+          f"e.g. ground --connect udpin:127.0.0.1:{ids.api_port(n)} status", flush=True)
+    print(f"[start_sitl] logs          : {log_dir}", flush=True)
+
+    rc = 0
+    reason = ""
+    try:
+        while True:
+            if stop_reason["signal"] is not None:
+                reason = f"stopped by signal {signal.Signals(stop_reason['signal']).name}"
+                rc = 130 if stop_reason["signal"] == signal.SIGINT else 143
+                break
+            done = {name: p.poll() for name, p in procs.items()}
+            exited = {k: v for k, v in done.items() if v is not None}
+            if exited:
+                if all(v == 0 for v in exited.values()):
+                    # A normal end: give the other one a moment to finish its own end of the run.
+                    deadline = time.monotonic() + 5.0
+                    while time.monotonic() < deadline and any(p.poll() is None for p in procs.values()):
+                        time.sleep(0.05)
+                    codes = {name: p.poll() for name, p in procs.items()}
+                    if all(c == 0 for c in codes.values()):
+                        reason = "run completed"
+                        rc = 0
+                    else:
+                        bad = [f"{k} exited with {c}" for k, c in codes.items() if c not in (0, None)]
+                        still = [k for k, c in codes.items() if c is None]
+                        reason = "; ".join(bad + [f"{k} did not stop" for k in still])
+                        rc = 1
+                else:
+                    reason = "; ".join(f"{k} exited with status {v}" for k, v in exited.items())
+                    rc = 1
+                break
+            time.sleep(0.05)
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + 5.0
+        for p in procs.values():
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                p.wait()
+        run["ended_unix_s"] = time.time()
+        run["exit"] = {"status": rc, "reason": reason,
+                       **{name: p.returncode for name, p in procs.items()}}
+        for part, fname in (("sim_config", "sim_config.json"), ("flight_params", "params.json")):
+            f = log_dir / fname
+            if f.is_file():
+                try:
+                    run[part] = json.loads(f.read_text())
+                except (OSError, ValueError):
+                    run[part] = None
+        try:
+            (log_dir / "run.json").write_text(json.dumps(run, indent=2))
+        except OSError as exc:
+            print(f"[start_sitl] could not write run.json: {exc}", file=sys.stderr)
+    print(f"[start_sitl] {reason} (exit {rc})", file=sys.stderr if rc else sys.stdout, flush=True)
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
