@@ -69,3 +69,11 @@ def px4_custom_mode(main: int, sub: int = 0) -> int:
 
 def px4_mode_split(custom_mode: int) -> tuple[int, int]:
     return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+# --- scenarios (design.md section 6): armed and started at simulated time 0, ended after their duration --
+SCENARIO_DURATION_S = {
+    "hover": 20.0,
+    "paper-sim1": 30.0,
+    "paper-sim2": 30.0,
+    "paper-sim3": 30.0,
+}
