@@ -1,0 +1,711 @@
+"""Fast struct-based MAVLink 2 codec for the hot sim-link messages, byte-identical to pymavlink's.
+
+pymavlink packs a message in about 4 us and parses one in 6-10 us (design.md section 8); at 1 kHz with six
+messages a step that is a large share of the step budget. This module packs and parses the same bytes in a
+fraction of that. Nothing here is hand-typed: the wire layout of every message (fields sorted by size, then
+the extension fields), its CRC_EXTRA and its id come from the generated dialect module's metadata
+(`ordered_fieldnames`, `native_format`, `array_lengths`, `crc_extra`, the constructor's defaults), and the
+per-message pack/decode functions are built from it at import time. tests/protocol/test_codec.py proves
+for every hot message and every field that our bytes equal pymavlink's and that each side parses the
+other's bytes to the same values.
+
+Encoding (MAVLink 2 only, no signing, incompat/compat flags 0), as pymavlink's `MAVLink_message._pack`:
+    frame = 0xFD len incompat compat seq sysid compid msgid(3, little endian) payload crc(2)
+    the payload is truncated after its last non-zero byte (at least one byte is kept);
+    crc = CRC-16/MCRF4XX (x25) over frame[1:-2] followed by the message's CRC_EXTRA byte.
+
+    ss = SeqState(sysid=1, compid=1)
+    data = pack_hil_sensor(ss, time_usec, xacc, ..., fields_updated, id=0)   # fields in XML order
+    data = encode(ss, "HIL_SENSOR", *fields)                                 # same, by name or id
+
+Parsing:
+
+    p = FrameParser()
+    for msgid, sysid, compid, seq, payload in p.feed(data):
+        fields = decode(msgid, payload)          # tuple in XML field order, arrays as tuples
+
+`FrameParser` never raises on malformed input: it resynchronises on the next magic byte, checks the CRC
+of every message of the dialect (common.xml included), pads truncated payloads when decoding, parses
+MAVLink 1 frames (0xFE) as well, and counts what it dropped (`stats()`).
+
+Sim link frames (protocol/simlink.py): `encode_sensor_frame` / `decode_sensor_frame` /
+`SensorFrameAssembler`, `encode_actuator_frame` / `decode_actuator_frame`.
+"""
+
+from __future__ import annotations
+
+import inspect
+import logging
+import math
+import struct
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+from protocol.mav import dialect
+from protocol.simlink import N_CONTROLS, SimActuatorFrame, SimSensorFrame
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "HOT_MESSAGES",
+    "MessageCodec",
+    "SeqState",
+    "FrameParser",
+    "SensorFrameAssembler",
+    "ParsedFrame",
+    "CodecError",
+    "codec_for",
+    "encode",
+    "decode",
+    "decode_named",
+    "x25crc",
+    "encode_sensor_frame",
+    "decode_sensor_frame",
+    "encode_actuator_frame",
+    "decode_actuator_frame",
+    "actuator_frame_from_payload",
+    "SENSOR_FIELDS_UPDATED",
+    "MAGIC_V2",
+    "MAGIC_V1",
+]
+
+MAGIC_V2 = 0xFD
+MAGIC_V1 = 0xFE
+_IFLAG_SIGNED = 0x01
+_SIGNATURE_LEN = 13
+_V2_HEADER_LEN = 10
+_V1_HEADER_LEN = 6
+
+# --- CRC-16/MCRF4XX (MAVLink's x25) -----------------------------------------------------------------------
+try:  # the C extension pymavlink itself uses (about 0.25 us for a 80-byte frame)
+    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
+
+    _mcrf4xx(b"123456789", 0xFFFF)
+    _FAST_CRC = True
+except Exception:  # pragma: no cover - the pure-Python fallback (about 10 us a frame)
+    _FAST_CRC = False
+
+    def _make_table() -> list[int]:
+        table = []
+        for i in range(256):
+            tmp = (i ^ (i << 4)) & 0xFF
+            table.append(((tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF)
+        return table
+
+    _CRC_TABLE = _make_table()
+
+    def _mcrf4xx(data, crc: int = 0xFFFF) -> int:
+        tab = _CRC_TABLE
+        for b in data:
+            crc = (crc >> 8) ^ tab[(crc ^ b) & 0xFF]
+        return crc
+
+
+def x25crc(data: bytes | bytearray, crc: int = 0xFFFF) -> int:
+    """CRC-16/MCRF4XX of data, continuing from crc (0xFFFF to start)."""
+    return _mcrf4xx(bytes(data), crc)
+
+
+class CodecError(ValueError):
+    """Raised by the encoders on values the wire cannot carry and by the frame decoders on missing parts."""
+
+
+# --- message codecs built from the generated module's metadata --------------------------------------------
+
+HOT_MESSAGES: tuple[str, ...] = (
+    "HEARTBEAT",
+    "HIL_SENSOR",
+    "ODOMETRY",
+    "HIL_STATE_QUATERNION",
+    "HIL_GPS",
+    "HIL_ACTUATOR_CONTROLS",
+    "JOINT_STATE",
+    "CONTACT_WRENCH",
+    "CONTROLLER_STATUS",
+    "DISTURBANCE_TRUTH",
+)
+
+_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC16 = struct.Struct("<H")
+
+
+@dataclass(slots=True)
+class SeqState:
+    """The sender identity and the MAVLink sequence counter of one outgoing stream (one per link)."""
+
+    sysid: int
+    compid: int
+    seq: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class MessageCodec:
+    """Layout and the generated fast functions of one message.
+
+    fieldnames: the XML order (the order of pack arguments and of decoded tuples); wire_fieldnames: the
+    payload order; array_lengths: per field in XML order (0 for scalars); payload: the struct of the full,
+    untruncated payload; pack(ss, *fields) -> frame bytes; decode(payload) -> tuple of fields.
+    """
+
+    name: str
+    msgid: int
+    crc_extra: int
+    fieldnames: tuple[str, ...]
+    wire_fieldnames: tuple[str, ...]
+    fieldtypes: tuple[str, ...]
+    array_lengths: tuple[int, ...]
+    payload: struct.Struct
+    pack: Callable[..., bytes]
+    decode: Callable[[bytes], tuple]
+    source: str
+
+    @property
+    def size(self) -> int:
+        return self.payload.size
+
+
+def _build_codec(name: str) -> MessageCodec:
+    """Generate the pack/decode functions of a message from the dialect's metadata (no hand-typed layout)."""
+    cls = getattr(dialect, f"MAVLink_{name.lower()}_message")
+    fieldnames = list(cls.fieldnames)
+    wire = list(cls.ordered_fieldnames)
+    # fieldnames, fieldtypes: XML order; ordered_fieldnames, native_format, array_lengths: wire order.
+    types_by_name = dict(zip(fieldnames, cls.fieldtypes, strict=True))
+    native = bytes(cls.native_format).decode()
+    if native[0] != "<" or len(native) - 1 != len(wire):
+        raise RuntimeError(f"{name}: unexpected native_format {native!r}")
+    arrays_wire = dict(zip(wire, cls.array_lengths, strict=True))
+    fmt = "<"
+    for fname, ch in zip(wire, native[1:], strict=True):
+        if types_by_name[fname].startswith("char"):
+            raise NotImplementedError(f"{name}.{fname}: char fields are not supported by the fast codec")
+        n = arrays_wire[fname]
+        fmt += f"{n}{ch}" if n else ch
+    payload = struct.Struct(fmt)
+    if payload.format != cls.unpacker.format or payload.size != cls.unpacker.size:
+        raise RuntimeError(f"{name}: layout {fmt} differs from pymavlink's {cls.unpacker.format}")
+
+    sig = inspect.signature(cls.__init__)
+    params = []
+    for fname in fieldnames:
+        p = sig.parameters[fname]
+        params.append(fname if p.default is inspect.Parameter.empty else f"{fname}={p.default!r}")
+    pack_args = ", ".join(f"*{f}" if arrays_wire[f] else f for f in wire)
+    msgid = cls.id
+    lo, hi = msgid & 0xFFFF, msgid >> 16
+
+    # decode: indices of each XML-order field in the flat unpacked tuple
+    offsets = {}
+    k = 0
+    for fname in wire:
+        offsets[fname] = k
+        k += arrays_wire[fname] or 1
+    parts = []
+    for fname in fieldnames:
+        o = offsets[fname]
+        n = arrays_wire[fname]
+        parts.append(f"v[{o}:{o + n}]" if n else f"v[{o}]")
+    size = payload.size
+    fn = name.lower()
+    src = (
+        f"def pack_{fn}(ss, {', '.join(params)}):\n"
+        f"    p = _S.pack({pack_args}).rstrip(b'\\0') or b'\\0'\n"
+        f"    seq = ss.seq\n"
+        f"    ss.seq = (seq + 1) & 0xFF\n"
+        f"    h = _H(0xFD, len(p), 0, 0, seq, ss.sysid, ss.compid, {lo}, {hi}) + p\n"
+        f"    return h + _C16(_crc(h[1:] + _CE, 0xFFFF))\n"
+        f"\n"
+        f"def decode_{fn}(p):\n"
+        f"    n = len(p)\n"
+        f"    if n != {size}:\n"
+        f"        p = bytes(p[:{size}]) + _Z[n:]\n"
+        f"    v = _U(p)\n"
+        f"    return ({', '.join(parts)},)\n"
+    )
+    ns = {
+        "_S": payload,
+        "_U": payload.unpack,
+        "_H": _HEADER.pack,
+        "_C16": _CRC16.pack,
+        "_crc": _mcrf4xx,
+        "_CE": bytes((cls.crc_extra,)),
+        "_Z": bytes(size),
+    }
+    exec(compile(src, f"<protocol.codec {name}>", "exec"), ns)  # noqa: S102 - generated from metadata
+    return MessageCodec(
+        name=name,
+        msgid=msgid,
+        crc_extra=cls.crc_extra,
+        fieldnames=tuple(fieldnames),
+        wire_fieldnames=tuple(wire),
+        fieldtypes=tuple(cls.fieldtypes),
+        array_lengths=tuple(arrays_wire[f] for f in fieldnames),
+        payload=payload,
+        pack=ns[f"pack_{fn}"],
+        decode=ns[f"decode_{fn}"],
+        source=src,
+    )
+
+
+CODECS: dict[int, MessageCodec] = {}
+_CODECS_BY_NAME: dict[str, MessageCodec] = {}
+for _name in HOT_MESSAGES:
+    _c = _build_codec(_name)
+    CODECS[_c.msgid] = _c
+    _CODECS_BY_NAME[_name] = _c
+del _name, _c
+
+# CRC_EXTRA of every message of the dialect (common.xml included): the parser checks all of them.
+CRC_EXTRA: dict[int, int] = {mid: cls.crc_extra for mid, cls in dialect.mavlink_map.items()}
+
+
+def codec_for(msg: int | str) -> MessageCodec:
+    """The codec of a hot message, by id or name (KeyError otherwise)."""
+    if isinstance(msg, str):
+        return _CODECS_BY_NAME[msg]
+    return CODECS[msg]
+
+
+def encode(ss: SeqState, msg: int | str, *fields, **kw) -> bytes:
+    """One hot message (fields in XML order, arrays as sequences) as a MAVLink 2 frame; advances ss.seq."""
+    try:
+        return codec_for(msg).pack(ss, *fields, **kw)
+    except (struct.error, OverflowError, TypeError) as exc:
+        raise CodecError(f"cannot encode {msg}: {exc}") from exc
+
+
+def decode(msgid: int, payload: bytes) -> tuple:
+    """Fields of a hot message in XML order (arrays as tuples) from its (possibly truncated) payload."""
+    return CODECS[msgid].decode(payload)
+
+
+def decode_named(msgid: int, payload: bytes) -> dict:
+    """Same as decode, as a {field name: value} dict (slower; for tools and tests)."""
+    c = CODECS[msgid]
+    return dict(zip(c.fieldnames, c.decode(payload), strict=True))
+
+
+pack_heartbeat = _CODECS_BY_NAME["HEARTBEAT"].pack
+pack_hil_sensor = _CODECS_BY_NAME["HIL_SENSOR"].pack
+pack_odometry = _CODECS_BY_NAME["ODOMETRY"].pack
+pack_hil_state_quaternion = _CODECS_BY_NAME["HIL_STATE_QUATERNION"].pack
+pack_hil_gps = _CODECS_BY_NAME["HIL_GPS"].pack
+pack_hil_actuator_controls = _CODECS_BY_NAME["HIL_ACTUATOR_CONTROLS"].pack
+pack_joint_state = _CODECS_BY_NAME["JOINT_STATE"].pack
+pack_contact_wrench = _CODECS_BY_NAME["CONTACT_WRENCH"].pack
+pack_controller_status = _CODECS_BY_NAME["CONTROLLER_STATUS"].pack
+pack_disturbance_truth = _CODECS_BY_NAME["DISTURBANCE_TRUTH"].pack
+
+decode_heartbeat = _CODECS_BY_NAME["HEARTBEAT"].decode
+decode_hil_sensor = _CODECS_BY_NAME["HIL_SENSOR"].decode
+decode_odometry = _CODECS_BY_NAME["ODOMETRY"].decode
+decode_hil_state_quaternion = _CODECS_BY_NAME["HIL_STATE_QUATERNION"].decode
+decode_hil_gps = _CODECS_BY_NAME["HIL_GPS"].decode
+decode_hil_actuator_controls = _CODECS_BY_NAME["HIL_ACTUATOR_CONTROLS"].decode
+decode_joint_state = _CODECS_BY_NAME["JOINT_STATE"].decode
+decode_contact_wrench = _CODECS_BY_NAME["CONTACT_WRENCH"].decode
+decode_controller_status = _CODECS_BY_NAME["CONTROLLER_STATUS"].decode
+decode_disturbance_truth = _CODECS_BY_NAME["DISTURBANCE_TRUTH"].decode
+
+MSG_HEARTBEAT = dialect.MAVLINK_MSG_ID_HEARTBEAT
+MSG_HIL_SENSOR = dialect.MAVLINK_MSG_ID_HIL_SENSOR
+MSG_ODOMETRY = dialect.MAVLINK_MSG_ID_ODOMETRY
+MSG_HIL_STATE_QUATERNION = dialect.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+MSG_HIL_GPS = dialect.MAVLINK_MSG_ID_HIL_GPS
+MSG_HIL_ACTUATOR_CONTROLS = dialect.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+MSG_JOINT_STATE = dialect.MAVLINK_MSG_ID_JOINT_STATE
+MSG_CONTACT_WRENCH = dialect.MAVLINK_MSG_ID_CONTACT_WRENCH
+MSG_CONTROLLER_STATUS = dialect.MAVLINK_MSG_ID_CONTROLLER_STATUS
+MSG_DISTURBANCE_TRUTH = dialect.MAVLINK_MSG_ID_DISTURBANCE_TRUTH
+
+
+# --- streaming parser -------------------------------------------------------------------------------------
+
+ParsedFrame = tuple[int, int, int, int, bytes]  # (msgid, sysid, compid, seq, payload as on the wire)
+
+
+class FrameParser:
+    """Streaming MAVLink 1/2 frame parser: `feed(bytes) -> [(msgid, sysid, compid, seq, payload), ...]`.
+
+    Emits every frame of a message known to the dialect whose CRC (with CRC_EXTRA) is right; the payload is
+    the bytes on the wire (MAVLink 2 payloads may be truncated: `decode` pads them). Signed MAVLink 2 frames
+    are emitted without checking the signature (the sim link is never signed; the GCS endpoint checks
+    signatures itself). Never raises on malformed input; counts, as attributes:
+        frames          frames emitted
+        v1_frames       of which MAVLink 1
+        signed_frames   of which signed MAVLink 2
+        bad_crc         candidate frames of a known id with a wrong CRC (dropped; resync one byte later)
+        unknown_id      frames of an id the dialect does not know (skipped whole when followed by a frame
+                        start or the end of the data and no valid frame starts inside them)
+        garbage_bytes   bytes skipped while looking for a frame start
+        bad_header      MAVLink 2 headers with unsupported incompat flags (dropped)
+    At most one incomplete frame (<= 280 bytes) is kept between calls. A frame start whose declared length
+    runs past the data received so far is treated as garbage as soon as a complete valid frame is found
+    after it, so one corrupted length byte never holds back the frames behind it.
+    """
+
+    __slots__ = (
+        "_buf",
+        "_crc_extra",
+        "frames",
+        "v1_frames",
+        "signed_frames",
+        "bad_crc",
+        "unknown_id",
+        "garbage_bytes",
+        "bad_header",
+    )
+
+    def __init__(self, crc_extra: dict[int, int] | None = None) -> None:
+        self._buf = bytearray()
+        self._crc_extra = CRC_EXTRA if crc_extra is None else crc_extra
+        self.frames = 0
+        self.v1_frames = 0
+        self.signed_frames = 0
+        self.bad_crc = 0
+        self.unknown_id = 0
+        self.garbage_bytes = 0
+        self.bad_header = 0
+
+    def stats(self) -> dict[str, int]:
+        """The counters, as a dict."""
+        return {
+            "frames": self.frames,
+            "v1_frames": self.v1_frames,
+            "signed_frames": self.signed_frames,
+            "bad_crc": self.bad_crc,
+            "unknown_id": self.unknown_id,
+            "garbage_bytes": self.garbage_bytes,
+            "bad_header": self.bad_header,
+        }
+
+    @property
+    def pending(self) -> int:
+        """Bytes held back (an incomplete frame)."""
+        return len(self._buf)
+
+    def reset(self) -> None:
+        """Forget any partial frame (e.g. after a reconnect); counters are kept."""
+        self._buf.clear()
+
+    def _check(self, buf: bytearray, i: int, n: int) -> tuple[int, ParsedFrame | None]:
+        """Look at a frame start at i. Returns (frame length, frame) for a valid frame, (0, None) when
+        incomplete, (-1, None) when not a valid frame (bad crc / header), (-2 - length, None) unknown id."""
+        m = buf[i]
+        if m == MAGIC_V2:
+            if n - i < _V2_HEADER_LEN:
+                return 0, None
+            plen = buf[i + 1]
+            iflags = buf[i + 2]
+            if iflags & ~_IFLAG_SIGNED:
+                return -3, None
+            end = i + _V2_HEADER_LEN + plen
+            flen = _V2_HEADER_LEN + plen + 2 + (_SIGNATURE_LEN if iflags else 0)
+            if n - i < flen:
+                return 0, None
+            msgid = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
+            ce = self._crc_extra.get(msgid)
+            if ce is None:
+                return -2 - flen, None
+            body = buf[i + 1 : end]
+            body.append(ce)
+            if _mcrf4xx(body, 0xFFFF) != (buf[end] | (buf[end + 1] << 8)):
+                return -1, None
+            return flen, (msgid, buf[i + 5], buf[i + 6], buf[i + 4], bytes(buf[i + 10 : end]))
+        # MAVLink 1
+        if n - i < _V1_HEADER_LEN:
+            return 0, None
+        plen = buf[i + 1]
+        end = i + _V1_HEADER_LEN + plen
+        flen = _V1_HEADER_LEN + plen + 2
+        if n - i < flen:
+            return 0, None
+        msgid = buf[i + 5]
+        ce = self._crc_extra.get(msgid)
+        if ce is None:
+            return -2 - flen, None
+        body = buf[i + 1 : end]
+        body.append(ce)
+        if _mcrf4xx(body, 0xFFFF) != (buf[end] | (buf[end + 1] << 8)):
+            return -1, None
+        return flen, (msgid, buf[i + 3], buf[i + 4], buf[i + 2], bytes(buf[i + 6 : end]))
+
+    def _valid_frame_after(self, buf: bytearray, i: int, stop: int, n: int) -> bool:
+        """Whether a complete valid frame (ending within n) starts somewhere in (i, stop)."""
+        j = i + 1
+        while j < stop:
+            j2 = buf.find(b"\xfd", j, stop)
+            j1 = buf.find(b"\xfe", j, stop)
+            if j2 < 0 and j1 < 0:
+                return False
+            j = j1 if j2 < 0 or (0 <= j1 < j2) else j2
+            if self._check(buf, j, n)[0] > 0:
+                return True
+            j += 1
+        return False
+
+    def feed(self, data: bytes | bytearray | memoryview) -> list[ParsedFrame]:
+        """Add received bytes; return the complete valid frames found, in order."""
+        buf = self._buf
+        buf += data
+        n = len(buf)
+        out: list[ParsedFrame] = []
+        i = 0
+        crc_extra = self._crc_extra
+        hdr = _V2_HDR.unpack_from
+        while i < n:
+            m = buf[i]
+            if m == MAGIC_V2 and n - i >= _V2_HEADER_LEN:
+                # fast path: an unsigned MAVLink 2 frame of a known id with a good CRC
+                _, plen, iflags, _, seq, sysid, compid, idlo, idhi = hdr(buf, i)
+                end = i + _V2_HEADER_LEN + plen
+                if not iflags and end + 2 <= n:
+                    msgid = idlo | (idhi << 16)
+                    ce = crc_extra.get(msgid)
+                    if ce is not None:
+                        body = buf[i + 1 : end]
+                        body.append(ce)
+                        if _mcrf4xx(body, 0xFFFF) == (buf[end] | (buf[end + 1] << 8)):
+                            out.append((msgid, sysid, compid, seq, bytes(buf[i + 10 : end])))
+                            self.frames += 1
+                            i = end + 2
+                            continue
+            elif m != MAGIC_V2 and m != MAGIC_V1:
+                j2 = buf.find(b"\xfd", i)
+                j1 = buf.find(b"\xfe", i)
+                if j2 < 0 and j1 < 0:
+                    j = n
+                elif j2 < 0:
+                    j = j1
+                elif j1 < 0:
+                    j = j2
+                else:
+                    j = min(j1, j2)
+                self.garbage_bytes += j - i
+                i = j
+                continue
+            # the slow path: MAVLink 1, signed, incomplete, unknown id or bad CRC
+            flen, frame = self._check(buf, i, n)
+            if flen > 0:
+                out.append(frame)
+                self.frames += 1
+                if m == MAGIC_V1:
+                    self.v1_frames += 1
+                else:
+                    self.signed_frames += 1
+                i += flen
+            elif flen == 0:  # incomplete: wait for more, unless a valid frame follows (then this is garbage)
+                if self._valid_frame_after(buf, i, n, n):
+                    self.garbage_bytes += 1
+                    i += 1
+                    continue
+                break
+            elif flen == -1:
+                self.bad_crc += 1
+                i += 1
+            elif flen == -3:
+                self.bad_header += 1
+                i += 1
+            else:  # unknown id: skip it whole when it is well delimited, else treat the magic as garbage
+                e = i - 2 - flen
+                if (e == n or buf[e] == MAGIC_V2 or buf[e] == MAGIC_V1) and not self._valid_frame_after(
+                    buf, i, e, n
+                ):
+                    self.unknown_id += 1
+                    i = e
+                else:
+                    self.garbage_bytes += 1
+                    i += 1
+        if i:
+            del buf[:i]
+        return out
+
+
+_V2_HDR = struct.Struct("<BBBBBBBHB")
+
+
+# --- sim link frames --------------------------------------------------------------------------------------
+
+SENSOR_FIELDS_UPDATED = (
+    dialect.HIL_SENSOR_UPDATED_XACC
+    | dialect.HIL_SENSOR_UPDATED_YACC
+    | dialect.HIL_SENSOR_UPDATED_ZACC
+    | dialect.HIL_SENSOR_UPDATED_XGYRO
+    | dialect.HIL_SENSOR_UPDATED_YGYRO
+    | dialect.HIL_SENSOR_UPDATED_ZGYRO
+    | dialect.HIL_SENSOR_UPDATED_XMAG
+    | dialect.HIL_SENSOR_UPDATED_YMAG
+    | dialect.HIL_SENSOR_UPDATED_ZMAG
+    | dialect.HIL_SENSOR_UPDATED_ABS_PRESSURE
+    | dialect.HIL_SENSOR_UPDATED_PRESSURE_ALT
+    | dialect.HIL_SENSOR_UPDATED_TEMPERATURE
+)
+"""HIL_SENSOR.fields_updated of every step: accel, gyro, mag, absolute pressure, pressure altitude and
+temperature (no differential pressure: a multicopter has no airspeed sensor)."""
+
+ODOMETRY_FRAME_ID = dialect.MAV_FRAME_LOCAL_NED
+ODOMETRY_CHILD_FRAME_ID = dialect.MAV_FRAME_LOCAL_NED  # velocity in local NED (design.md section 1)
+ODOMETRY_ESTIMATOR_TYPE = dialect.MAV_ESTIMATOR_TYPE_NAIVE  # simulator truth, no covariance feedback
+ODOMETRY_QUALITY = 100  # truth
+COVARIANCE_UNKNOWN = (math.nan,) + (0.0,) * 20  # MAVLink: NaN in the first element = unknown
+
+_SENSOR_MSGIDS = (MSG_HIL_SENSOR, MSG_ODOMETRY, MSG_JOINT_STATE, MSG_CONTACT_WRENCH, MSG_DISTURBANCE_TRUTH)
+
+
+def encode_sensor_frame(f: SimSensorFrame, ss: SeqState) -> bytes:
+    """The frames of one physics step, concatenated: HIL_SENSOR (first: its time_usec is the clock),
+    ODOMETRY, JOINT_STATE, CONTACT_WRENCH, DISTURBANCE_TRUTH. Five sequence numbers are used."""
+    t = f.time_usec
+    a = f.accel_frd_m_s2
+    g = f.gyro_frd_rad_s
+    m = f.mag_frd_gauss
+    p = f.pos_ned_m
+    v = f.vel_ned_m_s
+    w = f.omega_frd_rad_s
+    try:
+        return (
+            pack_hil_sensor(
+                ss, t, a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1], m[2],
+                f.abs_pressure_hpa, 0.0, f.pressure_alt_m, f.temperature_c, SENSOR_FIELDS_UPDATED, 0,
+            )
+            + pack_odometry(
+                ss, t, ODOMETRY_FRAME_ID, ODOMETRY_CHILD_FRAME_ID, p[0], p[1], p[2], f.quat_ned_frd,
+                v[0], v[1], v[2], w[0], w[1], w[2], COVARIANCE_UNKNOWN, COVARIANCE_UNKNOWN,
+                0, ODOMETRY_ESTIMATOR_TYPE, ODOMETRY_QUALITY,
+            )
+            + pack_joint_state(ss, t, f.q_rad, f.qd_rad_s, f.joint_torque_nm)
+            + pack_contact_wrench(ss, t, f.force_ee_ned_n, f.normal_force_n, f.in_contact)
+            + pack_disturbance_truth(
+                ss, t, f.lumped_force_ned_n, f.lumped_torque_frd_nm, f.ext_force_ned_n,
+                f.ext_torque_frd_nm, f.arm_force_ned_n,
+            )
+        )
+    except (struct.error, OverflowError, TypeError) as exc:
+        raise CodecError(f"cannot encode sensor frame at t={t} us: {exc}") from exc
+
+
+def _sensor_frame_from_payloads(parts: dict[int, bytes]) -> SimSensorFrame:
+    hs = decode_hil_sensor(parts[MSG_HIL_SENSOR])
+    od = decode_odometry(parts[MSG_ODOMETRY])
+    js = decode_joint_state(parts[MSG_JOINT_STATE])
+    cw = decode_contact_wrench(parts[MSG_CONTACT_WRENCH])
+    dt = decode_disturbance_truth(parts[MSG_DISTURBANCE_TRUTH])
+    t = hs[0]
+    if not (od[0] == js[0] == cw[0] == dt[0] == t):
+        raise CodecError(f"sensor frame parts disagree on time_usec: {t}, {od[0]}, {js[0]}, {cw[0]}, {dt[0]}")
+    return SimSensorFrame(
+        time_usec=t,
+        accel_frd_m_s2=hs[1:4],
+        gyro_frd_rad_s=hs[4:7],
+        mag_frd_gauss=hs[7:10],
+        abs_pressure_hpa=hs[10],
+        pressure_alt_m=hs[12],
+        temperature_c=hs[13],
+        pos_ned_m=od[3:6],
+        quat_ned_frd=od[6],
+        vel_ned_m_s=od[7:10],
+        omega_frd_rad_s=od[10:13],
+        q_rad=js[1],
+        qd_rad_s=js[2],
+        joint_torque_nm=js[3],
+        force_ee_ned_n=cw[1],
+        normal_force_n=cw[2],
+        in_contact=cw[3],
+        lumped_force_ned_n=dt[1],
+        lumped_torque_frd_nm=dt[2],
+        ext_force_ned_n=dt[3],
+        ext_torque_frd_nm=dt[4],
+        arm_force_ned_n=dt[5],
+    )
+
+
+def decode_sensor_frame(data: bytes | Iterable[ParsedFrame]) -> SimSensorFrame:
+    """The SimSensorFrame of one step, from the bytes encode_sensor_frame wrote or from parsed frames.
+    Other messages are ignored; the last of each kind counts. CodecError when a part is missing or the
+    parts disagree on time_usec."""
+    frames = FrameParser().feed(data) if isinstance(data, bytes | bytearray | memoryview) else data
+    parts = {}
+    for msgid, _sys, _comp, _seq, payload in frames:
+        if msgid in _SENSOR_SET:
+            parts[msgid] = payload
+    missing = [codec_for(i).name for i in _SENSOR_MSGIDS if i not in parts]
+    if missing:
+        raise CodecError(f"sensor frame incomplete, missing {', '.join(missing)}")
+    return _sensor_frame_from_payloads(parts)
+
+
+_SENSOR_SET = frozenset(_SENSOR_MSGIDS)
+
+
+class SensorFrameAssembler:
+    """Builds SimSensorFrames from a stream of parsed frames (the flight stack's side of the sim link).
+
+    `add(frame) -> SimSensorFrame | None`: a HIL_SENSOR starts a step; the step is complete when ODOMETRY,
+    JOINT_STATE, CONTACT_WRENCH and DISTURBANCE_TRUTH with the same time_usec have arrived (in any order).
+    Parts of another time_usec, or parts before any HIL_SENSOR, are dropped and counted in `mismatched`;
+    a HIL_SENSOR that starts a new step before the previous one completed counts in `incomplete`.
+    Messages that are not sensor-frame parts are ignored (return None; the caller handles them).
+    """
+
+    __slots__ = ("_t", "_parts", "mismatched", "incomplete")
+
+    def __init__(self) -> None:
+        self._t: int | None = None
+        self._parts: dict[int, bytes] = {}
+        self.mismatched = 0
+        self.incomplete = 0
+
+    def add(self, frame: ParsedFrame) -> SimSensorFrame | None:
+        msgid = frame[0]
+        if msgid not in _SENSOR_SET:
+            return None
+        payload = frame[4]
+        t = _TIME_USEC.unpack_from((bytes(payload) + _Z8)[:8])[0]
+        if msgid == MSG_HIL_SENSOR:
+            if self._t is not None and self._parts:
+                self.incomplete += 1
+            self._t = t
+            self._parts = {msgid: payload}
+            return None
+        if self._t is None or t != self._t:
+            self.mismatched += 1
+            return None
+        self._parts[msgid] = payload
+        if len(self._parts) == len(_SENSOR_MSGIDS):
+            parts, self._parts, self._t = self._parts, {}, None
+            return _sensor_frame_from_payloads(parts)
+        return None
+
+
+_TIME_USEC = struct.Struct("<Q")
+_Z8 = bytes(8)
+
+
+def encode_actuator_frame(f: SimActuatorFrame, ss: SeqState) -> bytes:
+    """HIL_ACTUATOR_CONTROLS of one step (the flight stack's answer)."""
+    c = f.controls
+    if len(c) != N_CONTROLS:
+        raise CodecError(f"controls must have {N_CONTROLS} values, got {len(c)}")
+    try:
+        return pack_hil_actuator_controls(ss, f.time_usec, c, f.mode, f.flags)
+    except (struct.error, OverflowError, TypeError) as exc:
+        raise CodecError(f"cannot encode actuator frame at t={f.time_usec} us: {exc}") from exc
+
+
+def actuator_frame_from_payload(payload: bytes) -> SimActuatorFrame:
+    """A SimActuatorFrame from the payload of a HIL_ACTUATOR_CONTROLS (as FrameParser gives it)."""
+    t, controls, mode, flags = decode_hil_actuator_controls(payload)
+    return SimActuatorFrame(time_usec=t, controls=controls, mode=mode, flags=flags)
+
+
+def decode_actuator_frame(data: bytes | Iterable[ParsedFrame]) -> SimActuatorFrame:
+    """A SimActuatorFrame from wire bytes (what encode_actuator_frame wrote) or from parsed frames; the last
+    HIL_ACTUATOR_CONTROLS counts. CodecError when there is none."""
+    frames = FrameParser().feed(data) if isinstance(data, bytes | bytearray | memoryview) else data
+    payload = None
+    for fr in frames:
+        if fr[0] == MSG_HIL_ACTUATOR_CONTROLS:
+            payload = fr[4]
+    if payload is None:
+        raise CodecError("no HIL_ACTUATOR_CONTROLS in data")
+    return actuator_frame_from_payload(payload)
