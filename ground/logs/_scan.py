@@ -1,0 +1,228 @@
+"""Compiled kernels of the .tlog reader: record scan with CRC check and resync, payload gather.
+
+A .tlog record is an 8-byte big-endian timestamp (Unix microseconds) followed by one raw MAVLink 1 (0xFE)
+or MAVLink 2 (0xFD) packet. `scan_records` walks a byte buffer record by record; when a record does not
+check out (bad magic, bad CRC) it slides forward one byte at a time until it finds the next plausible
+record (8 bytes, a magic byte, a packet whose CRC checks out, or for an id we do not know a timestamp close
+to the last good one followed by another magic byte), counting every byte it skipped.
+
+The kernels are compiled with numba (cache=True); with NUMBA_DISABLE_JIT=1 they run as plain Python
+(slowly) and give the same results.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+MAGIC_V1 = 0xFE
+MAGIC_V2 = 0xFD
+SIGNATURE_LEN = 13
+MAX_RECORD = 8 + 10 + 255 + 2 + SIGNATURE_LEN  # bytes of the longest possible record
+MIN_RECORD = 8 + 6 + 2  # MAVLink 1, empty payload
+N_IDS = 1 << 16  # ids >= 65536 are counted as unknown without a table entry
+PLAUSIBLE_DT_US = 3 * 24 * 3600 * 1_000_000  # pymavlink's tlog resync window: 3 days
+
+# counters (indices into the int64 counter array)
+C_KNOWN = 0  # records of a message id the dialect knows, CRC good
+C_UNKNOWN = 1  # well-framed records of an id the dialect does not know (skipped)
+C_BAD_CRC = 2  # records with a known id and a bad CRC (their bytes count as garbage)
+C_GARBAGE = 3  # bytes skipped while resynchronising
+C_RESYNC = 4  # times the scan lost sync
+C_TRUNCATED = 5  # bytes of an incomplete last record (end of file)
+C_V1 = 6  # MAVLink 1 packets among the known records
+C_SIGNED = 7  # signed MAVLink 2 packets among the known records
+C_UNKNOWN_HIGH = 8  # unknown records with an id >= 65536
+N_COUNTERS = 9
+
+
+def crc_table() -> np.ndarray:
+    """The 256-entry table of MAVLink's CRC-16/MCRF4XX (X.25), reflected polynomial 0x8408."""
+    tab = np.zeros(256, dtype=np.uint16)
+    for i in range(256):
+        c = i
+        for _ in range(8):
+            c = (c >> 1) ^ 0x8408 if c & 1 else c >> 1
+        tab[i] = c
+    return tab
+
+
+CRC_TABLE = crc_table()
+
+
+@njit(cache=True)
+def _crc(buf, start, stop, extra, table):
+    crc = 0xFFFF
+    for i in range(start, stop):
+        crc = (crc >> 8) ^ table[(crc ^ buf[i]) & 0xFF]
+    crc = (crc >> 8) ^ table[(crc ^ extra) & 0xFF]
+    return crc & 0xFFFF
+
+
+@njit(cache=True)
+def _ts(buf, p):
+    t = np.uint64(0)
+    for k in range(8):
+        t = (t << np.uint64(8)) | np.uint64(buf[p + k])
+    return t
+
+
+@njit(cache=True)
+def _close(a, b, window):
+    if a >= b:
+        return a - b <= window
+    return b - a <= window
+
+
+@njit(cache=True)
+def scan_records(
+    buf,
+    n,
+    final,
+    crc_extra,
+    state,
+    counters,
+    unknown_counts,
+    table,
+    out_poff,
+    out_plen,
+    out_msgid,
+    out_ts,
+    out_sys,
+    out_comp,
+):
+    """Scan buf[0:n]. Emits one row per good record of a known id into the out_* arrays.
+
+    state (uint64[3]): [in_sync (0/1), have_last_ts (0/1), last_ts]; updated in place.
+    Returns (number of rows emitted, offset where the scan stopped). When `final` is false the scan stops
+    at the first record that may continue past n (the caller carries the bytes from there to the next
+    buffer); when it is true an incomplete record at the end counts as truncated (if in sync) or garbage.
+    """
+    window = np.uint64(PLAUSIBLE_DT_US)
+    in_sync = state[0] != 0
+    have_last = state[1] != 0
+    last_ts = np.uint64(state[2])
+    k = 0
+    p = 0
+    while True:
+        if p + 9 > n:
+            break
+        magic = buf[p + 8]
+        ok = False
+        incomplete = False
+        total = 0
+        if magic == MAGIC_V2 or magic == MAGIC_V1:  # noqa: SIM109 (numba)
+            if magic == MAGIC_V2:
+                hdr = 10
+            else:
+                hdr = 6
+            if p + 8 + hdr > n:
+                incomplete = True
+            else:
+                plen = np.int64(buf[p + 9])
+                if magic == MAGIC_V2:
+                    inc = buf[p + 10]
+                    sig = SIGNATURE_LEN if (inc & 1) != 0 else 0
+                    msgid = (
+                        np.int64(buf[p + 15]) | (np.int64(buf[p + 16]) << 8) | (np.int64(buf[p + 17]) << 16)
+                    )
+                    sysid = buf[p + 13]
+                    compid = buf[p + 14]
+                else:
+                    sig = 0
+                    msgid = np.int64(buf[p + 13])
+                    sysid = buf[p + 11]
+                    compid = buf[p + 12]
+                total = hdr + plen + 2 + sig
+                end = p + 8 + total
+                if end > n:
+                    incomplete = True
+                else:
+                    ts = _ts(buf, p)
+                    extra = -1
+                    if msgid < N_IDS:
+                        extra = crc_extra[msgid]
+                    if extra >= 0:
+                        crc = _crc(buf, p + 9, p + 8 + hdr + plen, extra, table)
+                        got = np.int64(buf[p + 8 + hdr + plen]) | (np.int64(buf[p + 9 + hdr + plen]) << 8)
+                        if crc == got:
+                            ok = True
+                            out_poff[k] = p + 8 + hdr
+                            out_plen[k] = plen
+                            out_msgid[k] = msgid
+                            out_ts[k] = ts
+                            out_sys[k] = sysid
+                            out_comp[k] = compid
+                            k += 1
+                            counters[C_KNOWN] += 1
+                            if magic == MAGIC_V1:
+                                counters[C_V1] += 1
+                            if sig != 0:
+                                counters[C_SIGNED] += 1
+                        elif in_sync:
+                            counters[C_BAD_CRC] += 1
+                    else:
+                        plausible = (not have_last) or _close(ts, last_ts, window)
+                        if plausible and not in_sync:
+                            # resyncing onto an id we cannot CRC-check: also require a record after it
+                            if end == n:
+                                plausible = final
+                                if not final:
+                                    incomplete = True
+                            elif end + 9 > n:
+                                plausible = False
+                                if not final:
+                                    incomplete = True
+                            else:
+                                nm = buf[end + 8]
+                                plausible = nm == MAGIC_V2 or nm == MAGIC_V1  # noqa: SIM109
+                        if plausible and not incomplete:
+                            ok = True
+                            counters[C_UNKNOWN] += 1
+                            if msgid < N_IDS:
+                                unknown_counts[msgid] += 1
+                            else:
+                                counters[C_UNKNOWN_HIGH] += 1
+                    if ok:
+                        have_last = True
+                        last_ts = ts
+        if incomplete:
+            if not final:
+                break
+            if in_sync:
+                counters[C_TRUNCATED] += n - p
+                p = n
+                break
+        if ok:
+            in_sync = True
+            p += 8 + total
+        else:
+            if in_sync:
+                counters[C_RESYNC] += 1
+            in_sync = False
+            counters[C_GARBAGE] += 1
+            p += 1
+    if final and p < n:
+        if in_sync:
+            counters[C_TRUNCATED] += n - p
+        else:
+            counters[C_GARBAGE] += n - p
+        p = n
+    state[0] = 1 if in_sync else 0
+    state[1] = 1 if have_last else 0
+    state[2] = last_ts
+    return k, p
+
+
+@njit(cache=True)
+def gather_payloads(buf, poff, plen, idx, width, out):
+    """out[r, :] = payload of record idx[r], zero-padded (MAVLink 2 truncates trailing zeros) or cut to
+    `width` bytes (pymavlink ignores bytes past the message's length)."""
+    for r in range(idx.size):
+        i = idx[r]
+        o = poff[i]
+        m = plen[i]
+        if m > width:
+            m = width
+        for j in range(m):
+            out[r, j] = buf[o + j]

@@ -1,0 +1,449 @@
+"""Fast .tlog reader: per-message column arrays (numpy) for analysis.
+
+A .tlog is, for each message, an 8-byte big-endian Unix-microsecond timestamp followed by the raw MAVLink
+packet, as pymavlink and MAVProxy write it. `read_tlog` reads the file in chunks, scans the records with a
+compiled kernel (CRC check, resync after garbage, truncated last record, unknown ids: all counted in
+`ReadStats`), groups the good records by message id and decodes all payloads of one message type at once
+through a numpy structured dtype built from pymavlink's generated class metadata (wire order, types, array
+lengths, CRC extra), so any message of the dialect (common.xml and ours) is decoded, not a hand-written list.
+
+pymavlink stays the reference: tests/ground/test_logs_reader.py checks that both agree on every field of
+every message.
+
+Times: `TlogData.time_s(name)` is the message's own clock where it has one (`time_usec` in µs or
+`time_boot_ms` in ms: simulated time in our logs), else the record's tlog timestamp mapped onto that clock
+by interpolation between records that carry both, else seconds since the first record.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ground.logs import _scan
+from protocol.mav import dialect
+
+log = logging.getLogger(__name__)
+
+DEFAULT_CHUNK_BYTES = 32 << 20
+
+_NP_TYPES = {
+    "float": "<f4",
+    "double": "<f8",
+    "char": "S",
+    "int8_t": "i1",
+    "uint8_t": "u1",
+    "uint8_t_mavlink_version": "u1",
+    "int16_t": "<i2",
+    "uint16_t": "<u2",
+    "int32_t": "<i4",
+    "uint32_t": "<u4",
+    "int64_t": "<i8",
+    "uint64_t": "<u8",
+}
+
+
+class TlogError(Exception):
+    """A file that cannot be read as a .tlog (missing, a directory, empty, no MAVLink records)."""
+
+
+@dataclass(frozen=True)
+class MessageSchema:
+    """Wire layout of one message type, from pymavlink's generated class."""
+
+    name: str
+    msgid: int
+    crc_extra: int
+    dtype: np.dtype  # packed little-endian structured dtype over the full (untruncated) payload
+    fieldnames: tuple[str, ...]  # XML order (pymavlink's attribute order)
+    units: Mapping[str, str]
+
+    @property
+    def width(self) -> int:
+        return self.dtype.itemsize
+
+    @property
+    def time_field(self) -> str | None:
+        for f in ("time_usec", "time_boot_ms"):
+            if f in self.fieldnames:
+                return f
+        return None
+
+
+def _schema_of(cls) -> MessageSchema:
+    types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+    fields = []
+    for name, alen in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
+        t = _NP_TYPES[types[name]]
+        if t == "S":
+            fields.append((name, f"S{max(alen, 1)}"))
+        elif alen:
+            fields.append((name, t, (alen,)))
+        else:
+            fields.append((name, t))
+    dt = np.dtype(fields)
+    if dt.itemsize != cls.unpacker.size:
+        raise AssertionError(f"{cls.msgname}: dtype size {dt.itemsize} != pymavlink {cls.unpacker.size}")
+    return MessageSchema(
+        name=cls.msgname,
+        msgid=cls.id,
+        crc_extra=cls.crc_extra,
+        dtype=dt,
+        fieldnames=tuple(cls.fieldnames),
+        units=dict(cls.fieldunits_by_name),
+    )
+
+
+SCHEMAS: dict[int, MessageSchema] = {mid: _schema_of(cls) for mid, cls in dialect.mavlink_map.items()}
+SCHEMA_BY_NAME: dict[str, MessageSchema] = {s.name: s for s in SCHEMAS.values()}
+
+_CRC_EXTRA = np.full(_scan.N_IDS, -1, dtype=np.int16)
+for _mid, _s in SCHEMAS.items():
+    if _mid < _scan.N_IDS:
+        _CRC_EXTRA[_mid] = _s.crc_extra
+
+
+@dataclass
+class ReadStats:
+    """What the reader saw and what it skipped."""
+
+    file_bytes: int = 0
+    records: int = 0  # good records of known ids (decoded or not selected)
+    decoded: int = 0  # records decoded into columns (selected message types)
+    unknown_records: int = 0  # well-framed records of ids the dialect does not know
+    unknown_ids: dict[int, int] = field(default_factory=dict)  # id -> count (ids < 65536)
+    bad_crc: int = 0  # records of known ids whose CRC did not match
+    garbage_bytes: int = 0  # bytes skipped while resynchronising (including bad-CRC records)
+    resyncs: int = 0  # times the scan lost sync and searched for the next record
+    truncated_bytes: int = 0  # bytes of an incomplete last record
+    mavlink1: int = 0
+    signed: int = 0
+    counts: dict[str, int] = field(default_factory=dict)  # message name -> good records
+
+    @property
+    def truncated(self) -> bool:
+        return self.truncated_bytes > 0
+
+    @property
+    def clean(self) -> bool:
+        return not (self.unknown_records or self.bad_crc or self.garbage_bytes or self.truncated_bytes)
+
+    def to_dict(self) -> dict:
+        return {
+            "file_bytes": self.file_bytes,
+            "records": self.records,
+            "decoded": self.decoded,
+            "unknown_records": self.unknown_records,
+            "unknown_ids": {str(k): v for k, v in sorted(self.unknown_ids.items())},
+            "bad_crc": self.bad_crc,
+            "garbage_bytes": self.garbage_bytes,
+            "resyncs": self.resyncs,
+            "truncated_bytes": self.truncated_bytes,
+            "mavlink1": self.mavlink1,
+            "signed": self.signed,
+            "counts": dict(sorted(self.counts.items())),
+        }
+
+
+@dataclass
+class MessageColumns:
+    """All decoded records of one message type, as columns.
+
+    `fields[name]` is a 1-D array (scalars) or 2-D (n, len) for fixed-length arrays; char arrays are numpy
+    bytes ('S<len>'; use `text()` for pymavlink's str). `t_log_us` is the tlog timestamp of each record
+    (Unix µs), `sysid`/`compid` the packet's source.
+    """
+
+    schema: MessageSchema
+    fields: dict[str, np.ndarray]
+    t_log_us: np.ndarray
+    sysid: np.ndarray
+    compid: np.ndarray
+
+    @property
+    def name(self) -> str:
+        return self.schema.name
+
+    def __len__(self) -> int:
+        return int(self.t_log_us.size)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.fields[key]
+
+    def __contains__(self, key: str) -> bool:
+        return key in self.fields
+
+    def own_time_s(self) -> np.ndarray | None:
+        """The message's own clock in seconds (time_usec or time_boot_ms), or None."""
+        tf = self.schema.time_field
+        if tf is None or tf not in self.fields:
+            return None
+        scale = 1e-6 if tf == "time_usec" else 1e-3
+        return self.fields[tf].astype(np.float64) * scale
+
+    def text(self, key: str) -> list[str]:
+        """A char-array field decoded as pymavlink does (up to the first NUL, ASCII, errors replaced)."""
+        return [b.split(b"\x00", 1)[0].decode("ascii", errors="replace") for b in self.fields[key].tolist()]
+
+    def select(self, mask: np.ndarray) -> MessageColumns:
+        return MessageColumns(
+            self.schema,
+            {k: v[mask] for k, v in self.fields.items()},
+            self.t_log_us[mask],
+            self.sysid[mask],
+            self.compid[mask],
+        )
+
+
+@dataclass
+class TlogData:
+    path: str
+    stats: ReadStats
+    messages: dict[str, MessageColumns]
+    _clock: tuple[np.ndarray, np.ndarray] | None = None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.messages and len(self.messages[name]) > 0
+
+    def __getitem__(self, name: str) -> MessageColumns:
+        return self.messages[name]
+
+    def get(self, name: str) -> MessageColumns | None:
+        m = self.messages.get(name)
+        return m if m is not None and len(m) else None
+
+    def clock(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(tlog µs, own-clock s) pairs from records that carry an own time, sorted by tlog time; used to
+        place messages without their own time on the same clock."""
+        if self._clock is None:
+            t_log, t_own = [], []
+            for m in self.messages.values():
+                own = m.own_time_s()
+                if own is None or not len(m):
+                    continue
+                # sample at most ~2000 points per type: enough for a piecewise-linear map
+                step = max(1, len(m) // 2000)
+                t_log.append(m.t_log_us[::step].astype(np.float64))
+                t_own.append(own[::step])
+            if not t_log:
+                return None
+            tl = np.concatenate(t_log)
+            to = np.concatenate(t_own)
+            order = np.argsort(tl, kind="stable")
+            tl, to = tl[order], to[order]
+            # our own clock never runs backwards: a running max removes boot-time resets of other streams
+            to = np.maximum.accumulate(to)
+            self._clock = (tl, to)
+        return self._clock
+
+    def time_s(self, name: str) -> np.ndarray:
+        """Analysis time of each record of `name` in seconds (see the module docstring)."""
+        m = self.messages[name]
+        own = m.own_time_s()
+        if own is not None:
+            return own
+        c = self.clock()
+        if c is not None:
+            return np.interp(m.t_log_us.astype(np.float64), c[0], c[1])
+        t0 = min(int(x.t_log_us[0]) for x in self.messages.values() if len(x))
+        return (m.t_log_us.astype(np.float64) - t0) * 1e-6
+
+    def log_time_span_s(self) -> float:
+        lo = [int(m.t_log_us.min()) for m in self.messages.values() if len(m)]
+        hi = [int(m.t_log_us.max()) for m in self.messages.values() if len(m)]
+        return (max(hi) - min(lo)) * 1e-6 if lo else 0.0
+
+
+_COL_RE = re.compile(r"^(\w+)(?:\[(\d*):(\d*)\])?$")
+
+
+def _parse_columns(schema: MessageSchema, wanted: Sequence[str] | None) -> list[tuple[str, slice | None]]:
+    names = schema.dtype.names or ()
+    if wanted is None:
+        return [(n, None) for n in names]
+    out: list[tuple[str, slice | None]] = []
+    tf = schema.time_field
+    if tf and tf not in [w.split("[")[0] for w in wanted]:
+        out.append((tf, None))
+    for w in wanted:
+        m = _COL_RE.match(w)
+        if not m or m.group(1) not in names:
+            raise KeyError(f"{schema.name} has no field {w!r}")
+        sl = None
+        if m.group(2) is not None or m.group(3) is not None:
+            a = int(m.group(2)) if m.group(2) else None
+            b = int(m.group(3)) if m.group(3) else None
+            sl = slice(a, b)
+        out.append((m.group(1), sl))
+    return out
+
+
+def _check_path(path: str | os.PathLike) -> str:
+    p = os.fspath(path)
+    if not os.path.exists(p):
+        raise TlogError(f"{p}: no such file")
+    if os.path.isdir(p):
+        raise TlogError(f"{p}: is a directory, not a .tlog file")
+    if not os.access(p, os.R_OK):
+        raise TlogError(f"{p}: not readable")
+    if os.path.getsize(p) == 0:
+        raise TlogError(f"{p}: empty file")
+    return p
+
+
+def read_tlog(
+    path: str | os.PathLike,
+    messages: Iterable[str] | None = None,
+    columns: Mapping[str, Sequence[str]] | None = None,
+    chunk_bytes: int = DEFAULT_CHUNK_BYTES,
+    require_records: bool = True,
+) -> TlogData:
+    """Read a .tlog into per-message columns.
+
+    messages: names of the message types to decode (default: all types present); other good records are
+        only counted. columns: per message name, the fields to keep (default all), where an array field may
+        be cut as "controls[0:6]"; the message's time field is always kept.
+    Raises TlogError for a missing file, a directory, an empty file, or (require_records) a file with no
+    valid MAVLink record.
+    """
+    p = _check_path(path)
+    size = os.path.getsize(p)
+    stats = ReadStats(file_bytes=size)
+    want_ids: set[int] | None = None
+    if messages is not None:
+        want_ids = set()
+        for name in messages:
+            if name not in SCHEMA_BY_NAME:
+                raise KeyError(f"unknown message {name!r}")
+            want_ids.add(SCHEMA_BY_NAME[name].msgid)
+    columns = dict(columns or {})
+    plans: dict[int, list[tuple[str, slice | None]]] = {}
+
+    counters = np.zeros(_scan.N_COUNTERS, dtype=np.int64)
+    unknown_counts = np.zeros(_scan.N_IDS, dtype=np.int64)
+    state = np.array([1, 0, 0], dtype=np.uint64)
+    max_rows = (chunk_bytes + _scan.MAX_RECORD) // _scan.MIN_RECORD + 1
+    poff = np.empty(max_rows, dtype=np.int64)
+    plen = np.empty(max_rows, dtype=np.int64)
+    msgid = np.empty(max_rows, dtype=np.int64)
+    ts = np.empty(max_rows, dtype=np.uint64)
+    sysid = np.empty(max_rows, dtype=np.uint8)
+    compid = np.empty(max_rows, dtype=np.uint8)
+    parts: dict[int, dict[str, list[np.ndarray]]] = {}
+    total_counts: dict[int, int] = {}
+
+    carry = b""
+    with open(p, "rb") as f:
+        while True:
+            data = f.read(chunk_bytes)
+            final = len(data) < chunk_bytes
+            if not final:
+                # peek: a chunk that ends exactly at the end of the file is final too
+                nxt = f.read(1)
+                if not nxt:
+                    final = True
+                else:
+                    f.seek(-1, os.SEEK_CUR)
+            buf = np.frombuffer(carry + data, dtype=np.uint8)
+            n = buf.size
+            k, stop = _scan.scan_records(
+                buf,
+                n,
+                final,
+                _CRC_EXTRA,
+                state,
+                counters,
+                unknown_counts,
+                _scan.CRC_TABLE,
+                poff,
+                plen,
+                msgid,
+                ts,
+                sysid,
+                compid,
+            )
+            if k:
+                _decode_chunk(
+                    buf,
+                    k,
+                    poff,
+                    plen,
+                    msgid,
+                    ts,
+                    sysid,
+                    compid,
+                    want_ids,
+                    columns,
+                    plans,
+                    parts,
+                    total_counts,
+                )
+            carry = bytes(buf[stop:]) if stop < n else b""
+            if final:
+                break
+
+    stats.records = int(counters[_scan.C_KNOWN])
+    stats.unknown_records = int(counters[_scan.C_UNKNOWN])
+    stats.bad_crc = int(counters[_scan.C_BAD_CRC])
+    stats.garbage_bytes = int(counters[_scan.C_GARBAGE])
+    stats.resyncs = int(counters[_scan.C_RESYNC])
+    stats.truncated_bytes = int(counters[_scan.C_TRUNCATED])
+    stats.mavlink1 = int(counters[_scan.C_V1])
+    stats.signed = int(counters[_scan.C_SIGNED])
+    nz = np.nonzero(unknown_counts)[0]
+    stats.unknown_ids = {int(i): int(unknown_counts[i]) for i in nz}
+    if counters[_scan.C_UNKNOWN_HIGH]:
+        stats.unknown_ids[-1] = int(counters[_scan.C_UNKNOWN_HIGH])
+    stats.counts = {SCHEMAS[mid].name: c for mid, c in total_counts.items()}
+
+    out: dict[str, MessageColumns] = {}
+    for mid, cols in parts.items():
+        schema = SCHEMAS[mid]
+        merged = {}
+        for key in list(cols):
+            lst = cols.pop(key)
+            merged[key] = lst[0] if len(lst) == 1 else np.concatenate(lst)
+            del lst
+        t_log = merged.pop("__t_log_us")
+        sy = merged.pop("__sysid")
+        co = merged.pop("__compid")
+        out[schema.name] = MessageColumns(schema, merged, t_log, sy, co)
+        stats.decoded += len(t_log)
+    if require_records and stats.records == 0 and stats.unknown_records == 0:
+        raise TlogError(f"{p}: not a MAVLink .tlog (no valid record in {size} bytes)")
+    return TlogData(path=p, stats=stats, messages=out)
+
+
+def _decode_chunk(
+    buf, k, poff, plen, msgid, ts, sysid, compid, want_ids, columns, plans, parts, total_counts
+):
+    ids = msgid[:k]
+    order = np.argsort(ids, kind="stable")
+    sorted_ids = ids[order]
+    uniq, starts, counts = np.unique(sorted_ids, return_index=True, return_counts=True)
+    for mid, s, c in zip(uniq.tolist(), starts.tolist(), counts.tolist(), strict=True):
+        total_counts[mid] = total_counts.get(mid, 0) + c
+        if want_ids is not None and mid not in want_ids:
+            continue
+        schema = SCHEMAS[mid]
+        plan = plans.get(mid)
+        if plan is None:
+            plan = plans[mid] = _parse_columns(schema, columns.get(schema.name))
+        idx = order[s : s + c]
+        raw = np.zeros((c, schema.width), dtype=np.uint8)
+        _scan.gather_payloads(buf, poff, plen, idx, schema.width, raw)
+        rec = raw.view(schema.dtype).reshape(c)
+        dest = parts.setdefault(mid, {})
+        for name, sl in plan:
+            col = rec[name]
+            if sl is not None:
+                col = col[:, sl]
+            dest.setdefault(name, []).append(np.ascontiguousarray(col))
+        dest.setdefault("__t_log_us", []).append(ts[idx].astype(np.int64))
+        dest.setdefault("__sysid", []).append(sysid[idx])
+        dest.setdefault("__compid", []).append(compid[idx])
