@@ -1,0 +1,104 @@
+"""X-quad allocator (paper-spec section 3): the only code that knows the rotor geometry.
+
+Rotor i at distance d on the diagonals, numbered from above: 1 rear-left CW, 2 rear-right CCW,
+3 front-right CW, 4 front-left CCW. T_i = c_f w_i^2, drag torque c_M w_i^2, a = (sqrt 2 / 2) d c_f:
+    (u1, u2, u3, u4) = M (w1^2 .. w4^2),
+    M = [[c_f, c_f, c_f, c_f], [a, -a, -a, a], [a, a, -a, -a], [c_M, -c_M, c_M, -c_M]].
+The rows are orthogonal, so w_i^2 = u1/(4 c_f) + S2_i u2/(4a) + S3_i u3/(4a) + S4_i u4/(4 c_M); each w_i^2
+is clipped to [w_min^2, w_max^2] and the applied wrench M w^2 is returned for the observers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightstack.control._jit import njit
+
+S2 = (1.0, -1.0, -1.0, 1.0)
+S3 = (1.0, 1.0, -1.0, -1.0)
+S4 = (1.0, -1.0, 1.0, -1.0)
+
+
+@njit
+def allocate(
+    u1: float,
+    u2: float,
+    u3: float,
+    u4: float,
+    cf: float,
+    cm: float,
+    d: float,
+    wmin: float,
+    wmax: float,
+    w_out: np.ndarray,
+) -> tuple[float, float, float, float, int]:
+    """Rotor speeds (rad/s) into w_out[0:4]; returns the applied (u1, u2, u3, u4) and the clip bits
+    (bit i: rotor i clipped, bit 4+i: clipped at w_max)."""
+    a = 0.5 * math.sqrt(2.0) * d * cf
+    b1 = u1 / (4.0 * cf)
+    b2 = u2 / (4.0 * a)
+    b3 = u3 / (4.0 * a)
+    b4 = u4 / (4.0 * cm)
+    lo = wmin * wmin
+    hi = wmax * wmax
+    bits = 0
+    a1 = 0.0
+    a2 = 0.0
+    a3 = 0.0
+    a4 = 0.0
+    for i in range(4):
+        s2 = 1.0 if (i == 0 or i == 3) else -1.0
+        s3 = 1.0 if i < 2 else -1.0
+        s4 = 1.0 if (i == 0 or i == 2) else -1.0
+        w2 = b1 + s2 * b2 + s3 * b3 + s4 * b4
+        if not w2 >= lo:  # NaN clips low
+            w2 = lo
+            bits |= 1 << i
+        elif w2 > hi:
+            w2 = hi
+            bits |= (1 << i) | (1 << (4 + i))
+        w_out[i] = math.sqrt(w2)
+        a1 += cf * w2
+        a2 += s2 * a * w2
+        a3 += s3 * a * w2
+        a4 += s4 * cm * w2
+    return a1, a2, a3, a4, bits
+
+
+@dataclass(frozen=True, slots=True)
+class RotorGeometry:
+    cf: float = 1.5e-5  # N/(rad/s)^2
+    cm: float = 2.5e-7  # N m/(rad/s)^2
+    d: float = 0.275  # m
+    w_min: float = 100.0  # rad/s
+    w_max: float = 1100.0  # rad/s
+
+    def __post_init__(self) -> None:
+        if not (self.cf > 0 and self.cm > 0 and self.d > 0 and 0 <= self.w_min < self.w_max):
+            raise ValueError(f"bad rotor geometry {self}")
+
+    def matrix(self) -> np.ndarray:
+        """M mapping (w1^2..w4^2) to (u1, u2, u3, u4)."""
+        a = 0.5 * math.sqrt(2.0) * self.d * self.cf
+        return np.array([[self.cf] * 4, [a * s for s in S2], [a * s for s in S3], [self.cm * s for s in S4]])
+
+
+class Allocator:
+    """Wrench (u1 N; u2, u3, u4 N m, FLU) to rotor speed commands, clipped to the rotor limits."""
+
+    def __init__(self, geometry: RotorGeometry) -> None:
+        self.geometry = geometry
+        self._w = np.zeros(4)
+
+    def reset(self) -> None:
+        pass
+
+    def update(self, u1: float, u2: float, u3: float, u4: float) -> tuple[np.ndarray, tuple, int]:
+        """(rotor speeds rad/s (4,), applied wrench (u1..u4), clip bits)."""
+        g = self.geometry
+        w = np.zeros(4)
+        a1, a2, a3, a4, bits = allocate(u1, u2, u3, u4, g.cf, g.cm, g.d, g.w_min, g.w_max, w)
+        return w, (a1, a2, a3, a4), bits

@@ -1,0 +1,87 @@
+"""Position loop to thrust and attitude references (paper-spec sections 6 and 8, Eq.14).
+
+    u1x = m (x_dd_d + nu_x) + k_x x_dot - f_hat_x
+    u1y = m (y_dd_d + nu_y) + k_y y_dot - f_hat_y
+    u1z = m (z_dd_d + nu_z + g) + k_z z_dot - f_hat_z
+then u1z >= floor m g, the tilt limit |(u1x, u1y)| <= u1z tan(tilt_max), u1 = |U|,
+    phi_d = asin((u1x s_psi - u1y c_psi) / u1),   theta_d = atan2(u1x c_psi + u1y s_psi, u1z),
+and each of phi_d, theta_d passes through the command filter xc_dd = w_f^2 (r - xc) - 2 zeta w_f xc_dot
+(semi-implicit Euler), whose (xc, xc_dot, xc_dd) is the attitude reference, rate and feed-forward.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from flightstack.control._jit import njit
+
+
+@njit
+def translational_force(
+    m: float, acc_d: float, nu: float, k: float, vel: float, f_hat: float, g_term: float
+) -> float:
+    """u1x/u1y (g_term = 0) or u1z (g_term = g): m (acc_d + nu + g_term) + k vel - f_hat."""
+    return m * (acc_d + nu + g_term) + k * vel - f_hat
+
+
+@njit
+def thrust_attitude(
+    u1x: float, u1y: float, u1z: float, psi: float, uz_min: float, tan_tilt: float
+) -> tuple[float, float, float, float, float, float, int]:
+    """Eq.14 with the floor and the tilt limit. Returns (u1x, u1y, u1z, u1, phi_d, theta_d, flags),
+    flags bit 0: tilt limit active, bit 1: u1z floor active. uz_min in N."""
+    flags = 0
+    if not u1z >= uz_min:  # also catches NaN
+        u1z = uz_min
+        flags |= 2
+    h = math.sqrt(u1x * u1x + u1y * u1y)
+    hmax = u1z * tan_tilt
+    if h > hmax:
+        sc = hmax / h
+        u1x *= sc
+        u1y *= sc
+        flags |= 1
+    u1 = math.sqrt(u1x * u1x + u1y * u1y + u1z * u1z)
+    cp = math.cos(psi)
+    sp = math.sin(psi)
+    a = (u1x * sp - u1y * cp) / u1
+    a = 1.0 if a > 1.0 else (-1.0 if a < -1.0 else a)
+    phi_d = math.asin(a)
+    theta_d = math.atan2(u1x * cp + u1y * sp, u1z)
+    return u1x, u1y, u1z, u1, phi_d, theta_d, flags
+
+
+@njit
+def command_filter_step(
+    xc: float, xc_dot: float, r: float, wf: float, zeta: float, Ts: float
+) -> tuple[float, float, float]:
+    """One semi-implicit Euler step; returns the new (xc, xc_dot) and the xc_dd used."""
+    xc_dd = wf * wf * (r - xc) - 2.0 * zeta * wf * xc_dot
+    xc_dot = xc_dot + Ts * xc_dd
+    xc = xc + Ts * xc_dot
+    return xc, xc_dot, xc_dd
+
+
+@dataclass(frozen=True, slots=True)
+class CommandFilterGains:
+    wf: float = 20.0  # rad/s
+    zeta: float = 1.0
+    Ts: float = 0.001  # s
+
+
+class CommandFilter:
+    """Second-order command filter of one attitude angle."""
+
+    def __init__(self, gains: CommandFilterGains) -> None:
+        self.gains = gains
+        self.reset()
+
+    def reset(self, xc: float = 0.0, xc_dot: float = 0.0) -> None:
+        self.xc = xc
+        self.xc_dot = xc_dot
+
+    def update(self, r: float) -> tuple[float, float, float]:
+        g = self.gains
+        self.xc, self.xc_dot, xc_dd = command_filter_step(self.xc, self.xc_dot, r, g.wf, g.zeta, g.Ts)
+        return self.xc, self.xc_dot, xc_dd

@@ -1,0 +1,235 @@
+"""Typed values exchanged by the control stages: Setpoint (navigator -> controller) and ControllerOutput.
+
+Frames and units (paper-spec section 1): world NWU (x north, y west, z up), body FLU, SI units.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from flightstack.control import layout as L  # noqa: N812
+
+Vec2 = tuple[float, float]
+Vec3 = tuple[float, float, float]
+
+
+class ArmMode(IntEnum):
+    """What the arm does this tick."""
+
+    STOW = 0  # joints to the stow pose (ARM_STOW_Q1/Q2)
+    HOLD = 1  # joints to q_target_rad, zero target rates
+    JOINT_TRAJ = 2  # joints track q_target_rad, qd_target_rad_s (and qdd_target_rad_s2 if ARM_FF_EN)
+    CONTACT = 3  # admittance on force_target_n + IK of tip_target_a_m (frame A) + joint PID
+
+
+@dataclass(frozen=True, slots=True)
+class Setpoint:
+    """Reference of one tick. pos/vel/acc: world NWU (m, m/s, m/s^2); yaw about +z_W (rad, rad/s);
+    force_target_n: normal force to press on the surface (N, >= 0); joint targets in rad, rad/s, rad/s^2;
+    tip_target_a_m: contact tip target P in arm frame A (x_A down, y_A forward), m.
+    Non-finite values are not allowed (the scheduler rejects the whole setpoint)."""
+
+    pos_w_m: Vec3 = (0.0, 0.0, 0.0)
+    vel_w_m_s: Vec3 = (0.0, 0.0, 0.0)
+    acc_w_m_s2: Vec3 = (0.0, 0.0, 0.0)
+    yaw_rad: float = 0.0
+    yaw_rate_rad_s: float = 0.0
+    force_target_n: float = 0.0
+    arm_mode: ArmMode = ArmMode.HOLD
+    q_target_rad: Vec2 = (0.0, 0.0)
+    qd_target_rad_s: Vec2 = (0.0, 0.0)
+    qdd_target_rad_s2: Vec2 = (0.0, 0.0)
+    tip_target_a_m: Vec2 = (0.25, 0.0)
+
+    def to_vector(self) -> np.ndarray:
+        """The flat float64 vector of flightstack.control.layout (S_*)."""
+        p, v, a = self.pos_w_m, self.vel_w_m_s, self.acc_w_m_s2
+        qt, qdt, qddt, tip = (
+            self.q_target_rad,
+            self.qd_target_rad_s,
+            self.qdd_target_rad_s2,
+            self.tip_target_a_m,
+        )
+        return np.array(
+            (
+                p[0],
+                p[1],
+                p[2],
+                v[0],
+                v[1],
+                v[2],
+                a[0],
+                a[1],
+                a[2],
+                self.yaw_rad,
+                self.yaw_rate_rad_s,
+                self.force_target_n,
+                float(self.arm_mode),
+                qt[0],
+                qt[1],
+                qdt[0],
+                qdt[1],
+                qddt[0],
+                qddt[1],
+                tip[0],
+                tip[1],
+            ),
+            dtype=np.float64,
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class SetpointLimits:
+    """What the controller's callers accept (parameters POS_SP_*, ATT_YR_MAX, ADM_F_MAX, ARM_Q*_MAX)."""
+
+    pos_max_m: float = 1e4
+    vel_max_m_s: float = 20.0
+    acc_max_m_s2: float = 20.0
+    yaw_rate_max_rad_s: float = 3.5
+    force_max_n: float = 20.0
+    q_max_rad: float = math.pi
+    qd_max_rad_s: float = 10.0
+    qdd_max_rad_s2: float = 300.0
+    tip_max_m: float = 1.0
+
+
+def validate_setpoint(sp: Setpoint, lim: SetpointLimits) -> str | None:
+    """None if the setpoint may reach the control laws, else the reason it may not."""
+    try:
+        vec = sp.to_vector()
+    except (TypeError, ValueError, IndexError) as exc:
+        return f"malformed setpoint: {exc}"
+    if not np.all(np.isfinite(vec)):
+        bad = [n for n in Setpoint.__slots__ if not np.all(np.isfinite(np.asarray(getattr(sp, n), float)))]
+        return f"non-finite setpoint field(s): {', '.join(bad)}"
+    checks = (
+        ("pos_w_m", sp.pos_w_m, lim.pos_max_m),
+        ("vel_w_m_s", sp.vel_w_m_s, lim.vel_max_m_s),
+        ("acc_w_m_s2", sp.acc_w_m_s2, lim.acc_max_m_s2),
+        ("yaw_rate_rad_s", (sp.yaw_rate_rad_s,), lim.yaw_rate_max_rad_s),
+        ("q_target_rad", sp.q_target_rad, lim.q_max_rad),
+        ("qd_target_rad_s", sp.qd_target_rad_s, lim.qd_max_rad_s),
+        ("qdd_target_rad_s2", sp.qdd_target_rad_s2, lim.qdd_max_rad_s2),
+        ("tip_target_a_m", sp.tip_target_a_m, lim.tip_max_m),
+    )
+    for name, vals, bound in checks:
+        for v in vals:
+            if abs(v) > bound:
+                return f"{name} component {v:g} exceeds the limit {bound:g}"
+    if not 0.0 <= sp.force_target_n <= lim.force_max_n:
+        return f"force_target_n {sp.force_target_n:g} outside [0, {lim.force_max_n:g}] N"
+    try:
+        ArmMode(int(sp.arm_mode))
+    except ValueError:
+        return f"unknown arm_mode {sp.arm_mode!r}"
+    if int(sp.arm_mode) != sp.arm_mode:
+        return f"unknown arm_mode {sp.arm_mode!r}"
+    return None
+
+
+def _t(v: np.ndarray, i: int, n: int) -> tuple[float, ...]:
+    return tuple(v[i : i + n].tolist())
+
+
+class ControllerOutput:
+    """Result of one tick. Commands: rotor_omega_cmd_rad_s (4, rotor order of the spec, section 3) and
+    joint_qdd_cmd_rad_s2 (2). Status (CONTROLLER_STATUS / CONTACT_STATUS): sliding surfaces, errors,
+    observer estimates (world NWU force, N; roll/pitch/yaw torque, N m), applied and commanded wrench
+    (u1 N; u2..u4 N m FLU), thrust vector U (N, NWU), attitude reference and rate (rad, rad/s), saturation
+    bits (layout.SAT_*), admittance offset (m along x_A) and rate, joint targets and the IK tip target.
+
+    Backed by one float64 vector (layout O_*) so that a tick allocates one array; fields are read-only
+    views computed on access."""
+
+    __slots__ = ("t_us", "vec", "dob_enabled_mask", "setpoint_rejected")
+
+    def __init__(
+        self, t_us: int, vec: np.ndarray, dob_enabled_mask: int = 0, setpoint_rejected: bool = False
+    ):
+        self.t_us = t_us
+        self.vec = vec
+        self.dob_enabled_mask = dob_enabled_mask
+        self.setpoint_rejected = setpoint_rejected
+
+    @property
+    def rotor_omega_cmd_rad_s(self) -> tuple[float, float, float, float]:
+        return _t(self.vec, L.O_W, 4)  # type: ignore[return-value]
+
+    @property
+    def joint_qdd_cmd_rad_s2(self) -> Vec2:
+        return _t(self.vec, L.O_QDD, 2)  # type: ignore[return-value]
+
+    @property
+    def sliding_surfaces(self) -> tuple[float, ...]:
+        return _t(self.vec, L.O_S, 6)
+
+    @property
+    def errors(self) -> tuple[float, ...]:
+        return _t(self.vec, L.O_E, 6)
+
+    @property
+    def dob_force_w_n(self) -> Vec3:
+        return _t(self.vec, L.O_DHAT, 3)  # type: ignore[return-value]
+
+    @property
+    def dob_torque_b_nm(self) -> Vec3:
+        return _t(self.vec, L.O_DHAT + 3, 3)  # type: ignore[return-value]
+
+    @property
+    def wrench_applied(self) -> tuple[float, float, float, float]:
+        return _t(self.vec, L.O_WRENCH, 4)  # type: ignore[return-value]
+
+    @property
+    def wrench_cmd(self) -> tuple[float, float, float, float]:
+        return _t(self.vec, L.O_WRENCH_CMD, 4)  # type: ignore[return-value]
+
+    @property
+    def thrust_vector_w_n(self) -> Vec3:
+        return _t(self.vec, L.O_U, 3)  # type: ignore[return-value]
+
+    @property
+    def attitude_ref_rad(self) -> Vec3:
+        return _t(self.vec, L.O_ATT, 3)  # type: ignore[return-value]
+
+    @property
+    def attitude_ref_rate_rad_s(self) -> Vec3:
+        return _t(self.vec, L.O_ATTD, 3)  # type: ignore[return-value]
+
+    @property
+    def saturation_bits(self) -> int:
+        return int(self.vec[L.O_SAT])
+
+    @property
+    def rotor_saturation_bits(self) -> int:
+        """Bit i set while rotor i+1 is clipped (CONTROLLER_STATUS.saturated)."""
+        return int(self.vec[L.O_SAT]) & 0xF
+
+    @property
+    def admittance_offset_m(self) -> float:
+        return float(self.vec[L.O_ADM])
+
+    @property
+    def admittance_rate_m_s(self) -> float:
+        return float(self.vec[L.O_ADM + 1])
+
+    @property
+    def joint_target_rad(self) -> Vec2:
+        return _t(self.vec, L.O_QREF, 2)  # type: ignore[return-value]
+
+    @property
+    def joint_target_rate_rad_s(self) -> Vec2:
+        return _t(self.vec, L.O_QDREF, 2)  # type: ignore[return-value]
+
+    @property
+    def tip_target_a_m(self) -> Vec2:
+        return _t(self.vec, L.O_TIP, 2)  # type: ignore[return-value]
+
+    def __repr__(self) -> str:
+        return (
+            f"ControllerOutput(t_us={self.t_us}, rotors={self.rotor_omega_cmd_rad_s}, "
+            f"joints={self.joint_qdd_cmd_rad_s2}, sat=0x{self.saturation_bits:x})"
+        )

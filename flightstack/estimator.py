@@ -1,0 +1,111 @@
+"""State estimate of the controller: the sim link's full-state odometry converted to the spec's frames.
+
+The simulator sends exact state (ODOMETRY, JOINT_STATE, CONTACT_WRENCH) in NED / FRD; this module maps it
+to world NWU / body FLU through protocol.frames (the only converter) and adds what the laws need:
+ZYX Euler angles and the Euler rates Phi_dot = W(phi, theta) omega_B (paper-spec section 1).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flightstack.control import layout as L  # noqa: N812
+from protocol import frames
+from protocol.simlink import SimSensorFrame
+
+Vec2 = tuple[float, float]
+Vec3 = tuple[float, float, float]
+
+
+def euler_rates(euler_rad: Vec3, omega_b_rad_s: Vec3) -> Vec3:
+    """W(phi, theta) omega_B: body rates (FLU) to ZYX Euler-angle rates (rad/s)."""
+    phi, th = euler_rad[0], euler_rad[1]
+    p, q, r = omega_b_rad_s
+    sp, cp = math.sin(phi), math.cos(phi)
+    cth = math.cos(th)
+    tth = math.sin(th) / cth
+    return (p + sp * tth * q + cp * tth * r, cp * q - sp * r, (sp * q + cp * r) / cth)
+
+
+class Measurement:
+    """What the control laws see at one tick, world NWU / body FLU, SI units.
+
+    Fields: t_us (sensor time), pos_w_m, vel_w_m_s, euler_rad (phi, theta, psi), euler_rate_rad_s (W omega),
+    omega_b_rad_s, q_rad, qd_rad_s, force_n (measured normal contact force, N).
+    `vec` holds the same numbers as one float64 vector (layout M_*) for the compiled tick.
+    """
+
+    __slots__ = ("t_us", "vec")
+
+    def __init__(self, t_us: int, vec: np.ndarray) -> None:
+        self.t_us = t_us
+        self.vec = vec
+
+    @staticmethod
+    def from_fields(
+        t_us: int,
+        pos_w_m: Vec3,
+        vel_w_m_s: Vec3,
+        euler_rad: Vec3,
+        omega_b_rad_s: Vec3,
+        q_rad: Vec2 = (0.0, 0.0),
+        qd_rad_s: Vec2 = (0.0, 0.0),
+        force_n: float = 0.0,
+    ) -> Measurement:
+        eul_d = euler_rates(euler_rad, omega_b_rad_s)
+        vec = np.array(
+            (*pos_w_m, *vel_w_m_s, *euler_rad, *eul_d, *omega_b_rad_s, *q_rad, *qd_rad_s, force_n),
+            dtype=np.float64,
+        )
+        return Measurement(t_us, vec)
+
+    def _t(self, i: int, n: int) -> tuple[float, ...]:
+        return tuple(self.vec[i : i + n].tolist())
+
+    @property
+    def pos_w_m(self) -> Vec3:
+        return self._t(L.M_POS, 3)  # type: ignore[return-value]
+
+    @property
+    def vel_w_m_s(self) -> Vec3:
+        return self._t(L.M_VEL, 3)  # type: ignore[return-value]
+
+    @property
+    def euler_rad(self) -> Vec3:
+        return self._t(L.M_EUL, 3)  # type: ignore[return-value]
+
+    @property
+    def euler_rate_rad_s(self) -> Vec3:
+        return self._t(L.M_EULD, 3)  # type: ignore[return-value]
+
+    @property
+    def omega_b_rad_s(self) -> Vec3:
+        return self._t(L.M_OMG, 3)  # type: ignore[return-value]
+
+    @property
+    def q_rad(self) -> Vec2:
+        return self._t(L.M_Q, 2)  # type: ignore[return-value]
+
+    @property
+    def qd_rad_s(self) -> Vec2:
+        return self._t(L.M_QD, 2)  # type: ignore[return-value]
+
+    @property
+    def force_n(self) -> float:
+        return float(self.vec[L.M_FN])
+
+    def is_finite(self) -> bool:
+        return bool(np.all(np.isfinite(self.vec)))
+
+
+def measurement_from_frame(frame: SimSensorFrame) -> Measurement:
+    """Measurement from one sim-link sensor frame (odometry, joint state, contact wrench)."""
+    pos = frames.ned_to_nwu(frame.pos_ned_m)
+    vel = frames.ned_to_nwu(frame.vel_ned_m_s)
+    euler = frames.quat_to_euler(frames.quat_ned_to_nwu(frame.quat_ned_frd))
+    omega = frames.frd_to_flu(frame.omega_frd_rad_s)
+    return Measurement.from_fields(
+        frame.time_usec, pos, vel, euler, omega, frame.q_rad, frame.qd_rad_s, frame.normal_force_n
+    )
