@@ -1,0 +1,89 @@
+"""ParamStore: metadata, validation, notification, stable order."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import pytest
+
+from flightstack.params import ParamDef, ParamStore, all_param_defs, register_params
+
+
+def test_names_are_mavlink_legal_and_prefixed():
+    prefixes = ("NTSM_", "DOB_", "MDL_", "POS_", "ATT_", "MIX_", "ADM_", "IK_", "ARM_")
+    store = ParamStore()
+    own = [d for d in store if d.name.startswith(prefixes)]
+    assert len(own) > 80
+    for d in own:
+        assert re.fullmatch(r"[A-Z][A-Z0-9_]{0,15}", d.name), d.name
+        assert d.min <= d.default <= d.max
+        assert d.description
+
+
+def test_spec_defaults():
+    p = ParamStore()
+    assert p.get("NTSM_X_LAM") == 5.0 and p.get("NTSM_Y_LAM") == 1.0 and p.get("NTSM_Z_ETA") == 5.0
+    assert p.get("NTSM_PT_LAM") == 10.0 and p.get("NTSM_YW_ETA") == 20.0 and p.get("NTSM_RL_ETA") == 10.0
+    assert p.get("NTSM_Z_ALPHA") == 1.3 and p.get("NTSM_X_BETA") == 0.9 and p.get("NTSM_YW_GAMMA") == 0.8
+    assert p.get_int("DOB_EN") == 63 and p.get("DOB_Z_K") == 10.0
+    assert p.get("MDL_MASS") == 2.4 and p.get("MDL_IZZ") == 0.24 and p.get("MIX_D") == 0.275
+    assert p.get("POS_TILT_MAX") == 35.0 and p.get("POS_FILT_WF") == 20.0
+    assert p.get("ARM_KP") == 1200.0 and p.get("ARM_KI") == 8000.0 and p.get("ARM_KD") == 60.0
+    assert p.get("ADM_DD") == 50.0 and p.get("ADM_KD") == 0.0 and p.get("IK_REACH") == 0.98
+
+
+@pytest.mark.parametrize(
+    "name,value,fragment",
+    [
+        ("NTSM_X_LAM", math.nan, "not finite"),
+        ("NTSM_X_LAM", math.inf, "not finite"),
+        ("NTSM_X_ALPHA", 2.5, "outside"),
+        ("DOB_EN", 1.5, "integer"),
+        ("DOB_EN", 64, "outside"),
+        ("NO_SUCH", 1.0, "unknown"),
+        ("MDL_MASS", "heavy", "not a number"),
+    ],
+)
+def test_rejected_sets_keep_value(name, value, fragment):
+    p = ParamStore()
+    before = p.as_dict()
+    reason = p.set(name, value)
+    assert reason is not None and fragment in reason
+    assert p.as_dict() == before
+
+
+def test_subscribers_notified_on_accepted_change_only():
+    p = ParamStore()
+    seen = []
+    unsub = p.subscribe(lambda n, v: seen.append((n, v)))
+    assert p.set("DOB_EN", 4) is None
+    assert p.set("DOB_EN", 99) is not None
+    assert p.set("DOB_EN", 4) is None  # unchanged: no notification
+    assert seen == [("DOB_EN", 4.0)]
+    unsub()
+    p.set("DOB_EN", 0)
+    assert seen == [("DOB_EN", 4.0)]
+
+
+def test_index_order_stable_and_extra_registration():
+    names = [d.name for d in ParamStore()]
+    assert names == [d.name for d in ParamStore()]
+    assert names == [d.name for d in all_param_defs()]
+    extra = ParamDef("TST_EXTRA_P", "float", 1.0, 0.0, 2.0, "m", "test-only parameter")
+    register_params([extra])
+    register_params([extra])  # identical: no-op
+    with pytest.raises(ValueError):
+        register_params([ParamDef("TST_EXTRA_P", "float", 0.5, 0.0, 2.0, "m", "conflicting")])
+    p = ParamStore()
+    assert p.index("TST_EXTRA_P") == len(p) - 1 or p.index("TST_EXTRA_P") > p.index("ARM_QD_MAX")
+    assert [d.name for d in p][: len(names)] == names
+
+
+def test_bad_definitions_rejected():
+    with pytest.raises(ValueError):
+        ParamDef("lower_case", "float", 0, 0, 1, "", "x")
+    with pytest.raises(ValueError):
+        ParamDef("A" * 17, "float", 0, 0, 1, "", "x")
+    with pytest.raises(ValueError):
+        ParamDef("OK_NAME", "float", 2, 0, 1, "", "default out of range")
