@@ -1,0 +1,119 @@
+"""The plant as an object: one fixed step at a time on integer-microsecond simulated time.
+
+    plant = Plant(config, rng)          # rng: numpy Generator used only by the sensors
+    plant.reset(state)                  # PlantState, t_us = 0 (or given)
+    plant.step(PlantInputs(...))        # advance one dt (config.integrator), inputs held over the step
+    plant.sample() -> SensorSample      # sensors at the current time (uses the last inputs)
+    plant.truth() -> DisturbanceTruth   # lumped design-model disturbance etc.
+
+No I/O, no clock reads; the runner owns the loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sitl import dynamics as dyn
+from sitl.integrator import euler_step, rk4_step
+from sitl.params import SimConfig
+from sitl.sensors import DisturbanceTruth, SensorModel, SensorSample, disturbance_truth
+from sitl.state import N_STATE, PlantState
+
+PlantInputs = dyn.PlantInputs
+
+
+class Plant:
+    """Truth plant of the aerial manipulator (spec 2-5) with sensors (frames NWU/FLU)."""
+
+    def __init__(self, config: SimConfig, rng: np.random.Generator | None = None) -> None:
+        self.config = config
+        self._p = dyn.pack_params(config)
+        self._dt_us = int(config.integrator.dt_us)
+        self._dt_s = self._dt_us * 1e-6
+        self._step_fn = rk4_step if config.integrator.method == "rk4" else euler_step
+        self._sensors = SensorModel(config, rng if rng is not None else np.random.default_rng(0))
+        self._x = np.empty(N_STATE)
+        self._x_next = np.empty(N_STATE)
+        self._aux = np.empty(dyn.N_AUX)
+        self._u = np.zeros(dyn.N_INPUT)
+        self._aux_valid = False
+        self._t_us = 0
+        self.reset(PlantState())
+
+    # ---- state -------------------------------------------------------------------------------------------
+    def reset(self, state: PlantState, t_us: int = 0) -> None:
+        """Set the state (and time). The held inputs become 'rotors at their current speed, joints still'."""
+        self._x[:] = state.to_vector()
+        n = float(np.linalg.norm(self._x[6:10]))
+        if not n > 0.0:
+            raise ValueError("PlantState.quat_w_b must be non-zero")
+        self._x[6:10] /= n
+        self._t_us = int(t_us)
+        self._u[:] = 0.0
+        self._u[dyn.U_ROTOR : dyn.U_ROTOR + 4] = state.rotor_omega_rad_s
+        self._aux_valid = False
+
+    @property
+    def t_us(self) -> int:
+        """Simulated time, integer microseconds."""
+        return self._t_us
+
+    @property
+    def dt_us(self) -> int:
+        return self._dt_us
+
+    @property
+    def state(self) -> PlantState:
+        return PlantState.from_vector(self._x)
+
+    @property
+    def state_vector(self) -> np.ndarray:
+        """A copy of the flat state vector (layout of sitl.state)."""
+        return self._x.copy()
+
+    @property
+    def params_vector(self) -> np.ndarray:
+        return self._p.copy()
+
+    # ---- stepping ----------------------------------------------------------------------------------------
+    def set_inputs(self, inputs: PlantInputs) -> None:
+        """Hold these inputs from now on (without stepping)."""
+        u = self._u
+        u[0:4] = inputs.rotor_omega_cmd_rad_s
+        u[4:6] = inputs.joint_qdd_cmd_rad_s2
+        u[6:8] = inputs.joint_torque_cmd_nm
+        self._aux_valid = False
+
+    def step(self, inputs: PlantInputs | None = None) -> None:
+        """Advance one step of dt_us with `inputs` held (None: keep the previous inputs)."""
+        if inputs is not None:
+            self.set_inputs(inputs)
+        self._step_fn(self._t_us * 1e-6, self._dt_s, self._x, self._u, self._p, self._x_next, self._aux)
+        self._x, self._x_next = self._x_next, self._x
+        self._t_us += self._dt_us
+        self._aux_valid = False
+
+    def step_vector(self, u: np.ndarray) -> None:
+        """Fast path: advance one step with a raw input vector (layout sitl.dynamics U_*)."""
+        self._u[:] = u
+        self._step_fn(self._t_us * 1e-6, self._dt_s, self._x, self._u, self._p, self._x_next, self._aux)
+        self._x, self._x_next = self._x_next, self._x
+        self._t_us += self._dt_us
+        self._aux_valid = False
+
+    # ---- outputs -----------------------------------------------------------------------------------------
+    def outputs(self) -> np.ndarray:
+        """Auxiliary outputs (layout sitl.dynamics A_*) at the current state with the held inputs."""
+        if not self._aux_valid:
+            xdot = np.empty(N_STATE)
+            dyn._eval(self._t_us * 1e-6, self._x, self._u, self._p, xdot, self._aux)
+            self._aux_valid = True
+        return self._aux.copy()
+
+    def sample(self) -> SensorSample:
+        """Sensor readings at the current time (draws noise from the generator when noise is configured)."""
+        return self._sensors.sample(self._t_us, self._x, self.outputs())
+
+    def truth(self) -> DisturbanceTruth:
+        """Lumped design-model disturbance, external and arm forces at the current time."""
+        return disturbance_truth(self.config, self._t_us, self._x, self.outputs())
