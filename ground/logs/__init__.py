@@ -1,0 +1,7 @@
+"""MAVLink log analysis: fast .tlog reader, metrics, plots and HTML reports (`ground log ...`).
+
+- `reader.read_tlog(path)` -> `TlogData` (per-message numpy columns, `ReadStats` of what was skipped)
+- `analyze.analyze_file(path)` / `analyze.analyze(tlog)` -> `Analysis` (`.to_dict()` for JSON)
+- `plots.write_all(analysis, out_dir)`, `report.write_report(analysis, out_dir)`
+- `cli.add_log_parser(subparsers)`, `cli.cmd_analyze/cmd_plot/cmd_report`
+"""

@@ -1,0 +1,771 @@
+"""Metrics of a flight log: pure functions from decoded columns (`TlogData`) to an `Analysis`.
+
+Conventions (paper-spec sections 10-11):
+- e = reference - actual. Position, attitude, observer and force errors are reported in the paper's
+  frames (world NWU: x north, y west, z up; body FLU), flipped from the wire's NED / FRD by
+  D = diag(1, -1, -1) (Euler angles as (phi, -theta, -psi)), so that signed values (the z steady-state
+  error, the observer's f_z) compare with the paper's directly.
+- Metrics window: [t0 + window_s[0], t0 + window_s[1]] with t0 the start of the run (the earliest own time
+  of the log: simulated t = 0 in our logs); default 0-20 s as in the paper. e_max = max |e|,
+  RMS = sqrt(mean e^2) over the window. Steady state: the last `steady_state_s` seconds of the run
+  (mean and RMS). Force metrics on [t_contact + force_settle_s, window end].
+- SI units everywhere (m, rad, N, N m, s); keys carry the unit.
+
+What a log cannot give (another autopilot's log without our private messages) goes into
+`Analysis.unavailable` as "what: reason".
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+import re
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ground.logs.reader import TlogData, read_tlog
+from protocol import ids
+from protocol.mav import dialect, mavutil
+
+AXES = ("x", "y", "z")
+ANGLES = ("roll", "pitch", "yaw")
+_FLIP = np.array(
+    [1.0, -1.0, -1.0]
+)  # NED <-> NWU, FRD <-> FLU, Euler (phi, theta, psi) -> (phi, -theta, -psi)
+MAX_LIST = 200  # cap on listed events (STATUSTEXT, gaps, contact losses) in the result
+
+# what analyze needs from a log (the reader decodes only these fields)
+NEEDED_COLUMNS: dict[str, list[str] | None] = {
+    "ODOMETRY": ["time_usec", "x", "y", "z", "q", "vx", "vy", "vz"],
+    "CONTROLLER_STATUS": ["time_usec", "pos_ref", "att_ref", "dob_force", "dob_torque", "saturated"],
+    "DISTURBANCE_TRUTH": ["time_usec", "lumped_force", "lumped_torque"],
+    "CONTACT_WRENCH": ["time_usec", "normal_force", "in_contact"],
+    "CONTACT_STATUS": ["time_usec", "force_target", "force_measured", "in_contact", "state"],
+    "FORCE_TARGET": ["time_usec", "force"],
+    "HIL_SENSOR": ["time_usec"],
+    "HIL_ACTUATOR_CONTROLS": ["time_usec", "controls[0:6]"],
+    "JOINT_STATE": ["time_usec", "position"],
+    "HEARTBEAT": None,
+    "STATUSTEXT": None,
+    "COMMAND_LONG": ["command"],
+    "COMMAND_ACK": ["command", "result"],
+    "LOCAL_POSITION_NED": ["time_boot_ms", "x", "y", "z"],
+    "POSITION_TARGET_LOCAL_NED": ["time_boot_ms", "type_mask", "x", "y", "z"],
+    "ATTITUDE": ["time_boot_ms", "roll", "pitch", "yaw"],
+    "ATTITUDE_TARGET": ["time_boot_ms", "type_mask", "q"],
+    "GLOBAL_POSITION_INT": ["time_boot_ms", "lat", "lon", "relative_alt"],
+}
+
+
+@dataclass(frozen=True)
+class AnalysisConfig:
+    window_s: tuple[float, float] = (0.0, 20.0)  # metrics window after the run start, s
+    steady_state_s: float = 5.0  # steady state = the last this many seconds of the run
+    force_settle_s: float = 2.0  # force metrics start this long after the first contact
+    force_target_n: float | None = None  # used when the log carries no force target
+    contact_loss_min_s: float = 0.0  # shorter losses of contact are not counted as events
+    step_us: int | None = None  # expected loop step (default: the median step of HIL_SENSOR)
+
+
+@dataclass
+class Analysis:
+    path: str
+    config: dict
+    summary: dict
+    tracking: dict | None = None
+    attitude: dict | None = None
+    observer: dict | None = None
+    contact: dict | None = None
+    saturation: dict | None = None
+    timing: dict | None = None
+    unavailable: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    reader: dict = field(default_factory=dict)
+    series: dict = field(default_factory=dict, repr=False)  # time series for plots (not serialised)
+
+    def to_dict(self) -> dict:
+        d = {k: v for k, v in asdict(self).items() if k != "series"}
+        return _jsonable(d)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+# ----------------------------------------------------------------------------------------------------
+# small pure helpers
+
+
+def dedup_times(t: np.ndarray) -> np.ndarray:
+    """Indices that sort `t` and keep the last record of each repeated time (the simulator re-sends the
+    t = 0 frames until the flight stack answers)."""
+    if t.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    if np.all(t[1:] >= t[:-1]):
+        order = np.arange(t.size)
+        ts = t
+    else:
+        order = np.argsort(t, kind="stable")
+        ts = t[order]
+    keep = np.ones(ts.size, dtype=bool)
+    keep[:-1] = ts[1:] != ts[:-1]
+    return order[keep]
+
+
+def hold(t_src: np.ndarray, v_src: np.ndarray, t_at: np.ndarray, max_age_s: float):
+    """Zero-order hold of (t_src, v_src) (sorted, unique times) at t_at: (values, valid mask). A sample
+    older than max_age_s does not count."""
+    idx = np.searchsorted(t_src, t_at, side="right") - 1
+    valid = idx >= 0
+    idx_c = np.clip(idx, 0, max(t_src.size - 1, 0))
+    if t_src.size:
+        valid &= (t_at - t_src[idx_c]) <= max_age_s
+    else:
+        valid[:] = False
+    return v_src[idx_c], valid
+
+
+def median_period(t: np.ndarray) -> float:
+    if t.size < 2:
+        return 0.0
+    d = np.diff(t)
+    d = d[d > 0]
+    return float(np.median(d)) if d.size else 0.0
+
+
+def wrap_pi(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def quat_to_euler(q: np.ndarray) -> np.ndarray:
+    """(n, 4) quaternions (w, x, y, z) to (n, 3) ZYX Euler angles (roll, pitch, yaw), rad."""
+    q = q.astype(np.float64)
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], axis=1)
+
+
+def axis_stats(t: np.ndarray, e: np.ndarray, window: tuple[float, float], ss_from: float, unit: str) -> dict:
+    """Metrics of a 1-D error signal: max |e| and RMS over the window, mean and RMS over the steady state
+    [ss_from, end], max and RMS over the whole log."""
+    u = unit
+    out: dict = {}
+    w = (t >= window[0]) & (t <= window[1])
+    ss = t >= ss_from
+    for key, mask in (("window", w), ("steady_state", ss), ("all", slice(None))):
+        v = e[mask]
+        v = v[np.isfinite(v)]
+        if v.size == 0:
+            out[key] = None
+            continue
+        d = {f"max_abs_{u}": float(np.max(np.abs(v))), f"rms_{u}": float(np.sqrt(np.mean(v * v)))}
+        d[f"mean_{u}"] = float(np.mean(v))
+        d["samples"] = int(v.size)
+        out[key] = d
+    return out
+
+
+def _windows(
+    t: np.ndarray, t0: float, t_end: float, cfg: AnalysisConfig
+) -> tuple[tuple[float, float], float]:
+    return (t0 + cfg.window_s[0], t0 + cfg.window_s[1]), t_end - cfg.steady_state_s
+
+
+def _vector_section(t, e, names, t0, t_end, cfg, unit) -> dict:
+    window, ss_from = _windows(t, t0, t_end, cfg)
+    sec = {
+        "window_s": [window[0] - t0, min(window[1], t_end) - t0],
+        "steady_state_s": [ss_from - t0, t_end - t0],
+        "samples": int(t.size),
+    }
+    if t_end < window[1]:
+        sec["note"] = f"log ends at {t_end - t0:.3f} s, before the end of the metrics window"
+    sec["axes"] = {n: axis_stats(t, e[:, i], window, ss_from, unit) for i, n in enumerate(names)}
+    return sec
+
+
+# ----------------------------------------------------------------------------------------------------
+# summary
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    main, sub = ids.px4_mode_split(int(custom_mode))
+    mains = {
+        ids.PX4_MAIN_MANUAL: "MANUAL",
+        ids.PX4_MAIN_ALTCTL: "ALTCTL",
+        ids.PX4_MAIN_POSCTL: "POSCTL",
+        ids.PX4_MAIN_AUTO: "AUTO",
+        ids.PX4_MAIN_ACRO: "ACRO",
+        ids.PX4_MAIN_OFFBOARD: "OFFBOARD",
+        ids.PX4_MAIN_STABILIZED: "STABILIZED",
+        8: "RATTITUDE",
+        9: "TERMINATION",
+    }
+    subs = {
+        ids.PX4_AUTO_READY: "READY",
+        ids.PX4_AUTO_TAKEOFF: "TAKEOFF",
+        ids.PX4_AUTO_LOITER: "LOITER",
+        ids.PX4_AUTO_MISSION: "MISSION",
+        ids.PX4_AUTO_RTL: "RTL",
+        ids.PX4_AUTO_LAND: "LAND",
+        7: "RTGS",
+        8: "FOLLOW_TARGET",
+        9: "PRECLAND",
+        ids.PX4_AUTO_CONTACT: "CONTACT",
+    }
+    name = mains.get(main, f"MAIN{main}")
+    if main == ids.PX4_MAIN_AUTO:
+        name += "." + subs.get(sub, f"SUB{sub}")
+    return name
+
+
+def mode_name(autopilot: int, mav_type: int, base_mode: int, custom_mode: int) -> str:
+    if not base_mode & dialect.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and custom_mode == 0:
+        return f"base_mode 0x{base_mode:02x}"
+    if autopilot == dialect.MAV_AUTOPILOT_PX4:
+        return px4_mode_name(custom_mode)
+    if autopilot == dialect.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        mapping = mavutil.mode_mapping_bynumber(mav_type) or {}
+        return mapping.get(int(custom_mode), f"custom_mode {custom_mode}")
+    return f"custom_mode {custom_mode}"
+
+
+def _enum_name(enum: str, value: int) -> str:
+    e = dialect.enums.get(enum, {})
+    entry = e.get(int(value))
+    return entry.name if entry is not None else str(int(value))
+
+
+def _vehicle_heartbeats(log: TlogData):
+    hb = log.get("HEARTBEAT")
+    if hb is None:
+        return None
+    mask = (hb["type"] != dialect.MAV_TYPE_GCS) & (hb["autopilot"] != dialect.MAV_AUTOPILOT_INVALID)
+    if not np.any(mask):
+        return None
+    hbv = hb.select(mask)
+    key = hbv.sysid.astype(np.int64) * 256 + hbv.compid
+    vals, counts = np.unique(key, return_counts=True)
+    best = vals[np.argmax(counts)]
+    t = log.time_s("HEARTBEAT")[mask][key == best]
+    return hbv.select(key == best), t
+
+
+def _changes(t: np.ndarray, values: list) -> list[tuple[float, object]]:
+    out = []
+    last = object()
+    for ti, v in zip(t.tolist(), values, strict=True):
+        if v != last:
+            out.append((ti, v))
+            last = v
+    return out
+
+
+def summarize(log: TlogData, t0: float) -> dict:
+    s = log.stats
+    own = [log.time_s(n) for n, m in log.messages.items() if len(m) and m.own_time_s() is not None]
+    t_lo = min(float(x.min()) for x in own) if own else 0.0
+    t_hi = max(float(x.max()) for x in own) if own else log.log_time_span_s()
+    first_log_us = min((int(m.t_log_us.min()) for m in log.messages.values() if len(m)), default=0)
+    out: dict = {
+        "file": os.path.basename(log.path),
+        "file_bytes": s.file_bytes,
+        "messages": s.records,
+        "duration_s": t_hi - t_lo,
+        "start_s": t_lo,
+        "wall_duration_s": log.log_time_span_s(),
+        "wall_start_utc": _dt.datetime.fromtimestamp(first_log_us * 1e-6, tz=_dt.UTC).isoformat()
+        if first_log_us
+        else None,
+        "message_counts": dict(sorted(s.counts.items())),
+    }
+    systems = {}
+    hb = log.get("HEARTBEAT")
+    if hb is not None:
+        for sy, co, ty, ap in {
+            (int(a), int(b), int(c), int(d))
+            for a, b, c, d in zip(hb.sysid, hb.compid, hb["type"], hb["autopilot"], strict=True)
+        }:
+            systems[f"{sy}/{co}"] = {
+                "type": _enum_name("MAV_TYPE", ty),
+                "autopilot": _enum_name("MAV_AUTOPILOT", ap),
+            }
+    out["systems"] = systems
+    vh = _vehicle_heartbeats(log)
+    modes, arming, states = [], [], []
+    failsafes: list[dict] = []
+    if vh is not None:
+        hbv, t = vh
+        names = [
+            mode_name(ap, ty, bm, cm)
+            for ap, ty, bm, cm in zip(
+                hbv["autopilot"].tolist(),
+                hbv["type"].tolist(),
+                hbv["base_mode"].tolist(),
+                hbv["custom_mode"].tolist(),
+                strict=True,
+            )
+        ]
+        modes = [{"t_s": a - t0, "mode": b} for a, b in _changes(t, names)]
+        armed = ((hbv["base_mode"] & dialect.MAV_MODE_FLAG_SAFETY_ARMED) != 0).tolist()
+        arming = [{"t_s": a - t0, "armed": bool(b)} for a, b in _changes(t, armed)]
+        st = [_enum_name("MAV_STATE", v) for v in hbv["system_status"].tolist()]
+        states = [{"t_s": a - t0, "state": b} for a, b in _changes(t, st)]
+        for e in states:
+            if e["state"] in ("MAV_STATE_CRITICAL", "MAV_STATE_EMERGENCY", "MAV_STATE_FLIGHT_TERMINATION"):
+                failsafes.append({"t_s": e["t_s"], "source": "HEARTBEAT", "text": e["state"]})
+        out["vehicle"] = f"{int(hbv.sysid[0])}/{int(hbv.compid[0])}"
+    out["modes"] = modes
+    out["arming"] = arming
+    out["system_status"] = states
+    texts = statustexts(log, t0)
+    for e in texts:
+        if re.search(r"fail[- ]?safe", e["text"], re.IGNORECASE):
+            failsafes.append({"t_s": e["t_s"], "source": "STATUSTEXT", "text": e["text"]})
+    failsafes.sort(key=lambda e: e["t_s"])
+    out["failsafes"] = failsafes
+    out["statustext"] = texts[:MAX_LIST]
+    if len(texts) > MAX_LIST:
+        out["statustext_total"] = len(texts)
+    out["commands"] = commands(log, t0)
+    return out
+
+
+def statustexts(log: TlogData, t0: float) -> list[dict]:
+    st = log.get("STATUSTEXT")
+    if st is None:
+        return []
+    t = log.time_s("STATUSTEXT")
+    texts = st.text("text")
+    out: list[dict] = []
+    open_chunks: dict[tuple[int, int], dict] = {}
+    for ti, sev, txt, tid, seq, sy in zip(
+        t.tolist(),
+        st["severity"].tolist(),
+        texts,
+        st["id"].tolist(),
+        st["chunk_seq"].tolist(),
+        st.sysid.tolist(),
+        strict=True,
+    ):
+        if tid:
+            key = (sy, tid)
+            e = open_chunks.get(key)
+            if e is not None and seq > 0:
+                e["text"] += txt
+                continue
+            e = {"t_s": ti - t0, "severity": _enum_name("MAV_SEVERITY", sev), "text": txt, "sysid": sy}
+            open_chunks[key] = e
+            out.append(e)
+        else:
+            out.append(
+                {"t_s": ti - t0, "severity": _enum_name("MAV_SEVERITY", sev), "text": txt, "sysid": sy}
+            )
+    return out
+
+
+def commands(log: TlogData, t0: float) -> dict:
+    out: dict = {}
+    cl = log.get("COMMAND_LONG")
+    if cl is not None:
+        out["command_long"] = len(cl)
+    ack = log.get("COMMAND_ACK")
+    if ack is not None:
+        t = log.time_s("COMMAND_ACK")
+        out["acks"] = [
+            {"t_s": ti - t0, "command": _enum_name("MAV_CMD", c), "result": _enum_name("MAV_RESULT", r)}
+            for ti, c, r in zip(t.tolist(), ack["command"].tolist(), ack["result"].tolist(), strict=True)
+        ][:MAX_LIST]
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------
+# sections
+
+
+def _series(log: TlogData, name: str):
+    """(times sorted and unique, selection indices) of a message, or None."""
+    m = log.get(name)
+    if m is None:
+        return None
+    t = log.time_s(name)
+    idx = dedup_times(t)
+    return t[idx], idx
+
+
+def _pos_actual(log: TlogData):
+    for name in ("ODOMETRY", "LOCAL_POSITION_NED"):
+        s = _series(log, name)
+        if s is not None:
+            t, idx = s
+            m = log[name]
+            p = np.stack([m["x"][idx], m["y"][idx], m["z"][idx]], axis=1).astype(np.float64)
+            return name, t, p
+    return None
+
+
+def _pos_reference(log: TlogData):
+    s = _series(log, "CONTROLLER_STATUS")
+    if s is not None:
+        t, idx = s
+        return "CONTROLLER_STATUS.pos_ref", t, log["CONTROLLER_STATUS"]["pos_ref"][idx].astype(np.float64)
+    s = _series(log, "POSITION_TARGET_LOCAL_NED")
+    if s is not None:
+        t, idx = s
+        m = log["POSITION_TARGET_LOCAL_NED"]
+        ok = (m["type_mask"][idx] & 0b111) == 0
+        if np.any(ok):
+            p = np.stack([m["x"][idx], m["y"][idx], m["z"][idx]], axis=1).astype(np.float64)
+            return "POSITION_TARGET_LOCAL_NED", t[ok], p[ok]
+    return None
+
+
+def _align(t_ref, v_ref, t_act, v_act):
+    """Reference held at the actual samples' times: (t, ref, act)."""
+    if t_ref.size == t_act.size and np.array_equal(t_ref, t_act):
+        return t_act, v_ref, v_act
+    max_age = 3.0 * max(median_period(t_ref), 1e-6) + 1e-6
+    r, ok = hold(t_ref, v_ref, t_act, max_age)
+    return t_act[ok], r[ok], v_act[ok]
+
+
+def tracking_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig, series: dict):
+    act = _pos_actual(log)
+    ref = _pos_reference(log)
+    if act is None:
+        return None, "tracking error: no ODOMETRY or LOCAL_POSITION_NED (actual position) in the log"
+    if ref is None:
+        return None, "tracking error: no CONTROLLER_STATUS.pos_ref or POSITION_TARGET_LOCAL_NED (reference)"
+    t, r, a = _align(ref[1], ref[2], act[1], act[2])
+    if t.size == 0:
+        return None, "tracking error: reference and actual position do not overlap in time"
+    e = (r - a) * _FLIP
+    sec = _vector_section(t, e, AXES, t0, t_end, cfg, "m")
+    sec.update({"reference": ref[0], "actual": act[0], "frame": "world NWU (x north, y west, z up)"})
+    series["tracking"] = {"t": t - t0, "ref_nwu": r * _FLIP, "act_nwu": a * _FLIP, "e_nwu": e}
+    series["position"] = {"t": act[1] - t0, "act_nwu": act[2] * _FLIP}
+    return sec, None
+
+
+def _att_actual(log: TlogData):
+    s = _series(log, "ODOMETRY")
+    if s is not None:
+        t, idx = s
+        return "ODOMETRY.q", t, quat_to_euler(log["ODOMETRY"]["q"][idx])
+    s = _series(log, "ATTITUDE")
+    if s is not None:
+        t, idx = s
+        m = log["ATTITUDE"]
+        return "ATTITUDE", t, np.stack([m["roll"][idx], m["pitch"][idx], m["yaw"][idx]], axis=1).astype(float)
+    return None
+
+
+def _att_reference(log: TlogData):
+    s = _series(log, "CONTROLLER_STATUS")
+    if s is not None:
+        t, idx = s
+        return "CONTROLLER_STATUS.att_ref", t, log["CONTROLLER_STATUS"]["att_ref"][idx].astype(np.float64)
+    s = _series(log, "ATTITUDE_TARGET")
+    if s is not None:
+        t, idx = s
+        m = log["ATTITUDE_TARGET"]
+        ok = (m["type_mask"][idx] & 0x80) == 0
+        if np.any(ok):
+            return "ATTITUDE_TARGET.q", t[ok], quat_to_euler(m["q"][idx][ok])
+    return None
+
+
+def attitude_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig, series: dict):
+    act = _att_actual(log)
+    ref = _att_reference(log)
+    if act is None:
+        return None, "attitude error: no ODOMETRY or ATTITUDE in the log"
+    if ref is None:
+        return None, "attitude error: no CONTROLLER_STATUS.att_ref or ATTITUDE_TARGET (reference)"
+    t, r, a = _align(ref[1], ref[2], act[1], act[2])
+    if t.size == 0:
+        return None, "attitude error: reference and attitude do not overlap in time"
+    e = wrap_pi(r - a) * _FLIP
+    sec = _vector_section(t, e, ANGLES, t0, t_end, cfg, "rad")
+    sec.update({"reference": ref[0], "actual": act[0], "frame": "paper Euler (phi, theta, psi), body FLU"})
+    series["attitude"] = {"t": t - t0, "ref": r * _FLIP, "act": a * _FLIP, "e": e}
+    return sec, None
+
+
+def observer_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig, series: dict):
+    cs = _series(log, "CONTROLLER_STATUS")
+    dt = _series(log, "DISTURBANCE_TRUTH")
+    if cs is None:
+        return None, "observer estimates: no CONTROLLER_STATUS (private dialect) in the log"
+    if dt is None:
+        return None, "observer vs truth: no DISTURBANCE_TRUTH (simulator truth, sim.tlog only) in the log"
+    out: dict = {"frame": "world NWU force, body FLU torque (paper frames)"}
+    window, ss_from = _windows(cs[0], t0, t_end, cfg)
+    for est_name, truth_name, label, unit in (
+        ("dob_force", "lumped_force", "force", "n"),
+        ("dob_torque", "lumped_torque", "torque", "nm"),
+    ):
+        est = log["CONTROLLER_STATUS"][est_name][cs[1]].astype(np.float64) * _FLIP
+        tru = log["DISTURBANCE_TRUTH"][truth_name][dt[1]].astype(np.float64) * _FLIP
+        t, tr, es = _align(dt[0], tru, cs[0], est)
+        if t.size == 0:
+            return None, "observer vs truth: CONTROLLER_STATUS and DISTURBANCE_TRUTH do not overlap in time"
+        err = es - tr
+        axes = {}
+        names = AXES if label == "force" else ANGLES
+        ss = t >= ss_from
+        for i, n in enumerate(names):
+            st = axis_stats(t, err[:, i], window, ss_from, unit)
+            st["estimate_ss_mean_" + unit] = float(np.mean(es[ss, i])) if np.any(ss) else None
+            st["truth_ss_mean_" + unit] = float(np.mean(tr[ss, i])) if np.any(ss) else None
+            st["estimate_final_" + unit] = float(es[-1, i])
+            axes[n] = st
+        out[label] = {"error": "estimate - truth", "axes": axes}
+        series["observer_" + label] = {"t": t - t0, "est": es, "truth": tr}
+    out["window_s"] = [window[0] - t0, min(window[1], t_end) - t0]
+    return out, None
+
+
+def contact_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig, series: dict):
+    meas = None
+    for name, fkey in (("CONTACT_WRENCH", "normal_force"), ("CONTACT_STATUS", "force_measured")):
+        s = _series(log, name)
+        if s is not None:
+            t, idx = s
+            m = log[name]
+            meas = (name, t, m[fkey][idx].astype(np.float64), m["in_contact"][idx] != 0)
+            break
+    if meas is None:
+        return None, ["contact force: no CONTACT_WRENCH or CONTACT_STATUS in the log"]
+    src, t, f, inc = meas
+    unavailable = []
+    target = None
+    for name, key in (("CONTACT_STATUS", "force_target"), ("FORCE_TARGET", "force")):
+        s = _series(log, name)
+        if s is not None:
+            tt, idx = s
+            v = log[name][key][idx].astype(np.float64)
+            held, ok = hold(tt, v, t, max_age_s=math.inf)
+            target = (f"{name}.{key}", np.where(ok, held, np.nan))
+            break
+    if target is None and cfg.force_target_n is not None:
+        target = ("--force-target", np.full(t.size, float(cfg.force_target_n)))
+    period = median_period(t)
+    out: dict = {"measured": f"{src}", "samples": int(t.size), "sample_period_s": period}
+    out["time_in_contact_s"] = float(np.count_nonzero(inc) * period)
+    out["force_peak_n"] = float(np.max(f)) if f.size else None
+    if not np.any(inc):
+        out["t_contact_s"] = None
+        out["note"] = "no contact in the log"
+        return out, unavailable
+    first = int(np.argmax(inc))
+    t_c = float(t[first])
+    out["t_contact_s"] = t_c - t0
+    # losses of contact: runs of not-in-contact after the first contact
+    after = inc[first:]
+    edges = np.diff(after.astype(np.int8))
+    starts = np.nonzero(edges == -1)[0] + 1 + first
+    ends = np.nonzero(edges == 1)[0] + 1 + first
+    events = []
+    for s_i in starts.tolist():
+        e_candidates = ends[ends > s_i]
+        e_i = int(e_candidates[0]) if e_candidates.size else None
+        dur = (t[e_i] - t[s_i]) if e_i is not None else (t[-1] - t[s_i] + period)
+        if dur >= cfg.contact_loss_min_s:
+            events.append({"t_s": float(t[s_i]) - t0, "duration_s": float(dur), "regained": e_i is not None})
+    out["loss_of_contact_events"] = len(events)
+    out["losses"] = events[:MAX_LIST]
+    if target is None:
+        unavailable.append(
+            "contact force error: no force target in the log (CONTACT_STATUS, FORCE_TARGET); "
+            "give one with --force-target N"
+        )
+        series["contact"] = {"t": t - t0, "force": f, "target": None, "in_contact": inc}
+        return out, unavailable
+    tgt_src, tgt = target
+    out["target"] = tgt_src
+    e = tgt - f
+    a = t_c + cfg.force_settle_s
+    b = t0 + cfg.window_s[1]
+    w = (t >= a) & (t <= b) & np.isfinite(e)
+    win = {"from_s": a - t0, "to_s": min(b, t_end) - t0, "samples": int(np.count_nonzero(w))}
+    if np.any(w):
+        ew = e[w]
+        win.update(
+            {
+                "rms_n": float(np.sqrt(np.mean(ew * ew))),
+                "max_abs_n": float(np.max(np.abs(ew))),
+                "mean_force_n": float(np.mean(f[w])),
+                "mean_target_n": float(np.mean(tgt[w])),
+            }
+        )
+    out["after_transient"] = win
+    w2 = (t >= a) & np.isfinite(e)
+    if np.any(w2):
+        ew = e[w2]
+        out["after_transient_all"] = {
+            "from_s": a - t0,
+            "rms_n": float(np.sqrt(np.mean(ew * ew))),
+            "max_abs_n": float(np.max(np.abs(ew))),
+        }
+    series["contact"] = {"t": t - t0, "force": f, "target": tgt, "in_contact": inc}
+    return out, unavailable
+
+
+def saturation_section(log: TlogData, t0: float, series: dict):
+    s = _series(log, "CONTROLLER_STATUS")
+    if s is not None:
+        t, idx = s
+        bits = log["CONTROLLER_STATUS"]["saturated"][idx]
+        sat = np.stack([(bits >> i) & 1 for i in range(4)], axis=1).astype(bool)
+        src = "CONTROLLER_STATUS.saturated"
+    else:
+        s = _series(log, "HIL_ACTUATOR_CONTROLS")
+        if s is None:
+            return None, "rotor saturation: no CONTROLLER_STATUS or HIL_ACTUATOR_CONTROLS in the log"
+        t, idx = s
+        c = log["HIL_ACTUATOR_CONTROLS"]["controls"][idx][:, :4]
+        lo = 100.0 / ids.ROTOR_OMEGA_MAX_RAD_S
+        sat = (c >= 1.0) | ((c > 0) & (c <= lo))
+        src = "HIL_ACTUATOR_CONTROLS.controls[0:4] at 0..1 limits"
+    period = median_period(t)
+    anyr = np.any(sat, axis=1)
+    edges = np.diff(np.concatenate([[0], anyr.astype(np.int8)]))
+    out = {
+        "source": src,
+        "sample_period_s": period,
+        "rotor_s": {f"rotor{i + 1}": float(np.count_nonzero(sat[:, i]) * period) for i in range(4)},
+        "any_rotor_s": float(np.count_nonzero(anyr) * period),
+        "fraction": float(np.count_nonzero(anyr) / max(anyr.size, 1)),
+        "episodes": int(np.count_nonzero(edges == 1)),
+    }
+    series["saturation"] = {"t": t - t0, "any": anyr}
+    return out, None
+
+
+def timing_section(log: TlogData, cfg: AnalysisConfig):
+    for name in ("HIL_SENSOR", "ODOMETRY", "CONTROLLER_STATUS"):
+        m = log.get(name)
+        if m is not None and "time_usec" in m:
+            break
+    else:
+        return None, "loop timing: no HIL_SENSOR/ODOMETRY/CONTROLLER_STATUS time_usec (sim link) in the log"
+    raw = m["time_usec"].astype(np.int64)
+    d_raw = np.diff(raw)
+    u = np.unique(raw)
+    d = np.diff(u)
+    step = int(cfg.step_us) if cfg.step_us else (int(np.median(d)) if d.size else 0)
+    out: dict = {
+        "clock": f"{name}.time_usec",
+        "records": int(raw.size),
+        "steps": int(u.size),
+        "step_us": step,
+    }
+    out["repeated_records"] = int(np.count_nonzero(d_raw == 0))
+    out["backward_jumps"] = int(np.count_nonzero(d_raw < 0))
+    if step > 0 and d.size:
+        gap_mask = d > 1.5 * step
+        gi = np.nonzero(gap_mask)[0]
+        out["gaps"] = int(gi.size)
+        out["missing_steps"] = int(np.sum(np.round(d[gi] / step) - 1)) if gi.size else 0
+        out["max_gap_us"] = int(d.max())
+        out["gap_list"] = [{"t_s": float(u[i]) * 1e-6, "gap_us": int(d[i])} for i in gi[:MAX_LIST].tolist()]
+        out["irregular_steps"] = int(np.count_nonzero((d != step) & ~gap_mask))
+    hac = log.get("HIL_ACTUATOR_CONTROLS")
+    if hac is not None and name == "HIL_SENSOR":
+        answered = np.isin(u, hac["time_usec"].astype(np.int64))
+        out["unanswered_steps"] = int(np.count_nonzero(~answered))
+    # wall clock: how fast the run went, and the jitter of the logged step
+    wall = m.t_log_us.astype(np.int64)
+    span_sim = (u[-1] - u[0]) * 1e-6 if u.size > 1 else 0.0
+    span_wall = (wall.max() - wall.min()) * 1e-6 if wall.size > 1 else 0.0
+    out["sim_s"] = span_sim
+    out["wall_s"] = span_wall
+    out["real_time_factor"] = span_sim / span_wall if span_wall > 0 else None
+    return out, None
+
+
+# ----------------------------------------------------------------------------------------------------
+
+
+def run_start(log: TlogData) -> float:
+    t = [float(log.time_s(n).min()) for n, m in log.messages.items() if len(m) and m.own_time_s() is not None]
+    return min(t) if t else 0.0
+
+
+def run_end(log: TlogData) -> float:
+    t = [float(log.time_s(n).max()) for n, m in log.messages.items() if len(m) and m.own_time_s() is not None]
+    return max(t) if t else log.log_time_span_s()
+
+
+def analyze(log: TlogData, cfg: AnalysisConfig = AnalysisConfig()) -> Analysis:
+    """All metrics of a decoded log."""
+    t0 = run_start(log)
+    t_end = run_end(log)
+    series: dict = {}
+    res = Analysis(path=log.path, config=_jsonable(asdict(cfg)), summary=summarize(log, t0), series=series)
+    res.reader = log.stats.to_dict()
+    res.reader.pop("counts", None)
+    for name, fn in (
+        ("tracking", tracking_section),
+        ("attitude", attitude_section),
+        ("observer", observer_section),
+    ):
+        sec, why = fn(log, t0, t_end, cfg, series)
+        setattr(res, name, sec)
+        if why:
+            res.unavailable.append(why)
+    sec, why = contact_section(log, t0, t_end, cfg, series)
+    res.contact = sec
+    res.unavailable.extend(why)
+    res.saturation, why = saturation_section(log, t0, series)
+    if why:
+        res.unavailable.append(why)
+    res.timing, why = timing_section(log, cfg)
+    if why:
+        res.unavailable.append(why)
+    js = _series(log, "JOINT_STATE")
+    if js is not None:
+        series["joints"] = {"t": js[0] - t0, "q": log["JOINT_STATE"]["position"][js[1]]}
+    hac = _series(log, "HIL_ACTUATOR_CONTROLS")
+    if hac is not None:
+        c = log["HIL_ACTUATOR_CONTROLS"]["controls"][hac[1]]
+        series["rotors"] = {"t": hac[0] - t0, "omega": c[:, :4] * ids.ROTOR_OMEGA_MAX_RAD_S}
+    else:
+        res.unavailable.append("rotor speeds: no HIL_ACTUATOR_CONTROLS (sim link) in the log")
+    if js is None:
+        res.unavailable.append("joint angles: no JOINT_STATE (private dialect, sim link) in the log")
+    st = log.stats
+    if st.truncated_bytes:
+        res.warnings.append(f"last record truncated: {st.truncated_bytes} bytes ignored")
+    if st.garbage_bytes or st.bad_crc:
+        res.warnings.append(
+            f"{st.garbage_bytes} bytes of garbage skipped ({st.bad_crc} records with a bad CRC, "
+            f"{st.resyncs} resyncs)"
+        )
+    if st.unknown_records:
+        res.warnings.append(
+            f"{st.unknown_records} records of unknown message ids skipped: "
+            + ", ".join(f"{k}x{v}" for k, v in sorted(st.unknown_ids.items()))
+        )
+    return res
+
+
+def analyze_file(path: str | os.PathLike, cfg: AnalysisConfig = AnalysisConfig()) -> Analysis:
+    """Read only what the analysis needs from a .tlog and analyse it."""
+    log = read_tlog(
+        path, messages=list(NEEDED_COLUMNS), columns={k: v for k, v in NEEDED_COLUMNS.items() if v}
+    )
+    return analyze(log, cfg)
