@@ -61,6 +61,7 @@ PX4_AUTO_MISSION = 4
 PX4_AUTO_RTL = 5
 PX4_AUTO_LAND = 6
 PX4_AUTO_CONTACT = 20  # private sub-mode of AUTO for the contact task (not in PX4)
+PX4_AUTO_TRAJECTORY = 21  # private sub-mode of AUTO for on-board trajectories and scenarios (not in PX4)
 
 
 def px4_custom_mode(main: int, sub: int = 0) -> int:
