@@ -168,8 +168,8 @@ def _control_params() -> list[ParamDef]:
         _f("ARM_KD", 60.0, 0.0, 1e3, "1/s", "Joint PID derivative gain k_d"),
         _f("ARM_QDD_MAX", 300.0, 1.0, 300.0, "rad/s^2", "Joint acceleration command limit (wire scale 300)"),
         _i("ARM_FF_EN", 0, 0, 1, "", "1: add the joint acceleration setpoint as feed-forward (not in spec)"),
-        _f("ARM_STOW_Q1", 1.5708, -3.1416, 3.1416, "rad", "Stow pose, joint 1"),
-        _f("ARM_STOW_Q2", 1.5708, -3.1416, 3.1416, "rad", "Stow pose, joint 2"),
+        _f("ARM_STOW_Q1", 1.5708, -3.1416, 3.1416, "rad", "Stow pose, joint 1 (link 1 forward)"),
+        _f("ARM_STOW_Q2", 2.618, -3.1416, 3.1416, "rad", "Stow pose, joint 2 (folded back up)"),
         _f("ARM_Q_MAX", 3.1416, 0.1, 3.1416, "rad", "Largest accepted |joint angle setpoint|"),
         _f("ARM_QD_MAX", 10.0, 0.1, 100.0, "rad/s", "Largest accepted |joint rate setpoint|"),
     ]
