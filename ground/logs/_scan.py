@@ -52,10 +52,10 @@ CRC_TABLE = crc_table()
 
 @njit(cache=True)
 def _crc(buf, start, stop, extra, table):
-    crc = 0xFFFF
+    crc = np.int64(0xFFFF)
     for i in range(start, stop):
-        crc = (crc >> 8) ^ table[(crc ^ buf[i]) & 0xFF]
-    crc = (crc >> 8) ^ table[(crc ^ extra) & 0xFF]
+        crc = (crc >> 8) ^ np.int64(table[(crc ^ np.int64(buf[i])) & 0xFF])
+    crc = (crc >> 8) ^ np.int64(table[(crc ^ np.int64(extra)) & 0xFF])
     return crc & 0xFFFF
 
 

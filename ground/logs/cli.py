@@ -110,10 +110,9 @@ def _metric_table(sec: dict, unit_key: str, scale: float, unit: str) -> list[str
     for axis, st in sec["axes"].items():
         w = st.get("window") or {}
         s = st.get("steady_state") or {}
-        lines.append(
-            f"    {axis:<6}{_f(w.get('max_abs_' + unit_key), scale):>10}{_f(w.get('rms_' + unit_key), scale):>10}"
-            f"{_f(s.get('mean_' + unit_key), scale):>10}{_f(s.get('rms_' + unit_key), scale):>10}"
-        )
+        cells = [w.get("max_abs_" + unit_key), w.get("rms_" + unit_key)]
+        cells += [s.get("mean_" + unit_key), s.get("rms_" + unit_key)]
+        lines.append(f"    {axis:<6}" + "".join(f"{_f(c, scale):>10}" for c in cells))
     return lines
 
 
@@ -339,8 +338,8 @@ def add_log_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "log",
         help="analyse MAVLink .tlog files: metrics, plots, HTML report",
-        description="Analyse a MAVLink .tlog (metrics as in the paper: e = reference - actual; window 0-20 s; "
-        "steady state the last 5 s; force metrics from first contact + 2 s).",
+        description="Analyse a MAVLink .tlog (metrics as in the paper: e = reference - actual; "
+        "window 0-20 s; steady state the last 5 s; force metrics from first contact + 2 s).",
     )
     sub = p.add_subparsers(dest="log_command", metavar="{analyze,plot,report}", required=True)
     a = sub.add_parser(
