@@ -8,6 +8,7 @@ writer counts it, logs it once, and keeps trying on later calls.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import struct
@@ -54,8 +55,6 @@ class TlogWriter:
 
     def close(self) -> None:
         if self._fd is not None:
-            try:
+            with contextlib.suppress(OSError):
                 os.close(self._fd)
-            except OSError:
-                pass
             self._fd = None

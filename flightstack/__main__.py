@@ -1,0 +1,198 @@
+"""The flight-stack process: `am-flightstack` or `python -m flightstack`.
+
+Connects to the simulator's sim link (TCP 4560+instance, retrying, or zenoh), runs one control tick per
+sensor frame in lockstep, and serves ground stations on the GCS link (UDP: to 14550+N from 18570+N, to
+14540+N from 14580+N; answers whoever talks to it). Writes gcs.tlog and params.json into --log-dir.
+
+Exit status: 0 when the run completed (--duration or the scenario's end), 1 when the simulator was lost,
+stalled or never seen, 2 on bad arguments, parameter files or names (the message names them), 130/143 on
+SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+
+from protocol import ids
+
+log = logging.getLogger("flightstack")
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="am-flightstack", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--instance", type=int, default=0, help="instance N: ports +N, system id N+1")
+    ap.add_argument("--seed", type=int, default=0, help="seed (the flight stack draws no random numbers)")
+    ap.add_argument("--scenario", default=None, help="hover, paper-sim1, paper-sim2, paper-sim3")
+    ap.add_argument("--mission", default=None, help="mission file (.plan or QGC WPL 110) flown from t = 0")
+    ap.add_argument("--duration", type=float, default=None, help="end after this many simulated seconds")
+    ap.add_argument("--sim-link", default=None,
+                    help="tcp:HOST:PORT (default tcp:127.0.0.1:4560+N) or zenoh:<key prefix>[?...]")
+    ap.add_argument("--gcs-url", action="append", default=None, metavar="URL",
+                    help="GCS link URLs (default udpout to 127.0.0.1:14550+N from 18570+N and to 14540+N "
+                    "from 14580+N); repeatable, zenoh:<prefix> allowed")
+    ap.add_argument("--params", default=None, help="parameter file, NAME VALUE per line (MAVProxy/QGC)")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="one parameter, repeatable")
+    ap.add_argument("--signing-key", default=None, help="MAVLink 2 signing key: 32 raw bytes or 64 hex chars")
+    ap.add_argument("--log-dir", default=None, help="folder for gcs.tlog and params.json")
+    ap.add_argument("--stall-timeout", type=float, default=2.0,
+                    help="wall seconds without a sensor frame before the simulator counts as stalled")
+    ap.add_argument("--connect-timeout", type=float, default=60.0,
+                    help="wall seconds to keep trying to reach the simulator")
+    ap.add_argument("--log-level", default="INFO")
+    return ap.parse_args(argv)
+
+
+def read_signing_key(path: str) -> bytes:
+    """The 32-byte secret key from a file of 32 raw bytes or 64 hex characters (ValueError otherwise)."""
+    with open(path, "rb") as f:
+        raw = f.read()
+    text = raw.strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode("ascii"))
+        except (UnicodeDecodeError, ValueError):
+            pass
+    if len(raw) == 32:
+        return raw
+    raise ValueError(f"signing key file {path} must hold 32 raw bytes or 64 hex characters")
+
+
+def load_param_file(path: str) -> list[tuple[str, str, int]]:
+    """(name, value text, line number) of a MAVProxy/QGC parameter file. Lines: `NAME VALUE` (MAVProxy),
+    or QGC's tab-separated `sysid compid NAME VALUE [type]`; `#` starts a comment."""
+    out = []
+    with open(path) as f:
+        for n, line in enumerate(f, 1):
+            line = line.split("#", 1)[0].strip()
+            if not line:
+                continue
+            parts = line.replace(",", " ").split()
+            if len(parts) >= 4 and parts[0].isdigit() and parts[1].isdigit():
+                parts = parts[2:4]
+            if len(parts) < 2:
+                raise ValueError(f"{path}:{n}: expected NAME VALUE, got {line!r}")
+            out.append((parts[0], parts[1], n))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
+                        format="[flightstack] %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    if args.scenario is not None and args.scenario not in ids.SCENARIO_DURATION_S:
+        log.error("unknown scenario %r (known: %s)", args.scenario, ", ".join(ids.SCENARIO_DURATION_S))
+        return 2
+    if args.scenario and args.mission:
+        log.error("--scenario and --mission exclude each other")
+        return 2
+
+    import flightstack.px4_params  # noqa: F401 - registers the PX4 parameter names
+    from flightstack.params import ParamStore
+    from flightstack.sim_link import SimEndReason, SimLinkLoop
+    from flightstack.vehicle import VehicleApp
+    from protocol.links import LinkError, open_link
+
+    params = ParamStore()
+    try:
+        sets = load_param_file(args.params) if args.params else []
+        for kv in args.param:
+            if "=" not in kv:
+                raise ValueError(f"--param {kv!r}: expected NAME=VALUE")
+            name, value = kv.split("=", 1)
+            sets.append((name.strip(), value.strip(), 0))
+        for name, value, line in sets:
+            where = f"{args.params}:{line}: " if line else "--param: "
+            try:
+                v = float(value)
+            except ValueError:
+                raise ValueError(f"{where}{name}: value {value!r} is not a number") from None
+            reason = params.set(name, v)
+            if reason:
+                raise ValueError(f"{where}{reason}")
+        key = read_signing_key(args.signing_key) if args.signing_key else None
+    except (OSError, ValueError, KeyError) as exc:
+        log.error("%s", exc)
+        return 2
+
+    duration_s = args.duration
+    if duration_s is None and args.scenario is not None:
+        duration_s = ids.SCENARIO_DURATION_S[args.scenario]
+    duration_us = None if duration_s is None else int(round(duration_s * 1e6))
+
+    n = args.instance
+    gcs_urls = args.gcs_url or [
+        f"udpout:127.0.0.1:{ids.gcs_port(n)}?local_port={ids.gcs_local_port(n)}",
+        f"udpout:127.0.0.1:{ids.api_port(n)}?local_port={ids.api_local_port(n)}",
+    ]
+    if args.log_dir:
+        try:
+            os.makedirs(args.log_dir, exist_ok=True)
+            with open(os.path.join(args.log_dir, "params.json"), "w") as f:
+                json.dump(params.as_dict(), f, indent=1)
+        except OSError as exc:
+            log.error("cannot write %s: %s (continuing)", args.log_dir, exc)
+
+    try:
+        app = VehicleApp(params, gcs_urls, instance=n, scenario=args.scenario, mission_file=args.mission,
+                         log_dir=args.log_dir, signing_key=key)
+    except (LinkError, OSError, ValueError) as exc:
+        log.error("cannot start the vehicle: %s", exc)
+        return 2 if isinstance(exc, ValueError) else 3
+
+    url = args.sim_link or f"tcp:127.0.0.1:{ids.sim_port(n)}"
+    stop = {"sig": None}
+    loop_ref: dict = {}
+
+    cancel = threading.Event()
+
+    def on_signal(signum, _frame):
+        stop["sig"] = signum
+        cancel.set()
+        if "loop" in loop_ref:
+            loop_ref["loop"].stop_requested = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        if url.startswith("zenoh:"):
+            link = open_link(url, role="fs")
+        else:
+            link = open_link(url, connect_timeout_s=args.connect_timeout, cancel=cancel)
+    except LinkError as exc:
+        app.close()
+        if stop["sig"] is not None:
+            return 130 if stop["sig"] == signal.SIGINT else 143
+        log.error("sim link %s: %s", url, exc)
+        return 1
+    log.info("sim link %s connected (system id %d)", url, ids.vehicle_sysid(n))
+    loop = SimLinkLoop(link, app, sysid=ids.vehicle_sysid(n), compid=ids.VEHICLE_COMPID,
+                       duration_us=duration_us, stall_timeout_s=args.stall_timeout,
+                       connect_timeout_s=args.connect_timeout)
+    loop_ref["loop"] = loop
+    t0 = time.monotonic()
+    try:
+        reason = loop.run()
+    finally:
+        link.close()
+        app.close()
+    wall = time.monotonic() - t0
+    log.info("run ended after %d ticks (%.1f s wall): %s; sim-link counters %s",
+             loop.ticks, wall, reason.value, loop.counters())
+    if reason is SimEndReason.COMPLETED:
+        return 0
+    if reason is SimEndReason.INTERRUPTED:
+        return 130 if stop["sig"] == signal.SIGINT else 143
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

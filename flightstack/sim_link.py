@@ -1,0 +1,148 @@
+"""The flight stack's side of the sim link: the lockstep loop of the flightstack process.
+
+Connects to the simulator (retrying until it is there), sends a HEARTBEAT first, then for every sensor
+frame (HIL_SENSOR + ODOMETRY + JOINT_STATE + CONTACT_WRENCH + DISTURBANCE_TRUTH of one time_usec) runs
+exactly one tick of the vehicle and answers CONTROLLER_STATUS + HIL_ACTUATOR_CONTROLS (same time_usec,
+flags bit 0) in one write. Frames whose time_usec is not after the last one ticked (the simulator's
+start-up re-sends, replays) are counted and dropped; so are malformed bytes and unknown messages.
+
+The loop ends with a typed reason: the run's duration reached, the simulator lost (link closed) or
+stalled (no frame for `stall_timeout_s` of wall time: simulated time cannot advance without it), or a
+stop request (signal).
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+import time
+
+from protocol import codec, frames
+from protocol.codec import FrameParser, SensorFrameAssembler, SeqState
+from protocol.links import LinkClosed
+from protocol.mav import dialect
+from protocol.simlink import SimSensorFrame
+
+log = logging.getLogger(__name__)
+
+
+class SimEndReason(enum.Enum):
+    COMPLETED = "completed"
+    SIM_LOST = "simulator lost"
+    SIM_STALLED = "simulator stalled"
+    SIM_NEVER_SEEN = "simulator never answered"
+    INTERRUPTED = "interrupted"
+
+
+def controller_status_packet(ss: SeqState, t_us: int, setpoint, out) -> bytes:
+    """CONTROLLER_STATUS of one tick in wire frames (NED / FRD), or of a disarmed tick (out is None)."""
+    if out is None:
+        z3 = (0.0, 0.0, 0.0)
+        p = frames.nwu_to_ned(setpoint.pos_w_m) if setpoint is not None else z3
+        v = frames.nwu_to_ned(setpoint.vel_w_m_s) if setpoint is not None else z3
+        return codec.pack_controller_status(ss, t_us, p, v, z3, (0.0,) * 6, z3, z3, (0.0,) * 4, 0, 0)
+    s = out.sliding_surfaces
+    w = out.wrench_applied
+    sliding = (s[0], -s[1], -s[2], s[3], -s[4], -s[5])
+    return codec.pack_controller_status(
+        ss, t_us,
+        frames.nwu_to_ned(setpoint.pos_w_m),
+        frames.nwu_to_ned(setpoint.vel_w_m_s),
+        frames.euler_nwu_to_ned(out.attitude_ref_rad),
+        sliding,
+        frames.nwu_to_ned(out.dob_force_w_n),
+        frames.flu_to_frd(out.dob_torque_b_nm),
+        (w[0], w[1], -w[2], -w[3]),
+        out.rotor_saturation_bits,
+        out.dob_enabled_mask & 0x3F,
+    )
+
+
+class SimLinkLoop:
+    """Runs `app.on_sensor_frame(frame) -> SimActuatorFrame` once per sensor frame, in lockstep.
+
+    `app` also provides `controller_status(ss, t_us) -> bytes | None` (the CONTROLLER_STATUS packet sent
+    back with every answer; optional) and `on_sim_link_lost(reason: str)`.
+    Counters: `duplicates` (frames not after the last tick), `bad_frames` (undecodable parts) and the
+    parser's counters (`parser.stats()`)."""
+
+    def __init__(self, link, app, sysid: int, compid: int,
+                 duration_us: int | None = None, stall_timeout_s: float = 2.0,
+                 connect_timeout_s: float = 60.0) -> None:
+        self.link = link
+        self.app = app
+        self.ss = SeqState(sysid, compid)
+        self.parser = FrameParser()
+        self.asm = SensorFrameAssembler()
+        self.duration_us = duration_us
+        self.stall_timeout_s = stall_timeout_s
+        self.connect_timeout_s = connect_timeout_s
+        self.last_t_us: int | None = None
+        self.ticks = 0
+        self.duplicates = 0
+        self.bad_frames = 0
+        self.stop_requested = False
+
+    def _heartbeat(self) -> bytes:
+        return codec.pack_heartbeat(self.ss, dialect.MAV_TYPE_QUADROTOR, dialect.MAV_AUTOPILOT_PX4,
+                                    0, 0, dialect.MAV_STATE_ACTIVE, 3)
+
+    def run(self) -> SimEndReason:
+        self.link.send(self._heartbeat())
+        last_rx = time.monotonic()
+        while not self.stop_requested:
+            timeout = self.connect_timeout_s if self.last_t_us is None else self.stall_timeout_s
+            try:
+                data = self.link.recv(0.05)
+            except LinkClosed as exc:
+                log.error("sim link closed by the simulator (%s) after t = %s us", exc, self.last_t_us)
+                self.app.on_sim_link_lost("simulator closed the sim link")
+                return SimEndReason.SIM_LOST
+            now = time.monotonic()
+            if not data:
+                if now - last_rx > timeout:
+                    if self.last_t_us is None:
+                        log.error("no sensor frame from the simulator within %.0f s", timeout)
+                        return SimEndReason.SIM_NEVER_SEEN
+                    log.error("no sensor frame for %.1f s of wall time after t = %d us: simulator stalled",
+                              timeout, self.last_t_us)
+                    self.app.on_sim_link_lost("simulator stalled")
+                    return SimEndReason.SIM_STALLED
+                continue
+            last_rx = now
+            for parsed in self.parser.feed(data):
+                try:
+                    frame = self.asm.add(parsed)
+                except codec.CodecError as exc:
+                    self.bad_frames += 1
+                    log.warning("bad sensor frame dropped: %s", exc)
+                    continue
+                if frame is None:
+                    continue
+                if self._tick(frame):
+                    return SimEndReason.COMPLETED
+        return SimEndReason.INTERRUPTED
+
+    def _tick(self, frame: SimSensorFrame) -> bool:
+        """One control tick; True when the run's last step has been answered."""
+        t = frame.time_usec
+        if self.last_t_us is not None and t <= self.last_t_us:
+            self.duplicates += 1
+            return False
+        if not all(math.isfinite(x) for x in frame.pos_ned_m):
+            log.warning("sensor frame at t = %d us has a non-finite position", t)
+        act = self.app.on_sensor_frame(frame)
+        status = self.app.controller_status(self.ss, t)
+        out = codec.encode_actuator_frame(act, self.ss)
+        self.link.send(status + out if status else out)
+        self.last_t_us = t
+        self.ticks += 1
+        if self.ticks == 1:
+            log.info("first sensor frame at t = %d us: in lockstep", t)
+        return self.duration_us is not None and t + 1000 >= self.duration_us
+
+    def counters(self) -> dict[str, int]:
+        return {"ticks": self.ticks, "duplicates": self.duplicates, "bad_frames": self.bad_frames,
+                "assembler_mismatched": self.asm.mismatched, "assembler_incomplete": self.asm.incomplete,
+                **self.parser.stats()}

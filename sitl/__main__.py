@@ -1,0 +1,146 @@
+"""The simulator process: `am-sitl` or `python -m sitl`.
+
+Serves the PX4 Simulator MAVLink API on TCP 4560+instance (or a zenoh key prefix), integrates the plant in
+lockstep with the flight stack at 1 kHz, and writes sim.tlog (every sim-link message, both directions)
+and sim_config.json (the resolved configuration) into --log-dir.
+
+Exit status: 0 when the run completed, 1 when the flight stack was lost, stalled or never answered or the
+plant diverged, 2 on bad arguments or configuration (the message names the key), 3 when the sim-link port
+cannot be opened (e.g. already in use), 130/143 on SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import os
+import signal
+import sys
+
+from protocol import ids
+
+log = logging.getLogger("sitl")
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="am-sitl", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--instance", type=int, default=0, help="instance N: port 4560+N, system id N+1")
+    ap.add_argument("--speed", type=float, default=1.0, help="simulated s per wall s; 0 = as fast as possible")
+    ap.add_argument("--seed", type=int, default=0, help="seed of every random draw")
+    ap.add_argument("--scenario", default=None, help="hover, paper-sim1, paper-sim2, paper-sim3")
+    ap.add_argument("--duration", type=float, default=None, help="end after this many simulated seconds")
+    ap.add_argument("--sim-link", default=None, help="tcpin:HOST:PORT (default tcpin:127.0.0.1:4560+N) "
+                    "or zenoh:<key prefix>[?connect=..&listen=..]")
+    ap.add_argument("--sim-config", default=None, help="TOML file of simulator values over the defaults")
+    ap.add_argument("--sim-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="one simulator value (section.key=value), repeatable")
+    ap.add_argument("--log-dir", default=None, help="folder for sim.tlog and sim_config.json")
+    ap.add_argument("--stall-timeout", type=float, default=2.0,
+                    help="wall seconds without an answer before the flight stack counts as stalled")
+    ap.add_argument("--start-timeout", type=float, default=120.0,
+                    help="wall seconds to wait for the flight stack's first answer")
+    ap.add_argument("--log-level", default="INFO")
+    return ap.parse_args(argv)
+
+
+def _jsonable(obj):
+    if dataclasses.is_dataclass(obj):
+        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, float) and obj != obj:
+        return None
+    return obj
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
+                        format="[sitl] %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    if not (args.speed >= 0.0) or args.speed == float("inf"):
+        log.error("--speed must be a finite number >= 0")
+        return 2
+    if args.scenario is not None and args.scenario not in ids.SCENARIO_DURATION_S:
+        log.error("unknown scenario %r (known: %s)", args.scenario, ", ".join(ids.SCENARIO_DURATION_S))
+        return 2
+
+    # Heavy imports after argument checks so that --help and bad arguments answer at once.
+    import numpy as np
+
+    from protocol.links import LinkError, open_link
+    from protocol.tlog import TlogWriter
+    from sitl import scenarios
+    from sitl.bridge import SimBridge
+    from sitl.params import ConfigError, load_sim_config
+    from sitl.plant import Plant
+    from sitl.runner import EndReason, LockstepRunner, RunnerConfig
+
+    try:
+        cfg = load_sim_config(args.sim_config, list(args.sim_set))
+        cfg, state0 = scenarios.setup(args.scenario or "default", cfg)
+    except (ConfigError, OSError, ValueError) as exc:
+        log.error("configuration: %s", exc)
+        return 2
+
+    duration_s = args.duration
+    if duration_s is None and args.scenario is not None:
+        duration_s = ids.SCENARIO_DURATION_S[args.scenario]
+    duration_us = None if duration_s is None else int(round(duration_s * 1e6))
+
+    rngs = np.random.SeedSequence(args.seed).spawn(1)
+    plant = Plant(cfg, np.random.default_rng(rngs[0]))
+    plant.reset(state0)
+
+    tlog = None
+    if args.log_dir:
+        try:
+            os.makedirs(args.log_dir, exist_ok=True)
+            tlog = TlogWriter(os.path.join(args.log_dir, "sim.tlog"))
+            with open(os.path.join(args.log_dir, "sim_config.json"), "w") as f:
+                json.dump({"scenario": args.scenario, "seed": args.seed, "config": _jsonable(cfg)}, f, indent=1)
+        except OSError as exc:
+            log.error("cannot write logs in %s: %s (running without sim.tlog)", args.log_dir, exc)
+
+    url = args.sim_link or f"tcpin:127.0.0.1:{ids.sim_port(args.instance)}"
+    try:
+        link = open_link(url, role="sim") if url.startswith("zenoh:") else open_link(url)
+    except LinkError as exc:
+        log.error("sim link %s: %s", url, exc)
+        return 3
+    log.info("sim link %s open; waiting for the flight stack (scenario %s, seed %d, speed %g)",
+             url, args.scenario or "-", args.seed, args.speed)
+
+    bridge = SimBridge(link, tlog, sysid=ids.vehicle_sysid(args.instance))
+    runner = LockstepRunner(plant, bridge, RunnerConfig(
+        speed=args.speed, duration_us=duration_us, stall_timeout_s=args.stall_timeout,
+        start_timeout_s=args.start_timeout))
+
+    got_signal = {"n": None}
+
+    def on_signal(signum, _frame):
+        got_signal["n"] = signum
+        runner.stop_requested = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        reason = runner.run()
+    finally:
+        link.close()
+        if tlog is not None:
+            tlog.close()
+    counters = bridge.counters()
+    log.info("run ended at t = %.3f s after %d steps: %s; link counters %s",
+             plant.t_us * 1e-6, runner.steps, reason.value, counters)
+    if reason is EndReason.COMPLETED:
+        return 0
+    if reason is EndReason.INTERRUPTED:
+        return 130 if got_signal["n"] == signal.SIGINT else 143
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

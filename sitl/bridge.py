@@ -1,0 +1,184 @@
+"""The simulator's side of the sim link: sensor frames out, actuator frames in, everything into sim.tlog.
+
+Wire: the PX4 Simulator MAVLink API (design.md section 1). Each step the simulator sends HIL_SENSOR (its
+time_usec is the clock), ODOMETRY, JOINT_STATE, CONTACT_WRENCH, DISTURBANCE_TRUTH, and at lower rates
+HIL_STATE_QUATERNION (50 Hz) and HIL_GPS (10 Hz); it takes HIL_ACTUATOR_CONTROLS with the same time_usec.
+Incoming bytes that are malformed, of unknown messages, or HIL_ACTUATOR_CONTROLS of another time_usec
+are counted and dropped; nothing here raises on bad input except `LinkClosed` when the peer goes away.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import struct
+import time
+from collections import deque
+
+from protocol import codec, ids
+from protocol.codec import FrameParser, SeqState
+from protocol.simlink import SimActuatorFrame
+from protocol.tlog import TlogWriter
+from sitl import wire
+
+log = logging.getLogger(__name__)
+
+_V2_HDR = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+
+
+def raw_frame(parsed) -> bytes:
+    """Re-assemble the bytes of an unsigned MAVLink 2 frame from a FrameParser tuple (for the tlog).
+
+    The parser has checked the CRC, so the frame rebuilt from (msgid, sysid, compid, seq, payload as on
+    the wire) is byte-identical to what arrived (signatures, never used on the sim link, are dropped)."""
+    msgid, sysid, compid, seq, payload = parsed
+    hdr = _V2_HDR.pack(codec.MAGIC_V2, len(payload), 0, 0, seq, sysid, compid, msgid & 0xFFFF, msgid >> 16)
+    crc = codec.x25crc(payload, codec.x25crc(hdr[1:]))
+    crc = codec.x25crc(bytes((codec.CRC_EXTRA[msgid],)), crc)
+    return hdr + payload + _CRC.pack(crc)
+
+
+class SimBridge:
+    """Encodes the plant's sensor frames onto a link, waits for the matching actuator frame, logs both ways.
+
+    Counters (attributes): `stale_actuators` (HIL_ACTUATOR_CONTROLS of another time_usec), `other_messages`
+    (valid messages that are not actuator frames: heartbeats, CONTROLLER_STATUS), `bad_controls` (NaN or
+    out-of-range channels, clipped or zeroed), and the parser's own counters in `parser.stats()`.
+    """
+
+    def __init__(self, link, tlog: TlogWriter | None, sysid: int, compid: int = ids.SIM_COMPID) -> None:
+        self.link = link
+        self.tlog = tlog
+        self.ss = SeqState(sysid, compid)
+        self.parser = FrameParser()
+        self._queue: deque = deque()
+        self._last_sent: tuple[int, bytes] | None = None
+        self.stale_actuators = 0
+        self.other_messages = 0
+        self.bad_controls = 0
+        self.peer_heartbeat = False
+
+    # -- out -------------------------------------------------------------------------------------------
+    def send_sensor_frame(self, plant, resend: bool = False) -> None:
+        """Send the frame of the plant's current step (re-sending the same bytes when `resend`)."""
+        t_us = plant.t_us
+        if resend and self._last_sent is not None and self._last_sent[0] == t_us:
+            data = self._last_sent[1]
+        else:
+            frame = wire.sensor_frame(plant)
+            data = codec.encode_sensor_frame(frame, self.ss)
+            extra = []
+            if t_us % ids.HIL_STATE_PERIOD_US == 0:
+                extra.append(self._hil_state_quaternion(plant, frame))
+            if t_us % ids.HIL_GPS_PERIOD_US == 0:
+                extra.append(self._hil_gps(plant, frame))
+            if extra:
+                data = data + b"".join(extra)
+            self._last_sent = (t_us, data)
+        self.link.send(data)
+        if self.tlog is not None and not resend:
+            self.tlog.write_many(self._split(data))
+
+    def _split(self, data: bytes) -> list[bytes]:
+        """Cut our own concatenated frames at their boundaries (for one tlog record each)."""
+        out, i, n = [], 0, len(data)
+        while i < n:
+            ln = data[i + 1] + 12  # unsigned MAVLink 2: header 10 + payload + crc 2
+            out.append(data[i:i + ln])
+            i += ln
+        return out
+
+    def _hil_state_quaternion(self, plant, frame) -> bytes:
+        """HIL_STATE_QUATERNION (PX4 compatibility; cm/s and mm fields are too coarse for control)."""
+        lat, lon, alt_m = wire.geodetic(plant)
+        acc_frd = frame.accel_frd_m_s2
+        vel = frame.vel_ned_m_s
+        speed = math.sqrt(vel[0] ** 2 + vel[1] ** 2 + vel[2] ** 2)
+
+        def i16(x: float) -> int:
+            return max(-32768, min(32767, int(round(x)))) if math.isfinite(x) else 0
+
+        return codec.pack_hil_state_quaternion(
+            self.ss, frame.time_usec, frame.quat_ned_frd,
+            frame.omega_frd_rad_s[0], frame.omega_frd_rad_s[1], frame.omega_frd_rad_s[2],
+            int(lat * 1e7), int(lon * 1e7), int(alt_m * 1000.0),
+            i16(vel[0] * 100.0), i16(vel[1] * 100.0), i16(vel[2] * 100.0),
+            min(65535, int(speed * 100.0)), min(65535, int(speed * 100.0)),
+            i16(acc_frd[0] / 9.80665 * 1000.0), i16(acc_frd[1] / 9.80665 * 1000.0),
+            i16(acc_frd[2] / 9.80665 * 1000.0),
+        )
+
+    def _hil_gps(self, plant, frame) -> bytes:
+        """HIL_GPS at 10 Hz from the simulated GPS (fix 3D, 10 satellites)."""
+        lat, lon, alt_m = wire.geodetic(plant)
+        vel = frame.vel_ned_m_s
+        vn, ve, vd = (int(round(v * 100.0)) for v in vel)
+        gs = int(math.hypot(vel[0], vel[1]) * 100.0)
+        cog = int((math.degrees(math.atan2(vel[1], vel[0])) % 360.0) * 100.0) if gs > 10 else 65535
+        clamp = lambda x: max(-32768, min(32767, x))  # noqa: E731
+        return codec.pack_hil_gps(
+            self.ss, frame.time_usec, 3, int(lat * 1e7), int(lon * 1e7), int(alt_m * 1000.0),
+            100, 100, min(65535, gs), clamp(vn), clamp(ve), clamp(vd), min(65535, cog), 10, 0, 0,
+        )
+
+    # -- in --------------------------------------------------------------------------------------------
+    def wait_actuators(self, t_us: int, timeout_s: float) -> SimActuatorFrame | None:
+        """The HIL_ACTUATOR_CONTROLS answering step t_us, or None when none came within timeout_s (wall).
+
+        Raises protocol.links.LinkClosed when the peer closed the link."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            while self._queue:
+                parsed = self._queue.popleft()
+                act = self._handle(parsed, t_us)
+                if act is not None:
+                    return act
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                return None
+            data = self.link.recv(remaining)
+            if data:
+                self._queue.extend(self.parser.feed(data))
+
+    def _handle(self, parsed, t_us: int) -> SimActuatorFrame | None:
+        if self.tlog is not None:
+            self.tlog.write(raw_frame(parsed))
+        msgid = parsed[0]
+        if msgid == codec.MSG_HIL_ACTUATOR_CONTROLS:
+            try:
+                act = codec.actuator_frame_from_payload(parsed[4])
+            except Exception:  # noqa: BLE001 - a malformed payload is counted, never fatal
+                self.stale_actuators += 1
+                return None
+            if act.time_usec != t_us:
+                self.stale_actuators += 1
+                if self.stale_actuators <= 5 or self.stale_actuators % 1000 == 0:
+                    log.warning("dropped HIL_ACTUATOR_CONTROLS for t = %d us while at t = %d us (%d so far)",
+                                act.time_usec, t_us, self.stale_actuators)
+                return None
+            return act
+        if msgid == codec.MSG_HEARTBEAT:
+            self.peer_heartbeat = True
+        self.other_messages += 1
+        return None
+
+    def plant_inputs(self, act: SimActuatorFrame):
+        """Plant inputs from an actuator frame: rotor speed = c * 1100 rad/s (c clipped to 0..1), joint
+        acceleration = c * 300 rad/s^2 (c clipped to -1..1); a NaN or inf channel commands 0 and counts."""
+        inputs, bad = wire.actuators_to_inputs(act)
+        if bad:
+            self.bad_controls += bad
+            if self.bad_controls <= 5:
+                log.warning("actuator frame at t = %d us had %d non-finite or out-of-range channels",
+                            act.time_usec, bad)
+        return inputs
+
+    def counters(self) -> dict[str, int]:
+        return {
+            "stale_actuators": self.stale_actuators,
+            "other_messages": self.other_messages,
+            "bad_controls": self.bad_controls,
+            **self.parser.stats(),
+        }
+

@@ -1,0 +1,119 @@
+"""The simulator's lockstep loop: the only loop of the sitl process.
+
+Each step (1000 us of simulated time):
+    sample sensors at t -> send the sensor frame (HIL_SENSOR first: its time_usec is the clock)
+    -> wait for HIL_ACTUATOR_CONTROLS with the same time_usec -> integrate to t + dt.
+Until the first answer arrives the t = 0 frame is re-sent about every 10 ms of wall time, so every run
+starts in lockstep at t = 0 however long the flight stack takes to start. With `speed > 0` the loop
+sleeps so that simulated time runs at `speed` x wall time.
+
+The loop ends with a typed reason: the run's duration reached, the flight stack lost (its link closed)
+or stalled (no answer for `stall_timeout_s` of wall time: the simulated clock cannot advance without it),
+a link error, or an interruption.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+from protocol.links import LinkClosed
+from sitl.bridge import SimBridge
+
+log = logging.getLogger(__name__)
+
+
+class EndReason(enum.Enum):
+    COMPLETED = "completed"
+    PEER_LOST = "flight stack lost"
+    PEER_STALLED = "flight stack stalled"
+    PEER_NEVER_ANSWERED = "flight stack never answered"
+    PLANT_DIVERGED = "plant state not finite"
+    INTERRUPTED = "interrupted"
+
+
+@dataclass(frozen=True)
+class RunnerConfig:
+    """speed: simulated s per wall s (0 = as fast as possible); duration_us: end of the run (None: never);
+    stall_timeout_s: wall time without an answer after which the peer counts as stalled;
+    start_timeout_s: wall time to wait for the very first answer; resend_period_s: start-up re-send period."""
+
+    speed: float = 1.0
+    duration_us: int | None = None
+    stall_timeout_s: float = 2.0
+    start_timeout_s: float = 120.0
+    resend_period_s: float = 0.01
+
+
+class LockstepRunner:
+    """Drives a `sitl.plant.Plant` in lockstep with one flight stack over a `SimBridge`."""
+
+    def __init__(self, plant, bridge: SimBridge, cfg: RunnerConfig) -> None:
+        self.plant = plant
+        self.bridge = bridge
+        self.cfg = cfg
+        self.steps = 0
+        self.stop_requested = False
+
+    def run(self) -> EndReason:
+        cfg = self.cfg
+        wall0 = None
+        started = False
+        t_start_wait = time.monotonic()
+        while True:
+            if self.stop_requested:
+                return EndReason.INTERRUPTED
+            t_us = self.plant.t_us
+            if cfg.duration_us is not None and t_us >= cfg.duration_us:
+                return EndReason.COMPLETED
+            try:
+                self.bridge.send_sensor_frame(self.plant)
+                if not started:
+                    act = self._wait_first_answer(t_start_wait)
+                    if act is None:
+                        return (EndReason.INTERRUPTED if self.stop_requested
+                                else EndReason.PEER_NEVER_ANSWERED)
+                    started = True
+                    wall0 = time.perf_counter()
+                    log.info("flight stack answered: lockstep from t = 0")
+                else:
+                    act = self.bridge.wait_actuators(t_us, cfg.stall_timeout_s)
+                    if act is None:
+                        if self.stop_requested:
+                            return EndReason.INTERRUPTED
+                        log.error("no HIL_ACTUATOR_CONTROLS for t = %d us within %.1f s wall: flight stack "
+                                  "stalled; stopping the rotors (ESC timeout) and ending the run",
+                                  t_us, cfg.stall_timeout_s)
+                        return EndReason.PEER_STALLED
+            except LinkClosed as exc:
+                log.error("sim link closed by the flight stack at t = %d us (%s): stopping the rotors "
+                          "(ESC timeout) and ending the run", t_us, exc)
+                return EndReason.PEER_LOST
+            self.plant.step(self.bridge.plant_inputs(act))
+            self.steps += 1
+            if not self._finite():
+                log.error("plant state is not finite at t = %d us", self.plant.t_us)
+                return EndReason.PLANT_DIVERGED
+            if cfg.speed > 0.0 and wall0 is not None:
+                ahead_s = (self.plant.t_us * 1e-6) / cfg.speed - (time.perf_counter() - wall0)
+                if ahead_s > 0.002:
+                    time.sleep(ahead_s)
+
+    def _wait_first_answer(self, t_start_wait: float):
+        """Re-send the t = 0 frame every resend_period_s until the first answer for t = 0 arrives."""
+        while not self.stop_requested:
+            act = self.bridge.wait_actuators(self.plant.t_us, self.cfg.resend_period_s)
+            if act is not None:
+                return act
+            if time.monotonic() - t_start_wait > self.cfg.start_timeout_s:
+                log.error("no answer from a flight stack within %.0f s", self.cfg.start_timeout_s)
+                return None
+            self.bridge.send_sensor_frame(self.plant, resend=True)
+        return None
+
+    def _finite(self) -> bool:
+        v = self.plant.state.to_vector()
+        return all(math.isfinite(x) for x in v)
