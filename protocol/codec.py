@@ -158,6 +158,7 @@ class MessageCodec:
     pack: Callable[..., bytes]
     decode: Callable[[bytes], tuple]
     source: str
+    flat: dict[str, tuple[int, int]]  # field -> (index in the flat unpacked payload tuple, array length or 0)
 
     @property
     def size(self) -> int:
@@ -244,6 +245,7 @@ def _build_codec(name: str) -> MessageCodec:
         pack=ns[f"pack_{fn}"],
         decode=ns[f"decode_{fn}"],
         source=src,
+        flat={f: (offsets[f], arrays_wire[f]) for f in fieldnames},
     )
 
 
@@ -584,39 +586,92 @@ def encode_sensor_frame(f: SimSensorFrame, ss: SeqState) -> bytes:
         raise CodecError(f"cannot encode sensor frame at t={t} us: {exc}") from exc
 
 
-def _sensor_frame_from_payloads(parts: dict[int, bytes]) -> SimSensorFrame:
-    hs = decode_hil_sensor(parts[MSG_HIL_SENSOR])
-    od = decode_odometry(parts[MSG_ODOMETRY])
-    js = decode_joint_state(parts[MSG_JOINT_STATE])
-    cw = decode_contact_wrench(parts[MSG_CONTACT_WRENCH])
-    dt = decode_disturbance_truth(parts[MSG_DISTURBANCE_TRUTH])
-    t = hs[0]
-    if not (od[0] == js[0] == cw[0] == dt[0] == t):
-        raise CodecError(f"sensor frame parts disagree on time_usec: {t}, {od[0]}, {js[0]}, {cw[0]}, {dt[0]}")
-    return SimSensorFrame(
-        time_usec=t,
-        accel_frd_m_s2=hs[1:4],
-        gyro_frd_rad_s=hs[4:7],
-        mag_frd_gauss=hs[7:10],
-        abs_pressure_hpa=hs[10],
-        pressure_alt_m=hs[12],
-        temperature_c=hs[13],
-        pos_ned_m=od[3:6],
-        quat_ned_frd=od[6],
-        vel_ned_m_s=od[7:10],
-        omega_frd_rad_s=od[10:13],
-        q_rad=js[1],
-        qd_rad_s=js[2],
-        joint_torque_nm=js[3],
-        force_ee_ned_n=cw[1],
-        normal_force_n=cw[2],
-        in_contact=cw[3],
-        lumped_force_ned_n=dt[1],
-        lumped_torque_frd_nm=dt[2],
-        ext_force_ned_n=dt[3],
-        ext_torque_frd_nm=dt[4],
-        arm_force_ned_n=dt[5],
-    )
+# Where each SimSensorFrame field travels: (message, field) or (message, (fields...)) for a vector made
+# of scalar fields. The decoder below is generated from this table and the codecs' field lists.
+SENSOR_FRAME_FIELDS: dict[str, tuple[str, str | tuple[str, ...]]] = {
+    "time_usec": ("HIL_SENSOR", "time_usec"),
+    "accel_frd_m_s2": ("HIL_SENSOR", ("xacc", "yacc", "zacc")),
+    "gyro_frd_rad_s": ("HIL_SENSOR", ("xgyro", "ygyro", "zgyro")),
+    "mag_frd_gauss": ("HIL_SENSOR", ("xmag", "ymag", "zmag")),
+    "abs_pressure_hpa": ("HIL_SENSOR", "abs_pressure"),
+    "pressure_alt_m": ("HIL_SENSOR", "pressure_alt"),
+    "temperature_c": ("HIL_SENSOR", "temperature"),
+    "pos_ned_m": ("ODOMETRY", ("x", "y", "z")),
+    "quat_ned_frd": ("ODOMETRY", "q"),
+    "vel_ned_m_s": ("ODOMETRY", ("vx", "vy", "vz")),
+    "omega_frd_rad_s": ("ODOMETRY", ("rollspeed", "pitchspeed", "yawspeed")),
+    "q_rad": ("JOINT_STATE", "position"),
+    "qd_rad_s": ("JOINT_STATE", "velocity"),
+    "joint_torque_nm": ("JOINT_STATE", "torque"),
+    "force_ee_ned_n": ("CONTACT_WRENCH", "force_ned"),
+    "normal_force_n": ("CONTACT_WRENCH", "normal_force"),
+    "in_contact": ("CONTACT_WRENCH", "in_contact"),
+    "lumped_force_ned_n": ("DISTURBANCE_TRUTH", "lumped_force"),
+    "lumped_torque_frd_nm": ("DISTURBANCE_TRUTH", "lumped_torque"),
+    "ext_force_ned_n": ("DISTURBANCE_TRUTH", "ext_force"),
+    "ext_torque_frd_nm": ("DISTURBANCE_TRUTH", "ext_torque"),
+    "arm_force_ned_n": ("DISTURBANCE_TRUTH", "arm_force"),
+}
+
+
+def _build_sensor_decoder() -> Callable[[dict[int, bytes]], SimSensorFrame]:
+    """Generate sensor_frame_from_payloads from SENSOR_FRAME_FIELDS and the codecs' layouts: each payload is
+    unpacked once with its wire struct and the frame is built from the flat values (no per-message tuples)."""
+    import dataclasses
+
+    var = {
+        "HIL_SENSOR": "hs", "ODOMETRY": "od", "JOINT_STATE": "js", "CONTACT_WRENCH": "cw",
+        "DISTURBANCE_TRUTH": "dt",
+    }  # fmt: skip
+    names = [f.name for f in dataclasses.fields(SimSensorFrame)]
+    if set(names) != set(SENSOR_FRAME_FIELDS):
+        diff = set(names) ^ set(SENSOR_FRAME_FIELDS)
+        raise RuntimeError(f"SENSOR_FRAME_FIELDS does not cover SimSensorFrame: {diff}")
+
+    def ref(msg: str, field: str) -> tuple[int, int]:
+        return _CODECS_BY_NAME[msg].flat[field]
+
+    args = []
+    for name in names:
+        msg, fields = SENSOR_FRAME_FIELDS[name]
+        v = var[msg]
+        if isinstance(fields, str):
+            o, n = ref(msg, fields)
+            args.append(f"{v}[{o}:{o + n}]" if n else f"{v}[{o}]")
+        else:
+            idx = [ref(msg, f)[0] for f in fields]
+            if idx == list(range(idx[0], idx[0] + len(idx))):
+                args.append(f"{v}[{idx[0]}:{idx[-1] + 1}]")
+            else:
+                args.append("(" + ", ".join(f"{v}[{i}]" for i in idx) + ",)")
+    lines = ["def sensor_frame_from_payloads(parts):"]
+    ns: dict = {"_SF": SimSensorFrame, "CodecError": CodecError}
+    for m, v in var.items():
+        c = _CODECS_BY_NAME[m]
+        ns[f"_U_{v}"] = c.payload.unpack
+        ns[f"_Z_{v}"] = bytes(c.size)
+        lines += [
+            f"    p = parts[{c.msgid}]",
+            "    n = len(p)",
+            f"    {v} = _U_{v}(p if n == {c.size} else bytes(p[:{c.size}]) + _Z_{v}[n:])",
+        ]
+    times = [f"{v}[{ref(m, 'time_usec')[0]}]" for m, v in var.items()]
+    lines += [
+        f"    if not ({' == '.join(times)}):",
+        f"        raise CodecError('sensor frame parts disagree on time_usec: %s' % (({', '.join(times)}),))",
+        f"    return _SF({', '.join(args)})",
+    ]
+    src = "\n".join(lines) + "\n"
+    exec(compile(src, "<protocol.codec sensor frame>", "exec"), ns)  # noqa: S102 - generated from the table
+    fn = ns["sensor_frame_from_payloads"]
+    fn.source = src
+    return fn
+
+
+sensor_frame_from_payloads = _build_sensor_decoder()
+sensor_frame_from_payloads.__doc__ = """SimSensorFrame from {msgid: payload} of its five messages (CodecError
+when they disagree on time_usec; KeyError when one is missing)."""
+_sensor_frame_from_payloads = sensor_frame_from_payloads
 
 
 def decode_sensor_frame(data: bytes | Iterable[ParsedFrame]) -> SimSensorFrame:
