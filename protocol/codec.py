@@ -360,7 +360,8 @@ class FrameParser:
 
     def __init__(self, crc_extra: dict[int, int] | None = None) -> None:
         self._buf = bytearray()
-        self._crc_extra = CRC_EXTRA if crc_extra is None else crc_extra
+        table = CRC_EXTRA if crc_extra is None else crc_extra
+        self._crc_extra = {mid: bytes((ce,)) for mid, ce in table.items()}
         self.frames = 0
         self.v1_frames = 0
         self.signed_frames = 0
@@ -390,7 +391,7 @@ class FrameParser:
         """Forget any partial frame (e.g. after a reconnect); counters are kept."""
         self._buf.clear()
 
-    def _check(self, buf: bytearray, i: int, n: int) -> tuple[int, ParsedFrame | None]:
+    def _check(self, buf: bytes | bytearray, i: int, n: int) -> tuple[int, ParsedFrame | None]:
         """Look at a frame start at i. Returns (frame length, frame) for a valid frame, (0, None) when
         incomplete, (-1, None) when not a valid frame (bad crc / header), (-2 - length, None) unknown id."""
         m = buf[i]
@@ -409,8 +410,7 @@ class FrameParser:
             ce = self._crc_extra.get(msgid)
             if ce is None:
                 return -2 - flen, None
-            body = buf[i + 1 : end]
-            body.append(ce)
+            body = buf[i + 1 : end] + ce
             if _mcrf4xx(body, 0xFFFF) != (buf[end] | (buf[end + 1] << 8)):
                 return -1, None
             return flen, (msgid, buf[i + 5], buf[i + 6], buf[i + 4], bytes(buf[i + 10 : end]))
@@ -426,13 +426,12 @@ class FrameParser:
         ce = self._crc_extra.get(msgid)
         if ce is None:
             return -2 - flen, None
-        body = buf[i + 1 : end]
-        body.append(ce)
+        body = buf[i + 1 : end] + ce
         if _mcrf4xx(body, 0xFFFF) != (buf[end] | (buf[end + 1] << 8)):
             return -1, None
         return flen, (msgid, buf[i + 3], buf[i + 4], buf[i + 2], bytes(buf[i + 6 : end]))
 
-    def _valid_frame_after(self, buf: bytearray, i: int, stop: int, n: int) -> bool:
+    def _valid_frame_after(self, buf: bytes | bytearray, i: int, stop: int, n: int) -> bool:
         """Whether a complete valid frame (ending within n) starts somewhere in (i, stop)."""
         j = i + 1
         while j < stop:
@@ -448,8 +447,11 @@ class FrameParser:
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[ParsedFrame]:
         """Add received bytes; return the complete valid frames found, in order."""
-        buf = self._buf
-        buf += data
+        if self._buf:
+            buf = self._buf
+            buf += data
+        else:  # the usual case: nothing held back, parse the received bytes in place
+            buf = data if isinstance(data, bytes) else bytes(data)
         n = len(buf)
         out: list[ParsedFrame] = []
         i = 0
@@ -459,17 +461,15 @@ class FrameParser:
             m = buf[i]
             if m == MAGIC_V2 and n - i >= _V2_HEADER_LEN:
                 # fast path: an unsigned MAVLink 2 frame of a known id with a good CRC
-                _, plen, iflags, _, seq, sysid, compid, idlo, idhi = hdr(buf, i)
+                plen, iflags, seq, sysid, compid, idlo, idhi = hdr(buf, i)
                 end = i + _V2_HEADER_LEN + plen
                 if not iflags and end + 2 <= n:
                     msgid = idlo | (idhi << 16)
                     ce = crc_extra.get(msgid)
                     if ce is not None:
-                        body = buf[i + 1 : end]
-                        body.append(ce)
+                        body = buf[i + 1 : end] + ce
                         if _mcrf4xx(body, 0xFFFF) == (buf[end] | (buf[end + 1] << 8)):
                             out.append((msgid, sysid, compid, seq, bytes(buf[i + 10 : end])))
-                            self.frames += 1
                             i = end + 2
                             continue
             elif m != MAGIC_V2 and m != MAGIC_V1:
@@ -490,7 +490,6 @@ class FrameParser:
             flen, frame = self._check(buf, i, n)
             if flen > 0:
                 out.append(frame)
-                self.frames += 1
                 if m == MAGIC_V1:
                     self.v1_frames += 1
                 else:
@@ -518,12 +517,16 @@ class FrameParser:
                 else:
                     self.garbage_bytes += 1
                     i += 1
-        if i:
-            del buf[:i]
+        if buf is self._buf:
+            if i:
+                del buf[:i]
+        elif i < n:
+            self._buf = bytearray(buf[i:])
+        self.frames += len(out)
         return out
 
 
-_V2_HDR = struct.Struct("<BBBBBBBHB")
+_V2_HDR = struct.Struct("<xBBxBBBHB")  # len, incompat, seq, sysid, compid, msgid low 16, msgid high 8
 
 
 # --- sim link frames --------------------------------------------------------------------------------------
@@ -552,38 +555,6 @@ ODOMETRY_QUALITY = 100  # truth
 COVARIANCE_UNKNOWN = (math.nan,) + (0.0,) * 20  # MAVLink: NaN in the first element = unknown
 
 _SENSOR_MSGIDS = (MSG_HIL_SENSOR, MSG_ODOMETRY, MSG_JOINT_STATE, MSG_CONTACT_WRENCH, MSG_DISTURBANCE_TRUTH)
-
-
-def encode_sensor_frame(f: SimSensorFrame, ss: SeqState) -> bytes:
-    """The frames of one physics step, concatenated: HIL_SENSOR (first: its time_usec is the clock),
-    ODOMETRY, JOINT_STATE, CONTACT_WRENCH, DISTURBANCE_TRUTH. Five sequence numbers are used."""
-    t = f.time_usec
-    a = f.accel_frd_m_s2
-    g = f.gyro_frd_rad_s
-    m = f.mag_frd_gauss
-    p = f.pos_ned_m
-    v = f.vel_ned_m_s
-    w = f.omega_frd_rad_s
-    try:
-        return (
-            pack_hil_sensor(
-                ss, t, a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1], m[2],
-                f.abs_pressure_hpa, 0.0, f.pressure_alt_m, f.temperature_c, SENSOR_FIELDS_UPDATED, 0,
-            )
-            + pack_odometry(
-                ss, t, ODOMETRY_FRAME_ID, ODOMETRY_CHILD_FRAME_ID, p[0], p[1], p[2], f.quat_ned_frd,
-                v[0], v[1], v[2], w[0], w[1], w[2], COVARIANCE_UNKNOWN, COVARIANCE_UNKNOWN,
-                0, ODOMETRY_ESTIMATOR_TYPE, ODOMETRY_QUALITY,
-            )
-            + pack_joint_state(ss, t, f.q_rad, f.qd_rad_s, f.joint_torque_nm)
-            + pack_contact_wrench(ss, t, f.force_ee_ned_n, f.normal_force_n, f.in_contact)
-            + pack_disturbance_truth(
-                ss, t, f.lumped_force_ned_n, f.lumped_torque_frd_nm, f.ext_force_ned_n,
-                f.ext_torque_frd_nm, f.arm_force_ned_n,
-            )
-        )
-    except (struct.error, OverflowError, TypeError) as exc:
-        raise CodecError(f"cannot encode sensor frame at t={t} us: {exc}") from exc
 
 
 # Where each SimSensorFrame field travels: (message, field) or (message, (fields...)) for a vector made
@@ -669,6 +640,86 @@ def _build_sensor_decoder() -> Callable[[dict[int, bytes]], SimSensorFrame]:
 
 
 sensor_frame_from_payloads = _build_sensor_decoder()
+
+# The fields of the five sensor-frame messages that do not come from the SimSensorFrame (every time_usec is
+# the frame's time_usec). Every message field must be in SENSOR_FRAME_FIELDS or here (checked at import).
+SENSOR_FRAME_CONSTANTS: dict[tuple[str, str], object] = {
+    ("HIL_SENSOR", "diff_pressure"): 0.0,
+    ("HIL_SENSOR", "fields_updated"): SENSOR_FIELDS_UPDATED,
+    ("HIL_SENSOR", "id"): 0,
+    ("ODOMETRY", "frame_id"): ODOMETRY_FRAME_ID,
+    ("ODOMETRY", "child_frame_id"): ODOMETRY_CHILD_FRAME_ID,
+    ("ODOMETRY", "pose_covariance"): COVARIANCE_UNKNOWN,
+    ("ODOMETRY", "velocity_covariance"): COVARIANCE_UNKNOWN,
+    ("ODOMETRY", "reset_counter"): 0,
+    ("ODOMETRY", "estimator_type"): ODOMETRY_ESTIMATOR_TYPE,
+    ("ODOMETRY", "quality"): ODOMETRY_QUALITY,
+}
+SENSOR_FRAME_MESSAGES = ("HIL_SENSOR", "ODOMETRY", "JOINT_STATE", "CONTACT_WRENCH", "DISTURBANCE_TRUTH")
+
+
+def _build_sensor_encoder() -> Callable[[SimSensorFrame, SeqState], bytes]:
+    """Generate encode_sensor_frame from SENSOR_FRAME_FIELDS / SENSOR_FRAME_CONSTANTS and the codecs'
+    layouts: the five frames are packed inline in one function (same bytes as the pack_* functions)."""
+    source_of: dict[tuple[str, str], str] = {}
+    loads: dict[str, str] = {}
+    for k, (name, (msg, fields)) in enumerate(SENSOR_FRAME_FIELDS.items()):
+        loads[name] = f"a{k}"
+        if isinstance(fields, str):
+            n = _CODECS_BY_NAME[msg].flat[fields][1]
+            source_of[(msg, fields)] = f"*a{k}" if n else f"a{k}"
+        else:
+            for j, fld in enumerate(fields):
+                source_of[(msg, fld)] = f"a{k}[{j}]"
+    ns: dict = {"_H": _HEADER.pack, "_C16": _CRC16.pack, "_crc": _mcrf4xx}
+    lines = ["def encode_sensor_frame(f, ss):"]
+    lines += [f"    {var} = f.{name}" for name, var in loads.items()]
+    lines += ["    seq = ss.seq", "    sysid = ss.sysid", "    compid = ss.compid", "    out = []"]
+    for m_i, msg in enumerate(SENSOR_FRAME_MESSAGES):
+        c = _CODECS_BY_NAME[msg]
+        wire_args = []
+        for fld in c.wire_fieldnames:
+            if fld == "time_usec":
+                wire_args.append(loads["time_usec"])
+                continue
+            if (msg, fld) in source_of:
+                wire_args.append(source_of[(msg, fld)])
+            elif (msg, fld) in SENSOR_FRAME_CONSTANTS:
+                cname = f"_K{m_i}_{fld}"
+                ns[cname] = SENSOR_FRAME_CONSTANTS[(msg, fld)]
+                wire_args.append(f"*{cname}" if c.flat[fld][1] else cname)
+            else:
+                raise RuntimeError(f"{msg}.{fld} is neither in SENSOR_FRAME_FIELDS nor SENSOR_FRAME_CONSTANTS")
+        ns[f"_S{m_i}"] = c.payload.pack
+        ns[f"_CE{m_i}"] = bytes((c.crc_extra,))
+        lo, hi = c.msgid & 0xFFFF, c.msgid >> 16
+        lines += [
+            f"    p = _S{m_i}({', '.join(wire_args)}).rstrip(b'\\0') or b'\\0'",
+            f"    h = _H(0xFD, len(p), 0, 0, seq, sysid, compid, {lo}, {hi}) + p",
+            "    out.append(h)",
+            f"    out.append(_C16(_crc(h[1:] + _CE{m_i}, 0xFFFF)))",
+            "    seq = (seq + 1) & 0xFF",
+        ]
+    lines += ["    ss.seq = seq", "    return b''.join(out)"]
+    src = "\n".join(lines) + "\n"
+    exec(compile(src, "<protocol.codec sensor frame encoder>", "exec"), ns)  # noqa: S102 - generated
+    fn = ns["encode_sensor_frame"]
+    fn.source = src
+    return fn
+
+
+_encode_sensor_frame = _build_sensor_encoder()
+
+
+def encode_sensor_frame(f: SimSensorFrame, ss: SeqState) -> bytes:
+    """The frames of one physics step, concatenated: HIL_SENSOR (first: its time_usec is the clock),
+    ODOMETRY, JOINT_STATE, CONTACT_WRENCH, DISTURBANCE_TRUTH; uses five sequence numbers. The same bytes
+    as pymavlink packing the five messages (tests/protocol/test_codec.py)."""
+    try:
+        return _encode_sensor_frame(f, ss)
+    except (struct.error, OverflowError, TypeError, IndexError) as exc:
+        raise CodecError(f"cannot encode sensor frame at t={f.time_usec} us: {exc}") from exc
+
 sensor_frame_from_payloads.__doc__ = """SimSensorFrame from {msgid: payload} of its five messages (CodecError
 when they disagree on time_usec; KeyError when one is missing)."""
 _sensor_frame_from_payloads = sensor_frame_from_payloads

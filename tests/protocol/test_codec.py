@@ -468,3 +468,47 @@ def test_actuator_frame_round_trip_and_pymavlink_reads_it():
         codec.encode_actuator_frame(SimActuatorFrame(0, (0.0,) * 3), ss)
     with pytest.raises(codec.CodecError):
         codec.decode_actuator_frame(codec.pack_heartbeat(ss, 2, 12, 0, 0, 3, 3))
+
+
+def test_sensor_frame_bytes_equal_pymavlink_packing_the_five_messages():
+    rng = random.Random(9)
+    for _ in range(30):
+        f = _rand_sensor_frame(rng).rounded()
+        sysid, compid, seq = rng.randrange(256), rng.randrange(256), rng.randrange(256)
+        ours = codec.encode_sensor_frame(f, codec.SeqState(sysid, compid, seq))
+        mav = dialect.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        mav.seq = seq
+        t = f.time_usec
+        msgs = [
+            dialect.MAVLink_hil_sensor_message(
+                t, *f.accel_frd_m_s2, *f.gyro_frd_rad_s, *f.mag_frd_gauss, f.abs_pressure_hpa, 0.0,
+                f.pressure_alt_m, f.temperature_c, codec.SENSOR_FIELDS_UPDATED, 0,
+            ),
+            dialect.MAVLink_odometry_message(
+                t, dialect.MAV_FRAME_LOCAL_NED, dialect.MAV_FRAME_LOCAL_NED, *f.pos_ned_m, f.quat_ned_frd,
+                *f.vel_ned_m_s, *f.omega_frd_rad_s, [math.nan] + [0.0] * 20, [math.nan] + [0.0] * 20,
+                0, dialect.MAV_ESTIMATOR_TYPE_NAIVE, 100,
+            ),
+            dialect.MAVLink_joint_state_message(t, f.q_rad, f.qd_rad_s, f.joint_torque_nm),
+            dialect.MAVLink_contact_wrench_message(t, f.force_ee_ned_n, f.normal_force_n, f.in_contact),
+            dialect.MAVLink_disturbance_truth_message(
+                t, f.lumped_force_ned_n, f.lumped_torque_frd_nm, f.ext_force_ned_n, f.ext_torque_frd_nm,
+                f.arm_force_ned_n,
+            ),
+        ]  # fmt: skip
+        theirs = b""
+        for m in msgs:
+            theirs += m.pack(mav)
+            mav.seq = (mav.seq + 1) % 256
+        assert ours == theirs
+
+
+def test_sensor_frame_unencodable_raises_codec_error():
+    ss = codec.SeqState(1, 1)
+    with pytest.raises(codec.CodecError):
+        codec.encode_sensor_frame(SimSensorFrame(0, accel_frd_m_s2=(1e39, 0.0, 0.0)), ss)
+    with pytest.raises(codec.CodecError):
+        codec.encode_sensor_frame(SimSensorFrame(0, q_rad=(0.0,)), ss)
+    with pytest.raises(codec.CodecError):
+        codec.encode_sensor_frame(SimSensorFrame(-1), ss)
+    assert ss.seq == 0
