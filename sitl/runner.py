@@ -105,7 +105,14 @@ class LockstepRunner:
     def _wait_first_answer(self, t_start_wait: float):
         """Re-send the t = 0 frame every resend_period_s until the first answer for t = 0 arrives."""
         while not self.stop_requested:
-            act = self.bridge.wait_actuators(self.plant.t_us, self.cfg.resend_period_s)
+            try:
+                act = self.bridge.wait_actuators(self.plant.t_us, self.cfg.resend_period_s)
+            except LinkClosed as exc:
+                # Before lockstep starts a peer may come and go (a port probe, a restarted flight stack):
+                # wait for the next one.
+                log.info("peer left before the first answer (%s); waiting for a flight stack", exc)
+                self.bridge.parser.reset()
+                act = None
             if act is not None:
                 return act
             if time.monotonic() - t_start_wait > self.cfg.start_timeout_s:
