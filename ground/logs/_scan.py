@@ -123,9 +123,7 @@ def scan_records(
                 if magic == MAGIC_V2:
                     inc = buf[p + 10]
                     sig = SIGNATURE_LEN if (inc & 1) != 0 else 0
-                    msgid = (
-                        np.int64(buf[p + 15]) | (np.int64(buf[p + 16]) << 8) | (np.int64(buf[p + 17]) << 16)
-                    )
+                    msgid = np.int64(buf[p + 15]) | (np.int64(buf[p + 16]) << 8) | (np.int64(buf[p + 17]) << 16)
                     sysid = buf[p + 13]
                     compid = buf[p + 14]
                 else:

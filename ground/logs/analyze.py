@@ -31,9 +31,7 @@ from protocol.mav import dialect, mavutil
 
 AXES = ("x", "y", "z")
 ANGLES = ("roll", "pitch", "yaw")
-_FLIP = np.array(
-    [1.0, -1.0, -1.0]
-)  # NED <-> NWU, FRD <-> FLU, Euler (phi, theta, psi) -> (phi, -theta, -psi)
+_FLIP = np.array([1.0, -1.0, -1.0])  # NED <-> NWU, FRD <-> FLU, Euler (phi, theta, psi) -> (phi, -theta, -psi)
 MAX_LIST = 200  # cap on listed events (STATUSTEXT, gaps, contact losses) in the result
 
 # what analyze needs from a log (the reader decodes only these fields)
@@ -177,9 +175,7 @@ def axis_stats(t: np.ndarray, e: np.ndarray, window: tuple[float, float], ss_fro
     return out
 
 
-def _windows(
-    t: np.ndarray, t0: float, t_end: float, cfg: AnalysisConfig
-) -> tuple[tuple[float, float], float]:
+def _windows(t: np.ndarray, t0: float, t_end: float, cfg: AnalysisConfig) -> tuple[tuple[float, float], float]:
     return (t0 + cfg.window_s[0], t0 + cfg.window_s[1]), t_end - cfg.steady_state_s
 
 
@@ -370,9 +366,7 @@ def statustexts(log: TlogData, t0: float) -> list[dict]:
             open_chunks[key] = e
             out.append(e)
         else:
-            out.append(
-                {"t_s": ti - t0, "severity": _enum_name("MAV_SEVERITY", sev), "text": txt, "sysid": sy}
-            )
+            out.append({"t_s": ti - t0, "severity": _enum_name("MAV_SEVERITY", sev), "text": txt, "sysid": sy})
     return out
 
 
@@ -752,8 +746,7 @@ def analyze(log: TlogData, cfg: AnalysisConfig = AnalysisConfig()) -> Analysis:
         res.warnings.append(f"last record truncated: {st.truncated_bytes} bytes ignored")
     if st.garbage_bytes or st.bad_crc:
         res.warnings.append(
-            f"{st.garbage_bytes} bytes of garbage skipped ({st.bad_crc} records with a bad CRC, "
-            f"{st.resyncs} resyncs)"
+            f"{st.garbage_bytes} bytes of garbage skipped ({st.bad_crc} records with a bad CRC, {st.resyncs} resyncs)"
         )
     if st.unknown_records:
         res.warnings.append(
@@ -765,7 +758,5 @@ def analyze(log: TlogData, cfg: AnalysisConfig = AnalysisConfig()) -> Analysis:
 
 def analyze_file(path: str | os.PathLike, cfg: AnalysisConfig = AnalysisConfig()) -> Analysis:
     """Read only what the analysis needs from a .tlog and analyse it."""
-    log = read_tlog(
-        path, messages=list(NEEDED_COLUMNS), columns={k: v for k, v in NEEDED_COLUMNS.items() if v}
-    )
+    log = read_tlog(path, messages=list(NEEDED_COLUMNS), columns={k: v for k, v in NEEDED_COLUMNS.items() if v})
     return analyze(log, cfg)

@@ -270,9 +270,7 @@ def cmd_report(path: str, out_dir: str, args: argparse.Namespace | None = None) 
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "file", metavar="FILE", help="a .tlog file (sim.tlog or gcs.tlog of a run, or any MAVLink tlog)"
-    )
+    p.add_argument("file", metavar="FILE", help="a .tlog file (sim.tlog or gcs.tlog of a run, or any MAVLink tlog)")
     p.add_argument(
         "--window",
         nargs=2,
@@ -349,12 +347,8 @@ def add_log_parser(subparsers) -> argparse.ArgumentParser:
         "contact force (N), rotor saturation (s), loop timing (us).",
     )
     _common(a)
-    a.add_argument(
-        "--json", dest="log_json", action="store_true", help="print JSON (SI units, keys name the unit)"
-    )
-    pl = sub.add_parser(
-        "plot", help="write PNG figures (trajectory, errors, observer, force, joints, rotors)"
-    )
+    a.add_argument("--json", dest="log_json", action="store_true", help="print JSON (SI units, keys name the unit)")
+    pl = sub.add_parser("plot", help="write PNG figures (trajectory, errors, observer, force, joints, rotors)")
     _common(pl)
     pl.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
     r = sub.add_parser("report", help="write one self-contained HTML page with the metrics and figures")

@@ -72,9 +72,9 @@ def compare(ours: TlogData, ref: PymavlinkRead, prefix: bool = False) -> list[st
         t_ref = np.array([round(m._timestamp * 1e6) for m in msgs], dtype=np.int64)
         if np.any(np.abs(t_ref - cols.t_log_us[:n]) > 1):
             problems.append(f"{name}: tlog timestamps differ")
-        if not np.array_equal(
-            np.array([m.get_srcSystem() for m in msgs]), cols.sysid[:n]
-        ) or not np.array_equal(np.array([m.get_srcComponent() for m in msgs]), cols.compid[:n]):
+        if not np.array_equal(np.array([m.get_srcSystem() for m in msgs]), cols.sysid[:n]) or not np.array_equal(
+            np.array([m.get_srcComponent() for m in msgs]), cols.compid[:n]
+        ):
             problems.append(f"{name}: source system/component differ")
         for fname in schema.fieldnames:
             if fname not in cols.fields:
@@ -83,17 +83,13 @@ def compare(ours: TlogData, ref: PymavlinkRead, prefix: bool = False) -> list[st
             ftype, alen = types[fname], alens[fname]
             expect = _ref_column(msgs, fname, ftype, alen)
             if ftype == "char":
-                got = (
-                    cols.text(fname)[:n] if alen else [b.decode("latin-1") for b in cols[fname][:n].tolist()]
-                )
+                got = cols.text(fname)[:n] if alen else [b.decode("latin-1") for b in cols[fname][:n].tolist()]
                 if ftype == "char" and not alen:
                     expect = [v.decode("latin-1") if isinstance(v, bytes) else v for v in expect]
                 same = got == expect
             else:
                 got = cols[fname][:n]
-                same = got.shape == expect.shape and np.array_equal(
-                    got, expect, equal_nan=ftype in ("float", "double")
-                )
+                same = got.shape == expect.shape and np.array_equal(got, expect, equal_nan=ftype in ("float", "double"))
             if not same:
                 problems.append(f"{name}.{fname}: values differ")
     return problems

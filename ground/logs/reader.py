@@ -419,9 +419,7 @@ def read_tlog(
     return TlogData(path=p, stats=stats, messages=out)
 
 
-def _decode_chunk(
-    buf, k, poff, plen, msgid, ts, sysid, compid, want_ids, columns, plans, parts, total_counts
-):
+def _decode_chunk(buf, k, poff, plen, msgid, ts, sysid, compid, want_ids, columns, plans, parts, total_counts):
     ids = msgid[:k]
     order = np.argsort(ids, kind="stable")
     sorted_ids = ids[order]

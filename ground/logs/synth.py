@@ -241,16 +241,12 @@ def write_sim_tlog(path: str | os.PathLike, spec: SynthSpec = SynthSpec()) -> Sy
             w.write(
                 tw,
                 *S,
-                dialect.MAVLink_joint_state_message(
-                    t_us, qj, [0.3 * math.cos(t), 0.2 * math.cos(t)], [0.1, 0.05]
-                ),
+                dialect.MAVLink_joint_state_message(t_us, qj, [0.3 * math.cos(t), 0.2 * math.cos(t)], [0.1, 0.05]),
             )
             w.write(
                 tw,
                 *S,
-                dialect.MAVLink_contact_wrench_message(
-                    t_us, [0.0, 0.3 * fn, -fn], fn, 1 if in_contact else 0
-                ),
+                dialect.MAVLink_contact_wrench_message(t_us, [0.0, 0.3 * fn, -fn], fn, 1 if in_contact else 0),
             )
             w.write(
                 tw,
@@ -342,9 +338,7 @@ def write_sim_tlog(path: str | os.PathLike, spec: SynthSpec = SynthSpec()) -> Sy
                 w.write(
                     tw + 50,
                     *F,
-                    dialect.MAVLink_local_position_ned_message(
-                        tb, *[float(x) for x in pos], *[float(x) for x in vel]
-                    ),
+                    dialect.MAVLink_local_position_ned_message(tb, *[float(x) for x in pos], *[float(x) for x in vel]),
                 )
                 w.write(
                     tw + 50,
@@ -440,9 +434,7 @@ def write_other_autopilot_tlog(
                     tw,
                     255,
                     190,
-                    dialect.MAVLink_heartbeat_message(
-                        dialect.MAV_TYPE_GCS, dialect.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3
-                    ),
+                    dialect.MAVLink_heartbeat_message(dialect.MAV_TYPE_GCS, dialect.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3),
                 )
             ref = (math.sin(0.5 * t), -math.cos(0.5 * t), -2.0)
             pos = (ref[0] - ex_amp_m * math.sin(2 * math.pi * t), ref[1], ref[2])
@@ -460,9 +452,7 @@ def write_other_autopilot_tlog(
                 tw,
                 1,
                 1,
-                dialect.MAVLink_global_position_int_message(
-                    tb, 473977420, 85455940, 490000, 2000, 0, 0, 0, 0
-                ),
+                dialect.MAVLink_global_position_int_message(tb, 473977420, 85455940, 490000, 2000, 0, 0, 0, 0),
             )
             if i == 2 * rate_hz:
                 w.write(
