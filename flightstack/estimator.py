@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
+from flightstack.control._jit import njit
 from protocol import frames
 from protocol.simlink import SimSensorFrame
 
@@ -21,12 +22,7 @@ Vec3 = tuple[float, float, float]
 
 def euler_rates(euler_rad: Vec3, omega_b_rad_s: Vec3) -> Vec3:
     """W(phi, theta) omega_B: body rates (FLU) to ZYX Euler-angle rates (rad/s)."""
-    phi, th = euler_rad[0], euler_rad[1]
-    p, q, r = omega_b_rad_s
-    sp, cp = math.sin(phi), math.cos(phi)
-    cth = math.cos(th)
-    tth = math.sin(th) / cth
-    return (p + sp * tth * q + cp * tth * r, cp * q - sp * r, (sp * q + cp * r) / cth)
+    return _euler_rates(euler_rad[0], euler_rad[1], omega_b_rad_s[0], omega_b_rad_s[1], omega_b_rad_s[2])
 
 
 class Measurement:
@@ -100,12 +96,51 @@ class Measurement:
         return bool(np.all(np.isfinite(self.vec)))
 
 
+# protocol.frames' own functions, compiled (the same code; the conversion stays in one module)
+_flip_vec3 = njit(frames.flip_vec3)
+_flip_quat = njit(frames.flip_quat)
+_quat_to_euler = njit(frames.quat_to_euler)
+
+
+@njit
+def _euler_rates(phi: float, th: float, p: float, q: float, r: float) -> tuple[float, float, float]:
+    sp = math.sin(phi)
+    cp = math.cos(phi)
+    cth = math.cos(th)
+    tth = math.sin(th) / cth
+    return p + sp * tth * q + cp * tth * r, cp * q - sp * r, (sp * q + cp * r) / cth
+
+
+@njit
+def _measure(pos_ned, quat_ned_frd, vel_ned, omega_frd, q, qd, fn: float) -> np.ndarray:
+    v = np.empty(L.NM)
+    pos = _flip_vec3(pos_ned)
+    vel = _flip_vec3(vel_ned)
+    om = _flip_vec3(omega_frd)
+    eul = _quat_to_euler(_flip_quat(quat_ned_frd))
+    eud = _euler_rates(eul[0], eul[1], om[0], om[1], om[2])
+    for i in range(3):
+        v[L.M_POS + i] = pos[i]
+        v[L.M_VEL + i] = vel[i]
+        v[L.M_EUL + i] = eul[i]
+        v[L.M_EULD + i] = eud[i]
+        v[L.M_OMG + i] = om[i]
+    for j in range(2):
+        v[L.M_Q + j] = q[j]
+        v[L.M_QD + j] = qd[j]
+    v[L.M_FN] = fn
+    return v
+
+
 def measurement_from_frame(frame: SimSensorFrame) -> Measurement:
-    """Measurement from one sim-link sensor frame (odometry, joint state, contact wrench)."""
-    pos = frames.ned_to_nwu(frame.pos_ned_m)
-    vel = frames.ned_to_nwu(frame.vel_ned_m_s)
-    euler = frames.quat_to_euler(frames.quat_ned_to_nwu(frame.quat_ned_frd))
-    omega = frames.frd_to_flu(frame.omega_frd_rad_s)
-    return Measurement.from_fields(
-        frame.time_usec, pos, vel, euler, omega, frame.q_rad, frame.qd_rad_s, frame.normal_force_n
-    )
+    """Measurement from one sim-link sensor frame (odometry, joint state, contact wrench).
+
+    A malformed frame (wrong lengths or types) gives an all-NaN measurement, which the scheduler refuses."""
+    f = frame
+    try:
+        vec = _measure(
+            f.pos_ned_m, f.quat_ned_frd, f.vel_ned_m_s, f.omega_frd_rad_s, f.q_rad, f.qd_rad_s, float(f.normal_force_n)
+        )
+    except Exception:  # noqa: BLE001
+        vec = np.full(L.NM, np.nan)
+    return Measurement(f.time_usec, vec)

@@ -20,7 +20,7 @@ from protocol.simlink import SimActuatorFrame, SimSensorFrame
 from sitl.dynamics import PlantInputs
 
 _flip = frames.flip_vec3
-_ZERO3 = (0.0, 0.0, 0.0)
+_ZERO15 = (0.0,) * 15
 
 
 def round_f32(values) -> list[float]:
@@ -32,21 +32,19 @@ def round_f32(values) -> list[float]:
 def sample_to_frame(sample, truth=None) -> SimSensorFrame:
     """SimSensorFrame (wire frames, float32-rounded) of one SensorSample and optional DisturbanceTruth."""
     s = sample
-    if truth is not None:
-        lf, lt = _flip(truth.lumped_force_w_n), _flip(truth.lumped_torque_nm)
-        ef, et, af = _flip(truth.ext_force_w_n), _flip(truth.ext_torque_b_nm), _flip(truth.arm_force_w_n)
-    else:
-        lf = lt = ef = et = af = _ZERO3
-    acc, gyr, mag = _flip(s.accel_b_m_s2), _flip(s.gyro_b_rad_s), _flip(s.mag_b_gauss)
-    pos, vel, om = _flip(s.pos_w_m), _flip(s.vel_w_m_s), _flip(s.omega_b_rad_s)
-    qt = frames.flip_quat(s.quat_w_b)
-    fe = _flip(s.force_ee_w_n)
-    q, qd, tq = s.q_rad, s.qd_rad_s, s.joint_torque_nm
+    tr = truth
+    # every vector through protocol.frames (the one converter), then one float32 rounding of all values
     v = round_f32(
-        (
-            *acc, *gyr, *mag, s.abs_pressure_hpa, s.pressure_alt_m, s.temperature_c,
-            *pos, *qt, *vel, *om, q[0], q[1], qd[0], qd[1], tq[0], tq[1], *fe, s.normal_force_n,
-            *lf, *lt, *ef, *et, *af,
+        _flip(s.accel_b_m_s2) + _flip(s.gyro_b_rad_s) + _flip(s.mag_b_gauss)
+        + (s.abs_pressure_hpa, s.pressure_alt_m, s.temperature_c)
+        + _flip(s.pos_w_m) + frames.flip_quat(s.quat_w_b) + _flip(s.vel_w_m_s) + _flip(s.omega_b_rad_s)
+        + tuple(s.q_rad) + tuple(s.qd_rad_s) + tuple(s.joint_torque_nm) + _flip(s.force_ee_w_n)
+        + (s.normal_force_n,)
+        + (
+            _flip(tr.lumped_force_w_n) + _flip(tr.lumped_torque_nm) + _flip(tr.ext_force_w_n)
+            + _flip(tr.ext_torque_b_nm) + _flip(tr.arm_force_w_n)
+            if tr is not None
+            else _ZERO15
         )
     )  # fmt: skip
     return SimSensorFrame(
@@ -83,30 +81,35 @@ def round_actuator_frame(act: SimActuatorFrame) -> SimActuatorFrame:
     return SimActuatorFrame(act.time_usec, tuple(c), act.mode, act.flags)
 
 
-def _clip(x: float, lo: float, hi: float) -> tuple[float, int]:
-    if not math.isfinite(x):
-        return 0.0, 1
-    if x < lo:
-        return lo, 1 if x < lo - 1e-6 else 0
-    if x > hi:
-        return hi, 1 if x > hi + 1e-6 else 0
-    return x, 0
+_W_MAX = ROTOR_OMEGA_MAX_RAD_S
+_QDD_MAX = JOINT_QDD_MAX_RAD_S2
 
 
 def actuators_to_inputs(act: SimActuatorFrame) -> tuple[PlantInputs, int]:
-    """(PlantInputs, number of non-finite or out-of-range channels) of one actuator frame."""
+    """(PlantInputs, number of non-finite or out-of-range channels) of one actuator frame.
+
+    Rotor speed = c * 1100 rad/s with c clipped to [0, 1]; joint acceleration = c * 300 rad/s^2 with c
+    clipped to [-1, 1]; a NaN or inf channel commands 0. Only channels 0..5 are read."""
     c = act.controls
+    c0, c1, c2, c3, c4, c5 = c[0], c[1], c[2], c[3], c[4], c[5]
+    if 0.0 <= c0 <= 1.0 and 0.0 <= c1 <= 1.0 and 0.0 <= c2 <= 1.0 and 0.0 <= c3 <= 1.0 and -1.0 <= c4 <= 1.0 \
+            and -1.0 <= c5 <= 1.0:  # fmt: skip
+        return PlantInputs((c0 * _W_MAX, c1 * _W_MAX, c2 * _W_MAX, c3 * _W_MAX), (c4 * _QDD_MAX, c5 * _QDD_MAX)), 0
     bad = 0
     w = []
-    for i in range(4):
-        x, b = _clip(c[i], 0.0, 1.0)
-        w.append(x * ROTOR_OMEGA_MAX_RAD_S)
-        bad += b
+    for x in (c0, c1, c2, c3):
+        if not math.isfinite(x):
+            x, bad = 0.0, bad + 1
+        elif x < 0.0 or x > 1.0:
+            x, bad = min(max(x, 0.0), 1.0), bad + 1
+        w.append(x * _W_MAX)
     j = []
-    for i in (4, 5):
-        x, b = _clip(c[i], -1.0, 1.0)
-        j.append(x * JOINT_QDD_MAX_RAD_S2)
-        bad += b
+    for x in (c4, c5):
+        if not math.isfinite(x):
+            x, bad = 0.0, bad + 1
+        elif x < -1.0 or x > 1.0:
+            x, bad = min(max(x, -1.0), 1.0), bad + 1
+        j.append(x * _QDD_MAX)
     return PlantInputs((w[0], w[1], w[2], w[3]), (j[0], j[1])), bad
 
 

@@ -67,7 +67,5 @@ class Admittance:
     def update(self, f_d: float, f_n: float) -> tuple[float, float]:
         """(dx m, dx_dot m/s) after one step with force target f_d and measured normal force f_n (N)."""
         g = self.gains
-        self.dx, self.dx_dot, _ = admittance_step(
-            self.dx, self.dx_dot, f_d, f_n, g.Md, g.Dd, g.Kd, g.dx_max, g.Ts
-        )
+        self.dx, self.dx_dot, _ = admittance_step(self.dx, self.dx_dot, f_d, f_n, g.Md, g.Dd, g.Kd, g.dx_max, g.Ts)
         return self.dx, self.dx_dot

@@ -258,9 +258,7 @@ def control_tick(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
     kd = g[L.G_KDJ]
     qmax = g[L.G_QDDMAX]
     ff = g[L.G_FF]
-    c1u, i1, cl1 = joint_pid_step(
-        x[L.X_PIDI], q1t, qd1t, qdd_t1, m[L.M_Q], m[L.M_QD], kp, ki, kd, qmax, ff, Ts
-    )
+    c1u, i1, cl1 = joint_pid_step(x[L.X_PIDI], q1t, qd1t, qdd_t1, m[L.M_Q], m[L.M_QD], kp, ki, kd, qmax, ff, Ts)
     c2u, i2, cl2 = joint_pid_step(
         x[L.X_PIDI + 1], q2t, qd2t, qdd_t2, m[L.M_Q + 1], m[L.M_QD + 1], kp, ki, kd, qmax, ff, Ts
     )
@@ -270,6 +268,18 @@ def control_tick(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
     out[L.O_QDD + 1] = c2u
     bits |= (cl1 << L.SAT_JOINT0) | (cl2 << (L.SAT_JOINT0 + 1))
     out[L.O_SAT] = float(bits)
+
+    # --- the sim link's normalised controls (design.md section 1 channel map) ----------------------------
+    ws = g[L.G_WSCALE]
+    qs = g[L.G_QSCALE]
+    for i in range(4):
+        c = out[L.O_W + i] * ws
+        out[L.O_CTRL + i] = 0.0 if not c > 0.0 else (1.0 if c > 1.0 else c)
+    for j in range(2):
+        c = out[L.O_QDD + j] * qs
+        out[L.O_CTRL + 4 + j] = 0.0 if c != c else (1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
+    for i in range(6, 16):
+        out[L.O_CTRL + i] = 0.0
 
 
 class Controller:
@@ -307,13 +317,17 @@ class Controller:
 
     def update(self, setpoint: Setpoint, meas) -> ControllerOutput:
         """One tick. `meas` is a flightstack.estimator.Measurement (its `vec`, layout M_*)."""
-        if self._stale:
-            self._rebuild()
         if setpoint is not self._sp_obj:
             self._sp_vec = setpoint.to_vector()
             self._sp_obj = setpoint
+        return self.update_vector(self._sp_vec, meas)
+
+    def update_vector(self, sp_vec: np.ndarray, meas) -> ControllerOutput:
+        """One tick with the setpoint already flattened (Setpoint.to_vector(), layout S_*)."""
+        if self._stale:
+            self._rebuild()
         out = np.empty(L.NO)
-        control_tick(self._g, self._x, meas.vec, self._sp_vec, out)
+        control_tick(self._g, self._x, meas.vec, sp_vec, out)
         return ControllerOutput(meas.t_us, out, self._dob_mask)
 
     @property

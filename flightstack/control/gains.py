@@ -20,6 +20,7 @@ from flightstack.control.ntsm import NtsmGains
 from flightstack.control.position import CommandFilterGains
 from flightstack.control.types import SetpointLimits
 from flightstack.params import AXES, ParamStore
+from protocol.ids import JOINT_QDD_MAX_RAD_S2, ROTOR_OMEGA_MAX_RAD_S
 
 TS_S = 0.001  # control period (the sim link's 1 kHz lockstep step), s
 
@@ -154,4 +155,6 @@ class ControllerGains:
         v[L.G_FF] = 1.0 if pid.feed_forward else 0.0
         v[L.G_STOW : L.G_STOW + 2] = self.stow_rad
         v[L.G_TS] = self.Ts
+        v[L.G_WSCALE] = 1.0 / ROTOR_OMEGA_MAX_RAD_S
+        v[L.G_QSCALE] = 1.0 / JOINT_QDD_MAX_RAD_S2
         return v

@@ -64,7 +64,9 @@ G_QDDMAX = 79
 G_FF = 80
 G_STOW = 81  # 2
 G_TS = 83
-NG = 84
+G_WSCALE = 84  # 1 / ROTOR_OMEGA_MAX (wire scaling of controls[0..3])
+G_QSCALE = 85  # 1 / JOINT_QDD_MAX (wire scaling of controls[4..5])
+NG = 86
 
 # --- Controller state vector ------------------------------------------------------------------------------
 X_L = 0  # 6: observer states L
@@ -92,7 +94,8 @@ O_ADM = 44  # 2: admittance offset dx (m, along x_A), dx_dot
 O_QREF = 46  # 2: joint targets q_d, rad
 O_QDREF = 48  # 2: joint target rates q_d_dot, rad/s
 O_TIP = 50  # 2: IK tip target after the reach clamp, frame A, m
-NO = 52
+O_CTRL = 52  # 16: the sim link's normalised controls (rotors 0..1, joints -1..1, rest 0)
+NO = 68
 
 # saturation bits (O_SAT)
 SAT_ROTOR0 = 0  # bits 0..3: rotor i clipped at either speed limit
@@ -102,3 +105,15 @@ SAT_UZ_FLOOR = 9
 SAT_JOINT0 = 10  # bits 10, 11: joint acceleration command clipped
 SAT_REACH = 12
 SAT_ADM = 13
+
+# --- Setpoint limits vector (validation kernel) ---------------------------------------------------------
+LIM_POS = 0
+LIM_VEL = 1
+LIM_ACC = 2
+LIM_YAWR = 3
+LIM_F = 4
+LIM_Q = 5
+LIM_QD = 6
+LIM_QDD = 7
+LIM_TIP = 8
+NLIM = 9

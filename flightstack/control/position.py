@@ -18,9 +18,7 @@ from flightstack.control._jit import njit
 
 
 @njit
-def translational_force(
-    m: float, acc_d: float, nu: float, k: float, vel: float, f_hat: float, g_term: float
-) -> float:
+def translational_force(m: float, acc_d: float, nu: float, k: float, vel: float, f_hat: float, g_term: float) -> float:
     """u1x/u1y (g_term = 0) or u1z (g_term = g): m (acc_d + nu + g_term) + k vel - f_hat."""
     return m * (acc_d + nu + g_term) + k * vel - f_hat
 

@@ -12,6 +12,7 @@ from enum import IntEnum
 import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
+from flightstack.control._jit import njit
 
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
@@ -96,6 +97,92 @@ class SetpointLimits:
     qdd_max_rad_s2: float = 300.0
     tip_max_m: float = 1.0
 
+    def to_vector(self) -> np.ndarray:
+        v = np.empty(L.NLIM)
+        v[L.LIM_POS] = self.pos_max_m
+        v[L.LIM_VEL] = self.vel_max_m_s
+        v[L.LIM_ACC] = self.acc_max_m_s2
+        v[L.LIM_YAWR] = self.yaw_rate_max_rad_s
+        v[L.LIM_F] = self.force_max_n
+        v[L.LIM_Q] = self.q_max_rad
+        v[L.LIM_QD] = self.qd_max_rad_s
+        v[L.LIM_QDD] = self.qdd_max_rad_s2
+        v[L.LIM_TIP] = self.tip_max_m
+        return v
+
+
+# (first index, count, limit index or -1, field name) of each checked group of the setpoint vector
+_GROUPS = (
+    (L.S_POS, 3, L.LIM_POS, "pos_w_m"),
+    (L.S_VEL, 3, L.LIM_VEL, "vel_w_m_s"),
+    (L.S_ACC, 3, L.LIM_ACC, "acc_w_m_s2"),
+    (L.S_YAW, 1, -1, "yaw_rad"),
+    (L.S_YAWR, 1, L.LIM_YAWR, "yaw_rate_rad_s"),
+    (L.S_QT, 2, L.LIM_Q, "q_target_rad"),
+    (L.S_QDT, 2, L.LIM_QD, "qd_target_rad_s"),
+    (L.S_QDDT, 2, L.LIM_QDD, "qdd_target_rad_s2"),
+    (L.S_TIP, 2, L.LIM_TIP, "tip_target_a_m"),
+)
+_N_ARM_MODES = len(ArmMode)
+
+
+@njit
+def check_setpoint_vector(sp: np.ndarray, lim: np.ndarray) -> int:
+    """0 if the setpoint vector (layout S_*) may reach the control laws, else 1 + the index of the first
+    offending element. Rules: every value finite; |component| <= its limit; 0 <= force <= limit;
+    arm mode an integer ArmMode value."""
+    for i in range(L.NS):
+        if not math.isfinite(sp[i]):
+            return 1 + i
+    for i in range(3):
+        if abs(sp[L.S_POS + i]) > lim[L.LIM_POS]:
+            return 1 + L.S_POS + i
+        if abs(sp[L.S_VEL + i]) > lim[L.LIM_VEL]:
+            return 1 + L.S_VEL + i
+        if abs(sp[L.S_ACC + i]) > lim[L.LIM_ACC]:
+            return 1 + L.S_ACC + i
+    if abs(sp[L.S_YAWR]) > lim[L.LIM_YAWR]:
+        return 1 + L.S_YAWR
+    if not (0.0 <= sp[L.S_FD] <= lim[L.LIM_F]):
+        return 1 + L.S_FD
+    a = sp[L.S_ARM]
+    if a != math.floor(a) or a < 0.0 or a > _N_ARM_MODES - 1:
+        return 1 + L.S_ARM
+    for j in range(2):
+        if abs(sp[L.S_QT + j]) > lim[L.LIM_Q]:
+            return 1 + L.S_QT + j
+        if abs(sp[L.S_QDT + j]) > lim[L.LIM_QD]:
+            return 1 + L.S_QDT + j
+        if abs(sp[L.S_QDDT + j]) > lim[L.LIM_QDD]:
+            return 1 + L.S_QDDT + j
+        if abs(sp[L.S_TIP + j]) > lim[L.LIM_TIP]:
+            return 1 + L.S_TIP + j
+    return 0
+
+
+def _reason(code: int, sp: np.ndarray, lim: np.ndarray) -> str:
+    i = code - 1
+    v = float(sp[i])
+    if i == L.S_FD:
+        name, bound = "force_target_n", f"[0, {lim[L.LIM_F]:g}] N"
+    elif i == L.S_ARM:
+        name, bound = "arm_mode", f"one of {[m.value for m in ArmMode]}"
+    else:
+        name, bound = "?", ""
+        for first, n, li, fname in _GROUPS:
+            if first <= i < first + n:
+                name = fname if n == 1 else f"{fname}[{i - first}]"
+                bound = f"|x| <= {lim[li]:g}" if li >= 0 else "finite"
+    if not math.isfinite(v):
+        return f"non-finite setpoint field {name} = {v}"
+    return f"setpoint field {name} = {v:g} outside {bound}"
+
+
+def validate_setpoint_vector(sp_vec: np.ndarray, lim_vec: np.ndarray) -> str | None:
+    """None if the flattened setpoint is acceptable, else the reason."""
+    code = check_setpoint_vector(sp_vec, lim_vec)
+    return None if code == 0 else _reason(code, sp_vec, lim_vec)
+
 
 def validate_setpoint(sp: Setpoint, lim: SetpointLimits) -> str | None:
     """None if the setpoint may reach the control laws, else the reason it may not."""
@@ -103,32 +190,7 @@ def validate_setpoint(sp: Setpoint, lim: SetpointLimits) -> str | None:
         vec = sp.to_vector()
     except (TypeError, ValueError, IndexError) as exc:
         return f"malformed setpoint: {exc}"
-    if not np.all(np.isfinite(vec)):
-        bad = [n for n in Setpoint.__slots__ if not np.all(np.isfinite(np.asarray(getattr(sp, n), float)))]
-        return f"non-finite setpoint field(s): {', '.join(bad)}"
-    checks = (
-        ("pos_w_m", sp.pos_w_m, lim.pos_max_m),
-        ("vel_w_m_s", sp.vel_w_m_s, lim.vel_max_m_s),
-        ("acc_w_m_s2", sp.acc_w_m_s2, lim.acc_max_m_s2),
-        ("yaw_rate_rad_s", (sp.yaw_rate_rad_s,), lim.yaw_rate_max_rad_s),
-        ("q_target_rad", sp.q_target_rad, lim.q_max_rad),
-        ("qd_target_rad_s", sp.qd_target_rad_s, lim.qd_max_rad_s),
-        ("qdd_target_rad_s2", sp.qdd_target_rad_s2, lim.qdd_max_rad_s2),
-        ("tip_target_a_m", sp.tip_target_a_m, lim.tip_max_m),
-    )
-    for name, vals, bound in checks:
-        for v in vals:
-            if abs(v) > bound:
-                return f"{name} component {v:g} exceeds the limit {bound:g}"
-    if not 0.0 <= sp.force_target_n <= lim.force_max_n:
-        return f"force_target_n {sp.force_target_n:g} outside [0, {lim.force_max_n:g}] N"
-    try:
-        ArmMode(int(sp.arm_mode))
-    except ValueError:
-        return f"unknown arm_mode {sp.arm_mode!r}"
-    if int(sp.arm_mode) != sp.arm_mode:
-        return f"unknown arm_mode {sp.arm_mode!r}"
-    return None
+    return validate_setpoint_vector(vec, lim.to_vector())
 
 
 def _t(v: np.ndarray, i: int, n: int) -> tuple[float, ...]:
@@ -147,9 +209,7 @@ class ControllerOutput:
 
     __slots__ = ("t_us", "vec", "dob_enabled_mask", "setpoint_rejected")
 
-    def __init__(
-        self, t_us: int, vec: np.ndarray, dob_enabled_mask: int = 0, setpoint_rejected: bool = False
-    ):
+    def __init__(self, t_us: int, vec: np.ndarray, dob_enabled_mask: int = 0, setpoint_rejected: bool = False):
         self.t_us = t_us
         self.vec = vec
         self.dob_enabled_mask = dob_enabled_mask
