@@ -26,27 +26,38 @@ log = logging.getLogger("flightstack")
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="am-flightstack", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="am-flightstack", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--instance", type=int, default=0, help="instance N: ports +N, system id N+1")
     ap.add_argument("--seed", type=int, default=0, help="seed (the flight stack draws no random numbers)")
     ap.add_argument("--scenario", default=None, help="hover, paper-sim1, paper-sim2, paper-sim3")
     ap.add_argument("--mission", default=None, help="mission file (.plan or QGC WPL 110) flown from t = 0")
     ap.add_argument("--duration", type=float, default=None, help="end after this many simulated seconds")
-    ap.add_argument("--sim-link", default=None,
-                    help="tcp:HOST:PORT (default tcp:127.0.0.1:4560+N) or zenoh:<key prefix>[?...]")
-    ap.add_argument("--gcs-url", action="append", default=None, metavar="URL",
-                    help="GCS link URLs (default udpout to 127.0.0.1:14550+N from 18570+N and to 14540+N "
-                    "from 14580+N); repeatable, zenoh:<prefix> allowed")
+    ap.add_argument(
+        "--sim-link", default=None, help="tcp:HOST:PORT (default tcp:127.0.0.1:4560+N) or zenoh:<key prefix>[?...]"
+    )
+    ap.add_argument(
+        "--gcs-url",
+        action="append",
+        default=None,
+        metavar="URL",
+        help="GCS link URLs (default udpout to 127.0.0.1:14550+N from 18570+N and to 14540+N "
+        "from 14580+N); repeatable, zenoh:<prefix> allowed",
+    )
     ap.add_argument("--params", default=None, help="parameter file, NAME VALUE per line (MAVProxy/QGC)")
-    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                    help="one parameter, repeatable")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="one parameter, repeatable")
     ap.add_argument("--signing-key", default=None, help="MAVLink 2 signing key: 32 raw bytes or 64 hex chars")
     ap.add_argument("--log-dir", default=None, help="folder for gcs.tlog and params.json")
-    ap.add_argument("--stall-timeout", type=float, default=2.0,
-                    help="wall seconds without a sensor frame before the simulator counts as stalled")
-    ap.add_argument("--connect-timeout", type=float, default=60.0,
-                    help="wall seconds to keep trying to reach the simulator")
+    ap.add_argument(
+        "--stall-timeout",
+        type=float,
+        default=2.0,
+        help="wall seconds without a sensor frame before the simulator counts as stalled",
+    )
+    ap.add_argument(
+        "--connect-timeout", type=float, default=60.0, help="wall seconds to keep trying to reach the simulator"
+    )
     ap.add_argument("--log-level", default="INFO")
     return ap.parse_args(argv)
 
@@ -86,8 +97,11 @@ def load_param_file(path: str) -> list[tuple[str, str, int]]:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
-                        format="[flightstack] %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    logging.basicConfig(
+        level=getattr(logging, str(args.log_level).upper(), logging.INFO),
+        format="[flightstack] %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
     if args.scenario is not None and args.scenario not in ids.SCENARIO_DURATION_S:
         log.error("unknown scenario %r (known: %s)", args.scenario, ", ".join(ids.SCENARIO_DURATION_S))
         return 2
@@ -142,8 +156,15 @@ def main(argv: list[str] | None = None) -> int:
             log.error("cannot write %s: %s (continuing)", args.log_dir, exc)
 
     try:
-        app = VehicleApp(params, gcs_urls, instance=n, scenario=args.scenario, mission_file=args.mission,
-                         log_dir=args.log_dir, signing_key=key)
+        app = VehicleApp(
+            params,
+            gcs_urls,
+            instance=n,
+            scenario=args.scenario,
+            mission_file=args.mission,
+            log_dir=args.log_dir,
+            signing_key=key,
+        )
     except (LinkError, OSError, ValueError) as exc:
         log.error("cannot start the vehicle: %s", exc)
         return 2 if isinstance(exc, ValueError) else 3
@@ -174,9 +195,15 @@ def main(argv: list[str] | None = None) -> int:
         log.error("sim link %s: %s", url, exc)
         return 1
     log.info("sim link %s connected (system id %d)", url, ids.vehicle_sysid(n))
-    loop = SimLinkLoop(link, app, sysid=ids.vehicle_sysid(n), compid=ids.VEHICLE_COMPID,
-                       duration_us=duration_us, stall_timeout_s=args.stall_timeout,
-                       connect_timeout_s=args.connect_timeout)
+    loop = SimLinkLoop(
+        link,
+        app,
+        sysid=ids.vehicle_sysid(n),
+        compid=ids.VEHICLE_COMPID,
+        duration_us=duration_us,
+        stall_timeout_s=args.stall_timeout,
+        connect_timeout_s=args.connect_timeout,
+    )
     loop_ref["loop"] = loop
     t0 = time.monotonic()
     try:
@@ -185,8 +212,13 @@ def main(argv: list[str] | None = None) -> int:
         link.close()
         app.close()
     wall = time.monotonic() - t0
-    log.info("run ended after %d ticks (%.1f s wall): %s; sim-link counters %s",
-             loop.ticks, wall, reason.value, loop.counters())
+    log.info(
+        "run ended after %d ticks (%.1f s wall): %s; sim-link counters %s",
+        loop.ticks,
+        wall,
+        reason.value,
+        loop.counters(),
+    )
     if reason is SimEndReason.COMPLETED:
         return 0
     if reason is SimEndReason.INTERRUPTED:

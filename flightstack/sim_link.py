@@ -18,7 +18,7 @@ import logging
 import math
 import time
 
-from protocol import codec, frames
+from protocol import codec
 from protocol.codec import FrameParser, SensorFrameAssembler, SeqState
 from protocol.links import LinkClosed
 from protocol.mav import dialect
@@ -35,41 +35,25 @@ class SimEndReason(enum.Enum):
     INTERRUPTED = "interrupted"
 
 
-def controller_status_packet(ss: SeqState, t_us: int, setpoint, out) -> bytes:
-    """CONTROLLER_STATUS of one tick in wire frames (NED / FRD), or of a disarmed tick (out is None)."""
-    if out is None:
-        z3 = (0.0, 0.0, 0.0)
-        p = frames.nwu_to_ned(setpoint.pos_w_m) if setpoint is not None else z3
-        v = frames.nwu_to_ned(setpoint.vel_w_m_s) if setpoint is not None else z3
-        return codec.pack_controller_status(ss, t_us, p, v, z3, (0.0,) * 6, z3, z3, (0.0,) * 4, 0, 0)
-    s = out.sliding_surfaces
-    w = out.wrench_applied
-    sliding = (s[0], -s[1], -s[2], s[3], -s[4], -s[5])
-    return codec.pack_controller_status(
-        ss, t_us,
-        frames.nwu_to_ned(setpoint.pos_w_m),
-        frames.nwu_to_ned(setpoint.vel_w_m_s),
-        frames.euler_nwu_to_ned(out.attitude_ref_rad),
-        sliding,
-        frames.nwu_to_ned(out.dob_force_w_n),
-        frames.flu_to_frd(out.dob_torque_b_nm),
-        (w[0], w[1], -w[2], -w[3]),
-        out.rotor_saturation_bits,
-        out.dob_enabled_mask & 0x3F,
-    )
-
-
 class SimLinkLoop:
     """Runs `app.on_sensor_frame(frame) -> SimActuatorFrame` once per sensor frame, in lockstep.
 
-    `app` also provides `controller_status(ss, t_us) -> bytes | None` (the CONTROLLER_STATUS packet sent
-    back with every answer; optional) and `on_sim_link_lost(reason: str)`.
+    `app` also provides `controller_status_fields()` (the CONTROLLER_STATUS of the tick, wire frames, sent
+    back with every answer so that sim.tlog holds the reference and the observer estimates) and
+    `on_sim_link_lost(reason: str)`.
     Counters: `duplicates` (frames not after the last tick), `bad_frames` (undecodable parts) and the
     parser's counters (`parser.stats()`)."""
 
-    def __init__(self, link, app, sysid: int, compid: int,
-                 duration_us: int | None = None, stall_timeout_s: float = 2.0,
-                 connect_timeout_s: float = 60.0) -> None:
+    def __init__(
+        self,
+        link,
+        app,
+        sysid: int,
+        compid: int,
+        duration_us: int | None = None,
+        stall_timeout_s: float = 2.0,
+        connect_timeout_s: float = 60.0,
+    ) -> None:
         self.link = link
         self.app = app
         self.ss = SeqState(sysid, compid)
@@ -85,8 +69,9 @@ class SimLinkLoop:
         self.stop_requested = False
 
     def _heartbeat(self) -> bytes:
-        return codec.pack_heartbeat(self.ss, dialect.MAV_TYPE_QUADROTOR, dialect.MAV_AUTOPILOT_PX4,
-                                    0, 0, dialect.MAV_STATE_ACTIVE, 3)
+        return codec.pack_heartbeat(
+            self.ss, dialect.MAV_TYPE_QUADROTOR, dialect.MAV_AUTOPILOT_PX4, 0, 0, dialect.MAV_STATE_ACTIVE, 3
+        )
 
     def run(self) -> SimEndReason:
         self.link.send(self._heartbeat())
@@ -105,8 +90,11 @@ class SimLinkLoop:
                     if self.last_t_us is None:
                         log.error("no sensor frame from the simulator within %.0f s", timeout)
                         return SimEndReason.SIM_NEVER_SEEN
-                    log.error("no sensor frame for %.1f s of wall time after t = %d us: simulator stalled",
-                              timeout, self.last_t_us)
+                    log.error(
+                        "no sensor frame for %.1f s of wall time after t = %d us: simulator stalled",
+                        timeout,
+                        self.last_t_us,
+                    )
                     self.app.on_sim_link_lost("simulator stalled")
                     return SimEndReason.SIM_STALLED
                 continue
@@ -133,9 +121,8 @@ class SimLinkLoop:
         if not all(math.isfinite(x) for x in frame.pos_ned_m):
             log.warning("sensor frame at t = %d us has a non-finite position", t)
         act = self.app.on_sensor_frame(frame)
-        status = self.app.controller_status(self.ss, t)
-        out = codec.encode_actuator_frame(act, self.ss)
-        self.link.send(status + out if status else out)
+        status = codec.pack_controller_status(self.ss, *self.app.controller_status_fields())
+        self.link.send(status + codec.encode_actuator_frame(act, self.ss))
         self.last_t_us = t
         self.ticks += 1
         if self.ticks == 1:
@@ -143,6 +130,11 @@ class SimLinkLoop:
         return self.duration_us is not None and t + 1000 >= self.duration_us
 
     def counters(self) -> dict[str, int]:
-        return {"ticks": self.ticks, "duplicates": self.duplicates, "bad_frames": self.bad_frames,
-                "assembler_mismatched": self.asm.mismatched, "assembler_incomplete": self.asm.incomplete,
-                **self.parser.stats()}
+        return {
+            "ticks": self.ticks,
+            "duplicates": self.duplicates,
+            "bad_frames": self.bad_frames,
+            "assembler_mismatched": self.asm.mismatched,
+            "assembler_incomplete": self.asm.incomplete,
+            **self.parser.stats(),
+        }
