@@ -1,0 +1,321 @@
+"""The vehicle core: one object that runs one 1 kHz tick per sensor frame.
+
+    on_sensor_frame(frame):
+        poll the GCS links (bounded) -> services (params, commands, missions, offboard, timesync)
+        commander.update (landed state, auto-disarm, failsafes)  -> navigator.update -> Setpoint
+        scheduler.on_sensor_frame (estimator + NTSM/DOB controller) -> SimActuatorFrame
+        telemetry streams due at this simulated time, STATUSTEXTs, mission reports -> GCS links
+
+Simulated time (`frame.time_usec`) is the only clock for behaviour: streams, timeouts, failsafes and missions
+run on it. The wall clock is read only for log stamps (tlog), the signing timestamp and SYSTEM_TIME's Unix
+time origin. The process loop (flightstack/__main__.py, sim_link.py) owns the sockets of the sim link and
+calls this object; nothing here blocks.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+
+import flightstack.px4_params  # noqa: F401  (registers the PX4 names before a store is built)
+from flightstack.commander import Commander, FlightMode
+from flightstack.gcs import commands as gcs_commands
+from flightstack.gcs import streams
+from flightstack.gcs.endpoint import GcsEndpoint, default_gcs_urls
+from flightstack.gcs.missions_service import MissionService
+from flightstack.gcs.offboard import Offboard
+from flightstack.gcs.params_service import ParamService
+from flightstack.navigator import LocalProjection, Navigator, nav_state_from_frame
+from flightstack.params import ParamStore
+from flightstack.scheduler import Scheduler
+from protocol import frames, ids
+from protocol.mav import dialect
+from protocol.simlink import SimActuatorFrame, SimSensorFrame
+
+log = logging.getLogger(__name__)
+
+M = dialect
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich), lat deg, lon deg, alt m AMSL
+MAX_MESSAGES_PER_TICK = 64
+
+
+class VehicleApp:
+    """Flight stack of one vehicle (sysid = instance + 1, compid 1).
+
+    params: a ParamStore (None: defaults); gcs_urls: GCS link URLs (None: PX4's two UDP links of the
+    instance; [] for none); scenario: a flightstack.scenarios name, armed and started at the first frame;
+    log_dir: where gcs.tlog goes (None: no tlog); signing_key: 32-byte MAVLink 2 key (None: signing off);
+    home: (lat deg, lon deg, alt m AMSL) of the local origin, the ground under the world origin.
+    """
+
+    def __init__(
+        self,
+        params: ParamStore | None = None,
+        gcs_urls: list[str] | None = None,
+        instance: int = 0,
+        scenario: str | None = None,
+        log_dir: str | None = None,
+        signing_key: bytes | None = None,
+        home: tuple[float, float, float] = DEFAULT_HOME,
+        scheduler: Scheduler | None = None,
+    ) -> None:
+        self.params = params if params is not None else ParamStore()
+        self.instance = instance
+        self.sysid = ids.vehicle_sysid(instance)
+        self.compid = ids.VEHICLE_COMPID
+        if "MAV_SYS_ID" in self.params and self.params.get("MAV_SYS_ID") != self.sysid:
+            self.params.set("MAV_SYS_ID", self.sysid)
+        self.scheduler = scheduler if scheduler is not None else Scheduler(self.params)
+        self.projection = LocalProjection(*home)
+        self.navigator = Navigator(self.params, self.projection)
+        self.offboard = Offboard(self.params)
+        self.commander = Commander(self.params, self.navigator, self.scheduler, self.offboard)
+        self.frame: SimSensorFrame | None = None
+        self.now_us = 0
+        self.ticks = 0
+        self._unix_origin_us = int(time.time() * 1e6)
+        self._scenario = None
+        if scenario is not None:
+            from flightstack.scenarios import get_scenario  # noqa: PLC0415
+
+            self._scenario = get_scenario(scenario)
+            if self._scenario.params:
+                reason = self.params.set_many(self._scenario.params)
+                if reason:
+                    raise ValueError(f"scenario {scenario}: {reason}")
+        urls = default_gcs_urls(instance) if gcs_urls is None else list(gcs_urls)
+        tlog = os.path.join(log_dir, "gcs.tlog") if log_dir else None
+        if log_dir:
+            os.makedirs(log_dir, exist_ok=True)
+        self.endpoint = GcsEndpoint(urls, self.sysid, self.compid, signing_key, tlog)
+        self.streams = {id(lk): streams.StreamSet() for lk in self.endpoint.links}
+        self.param_service = ParamService(self)
+        self.missions = MissionService(self)
+        self.commands = gcs_commands.CommandService(self)
+        self._stream_cache: dict[int, object] = {}
+        self._closed = False
+        self.messages_in = 0
+        self.messages_deferred = 0
+        self._pending: list = []
+
+    # --- process-loop interface --------------------------------------------------------------------
+    def on_sensor_frame(self, frame: SimSensorFrame) -> SimActuatorFrame:
+        """One tick at frame.time_usec. Never blocks; GCS input work is bounded per tick."""
+        self.frame = frame
+        self.now_us = frame.time_usec
+        self.ticks += 1
+        s = nav_state_from_frame(frame)
+        if self.ticks == 1:
+            self.commander.s = s
+            self.commander.sensors_ok = True
+            if self._scenario is not None:
+                self.commander.start_scenario(self._scenario)
+        self._handle_gcs_input()
+        self.commander.update(s)
+        sp = self.navigator.update(s)
+        self.scheduler.set_setpoint(sp)
+        out = self.scheduler.on_sensor_frame(frame)
+        self.missions.update()
+        self._send_reports()
+        self._send_streams()
+        self.endpoint.flush()
+        return out
+
+    def on_sim_link_lost(self, reason: str) -> None:
+        """The process loop lost the simulator: tell the ground stations; the vehicle cannot fly on."""
+        self.commander.on_sim_link_lost(reason)
+        if self.scheduler.armed:
+            self.scheduler.disarm()
+        self._send_reports()
+        self.send_now(M.MAVLINK_MSG_ID_HEARTBEAT)
+        self.endpoint.flush()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self.endpoint.close()
+
+    # --- what the sim link carries back besides actuators -------------------------------------------
+    def controller_status_fields(self) -> tuple:
+        """CONTROLLER_STATUS fields (time_usec, pos_ref, vel_ref, att_ref, sliding, dob_force, dob_torque,
+        wrench, saturated, dob_enabled), all in wire frames (NED / FRD)."""
+        sp = self.navigator.last_setpoint
+        out = self.scheduler.last_output
+        t = self.now_us
+        if sp is not None:
+            pos = list(frames.nwu_to_ned(sp.pos_w_m))
+            vel = list(frames.nwu_to_ned(sp.vel_w_m_s))
+        else:
+            pos = [0.0, 0.0, 0.0]
+            vel = [0.0, 0.0, 0.0]
+        if out is None:
+            return (t, pos, vel, [0.0] * 3, [0.0] * 6, [0.0] * 3, [0.0] * 3, [0.0] * 4, 0, 0)
+        att = list(frames.flip_euler(out.attitude_ref_rad))
+        s = out.sliding_surfaces
+        sl = [s[0], -s[1], -s[2], s[3], -s[4], -s[5]]
+        w = out.wrench_applied
+        tq = frames.flu_to_frd(w[1:4])
+        vals = (
+            pos,
+            vel,
+            att,
+            sl,
+            list(frames.nwu_to_ned(out.dob_force_w_n)),
+            list(frames.flu_to_frd(out.dob_torque_b_nm)),
+            [w[0], tq[0], tq[1], tq[2]],
+        )
+        vals = tuple([x if math.isfinite(x) else 0.0 for x in v] for v in vals)
+        return (t, *vals, out.rotor_saturation_bits, out.dob_enabled_mask & 0x3F)
+
+    def controller_status_message(self):
+        return M.MAVLink_controller_status_message(*self.controller_status_fields())
+
+    # --- helpers used by streams and services ------------------------------------------------------------
+    def time_boot_ms(self) -> int:
+        return (self.now_us // 1000) & 0xFFFFFFFF
+
+    def unix_time_us(self) -> int:
+        return self._unix_origin_us + self.now_us
+
+    def battery(self) -> tuple[float, float]:
+        frac = max(0.5, 1.0 - self.now_us * 1e-6 / streams.BAT_CAPACITY_S * 0.5)
+        volt = streams.BAT_CELLS * (streams.BAT_EMPTY_V + (streams.BAT_FULL_V - streams.BAT_EMPTY_V) * frac)
+        return volt, frac * 100.0
+
+    def throttle_pct(self) -> float:
+        out = self.scheduler.last_output
+        if out is None or not self.commander.armed:
+            return 0.0
+        w = out.rotor_omega_cmd_rad_s
+        return min(100.0, 100.0 * sum(w) / (4 * ids.ROTOR_OMEGA_MAX_RAD_S))
+
+    def load_permille(self) -> float:
+        return 0.0
+
+    def endpoint_drop_count(self) -> int:
+        return min(65535, sum(lk.stats.rx_bad_frames + lk.stats.rx_rejected_signing for lk in self.endpoint.links))
+
+    def text(self, severity: int, msg: str) -> None:
+        self.navigator.outbox.text(severity, msg)
+
+    def send(self, msg, link=None) -> None:
+        self.endpoint.send(msg, link)
+
+    def send_now(self, msg_id: int, link=None, param2: float | None = None) -> bool:
+        """Build and send one message by id (REQUEST_MESSAGE). False if we cannot produce it."""
+        if msg_id == M.MAVLINK_MSG_ID_PARAM_VALUE:
+            return False
+        b = streams.BUILDERS.get(msg_id)
+        if b is None:
+            return False
+        msg = b(self)
+        if msg is None:
+            return False
+        self.endpoint.send(msg, link)
+        return True
+
+    # --- input -------------------------------------------------------------------------------------------------
+    def _handle_gcs_input(self) -> None:
+        msgs = self._pending + self.endpoint.poll()
+        self._pending = []
+        if len(msgs) > MAX_MESSAGES_PER_TICK:
+            self._pending = msgs[MAX_MESSAGES_PER_TICK:]
+            msgs = msgs[:MAX_MESSAGES_PER_TICK]
+            self.messages_deferred += len(self._pending)
+            if len(self._pending) > 4 * MAX_MESSAGES_PER_TICK:  # a flood: drop the oldest rest
+                self._pending = self._pending[-4 * MAX_MESSAGES_PER_TICK :]
+        for msg, link in msgs:
+            self.messages_in += 1
+            try:
+                self._dispatch(msg, link)
+            except Exception:  # noqa: BLE001 - hostile input must never stop the control loop
+                log.exception(
+                    "GCS message %s from %d/%d raised; ignored",
+                    msg.get_type(),
+                    msg.get_srcSystem(),
+                    msg.get_srcComponent(),
+                )
+
+    def _for_us(self, msg) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        return ts in (0, self.sysid)
+
+    def _dispatch(self, msg, link) -> None:
+        t = msg.get_type()
+        if t == "HEARTBEAT":
+            if msg.type == M.MAV_TYPE_GCS:  # PX4 counts ground stations only for the data-link-loss failsafe
+                self.commander.on_gcs_heartbeat(self.now_us)
+            return
+        if not self._for_us(msg):
+            return
+        tc = getattr(msg, "target_component", 0)
+        if t in ("COMMAND_LONG", "COMMAND_INT"):
+            if tc not in (0, self.compid):
+                return
+            self.commands.handle(msg, link)
+        elif t.startswith("PARAM_"):
+            self.param_service.handle(msg, link)
+        elif t.startswith("MISSION_"):
+            self.missions.handle(msg, link)
+        elif t in ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_GLOBAL_INT"):
+            self.offboard.handle(msg, self)
+        elif t == "TIMESYNC":
+            if msg.tc1 == 0:
+                self.endpoint.send(M.MAVLink_timesync_message(self.now_us * 1000, msg.ts1), link)
+        elif t == "FORCE_TARGET":
+            f = msg.force
+            if math.isfinite(f) and 0.0 <= f <= self.params.get("ADM_F_MAX"):
+                self.navigator.force_target_n = f
+                ct = self.navigator.contact_task()
+                if ct is not None:
+                    ct.force_n = f
+
+    # --- output --------------------------------------------------------------------------------------------
+    def _send_reports(self) -> None:
+        ob = self.navigator.outbox
+        for sev, txt in ob.texts:
+            raw = txt.encode("utf-8", "replace")
+            if len(raw) <= 50:
+                self.endpoint.send(M.MAVLink_statustext_message(sev, raw))
+            else:  # PX4's chunking: same id, chunk_seq 0.., the last chunk shorter than 50 (NUL-terminated)
+                self._text_id = (getattr(self, "_text_id", 0) % 65535) + 1
+                chunks = [raw[i : i + 50] for i in range(0, len(raw), 50)]
+                if len(chunks[-1]) == 50:
+                    chunks.append(b"")
+                for k, c in enumerate(chunks):
+                    self.endpoint.send(M.MAVLink_statustext_message(sev, c, self._text_id, k))
+        ob.texts.clear()
+        for seq in ob.items_reached:
+            self.endpoint.send(M.MAVLink_mission_item_reached_message(seq))
+        ob.items_reached.clear()
+        if ob.mission_current_changed:
+            ob.mission_current_changed = False
+            m = self.missions.mission_current_msg()
+            if m is not None:
+                self.endpoint.send(m)
+
+    def _send_streams(self) -> None:
+        cache = self._stream_cache
+        cache.clear()
+        now = self.now_us
+        for link in self.endpoint.links:
+            ss = self.streams[id(link)]
+            for mid in ss.due(now):
+                msg = cache.get(mid)
+                if msg is None:
+                    b = streams.BUILDERS.get(mid)
+                    if b is None:
+                        continue
+                    msg = b(self)
+                    if msg is None:
+                        continue
+                    cache[mid] = msg
+                self.endpoint.send(msg, link)
+        self.param_service.update()
+
+    @property
+    def mode(self) -> FlightMode:
+        return self.commander.mode
