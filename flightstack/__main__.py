@@ -185,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     try:
         if url.startswith("zenoh:"):
-            link = open_link(url, role="fs")
+            link = open_link(url, role="fs", zenoh_port=ids.zenoh_sim_port(n))
         else:
             link = open_link(url, connect_timeout_s=args.connect_timeout, cancel=cancel)
     except LinkError as exc:

@@ -30,6 +30,14 @@ def api_local_port(instance: int) -> int:
     return API_LOCAL_PORT_BASE + instance
 
 
+ZENOH_SIM_PORT_BASE = 7447  # default loopback zenoh endpoint of the sim link (the simulator listens)
+
+
+def zenoh_sim_port(instance: int) -> int:
+    """Loopback TCP port of the sim link's zenoh endpoint when the URL names none."""
+    return ZENOH_SIM_PORT_BASE + instance
+
+
 def vehicle_sysid(instance: int) -> int:
     """System id of the vehicle (flight stack) of an instance."""
     return instance + 1

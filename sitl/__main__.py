@@ -106,7 +106,10 @@ def main(argv: list[str] | None = None) -> int:
 
     url = args.sim_link or f"tcpin:127.0.0.1:{ids.sim_port(args.instance)}"
     try:
-        link = open_link(url, role="sim") if url.startswith("zenoh:") else open_link(url)
+        if url.startswith("zenoh:"):
+            link = open_link(url, role="sim", zenoh_port=ids.zenoh_sim_port(args.instance))
+        else:
+            link = open_link(url)
     except LinkError as exc:
         log.error("sim link %s: %s", url, exc)
         return 3
