@@ -568,9 +568,11 @@ def contact_task(
             if m.state in ACTIVE:
                 st["started"] = True
             lp = v.latest.get("LOCAL_POSITION_NED")
+            if m.state == dialect.AM_CONTACT_STATE_ENGAGE and lp is not None:
+                st["engage_pos"] = (lp.x, lp.y)
             if m.state == dialect.AM_CONTACT_STATE_SLIDE and lp is not None:
                 if st["slide_start"] is None:
-                    st["slide_start"] = (lp.x, lp.y)
+                    st["slide_start"] = st.get("engage_pos") or (lp.x, lp.y)
                 err = m.force_measured - m.force_target
                 st["slide_err_max"] = max(st["slide_err_max"], abs(err))
                 st["slide_err_sq"] += err * err
@@ -842,6 +844,9 @@ def mission_clear(ctx: Context, retries: int = 3) -> Result:
     raise CommandError(Outcome.TIMEOUT, "mission clear: no MISSION_ACK from the vehicle")
 
 
+MISSION_MODES = ("AUTO.MISSION", "CONTACT", "AUTO.TRAJECTORY")  # private items may run in their own sub-modes
+
+
 def mission_start(ctx: Context, first: int = 0, do_arm: bool = False) -> Result:
     """MAV_CMD_MISSION_START (mode AUTO.MISSION if the vehicle does not support it); wait for mission mode."""
     v = ctx.vehicle
@@ -862,7 +867,7 @@ def mission_start(ctx: Context, first: int = 0, do_arm: bool = False) -> Result:
 
     def in_mission(_m):
         hb = v.heartbeat
-        return True if hb is not None and status.heartbeat_mode(hb) in ("AUTO.MISSION", "CONTACT") else None
+        return True if hb is not None and status.heartbeat_mode(hb) in MISSION_MODES else None
 
     wait_until(ctx, in_mission, max(ctx.reply_timeout_s, 3.0), "waiting for mode AUTO.MISSION")
     return ok("mission started", mode="AUTO.MISSION")

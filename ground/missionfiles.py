@@ -336,7 +336,7 @@ def _wpl_line(
     seq: int, current: bool, frame: int, command: int, params: list[float], autocontinue: bool
 ) -> str:
     def fmt(v: float) -> str:
-        return "nan" if math.isnan(v) else repr(float(v)) if not float(v).is_integer() else f"{v:.6f}"
+        return "nan" if math.isnan(v) else repr(float(v))
 
     fields = [str(seq), str(int(current)), str(frame), str(command)] + [fmt(float(v)) for v in params]
     fields.append(str(int(autocontinue)))
