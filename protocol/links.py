@@ -6,11 +6,13 @@
     udpout:HOST:PORT      UDP toward HOST:PORT, from an optional fixed local port
                           (`source_port=` argument or `?source_port=N`; e.g. the GCS link from 18570+instance)
     zenoh:PREFIX[?connect=EP[,EP]&listen=EP[,EP]&role=sim|fs]
-                          zenoh pub/sub of raw MAVLink bytes: the `sim` (server) side publishes on
-                          PREFIX/out and subscribes to PREFIX/in, the `fs` (client) side the other way round.
-                          The session runs with multicast scouting off and loopback endpoints only unless
-                          endpoints are named: by default the server listens on tcp/127.0.0.1:7447 and the
-                          client connects there (`zenoh_port=` changes the default port).
+                          zenoh pub/sub of raw MAVLink bytes: the `sim` (server, the default) side publishes
+                          on PREFIX/out and subscribes to PREFIX/in, the `fs` (client) side the other way round
+                          (on the GCS link the vehicle is the server). Sessions always run with multicast
+                          scouting off. Without named endpoints they use only loopback: the first session on
+                          the machine listens on tcp/127.0.0.1:7447 (`zenoh_port=`), later ones listen on an
+                          ephemeral loopback port and connect to it (gossip then links them all). Links of one
+                          process with the same endpoints share one session.
 
 Every link has the same small interface (`Link`):
     send(data: bytes) -> None         raw MAVLink bytes (one or several frames)
@@ -605,6 +607,70 @@ def zenoh_config(listen: list[str] | None = None, connect: list[str] | None = No
     return zenoh.Config.from_json5(json.dumps(conf))
 
 
+class _ZenohSessions:
+    """One zenoh session per endpoint configuration and process, shared by the links that ask for it
+    (reference counted), so that e.g. a sim link and a GCS link of one process do not compete for a port.
+
+    `listen=None, connect=None` is the loopback rendezvous: the first session on the machine listens on
+    tcp/127.0.0.1:PORT; when that port is taken, the session listens on an ephemeral loopback port and
+    connects to PORT instead, and zenoh's gossip (over those connections, never multicast) lets all
+    sessions reach each other directly."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._sessions: dict[str, list] = {}  # key -> [session, refcount, listen, connect]
+
+    def acquire(self, url: str, listen: list[str] | None, connect: list[str] | None, port: int):
+        import zenoh
+
+        key = json.dumps([listen, connect, port if listen is None and connect is None else None])
+        with self._lock:
+            entry = self._sessions.get(key)
+            if entry is not None:
+                entry[1] += 1
+                return key, entry[0], entry[2], entry[3]
+            if listen is None and connect is None:
+                attempts = [
+                    ([f"tcp/127.0.0.1:{port}"], []),
+                    (["tcp/127.0.0.1:0"], [f"tcp/127.0.0.1:{port}"]),
+                ]
+            else:
+                attempts = [(list(listen or []), list(connect or []))]
+            for k, (lst, con) in enumerate(attempts):
+                try:
+                    session = zenoh.open(zenoh_config(lst, con))
+                    break
+                except Exception as exc:  # zenoh.ZError
+                    msg = str(exc)
+                    in_use = "Address already in use" in msg
+                    if in_use and k + 1 < len(attempts):
+                        log.info("%s: %s in use, joining the session listening there", url, lst[0])
+                        continue
+                    if in_use:
+                        eps = ", ".join(lst)
+                        raise LinkError(f"{url}: zenoh listen endpoint already in use ({eps}): {msg}") from None
+                    raise LinkError(f"{url}: cannot open zenoh session: {msg}") from None
+            self._sessions[key] = [session, 1, lst, con]
+            return key, session, lst, con
+
+    def release(self, key: str) -> None:
+        with self._lock:
+            entry = self._sessions.get(key)
+            if entry is None:
+                return
+            entry[1] -= 1
+            if entry[1] > 0:
+                return
+            del self._sessions[key]
+        try:
+            entry[0].close()
+        except Exception as exc:  # pragma: no cover
+            log.debug("zenoh session close: %s", exc)
+
+
+_ZENOH_SESSIONS = _ZenohSessions()
+
+
 class ZenohLink:
     """`zenoh:PREFIX`: raw MAVLink bytes as zenoh payloads on PREFIX/out (server -> client) and PREFIX/in
     (client -> server). The subscriber callback (a zenoh thread) queues payloads (bounded: the oldest are
@@ -618,10 +684,9 @@ class ZenohLink:
         role: str,
         listen: list[str] | None,
         connect: list[str] | None,
+        zenoh_port: int = ZENOH_DEFAULT_PORT,
         queue_samples: int = ZENOH_QUEUE_SAMPLES,
     ) -> None:
-        import zenoh
-
         if role in _SERVER_ROLES:
             pub_key, sub_key = f"{prefix}/out", f"{prefix}/in"
         elif role in _CLIENT_ROLES:
@@ -631,26 +696,25 @@ class ZenohLink:
         self.url = url
         self.role = role
         self.pub_key, self.sub_key = pub_key, sub_key
-        self.listen, self.connect = list(listen or []), list(connect or [])
         self.bytes_in = self.bytes_out = 0
         self.dropped = 0
         self._queue: collections.deque[bytes] = collections.deque()
         self._queue_max = queue_samples
         self._cond = threading.Condition()
+        self._closed = False
+        self._session_key = None
+        self._pub = self._sub = None
         self._rfd, self._wfd = os.pipe()
         os.set_blocking(self._rfd, False)
         os.set_blocking(self._wfd, False)
         self._signalled = False
-        self._closed = False
         try:
-            self._session = zenoh.open(zenoh_config(self.listen, self.connect))
-        except Exception as exc:  # zenoh.ZError
+            self._session_key, self._session, self.listen, self.connect = _ZENOH_SESSIONS.acquire(
+                url, listen, connect, zenoh_port
+            )
+        except LinkError:
             self._close_pipe()
-            msg = str(exc)
-            if "Address already in use" in msg:
-                eps = ", ".join(self.listen)
-                raise LinkError(f"{url}: zenoh listen endpoint already in use ({eps}): {msg}") from None
-            raise LinkError(f"{url}: cannot open zenoh session: {msg}") from None
+            raise
         try:
             self._pub = self._session.declare_publisher(pub_key, express=True)
             self._sub = self._session.declare_subscriber(sub_key, self._on_sample)
@@ -740,10 +804,14 @@ class ZenohLink:
                 return
             self._closed = True
             self._cond.notify_all()
-        try:
-            self._session.close()
-        except Exception as exc:  # pragma: no cover
-            log.debug("%s: zenoh close: %s", self.url, exc)
+        for entity in (self._sub, self._pub):
+            if entity is not None:
+                try:
+                    entity.undeclare()
+                except Exception as exc:  # pragma: no cover - session already closed
+                    log.debug("%s: zenoh undeclare: %s", self.url, exc)
+        if self._session_key is not None:
+            _ZENOH_SESSIONS.release(self._session_key)
         self._close_pipe()
 
     def stats(self) -> dict:
@@ -773,12 +841,13 @@ def open_link(
 ) -> Link:
     """Open a link from its URL (see the module docstring). Raises LinkError with the reason.
 
-    role: zenoh side, "sim" (server: publishes PREFIX/out) or "fs" (client: publishes PREFIX/in); the URL's
-    `role=` wins. source_port: udpout's local port (the URL's `source_port=` wins). connect_timeout_s: tcp
-    client retries for this long (0: one attempt). send_timeout_s: a TCP send that cannot progress for this
-    long raises LinkError. on_peer(event, address): called on TCP connect/disconnect and new UDP peers.
-    zenoh_port: the default loopback port (the server listens there, the client connects there) when the
-    URL names no endpoints.
+    role               zenoh side: "sim" (server, the default: publishes PREFIX/out) or "fs" (client:
+                       publishes PREFIX/in); the URL's `role=` wins; ignored by the other schemes
+    source_port        udpout's local port (the URL's `source_port=` wins)
+    connect_timeout_s  tcp: retry connecting for this long (0: one attempt); `cancel` (an Event) aborts
+    send_timeout_s     tcp: a send that cannot progress for this long raises LinkError
+    on_peer            on_peer(event, address), event "connected"/"disconnected": TCP peers, new UDP peers
+    zenoh_port         the loopback rendezvous port when a zenoh URL names no endpoints
     """
     scheme, rest, opts = parse_url(url)
     if scheme == "tcpin":
@@ -811,15 +880,7 @@ def open_link(
     prefix = rest.strip("/")
     if not prefix:
         raise LinkError(f"bad link URL {url!r}: zenoh needs a key prefix, e.g. zenoh:am/1/sim")
-    role = opts.get("role", role)
-    if role is None:
-        raise LinkError(f"{url}: zenoh link needs a role (role=sim or role=fs)")
+    role = opts.get("role", role) or "server"
     listen = _endpoints(opts.get("listen"))
     connect = _endpoints(opts.get("connect"))
-    if listen is None and connect is None:
-        default = f"tcp/127.0.0.1:{zenoh_port}"
-        if role in _SERVER_ROLES:
-            listen, connect = [default], []
-        else:
-            listen, connect = [], [default]
-    return ZenohLink(url, prefix, role=role, listen=listen, connect=connect)
+    return ZenohLink(url, prefix, role=role, listen=listen, connect=connect, zenoh_port=zenoh_port)

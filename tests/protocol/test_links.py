@@ -205,8 +205,6 @@ def test_bad_urls():
         with pytest.raises(LinkError):
             open_link(url)
     with pytest.raises(LinkError, match="role"):
-        open_link("zenoh:am/1/sim")
-    with pytest.raises(LinkError, match="role"):
         open_link("zenoh:am/1/sim?role=bogus&listen=tcp/127.0.0.1:1")
     assert parse_url("zenoh:am/1/sim?connect=tcp/127.0.0.1:1,tcp/127.0.0.1:2&role=fs") == (
         "zenoh",
@@ -244,8 +242,6 @@ def test_zenoh_round_trip_between_two_sessions():
         got = _read_exactly(fs, 50)
         assert got == bytes(range(50))
         assert fs.recv(0.05) == b""
-        with pytest.raises(LinkError, match="in use"):
-            open_link(f"zenoh:am/other/sim?listen=tcp/127.0.0.1:{port}&role=sim")
     finally:
         fs.close()
         sim.close()
@@ -253,16 +249,52 @@ def test_zenoh_round_trip_between_two_sessions():
         fs.recv(0.01)
 
 
-def test_zenoh_default_endpoints_are_loopback():
+def test_zenoh_listen_endpoint_in_use_is_a_clear_error():
     port = _free_port()
+    with socket.socket() as holder:
+        holder.bind(("127.0.0.1", port))
+        holder.listen(1)
+        with pytest.raises(LinkError, match="in use"):
+            open_link(f"zenoh:am/inuse/sim?listen=tcp/127.0.0.1:{port}&role=sim")
+
+
+def test_zenoh_default_endpoints_are_a_loopback_rendezvous():
+    port = _free_port()
+    # one process's links share one session: the sim and fs sides here talk inside it
     sim = open_link(f"zenoh:am/dflt{port}/sim", role="sim", zenoh_port=port)
     fs = open_link(f"zenoh:am/dflt{port}/sim", role="fs", zenoh_port=port)
     try:
         assert sim.listen == [f"tcp/127.0.0.1:{port}"] and sim.connect == []
-        assert fs.connect == [f"tcp/127.0.0.1:{port}"] and fs.listen == []
+        assert fs._session is sim._session
         assert fs.wait_for_peer(5.0)
         fs.send(b"\xfd\x00")
         assert _read_exactly(sim, 2) == b"\xfd\x00"
+        sim.send(b"\xfd\x01")
+        assert _read_exactly(fs, 2) == b"\xfd\x01"
     finally:
         fs.close()
-        sim.close()
+    sim.close()
+
+
+def test_zenoh_rendezvous_port_taken_joins_it():
+    """A second session (another process in real use) finds the rendezvous port taken and connects to it."""
+    import zenoh
+
+    port = _free_port()
+    other = zenoh.open(zenoh_config([f"tcp/127.0.0.1:{port}"], []))  # stands in for another process
+    got = []
+    other.declare_subscriber(f"am/rv{port}/sim/out", lambda s: got.append(s.payload.to_bytes()))
+    try:
+        link = open_link(f"zenoh:am/rv{port}/sim?role=sim", zenoh_port=port)
+        try:
+            assert link.listen == ["tcp/127.0.0.1:0"] and link.connect == [f"tcp/127.0.0.1:{port}"]
+            assert link.wait_for_peer(5.0)
+            link.send(b"hello")
+            deadline = time.monotonic() + 3.0
+            while not got and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert got == [b"hello"]
+        finally:
+            link.close()
+    finally:
+        other.close()
