@@ -76,7 +76,5 @@ def momentum(cfg: SimConfig, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def hover_omega(cfg: SimConfig) -> float:
     return math.sqrt(
-        (cfg.body.mass_kg + sum(cfg.arm.link_mass_kg))
-        * cfg.world.gravity_m_s2
-        / (4.0 * cfg.rotors.thrust_coeff_n_s2)
+        (cfg.body.mass_kg + sum(cfg.arm.link_mass_kg)) * cfg.world.gravity_m_s2 / (4.0 * cfg.rotors.thrust_coeff_n_s2)
     )

@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 import pytest
-
 from _sitl_helpers import E_B, arm_tuple, bare_config, energy_j, momentum
+
 from protocol import frames
 from sitl import dynamics as dyn
 from sitl.arm import composite_solve, kinematics, mixed_solve, newton_euler, residual
@@ -100,9 +100,7 @@ def test_momentum_conserved_while_arm_swings_in_zero_gravity():
 
     Joint stops are moved out of the way: a stop is a stiff one-sided spring (200 rad/s) whose onset RK4
     resolves only to about 1e-4 kg m/s (measured); that is the joint-limit test's business, not this one's."""
-    cfg = bare_config(
-        "arm.q_min_rad=[-100.0, -100.0]", "arm.q_max_rad=[100.0, 100.0]", gravity=0.0, drag=False
-    )
+    cfg = bare_config("arm.q_min_rad=[-100.0, -100.0]", "arm.q_max_rad=[100.0, 100.0]", gravity=0.0, drag=False)
     plant = Plant(cfg)
     x0 = _free_arm_state()
     plant.reset(PlantState.from_vector(x0))
@@ -237,7 +235,7 @@ def test_sign_conventions_pitch_and_roll():
 
 
 def test_rotor_torques_follow_the_mixer():
-    """Speeding up one rotor gives the spec's roll/pitch/yaw signs (rotor 1 rear-left CW: +roll,+pitch,+yaw)."""
+    """Speeding up one rotor gives the spec's torque signs (rotor 1 rear-left CW: +roll, +pitch, +yaw)."""
     cfg = bare_config(gravity=0.0)
     p = dyn.pack_params(cfg)
     x = PlantState(q_rad=(0.0, 0.0)).to_vector()
@@ -258,9 +256,7 @@ def test_rotor_speed_limits_and_lag():
         plant.step(PlantInputs((700.0, 5000.0, 50.0, 0.0)))
     w = plant.state.rotor_omega_rad_s
     t = 0.02
-    assert (
-        abs(w[0] - (700.0 - 200.0 * math.exp(-t / 0.02))) < 1e-4
-    )  # first-order lag, rad/s (RK4 error ~4e-6)
+    assert abs(w[0] - (700.0 - 200.0 * math.exp(-t / 0.02))) < 1e-4  # first-order lag, rad/s (RK4 error ~4e-6)
     assert abs(w[1] - (1100.0 - 600.0 * math.exp(-t / 0.02))) < 1e-4  # command clipped to 1100
     assert abs(w[2] - (100.0 + 400.0 * math.exp(-t / 0.02))) < 1e-4  # clipped up to 100
     assert abs(w[3] - 500.0 * math.exp(-t / 0.02)) < 1e-4  # 0 stops the rotor
