@@ -67,6 +67,7 @@ class SimLinkLoop:
         self.duplicates = 0
         self.bad_frames = 0
         self.stop_requested = False
+        self.prof_decode_s = self.prof_tick_s = self.prof_encode_s = self.prof_send_s = 0.0
 
     def _heartbeat(self) -> bytes:
         return codec.pack_heartbeat(
@@ -99,13 +100,19 @@ class SimLinkLoop:
                     return SimEndReason.SIM_STALLED
                 continue
             last_rx = now
-            for parsed in self.parser.feed(data):
+            t0 = time.perf_counter()
+            parsed_all = self.parser.feed(data)
+            self.prof_decode_s += time.perf_counter() - t0
+            for parsed in parsed_all:
+                t0 = time.perf_counter()
                 try:
                     frame = self.asm.add(parsed)
                 except codec.CodecError as exc:
                     self.bad_frames += 1
                     log.warning("bad sensor frame dropped: %s", exc)
                     continue
+                finally:
+                    self.prof_decode_s += time.perf_counter() - t0
                 if frame is None:
                     continue
                 if self._tick(frame):
@@ -120,14 +127,30 @@ class SimLinkLoop:
             return False
         if not all(math.isfinite(x) for x in frame.pos_ned_m):
             log.warning("sensor frame at t = %d us has a non-finite position", t)
+        t0 = time.perf_counter()
         act = self.app.on_sensor_frame(frame)
-        status = codec.pack_controller_status(self.ss, *self.app.controller_status_fields())
-        self.link.send(status + codec.encode_actuator_frame(act, self.ss))
+        t1 = time.perf_counter()
+        data = codec.pack_controller_status(self.ss, *self.app.controller_status_fields())
+        data += codec.encode_actuator_frame(act, self.ss)
+        t2 = time.perf_counter()
+        self.link.send(data)
+        t3 = time.perf_counter()
+        self.prof_tick_s += t1 - t0
+        self.prof_encode_s += t2 - t1
+        self.prof_send_s += t3 - t2
         self.last_t_us = t
         self.ticks += 1
         if self.ticks == 1:
             log.info("first sensor frame at t = %d us: in lockstep", t)
         return self.duration_us is not None and t + 1000 >= self.duration_us
+
+    def profile(self) -> dict[str, float]:
+        """Mean wall time per tick (us) of decoding, the vehicle tick (control, commander, GCS), encoding
+        and the send call."""
+        n = max(1, self.ticks)
+        return {"ticks": self.ticks, "decode_us": 1e6 * self.prof_decode_s / n,
+                "tick_us": 1e6 * self.prof_tick_s / n, "encode_us": 1e6 * self.prof_encode_s / n,
+                "send_us": 1e6 * self.prof_send_s / n}
 
     def counters(self) -> dict[str, int]:
         return {

@@ -136,8 +136,10 @@ def main(argv: list[str] | None = None) -> int:
         if tlog is not None:
             tlog.close()
     counters = bridge.counters()
+    runner.profile.decode = bridge.decode_s
     log.info("run ended at t = %.3f s after %d steps: %s; link counters %s",
              plant.t_us * 1e-6, runner.steps, reason.value, counters)
+    log.info("step profile %s", json.dumps(runner.profile.as_dict()))
     if reason is EndReason.COMPLETED:
         return 0
     if reason is EndReason.INTERRUPTED:

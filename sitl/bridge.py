@@ -58,6 +58,7 @@ class SimBridge:
         self.other_messages = 0
         self.bad_controls = 0
         self.peer_heartbeat = False
+        self.decode_s = 0.0  # wall time spent parsing incoming bytes (profiling)
 
     # -- out -------------------------------------------------------------------------------------------
     def send_sensor_frame(self, plant, resend: bool = False) -> None:
@@ -139,7 +140,9 @@ class SimBridge:
                 return None
             data = self.link.recv(remaining)
             if data:
+                t0 = time.perf_counter()
                 self._queue.extend(self.parser.feed(data))
+                self.decode_s += time.perf_counter() - t0
 
     def _handle(self, parsed, t_us: int) -> SimActuatorFrame | None:
         if self.tlog is not None:

@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import enum
 import logging
-import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+import numpy as np
 
 from protocol.links import LinkClosed
 from sitl.bridge import SimBridge
@@ -48,6 +49,27 @@ class RunnerConfig:
     resend_period_s: float = 0.01
 
 
+@dataclass
+class StepProfile:
+    """Wall time spent per phase of the lockstep loop, summed over the run (s): `sense_encode` (sensor
+    sampling, frame building and encoding, the send call), `wait` (from the send until the answer is
+    decoded: transport both ways, the flight stack's tick, and our decode, which `decode` also counts
+    on its own), `physics` (the plant step), `pace` (sleeping for --speed)."""
+
+    sense_encode: float = 0.0
+    wait: float = 0.0
+    decode: float = 0.0
+    physics: float = 0.0
+    pace: float = 0.0
+    steps: int = 0
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        n = max(1, self.steps)
+        return {"steps": self.steps, **{f"{k}_us": 1e6 * getattr(self, k) / n
+                                        for k in ("sense_encode", "wait", "decode", "physics", "pace")}}
+
+
 class LockstepRunner:
     """Drives a `sitl.plant.Plant` in lockstep with one flight stack over a `SimBridge`."""
 
@@ -57,6 +79,7 @@ class LockstepRunner:
         self.cfg = cfg
         self.steps = 0
         self.stop_requested = False
+        self.profile = StepProfile()
 
     def run(self) -> EndReason:
         cfg = self.cfg
@@ -69,8 +92,11 @@ class LockstepRunner:
             t_us = self.plant.t_us
             if cfg.duration_us is not None and t_us >= cfg.duration_us:
                 return EndReason.COMPLETED
+            prof = self.profile
+            t0 = time.perf_counter()
             try:
                 self.bridge.send_sensor_frame(self.plant)
+                t1 = time.perf_counter()
                 if not started:
                     act = self._wait_first_answer(t_start_wait)
                     if act is None:
@@ -92,7 +118,14 @@ class LockstepRunner:
                 log.error("sim link closed by the flight stack at t = %d us (%s): stopping the rotors "
                           "(ESC timeout) and ending the run", t_us, exc)
                 return EndReason.PEER_LOST
+            t2 = time.perf_counter()
             self.plant.step(self.bridge.plant_inputs(act))
+            t3 = time.perf_counter()
+            if started and self.steps > 0:
+                prof.sense_encode += t1 - t0
+                prof.wait += t2 - t1
+                prof.physics += t3 - t2
+                prof.steps += 1
             self.steps += 1
             if not self._finite():
                 log.error("plant state is not finite at t = %d us", self.plant.t_us)
@@ -101,6 +134,7 @@ class LockstepRunner:
                 ahead_s = (self.plant.t_us * 1e-6) / cfg.speed - (time.perf_counter() - wall0)
                 if ahead_s > 0.002:
                     time.sleep(ahead_s)
+                    prof.pace += time.perf_counter() - t3
 
     def _wait_first_answer(self, t_start_wait: float):
         """Re-send the t = 0 frame every resend_period_s until the first answer for t = 0 arrives."""
@@ -122,5 +156,4 @@ class LockstepRunner:
         return None
 
     def _finite(self) -> bool:
-        v = self.plant.state.to_vector()
-        return all(math.isfinite(x) for x in v)
+        return bool(np.isfinite(self.plant.state_vector).all())
