@@ -766,25 +766,31 @@ class SensorFrameAssembler:
         if msgid not in _SENSOR_SET:
             return None
         payload = frame[4]
-        t = _TIME_USEC.unpack_from((bytes(payload) + _Z8)[:8])[0]
+        if len(payload) >= 8:
+            t = _time_usec_of(payload)[0]
+        else:  # truncated: time_usec's high zero bytes were cut
+            t = _time_usec_of(bytes(payload) + _Z8)[0]
         if msgid == MSG_HIL_SENSOR:
-            if self._t is not None and self._parts:
+            if self._parts:
                 self.incomplete += 1
             self._t = t
             self._parts = {msgid: payload}
             return None
-        if self._t is None or t != self._t:
+        if t != self._t:
             self.mismatched += 1
             return None
-        self._parts[msgid] = payload
-        if len(self._parts) == len(_SENSOR_MSGIDS):
-            parts, self._parts, self._t = self._parts, {}, None
-            return _sensor_frame_from_payloads(parts)
+        parts = self._parts
+        parts[msgid] = payload
+        if len(parts) == 5:
+            self._parts = {}
+            self._t = None
+            return sensor_frame_from_payloads(parts)
         return None
 
 
-_TIME_USEC = struct.Struct("<Q")
+_time_usec_of = struct.Struct("<Q").unpack_from
 _Z8 = bytes(8)
+assert len(_SENSOR_MSGIDS) == 5
 
 
 def encode_actuator_frame(f: SimActuatorFrame, ss: SeqState) -> bytes:
