@@ -57,6 +57,9 @@ UNSUPPORTED = dialect.MAV_RESULT_UNSUPPORTED
 FAILED = dialect.MAV_RESULT_FAILED
 
 
+SLOW_CHECK_US = 20_000
+
+
 class FlightMode(enum.Enum):
     POSCTL = (ids.PX4_MAIN_POSCTL, 0)
     HOLD = (ids.PX4_MAIN_AUTO, ids.PX4_AUTO_LOITER)
@@ -132,6 +135,7 @@ class Commander:
         self.sensors_ok = False
         self.s: NavState | None = None
         self.sim_link_lost = False
+        self._next_slow_us = 0
 
     # --- reporting ----------------------------------------------------------------------------------
     def text(self, sev: int, msg: str) -> None:
@@ -476,6 +480,16 @@ class Commander:
 
     def _failsafes(self, s: NavState) -> None:
         p = self.params
+        if s.force_n > p.get("AM_FORCE_LIMIT") or FailsafeReason.FORCE_LIMIT in self.failsafes:
+            self._force_limit(s)
+        # the slower checks run at 50 Hz of simulated time: a 20 ms reaction is plenty for them
+        if s.t_us < self._next_slow_us:
+            return
+        self._next_slow_us = s.t_us + SLOW_CHECK_US
+        self._slow_failsafes(s)
+
+    def _force_limit(self, s: NavState) -> None:
+        p = self.params
         # contact-force limit
         if s.force_n > p.get("AM_FORCE_LIMIT"):
             if self._raise(FailsafeReason.FORCE_LIMIT, "retracting"):
@@ -487,6 +501,9 @@ class Commander:
                     self._action(s, "hold")
         elif FailsafeReason.FORCE_LIMIT in self.failsafes and s.force_n < 0.5 * p.get("AM_FORCE_LIMIT"):
             self._clear(FailsafeReason.FORCE_LIMIT)
+
+    def _slow_failsafes(self, s: NavState) -> None:
+        p = self.params
         # geofence
         g = self.geofence_violation(s) if self.in_air() else None
         for r in (FailsafeReason.GEOFENCE_HORIZONTAL, FailsafeReason.GEOFENCE_VERTICAL):

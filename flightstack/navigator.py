@@ -159,9 +159,16 @@ class Hold(Behaviour):
 
     def __init__(self, pos: Vec3, yaw: float) -> None:
         self.pos, self.yaw = tuple(pos), yaw
+        self._sp = None
+        self._key = None
 
     def update(self, nav, s):
-        return make_setpoint(self.pos, _Z, _Z, self.yaw, nav.arm)
+        a = nav.arm
+        key = (id(a), a.mode, a.force, a.q, a.tip)
+        if key != self._key:  # the same Setpoint object while nothing changes (the scheduler skips it)
+            self._key = key
+            self._sp = make_setpoint(self.pos, _Z, _Z, self.yaw, a)
+        return self._sp
 
 
 class Move(Behaviour):

@@ -99,6 +99,7 @@ class VehicleApp:
         self.messages_in = 0
         self.messages_deferred = 0
         self._pending: list = []
+        self._last_sp_reject: str | None = None
 
     # --- process-loop interface --------------------------------------------------------------------
     def on_sensor_frame(self, frame: SimSensorFrame) -> SimActuatorFrame:
@@ -115,7 +116,11 @@ class VehicleApp:
         self._handle_gcs_input()
         self.commander.update(s)
         sp = self.navigator.update(s)
-        self.scheduler.set_setpoint(sp)
+        if sp is not self.scheduler.setpoint:
+            reason = self.scheduler.set_setpoint(sp)
+            if reason is not None and reason != self._last_sp_reject:
+                self.text(4, f"Setpoint rejected: {reason}")
+            self._last_sp_reject = reason
         out = self.scheduler.on_sensor_frame(frame)
         self.missions.update()
         self._send_reports()

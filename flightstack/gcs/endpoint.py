@@ -22,8 +22,10 @@ URL forms (`gcs_urls`):
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import logging
+import select
 import socket
 import time
 from collections import OrderedDict
@@ -202,6 +204,7 @@ class GcsLink:
             self.encoder.signing.link_id = index
         self._tx: list[bytes] = []
         self._tx_len = 0
+        self.fd = self.transport.sock.fileno() if isinstance(self.transport, _UdpTransport) else None
 
     # --- receive -------------------------------------------------------------------------------------
     def _note_peer(self, addr) -> None:
@@ -271,13 +274,28 @@ class GcsEndpoint:
             self.close()
             raise
         self.tlog = TlogWriter(tlog_path) if tlog_path else None
+        self._poller = select.poll()
+        self._other_links = False
+        for lk in self.links:
+            if lk.fd is not None:
+                self._poller.register(lk.fd, select.POLLIN)
+            else:
+                self._other_links = True
         self._tlog_buf: list[bytes] = []
         self.decode_errors = 0
 
     def poll(self, max_datagrams: int = MAX_DATAGRAMS_PER_POLL) -> list[tuple[object, GcsLink]]:
         """Read what has arrived (bounded), return [(message, link)] of valid frames, in arrival order."""
         out: list[tuple[object, GcsLink]] = []
-        for link in self.links:
+        if self._poller is not None:
+            ready = self._poller.poll(0)  # one system call tells which UDP links have data
+            if not ready and not self._other_links:
+                return out
+            fds = {fd for fd, _ in ready}
+            links = [lk for lk in self.links if lk.fd in fds or lk.fd is None]
+        else:
+            links = self.links
+        for link in links:
             st = link.stats
             for _ in range(max_datagrams):
                 try:
@@ -334,10 +352,8 @@ class GcsEndpoint:
         return any(lk.peers for lk in self.links)
 
     def close(self) -> None:
-        try:
+        with contextlib.suppress(Exception):
             self.flush()
-        except Exception:  # noqa: BLE001
-            pass
         for lk in self.links:
             lk.close()
         if getattr(self, "tlog", None) is not None:

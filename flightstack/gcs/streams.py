@@ -83,6 +83,7 @@ class StreamSet:
     def __init__(self) -> None:
         self.interval_us: dict[int, int] = dict(DEFAULT_INTERVAL_US)
         self.next_us: dict[int, int] = {}
+        self._next_any_us = 0  # nothing is due before this time
 
     def set_interval(self, msg_id: int, interval_us: float) -> None:
         if interval_us == 0:
@@ -95,13 +96,17 @@ class StreamSet:
         else:
             self.interval_us[msg_id] = max(1000, int(interval_us))
         self.next_us.pop(msg_id, None)
+        self._next_any_us = 0
 
     def get_interval(self, msg_id: int) -> int:
         return self.interval_us.get(msg_id, -1 if msg_id in BUILDERS else 0)
 
     def due(self, now_us: int) -> list[int]:
+        if now_us < self._next_any_us:
+            return []
         out = []
         nxt = self.next_us
+        first = now_us + 10_000_000
         for mid, iv in self.interval_us.items():
             if iv <= 0:
                 continue
@@ -109,7 +114,11 @@ class StreamSet:
             if t is None or now_us >= t:
                 out.append(mid)
                 # keep a fixed cadence; after a long gap, restart from now
-                nxt[mid] = (t + iv) if (t is not None and now_us - t < iv) else now_us + iv
+                t = (t + iv) if (t is not None and now_us - t < iv) else now_us + iv
+                nxt[mid] = t
+            if t < first:
+                first = t
+        self._next_any_us = first
         return out
 
 
