@@ -344,10 +344,15 @@ class FrameParser:
     At most one incomplete frame (<= 280 bytes) is kept between calls. A frame start whose declared length
     runs past the data received so far is treated as garbage as soon as a complete valid frame is found
     after it, so one corrupted length byte never holds back the frames behind it.
+
+    keep_raw=True: after each feed(), `raw` holds the exact bytes of each returned frame (same order,
+    signature included), e.g. for a .tlog.
     """
 
     __slots__ = (
         "_buf",
+        "keep_raw",
+        "raw",
         "_crc_extra",
         "frames",
         "v1_frames",
@@ -358,8 +363,10 @@ class FrameParser:
         "bad_header",
     )
 
-    def __init__(self, crc_extra: dict[int, int] | None = None) -> None:
+    def __init__(self, crc_extra: dict[int, int] | None = None, keep_raw: bool = False) -> None:
         self._buf = bytearray()
+        self.keep_raw = keep_raw
+        self.raw: list[bytes] = []
         table = CRC_EXTRA if crc_extra is None else crc_extra
         self._crc_extra = {mid: bytes((ce,)) for mid, ce in table.items()}
         self.frames = 0
@@ -454,6 +461,9 @@ class FrameParser:
             buf = data if isinstance(data, bytes) else bytes(data)
         n = len(buf)
         out: list[ParsedFrame] = []
+        keep_raw = self.keep_raw
+        if keep_raw:
+            raw = self.raw = []
         i = 0
         crc_extra = self._crc_extra
         hdr = _V2_HDR.unpack_from
@@ -470,6 +480,8 @@ class FrameParser:
                         body = buf[i + 1 : end] + ce
                         if _mcrf4xx(body, 0xFFFF) == (buf[end] | (buf[end + 1] << 8)):
                             out.append((msgid, sysid, compid, seq, bytes(buf[i + 10 : end])))
+                            if keep_raw:
+                                raw.append(bytes(buf[i : end + 2]))
                             i = end + 2
                             continue
             elif m != MAGIC_V2 and m != MAGIC_V1:
@@ -490,6 +502,8 @@ class FrameParser:
             flen, frame = self._check(buf, i, n)
             if flen > 0:
                 out.append(frame)
+                if keep_raw:
+                    raw.append(bytes(buf[i : i + flen]))
                 if m == MAGIC_V1:
                     self.v1_frames += 1
                 else:

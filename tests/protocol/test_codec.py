@@ -512,3 +512,19 @@ def test_sensor_frame_unencodable_raises_codec_error():
     with pytest.raises(codec.CodecError):
         codec.encode_sensor_frame(SimSensorFrame(-1), ss)
     assert ss.seq == 0
+
+
+def test_parser_keep_raw_gives_the_exact_frame_bytes():
+    rng = random.Random(10)
+    frames = _stream(rng, 50)
+    mav = dialect.MAVLink(None, srcSystem=7, srcComponent=8)
+    v1 = dialect.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav, force_mavlink1=True)
+    data = b"junk" + b"".join(frames) + v1
+    p = codec.FrameParser(keep_raw=True)
+    got, raw = [], []
+    for k in range(0, len(data), 97):
+        got += p.feed(data[k : k + 97])
+        raw += p.raw
+        assert len(p.raw) == len(got) - (len(raw) - len(p.raw))
+    assert raw == frames + [v1]
+    assert len(got) == len(raw)
