@@ -143,10 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     duration_us = None if duration_s is None else int(round(duration_s * 1e6))
 
     n = args.instance
-    gcs_urls = args.gcs_url or [
-        f"udpout:127.0.0.1:{ids.gcs_port(n)}?local_port={ids.gcs_local_port(n)}",
-        f"udpout:127.0.0.1:{ids.api_port(n)}?local_port={ids.api_local_port(n)}",
-    ]
+    gcs_urls = args.gcs_url  # None: PX4's two UDP links of the instance (design.md section 1)
     if args.log_dir:
         try:
             os.makedirs(args.log_dir, exist_ok=True)
@@ -161,7 +158,6 @@ def main(argv: list[str] | None = None) -> int:
             gcs_urls,
             instance=n,
             scenario=args.scenario,
-            mission_file=args.mission,
             log_dir=args.log_dir,
             signing_key=key,
         )
