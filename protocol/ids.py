@@ -8,6 +8,7 @@ GCS_PORT_BASE = 14550  # ground stations (QGroundControl, MAVProxy) listen here
 API_PORT_BASE = 14540  # MAVSDK / offboard apps listen here
 GCS_LOCAL_PORT_BASE = 18570  # flightstack's local port toward the GCS port
 API_LOCAL_PORT_BASE = 14580  # flightstack's local port toward the API port
+ZENOH_PORT = 7447  # loopback rendezvous of zenoh links without named endpoints (protocol.links)
 
 
 def sim_port(instance: int) -> int:

@@ -45,6 +45,8 @@ from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 from urllib.parse import parse_qs
 
+from protocol import ids
+
 log = logging.getLogger(__name__)
 
 __all__ = [
@@ -63,7 +65,7 @@ __all__ = [
 ]
 
 RECV_CHUNK = 65536  # bytes read per recv() call at most
-ZENOH_DEFAULT_PORT = 7447
+ZENOH_DEFAULT_PORT = ids.ZENOH_PORT
 ZENOH_QUEUE_SAMPLES = 4096  # samples held at most before the oldest are dropped (counted)
 MAX_UDP_PEERS = 16
 
