@@ -39,12 +39,17 @@ def local_from_global(lat: float, lon: float) -> tuple[float, float]:
 
 
 class FakeVehicle:
-    def __init__(self, speed: float = 10.0, signing_key: bytes | None = None):
+    def __init__(self, speed: float = 10.0, signing_key: bytes | None = None, zenoh_url: str | None = None):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.01)
         self.port = self.sock.getsockname()[1]
         self.peers: set = set()
+        self.zlink = None
+        if zenoh_url is not None:  # the vehicle's side of a zenoh GCS link (role=sim) instead of UDP
+            from protocol.links import open_link
+
+            self.zlink = open_link(zenoh_url)
         self.lock = threading.Lock()
         self.mav = dialect.MAVLink(self, srcSystem=SYSID, srcComponent=1)
         self.mav.robust_parsing = True
@@ -92,6 +97,9 @@ class FakeVehicle:
 
     # pymavlink file-like
     def write(self, data: bytes) -> None:
+        if self.zlink is not None:
+            self.zlink.send(bytes(data))
+            return
         for p in list(self.peers):
             with contextlib.suppress(OSError):
                 self.sock.sendto(bytes(data), p)
@@ -104,6 +112,8 @@ class FakeVehicle:
         self.stop_evt.set()
         self.thread.join(2.0)
         self.sock.close()
+        if self.zlink is not None:
+            self.zlink.close()
 
     @property
     def sim_s(self) -> float:
@@ -119,8 +129,13 @@ class FakeVehicle:
         last_t = self.sim_s
         while not self.stop_evt.is_set():
             try:
-                data, addr = self.sock.recvfrom(65536)
-                self.peers.add(addr)
+                if self.zlink is not None:
+                    data = self.zlink.recv(0.01)
+                    if data:
+                        self.peers.add("zenoh")
+                else:
+                    data, addr = self.sock.recvfrom(65536)
+                    self.peers.add(addr)
                 for m in self.mav.parse_buffer(data) or []:
                     if m.get_type() != "BAD_DATA":
                         self._handle(m)
@@ -677,6 +692,25 @@ def test_signing(capsys, tmp_path):
         rc = cli.main(["--connect", f"udpout:127.0.0.1:{fv.port}", "--signing-key", str(keyfile), "arm"])
         _, err = capsys.readouterr()
         assert rc == 0 and fv.armed, err
+    finally:
+        fv.stop()
+
+
+# --- zenoh ------------------------------------------------------------------------------------------------------
+def test_zenoh_link(capsys):
+    pytest.importorskip("zenoh")
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    prefix = f"gtest/{port}/mavlink"
+    fv = FakeVehicle(zenoh_url=f"zenoh:{prefix}?role=sim&listen=tcp/127.0.0.1:{port}").start()
+    fv.peers.add("zenoh")
+    try:
+        rc = cli.main(["--connect", f"zenoh:{prefix}?connect=tcp/127.0.0.1:{port}", "--timeout", "5", "--json", "arm"])
+        out, err = capsys.readouterr()
+        assert rc == 0, err
+        assert fv.armed and json.loads(out)["armed"] is True
     finally:
         fv.stop()
 

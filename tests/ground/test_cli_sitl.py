@@ -1,0 +1,177 @@
+"""End-to-end: the real SITL (scripts/start_sitl.sh) flown by the ground CLI alone, as subprocesses.
+
+1. A full contact mission from the CLI: arm, takeoff, go to the surface, `force 4`, slide 1 m, retract, land,
+   disarm; every command exits 0, and `status --json` (from a second ground station on the GCS port) shows the
+   force within 0.2 N of the target while sliding.
+2. The same mission from the shipped `.plan` file with `mission run`.
+
+Instances 20 and 21 (ports 14560/14570 and 14561/14571), 127.0.0.1 only; every process started here is stopped.
+GROUND_E2E_SPEED sets the simulator's --speed (default 1).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from protocol import ids
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+PY = str(ROOT / ".venv" / "bin" / "python") if (ROOT / ".venv" / "bin" / "python").exists() else sys.executable
+START = ROOT / "scripts" / "start_sitl.sh"
+SPEED = float(os.environ.get("GROUND_E2E_SPEED", "1"))
+PLAN = ROOT / "ground" / "missions" / "contact_task.plan"
+
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(not START.exists(), reason="scripts/start_sitl.sh missing")]
+
+
+class Sitl:
+    def __init__(self, instance: int, log_dir: pathlib.Path, duration_s: float = 400.0):
+        self.instance = instance
+        self.api = f"udpin:127.0.0.1:{ids.api_port(instance)}"
+        self.gcs = f"udpin:127.0.0.1:{ids.gcs_port(instance)}"
+        self.out = open(log_dir / "start_sitl.out", "w")  # noqa: SIM115 - closed in stop()
+        self.proc = subprocess.Popen(
+            ["bash", str(START), "--instance", str(instance), "--speed", str(SPEED), "--headless",
+             "--log-dir", str(log_dir / "run"), "--duration", str(duration_s)],
+            cwd=ROOT, stdout=self.out, stderr=subprocess.STDOUT, start_new_session=True)
+        self.log_path = log_dir / "start_sitl.out"
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace")[-3000:]
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.proc.pid, signal.SIGINT)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(5)
+        self.out.close()
+
+
+def ground(url: str, *args: str, timeout: float = 120.0, cli_timeout: float = 5.0) -> subprocess.CompletedProcess:
+    return subprocess.run([PY, "-m", "ground", "--connect", url, "--timeout", str(cli_timeout), *args],
+                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+def ok(p: subprocess.CompletedProcess, what: str) -> dict | None:
+    assert p.returncode == 0, f"{what}: exit {p.returncode}\nstdout: {p.stdout}\nstderr: {p.stderr[-2000:]}"
+    try:
+        return json.loads(p.stdout.strip().splitlines()[-1])
+    except (json.JSONDecodeError, IndexError):
+        return None
+
+
+def start(instance: int, tmp_path: pathlib.Path) -> Sitl:
+    s = Sitl(instance, tmp_path)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if s.proc.poll() is not None:
+            pytest.fail(f"start_sitl.sh exited with {s.proc.returncode}:\n{s.log()}")
+        p = ground(s.api, "--json", "status", cli_timeout=3.0, timeout=30)
+        if p.returncode == 0 and json.loads(p.stdout)["pos_ned_m"] is not None:
+            return s
+    s.stop()
+    pytest.fail(f"the SITL did not answer on {s.api} within 60 s:\n{s.log()}")
+
+
+@pytest.fixture
+def sitl20(tmp_path):
+    s = start(20, tmp_path)
+    yield s
+    s.stop()
+
+
+@pytest.fixture
+def sitl21(tmp_path):
+    s = start(21, tmp_path)
+    yield s
+    s.stop()
+
+
+def wait_disarmed(s: Sitl, timeout_s: float = 60.0) -> dict:
+    deadline = time.monotonic() + timeout_s
+    snap = {}
+    while time.monotonic() < deadline:
+        p = ground(s.gcs, "--json", "status", timeout=30)
+        if p.returncode == 0:
+            snap = json.loads(p.stdout)
+            if snap["armed"] is False and snap["landed_state"] == "ON_GROUND":
+                return snap
+        time.sleep(0.5)
+    pytest.fail(f"still armed/in the air after {timeout_s} s: {snap}")
+
+
+def test_contact_mission_from_the_cli(sitl20):
+    s = sitl20
+    ok(ground(s.api, "--json", "arm"), "arm")
+    r = ok(ground(s.api, "--json", "takeoff", "2"), "takeoff 2")
+    assert abs(r["alt_m"] - 2.0) <= 0.2
+    r = ok(ground(s.api, "--json", "goto", "0", "0", "-1.0"), "goto above the surface")
+    assert r["error_m"] <= 0.1
+    r = ok(ground(s.api, "--json", "force", "4"), "force 4")
+    assert r["force_target_n"] == 4
+
+    # slide 1 m north at 4 N, staying in contact; meanwhile a second ground station samples status --json
+    slide = subprocess.Popen([PY, "-m", "ground", "--connect", s.api, "--timeout", "5", "--json", "contact", "task",
+                              "--north", "1", "--speed", "0.1", "--stay"], cwd=ROOT, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    samples: list[dict] = []
+    stop = threading.Event()
+
+    def sample():
+        while not stop.is_set():
+            p = ground(s.gcs, "--json", "status", timeout=30)
+            if p.returncode == 0:
+                samples.append(json.loads(p.stdout))
+
+    th = threading.Thread(target=sample, daemon=True)
+    th.start()
+    try:
+        out, err = slide.communicate(timeout=240)
+    finally:
+        stop.set()
+        th.join(40)
+        if slide.poll() is None:
+            slide.kill()
+    assert slide.returncode == 0, f"contact task: exit {slide.returncode}\n{out}\n{err[-3000:]}"
+    r = json.loads(out.strip().splitlines()[-1])
+    assert abs(r["slid_m"] - 1.0) <= 0.1 and r["in_contact"] is True
+    sliding = [x["contact"] for x in samples if x.get("contact") and x["contact"]["state"] == "SLIDE"]
+    assert sliding, f"no status sample while sliding: {[x.get('contact') for x in samples]}"
+    for c in sliding:
+        assert c["force_target_n"] == pytest.approx(4.0)
+        assert abs(c["force_measured_n"] - c["force_target_n"]) <= 0.2, c
+
+    r = ok(ground(s.api, "--json", "contact", "retract"), "contact retract")
+    assert r["in_contact"] is False
+    ok(ground(s.api, "--json", "land"), "land")
+    ok(ground(s.api, "--json", "disarm"), "disarm")
+    snap = ok(ground(s.api, "--json", "status"), "status")
+    assert snap["armed"] is False and snap["landed_state"] == "ON_GROUND"
+
+
+def test_contact_mission_from_a_plan_file(sitl21):
+    s = sitl21
+    r = ok(ground(s.api, "--json", "--wait-timeout", "300", "mission", "run", "--arm", str(PLAN), timeout=330),
+           "mission run")
+    assert r["reached"][-1] == r["count"] - 1 == 4
+    wait_disarmed(s)
+    ok(ground(s.api, "--json", "disarm"), "disarm")
+    # the vehicle holds the mission: download it back and compare with the file
+    down = ok(ground(s.api, "--json", "mission", "download", str(pathlib.Path(s.log_path).parent / "back.plan")),
+              "mission download")
+    assert [it["command"] for it in down["items"]] == [22, 16, 39100, 39101, 21]
