@@ -268,8 +268,9 @@ class TcpServerLink(_StreamMixin):
             return False
         _tune(sock)
         self._peer, self._peer_addr = sock, addr
-        self._peer_poll = select.poll()
+        self._peer_poll = select.poll()  # the peer's data, or another peer knocking (to be refused)
         self._peer_poll.register(sock, select.POLLIN)
+        self._peer_poll.register(self._listener, select.POLLIN)
         self.peers_accepted += 1
         log.info("%s: peer %s:%d connected", self.url, addr[0], addr[1])
         if self.on_peer is not None:
@@ -310,9 +311,44 @@ class TcpServerLink(_StreamMixin):
                 return b""
             if timeout_s is not None:
                 timeout_s = max(0.0, timeout_s - (time.monotonic() - t0))
-        elif self._listen_poll.poll(0):
-            self._accept()  # refuse a second peer without delaying this one
-        return self._sock_recv(self._peer, self._peer_poll, timeout_s)
+        sock = self._peer
+        try:
+            data = sock.recv(RECV_CHUNK)  # the hot path: data already there, one system call
+        except BlockingIOError:
+            data = self._wait_readable(sock, timeout_s)
+            if data is None:
+                return b""
+        except OSError as exc:
+            self._lost(f"receive failed: {exc}")
+        if not data:
+            self._lost("peer closed the connection")
+        self.bytes_in += len(data)
+        return data
+
+    def _wait_readable(self, sock: socket.socket, timeout_s: float | None) -> bytes | None:
+        """Wait for the peer's data, refusing other peers that knock meanwhile; None on timeout."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        listener_fd = self._listener.fileno()
+        while True:
+            remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
+            events = self._peer_poll.poll(_timeout_ms(remaining))
+            if not events:
+                return None
+            peer_ready = False
+            for fd, _ev in events:
+                if fd == listener_fd:
+                    self._accept()  # refuses: a peer is connected
+                else:
+                    peer_ready = True
+            if peer_ready:
+                try:
+                    return sock.recv(RECV_CHUNK)
+                except BlockingIOError:
+                    return None
+                except OSError as exc:
+                    self._lost(f"receive failed: {exc}")
+            if deadline is not None and time.monotonic() >= deadline:
+                return None
 
     def send(self, data: bytes) -> None:
         """Send to the connected peer; without a peer the data is dropped (nobody to tell)."""

@@ -112,7 +112,8 @@ def test_tcp_second_peer_is_refused(tcp_pair):
     intruder = open_link(f"tcp:127.0.0.1:{port}", connect_timeout_s=2.0)
     try:
         client.send(b"hello")
-        assert _read_exactly(server, 5) == b"hello"  # recv() also refuses the waiting intruder
+        assert _read_exactly(server, 5) == b"hello"
+        assert server.recv(0.3) == b""  # while waiting for its peer, recv() refuses the intruder
         with pytest.raises(LinkClosed):
             for _ in range(20):
                 intruder.recv(0.2)
