@@ -56,12 +56,19 @@ def _contact_slide(t: float) -> Setpoint:
     )
 
 
-_HOVER_SP = Setpoint(pos_w_m=(0.0, 1.0, 0.0), arm_mode=ArmMode.HOLD, q_target_rad=(0.0, 0.0))
+HOVER_ALT_M = 2.0
+HOVER_CLIMB_S = 5.0
 
 
 def _hover(t: float) -> Setpoint:
-    """Hold the spec's initial position p = (0, 1, 0), arm hanging at q = (0, 0)."""
-    return _HOVER_SP
+    """From the ground at home (sitl's "hover" start): a minimum-jerk climb from z = 0 to HOVER_ALT_M over
+    HOVER_CLIMB_S, then hold; arm stowed. (A step of the position setpoint saturates the rotors.)"""
+    tau = min(max(t / HOVER_CLIMB_S, 0.0), 1.0)
+    h, T = HOVER_ALT_M, HOVER_CLIMB_S
+    z = h * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+    vz = h / T * (30 * tau**2 - 60 * tau**3 + 30 * tau**4)
+    az = h / T**2 * (60 * tau - 180 * tau**2 + 120 * tau**3)
+    return Setpoint(pos_w_m=(0.0, 0.0, z), vel_w_m_s=(0.0, 0.0, vz), acc_w_m_s2=(0.0, 0.0, az), arm_mode=ArmMode.STOW)
 
 
 @dataclass(frozen=True)
@@ -77,7 +84,7 @@ class FlightScenario:
 
 
 SCENARIOS: dict[str, FlightScenario] = {
-    "hover": FlightScenario("hover", _hover, 20.0, {}, "hover at (0, 1, 0) NWU"),
+    "hover": FlightScenario("hover", _hover, 20.0, {}, "take off from home, hover 2 m above it"),
     "paper-sim1": FlightScenario("paper-sim1", _spiral, 30.0, {}, "spec Sim 1: spiral, arm held"),
     "paper-sim2": FlightScenario("paper-sim2", _spiral_arm, 30.0, {}, "spec Sim 2: spiral, arm swinging"),
     "paper-sim3": FlightScenario("paper-sim3", _contact_slide, 30.0, {}, "spec Sim 3: slide along y, 4 N"),

@@ -43,7 +43,7 @@ from sitl.state import PlantState  # noqa: E402
 # plant set-up used for each flight-stack scenario (sitl's "hover" starts on the ground; the closed-loop
 # hover starts in the air at the paper's initial state)
 _PLANT_SCENARIO = {
-    "hover": "paper-sim1",
+    "hover": "hover",
     "paper-sim1": "paper-sim1",
     "paper-sim2": "paper-sim2",
     "paper-sim3": "paper-sim3",

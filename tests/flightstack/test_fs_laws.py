@@ -58,7 +58,7 @@ def test_ntsm_boundary_layer_continuous_at_phi():
 
 
 def test_ntsm_reaching_law_identity():
-    # s_dot = e_dot + alpha beta |e_dot|^(alpha-1) e_dd with e_dd = -nu equals -|e_dot|^(alpha-1)(lam s + eta sig)
+    # s_dot = e_dot + alpha beta |e_dot|^(alpha-1) e_dd, e_dd = -nu, equals -|e_dot|^(alpha-1)(lam s + eta sig)
     for e, ed in ((0.3, 0.2), (-0.05, 0.7), (1.0, -0.4)):
         s, nu = ntsm_law(e, ed, G.alpha, G.beta, G.gamma, G.lam, G.eta, G.phi_bl)
         sdot = ed + G.alpha * G.beta * abs(ed) ** (G.alpha - 1) * (-nu)
@@ -74,9 +74,7 @@ def test_ntsm_gains_validated():
 
 
 # --- observers ----------------------------------------------------------------------------------------
-@pytest.mark.parametrize(
-    "K,M,d", [(10.0, 2.4, -0.4905), (10.0, 0.13, 0.02), (30.0, 0.24, -0.01), (5.0, 2.4, 3.0)]
-)
+@pytest.mark.parametrize("K,M,d", [(10.0, 2.4, -0.4905), (10.0, 0.13, 0.02), (30.0, 0.24, -0.01), (5.0, 2.4, 3.0)])
 def test_observer_converges_with_time_constant_one_over_K(K, M, d):
     """Simulate M y_dd = u + g_n + d with the observer in the loop; d_hat(t) = d (1 - exp(-K t))."""
     Ts = 1e-3
@@ -136,9 +134,7 @@ def test_allocator_saturation_reports_applied_wrench():
     w, applied, bits = alloc.update(100.0, 0.0, 0.0, 0.0)  # needs > 1100 rad/s on every rotor
     assert bits == 0xFF and np.allclose(w, 1100.0)
     assert applied[0] == pytest.approx(4 * 1.5e-5 * 1100.0**2)
-    w, applied, bits = alloc.update(
-        40.0, 10.0, 0.0, 0.0
-    )  # huge roll torque: clips rotors 2, 3 low, 1, 4 high
+    w, applied, bits = alloc.update(40.0, 10.0, 0.0, 0.0)  # huge roll torque: clips rotors 2, 3 low, 1, 4 high
     assert bits & 0xF == 0xF
     np.testing.assert_allclose(applied, geo.matrix() @ (w**2), rtol=1e-12)
     assert applied[1] < 10.0 and bits & 0xF0 == 0x90
@@ -172,9 +168,7 @@ def test_ik_then_fk_returns_target_and_rate_through_jacobian():
         assert ((fx - nx) / h, (fy - ny) / h) == pytest.approx((vx, vy), abs=1e-5)
 
 
-@pytest.mark.parametrize(
-    "nx,ny", [(1.0, 0.0), (0.0, -5.0), (1e6, 1e6), (0.0, 0.0), (0.01, 0.0), (0.3499, 0.0)]
-)
+@pytest.mark.parametrize("nx,ny", [(1.0, 0.0), (0.0, -5.0), (1e6, 1e6), (0.0, 0.0), (0.01, 0.0), (0.3499, 0.0)])
 def test_ik_unreachable_targets_clamp_without_nan(nx, ny):
     g = IkGains()
     ik = InverseKinematics(g)

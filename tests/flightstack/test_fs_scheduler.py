@@ -56,9 +56,7 @@ def test_measurement_frames_and_euler_rates():
 
     R2 = R @ scipy.linalg.expm(wx * h)
     e2 = np.array(_rot_to_euler(R2))
-    assert (e2 - np.array((phi, th, psi))) / h == pytest.approx(
-        euler_rates((phi, th, psi), tuple(w)), abs=1e-5
-    )
+    assert (e2 - np.array((phi, th, psi))) / h == pytest.approx(euler_rates((phi, th, psi), tuple(w)), abs=1e-5)
 
 
 def _rot_to_euler(R):

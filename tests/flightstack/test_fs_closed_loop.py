@@ -1,0 +1,117 @@
+"""Closed loop (scripts/closed_loop.py): plant + scheduler exchanging sim-link frames.
+
+Short runs here; the paper's metrics are in test_fs_paper.py."""
+
+from __future__ import annotations
+
+import math
+
+import closed_loop
+import numpy as np
+import pytest
+
+from flightstack.control import layout as L  # noqa: N812
+from flightstack.control.types import ArmMode, Setpoint
+
+HOLD_SP = Setpoint(pos_w_m=(0.0, 1.0, 0.0), arm_mode=ArmMode.HOLD, q_target_rad=(0.0, 0.0))
+G = 9.81
+
+
+def _closed_form_z_offset(dm=0.05, m=2.4, lam=1.0, eta=5.0, gamma=0.8, alpha=1.3, beta=0.9):
+    """NTSM steady state: lambda e + eta e^gamma = alpha beta dm g / m (spec section 11)."""
+    rhs = alpha * beta * dm * G / m
+    lo, hi = 0.0, 1.0
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if lam * mid + eta * mid**gamma < rhs else (lo, mid)
+    return lo
+
+
+@pytest.mark.parametrize("variant", ["NTSM", "NTSM+DOB"])
+def test_hover_holds_under_mass_error(variant):
+    loop = closed_loop.build("paper-sim1", variant, setpoint=HOLD_SP)
+    log = loop.run(6.0)
+    e = log.err_w_m[-1000:]
+    assert np.all(np.isfinite(log.out))
+    assert np.max(np.abs(e[:, :2])) < 1e-3
+    if variant == "NTSM":
+        assert np.mean(e[:, 2]) == pytest.approx(_closed_form_z_offset(), rel=0.02)
+    else:
+        assert abs(np.mean(e[:, 2])) < 2e-4
+        # z observer: -dm g, dm = 2.45 - 2.40 kg
+        assert np.mean(log.dob_hat[-1000:, 2]) == pytest.approx(-0.05 * G, rel=0.01)
+    assert np.max(np.abs(log.out[:, L.O_E + 3 : L.O_E + 6])) < 0.01  # attitude stays level
+
+
+def test_takeoff_and_hover_from_the_ground():
+    loop = closed_loop.build("hover", "NTSM+DOB")
+    log = loop.run(8.0)
+    assert log.pos_w_m[0, 2] < 0.2  # resting on the gear
+    assert log.pos_w_m[-1] == pytest.approx((0.0, 0.0, 2.0), abs=2e-3)
+    assert np.all(np.isfinite(log.out))
+
+
+def test_force_target_step_settles():
+    """In contact from the spec's Sim 3 start, F_d steps 4 N -> 6 N at t = 5 s; the force settles on 6 N.
+
+    The force loop is slow (about 3 s to 1 %): the contact reaction pushes the body up and the z loop
+    (lambda_z = 1) and z observer take it back."""
+    sp4 = Setpoint(pos_w_m=(0.0, 1.0, 0.0), force_target_n=4.0, arm_mode=ArmMode.CONTACT)
+    sp6 = Setpoint(pos_w_m=(0.0, 1.0, 0.0), force_target_n=6.0, arm_mode=ArmMode.CONTACT)
+    loop = closed_loop.build("paper-sim3", "NTSM+DOB", setpoint=sp4)
+    loop.scheduler.setpoint_source = lambda t_us: sp4 if t_us < 5_000_000 else sp6
+    log = loop.run(10.0)
+    t, f = log.t_s, log.force_n
+    assert log.in_contact[t > 0.5].all()
+    assert np.max(np.abs(f[(t > 4.5) & (t < 5.0)] - 4.0)) < 0.05
+    late = t > 9.0
+    assert np.max(np.abs(f[late] - 6.0)) < 0.03
+    assert np.max(f[t > 5.0]) < 6.5  # bounded overshoot
+    assert np.max(np.abs(log.err_w_m[t > 5.0])) < 0.01  # the body holds its position meanwhile
+
+
+def test_arm_motion_does_not_destabilise_the_body():
+    """Hover with both joints swinging +-1 rad at 1 rad/s (Sim 2's arm motion)."""
+    loop = closed_loop.build("paper-sim2", "NTSM+DOB", setpoint=HOLD_SP)
+
+    def source(t_us):
+        t = t_us * 1e-6
+        s, c = math.sin(t), math.cos(t)
+        return Setpoint(
+            pos_w_m=(0.0, 1.0, 0.0),
+            arm_mode=ArmMode.JOINT_TRAJ,
+            q_target_rad=(s, s),
+            qd_target_rad_s=(c, c),
+            qdd_target_rad_s2=(-s, -s),
+        )
+
+    loop.scheduler.setpoint_source = source
+    log = loop.run(8.0)
+    assert np.all(np.isfinite(log.out))
+    assert np.max(np.abs(log.out[:, L.O_E + 3 : L.O_E + 5])) < math.radians(5)
+    late = log.t_s > 4.0
+    assert np.max(np.abs(log.err_w_m[late])) < 0.03
+    q_err = np.abs(log.q_rad[late] - np.sin(log.t_s[late])[:, None])
+    assert np.max(q_err) < 0.02  # and the joints track their trajectory
+
+
+def test_bad_setpoints_in_closed_loop_never_reach_the_rotors():
+    loop = closed_loop.build("paper-sim1", "NTSM+DOB", setpoint=HOLD_SP)
+    bad = [
+        Setpoint(pos_w_m=(math.nan, 1.0, 0.0)),
+        Setpoint(pos_w_m=(0.0, 1.0, math.inf)),
+        Setpoint(pos_w_m=(0.0, 1.0, 5e6)),
+        Setpoint(pos_w_m=(0.0, 1.0, 0.0), force_target_n=math.nan, arm_mode=ArmMode.CONTACT),
+        Setpoint(pos_w_m=(0.0, 1.0, 0.0), q_target_rad=(math.nan, 0.0)),
+    ]
+
+    def source(t_us):
+        k = t_us // 1000
+        return bad[k % len(bad)] if 500 <= k < 2500 else HOLD_SP
+
+    loop.scheduler.setpoint_source = source
+    log = loop.run(3.0)
+    assert loop.scheduler.rejected_count == 2000
+    w = log.rotor_omega
+    assert np.all(np.isfinite(w)) and np.all((w >= 100.0) & (w <= 1100.0))
+    assert np.max(np.abs(log.err_w_m[:, :2])) < 1e-3 and np.max(np.abs(log.err_w_m[:, 2])) < 0.03
