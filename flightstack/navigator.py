@@ -9,7 +9,7 @@ reported to the commander as a `NavEvent`.
 
 The contact task is a state machine (AM_CONTACT_STATE):
     APPROACH  deploy the arm to the contact tip target (admittance mode, force target 0), then descend:
-              fast while the estimated tip is well above the expected surface AM_SURF_Z, then at
+              fast while the estimated tip is more than 0.6 m above the expected surface AM_SURF_Z, then at
               AM_APPR_SPEED, until the measured normal force exceeds AM_FORCE_DET;
     ENGAGE    hold the height where contact began, ramp the force target (AM_F_RAMP) to the task's force and
               wait until it is held within AM_ENGAGE_TOL for AM_ENGAGE_T;
@@ -340,7 +340,7 @@ class ContactTask(Behaviour):
         acc: Vec3 = _Z
         if st == CS.AM_CONTACT_STATE_APPROACH:
             if t_in >= 1.0:  # arm deployed; descend
-                far = self._tip_z(nav, s) > p.get("AM_SURF_Z") + 0.3
+                far = self._tip_z(nav, s) > p.get("AM_SURF_Z") + 0.6
                 v_goal = p.get("MPC_Z_V_AUTO_DN") if far else p.get("AM_APPR_SPEED")
                 if self.vz < v_goal:
                     self.vz = min(v_goal, self.vz + 1.0 * dt)

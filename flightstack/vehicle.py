@@ -281,6 +281,9 @@ class VehicleApp:
     # --- output --------------------------------------------------------------------------------------------
     def _send_reports(self) -> None:
         ob = self.navigator.outbox
+        for seq in ob.items_reached:
+            self.endpoint.send(M.MAVLink_mission_item_reached_message(seq))
+        ob.items_reached.clear()
         for sev, txt in ob.texts:
             raw = txt.encode("utf-8", "replace")
             if len(raw) <= 50:
@@ -293,9 +296,6 @@ class VehicleApp:
                 for k, c in enumerate(chunks):
                     self.endpoint.send(M.MAVLink_statustext_message(sev, c, self._text_id, k))
         ob.texts.clear()
-        for seq in ob.items_reached:
-            self.endpoint.send(M.MAVLink_mission_item_reached_message(seq))
-        ob.items_reached.clear()
         if ob.mission_current_changed:
             ob.mission_current_changed = False
             m = self.missions.mission_current_msg()
