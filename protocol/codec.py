@@ -745,13 +745,13 @@ def decode_sensor_frame(data: bytes | Iterable[ParsedFrame]) -> SimSensorFrame:
     parts disagree on time_usec."""
     frames = FrameParser().feed(data) if isinstance(data, bytes | bytearray | memoryview) else data
     parts = {}
-    for msgid, _sys, _comp, _seq, payload in frames:
-        if msgid in _SENSOR_SET:
-            parts[msgid] = payload
-    missing = [codec_for(i).name for i in _SENSOR_MSGIDS if i not in parts]
-    if missing:
+    for fr in frames:
+        if fr[0] in _SENSOR_SET:
+            parts[fr[0]] = fr[4]
+    if len(parts) != 5:
+        missing = [codec_for(i).name for i in _SENSOR_MSGIDS if i not in parts]
         raise CodecError(f"sensor frame incomplete, missing {', '.join(missing)}")
-    return _sensor_frame_from_payloads(parts)
+    return sensor_frame_from_payloads(parts)
 
 
 _SENSOR_SET = frozenset(_SENSOR_MSGIDS)

@@ -6,7 +6,7 @@ CONTACT_WRENCH, DISTURBANCE_TRUTH) and an actuator frame (HIL_ACTUATOR_CONTROLS)
 pymavlink, and the ratio. "parse" means bytes in, field values out: our FrameParser + decode into a
 SimSensorFrame / SimActuatorFrame; pymavlink's parse_buffer into message objects.
 
-    python scripts/bench_codec.py [--batches 40] [--per-batch 200] [--json]
+    python scripts/bench_codec.py [--batches 40] [--per-batch 200] [--timer wall|cpu] [--json]
 """
 
 from __future__ import annotations
@@ -24,16 +24,18 @@ from protocol import codec  # noqa: E402
 from protocol.mav import dialect  # noqa: E402
 from protocol.simlink import SimActuatorFrame, SimSensorFrame  # noqa: E402
 
+_TIMERS = {"wall": time.perf_counter_ns, "cpu": time.process_time_ns}
 
-def _median_us(fn, batches: int, per_batch: int) -> float:
+
+def _median_us(fn, batches: int, per_batch: int, timer=time.perf_counter_ns) -> float:
     for _ in range(per_batch):  # warm up
         fn()
     samples = []
     for _ in range(batches):
-        t0 = time.perf_counter_ns()
+        t0 = timer()
         for _ in range(per_batch):
             fn()
-        samples.append((time.perf_counter_ns() - t0) / per_batch / 1000.0)
+        samples.append((timer() - t0) / per_batch / 1000.0)
     return statistics.median(samples)
 
 
@@ -97,7 +99,7 @@ def _pymav_pack_actuator(mav, f: SimActuatorFrame) -> bytes:
     return out
 
 
-def run(batches: int, per_batch: int) -> dict:
+def run(batches: int, per_batch: int, timer: str = "wall") -> dict:
     sf = _sensor_frame()
     af = SimActuatorFrame(12_345_000, (0.61, 0.62, 0.6, 0.59, 0.1, -0.2) + (0.0,) * 10, 129, 1).rounded()
     ss = codec.SeqState(1, 51)
@@ -130,11 +132,12 @@ def run(batches: int, per_batch: int) -> dict:
         "actuator frame parse": (our_parse_actuator, lambda: rx.parse_buffer(act_bytes)),
     }
     for name, (ours, theirs) in cases.items():
-        o = _median_us(ours, batches, per_batch)
-        t = _median_us(theirs, batches, per_batch)
+        o = _median_us(ours, batches, per_batch, _TIMERS[timer])
+        t = _median_us(theirs, batches, per_batch, _TIMERS[timer])
         results[name] = {"codec_us": o, "pymavlink_us": t, "speedup": t / o}
     results["_bytes"] = {"sensor_frame": len(sensor_bytes), "actuator_frame": len(act_bytes)}
     results["_fastcrc"] = codec._FAST_CRC
+    results["_timer"] = timer
     return results
 
 
@@ -142,12 +145,15 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--batches", type=int, default=40)
     ap.add_argument("--per-batch", type=int, default=200)
+    ap.add_argument("--timer", choices=sorted(_TIMERS), default="wall",
+                    help="wall clock (default) or this process's CPU time (steadier on a busy machine)")
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = ap.parse_args()
-    res = run(args.batches, args.per_batch)
+    res = run(args.batches, args.per_batch, args.timer)
     if args.json:
         print(json.dumps(res, indent=2))
         return 0
+    print(f"median over {args.batches} batches of {args.per_batch} calls, {args.timer} time")
     print(f"{'':22s} {'codec us':>9s} {'pymavlink us':>13s} {'ratio':>7s}")
     for name, r in res.items():
         if name.startswith("_"):
