@@ -64,7 +64,12 @@ __all__ = [
     "encode_actuator_frame",
     "decode_actuator_frame",
     "actuator_frame_from_payload",
+    "sensor_frame_from_payloads",
     "SENSOR_FIELDS_UPDATED",
+    "SENSOR_FRAME_FIELDS",
+    "SENSOR_FRAME_CONSTANTS",
+    "CRC_EXTRA",
+    "CODECS",
     "MAGIC_V2",
     "MAGIC_V1",
 ]
@@ -77,7 +82,9 @@ _V2_HEADER_LEN = 10
 _V1_HEADER_LEN = 6
 
 # --- CRC-16/MCRF4XX (MAVLink's x25) -----------------------------------------------------------------------
-try:  # the C extension pymavlink itself uses (about 0.25 us for a 80-byte frame)
+# Measured here for an 80-byte frame: fastcrc (the C extension pymavlink itself uses) 0.25 us, a
+# table-driven pure-Python loop 10 us.
+try:
     from fastcrc.crc16 import mcrf4xx as _mcrf4xx
 
     _mcrf4xx(b"123456789", 0xFFFF)
@@ -654,6 +661,8 @@ def _build_sensor_decoder() -> Callable[[dict[int, bytes]], SimSensorFrame]:
 
 
 sensor_frame_from_payloads = _build_sensor_decoder()
+sensor_frame_from_payloads.__doc__ = """SimSensorFrame from {msgid: payload} of its five messages (CodecError
+when they disagree on time_usec; KeyError when one is missing)."""
 
 # The fields of the five sensor-frame messages that do not come from the SimSensorFrame (every time_usec is
 # the frame's time_usec). Every message field must be in SENSOR_FRAME_FIELDS or here (checked at import).
@@ -733,10 +742,6 @@ def encode_sensor_frame(f: SimSensorFrame, ss: SeqState) -> bytes:
         return _encode_sensor_frame(f, ss)
     except (struct.error, OverflowError, TypeError, IndexError) as exc:
         raise CodecError(f"cannot encode sensor frame at t={f.time_usec} us: {exc}") from exc
-
-sensor_frame_from_payloads.__doc__ = """SimSensorFrame from {msgid: payload} of its five messages (CodecError
-when they disagree on time_usec; KeyError when one is missing)."""
-_sensor_frame_from_payloads = sensor_frame_from_payloads
 
 
 def decode_sensor_frame(data: bytes | Iterable[ParsedFrame]) -> SimSensorFrame:
