@@ -299,3 +299,54 @@ def test_zenoh_rendezvous_port_taken_joins_it():
             link.close()
     finally:
         other.close()
+
+
+_ECHO_CHILD = r"""
+import sys
+sys.path.insert(0, sys.argv[1])
+from protocol.links import open_link
+link = open_link(sys.argv[2], role="fs", zenoh_port=int(sys.argv[3]))
+print("ready", flush=True)
+n = 0
+while n < int(sys.argv[4]):
+    data = link.recv(5.0)
+    if not data:
+        break
+    link.send(data)
+    n += data.count(b"\xfd")
+link.close()
+"""
+
+
+def test_zenoh_between_two_processes_over_the_loopback_rendezvous():
+    import pathlib
+    import subprocess
+    import sys
+
+    root = str(pathlib.Path(__file__).resolve().parents[2])
+    port = _free_port()
+    url = f"zenoh:am/proc{port}/sim"
+    sim = open_link(url, role="sim", zenoh_port=port)  # takes the rendezvous port: listens there
+    child = subprocess.Popen(
+        [sys.executable, "-c", _ECHO_CHILD, root, url, str(port), "10"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        assert sim.wait_for_peer(10.0)
+        ss = codec.SeqState(1, 51)
+        parser = codec.FrameParser()
+        got = []
+        for k in range(10):
+            sim.send(codec.pack_heartbeat(ss, 2, 12, 0, k, 3, 3))
+            deadline = time.monotonic() + 5.0
+            while len(got) <= k and time.monotonic() < deadline:
+                got += parser.feed(sim.recv(0.5))
+        assert [codec.decode(f[0], f[4])[3] for f in got] == list(range(10))
+        assert child.wait(10.0) == 0
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+        sim.close()
