@@ -463,17 +463,22 @@ def _contact(ctx: Context):
 
 
 def set_force(ctx: Context, force_n: float, settle_tol_n: float = 0.2, settle_s: float = 0.5) -> Result:
-    """MAV_CMD_AM_SET_FORCE_TARGET; confirm it in CONTACT_STATUS; in contact, wait for it to settle."""
+    """MAV_CMD_AM_SET_FORCE_TARGET. Out of contact the vehicle stores it for the next contact task (the ACK is
+    the confirmation: CONTACT_STATUS.force_target shows the active, ramped setpoint, 0 out of contact); during a
+    contact task, wait until CONTACT_STATUS shows the target and the measured force has settled on it."""
     v = ctx.vehicle
     send_command(ctx, dialect.MAV_CMD_AM_SET_FORCE_TARGET, (force_n,), what=f"force {force_n:g} N")
+    cs = _contact(ctx) or v.wait("CONTACT_STATUS", min(ctx.reply_timeout_s, 1.5))
+    engaged = cs is not None and cs.state in (dialect.AM_CONTACT_STATE_ENGAGE, dialect.AM_CONTACT_STATE_SLIDE)
+    if not engaged or ctx.no_wait:
+        return ok(f"force target {force_n:g} N stored (not in contact: applies at the next contact)",
+                  force_target_n=force_n, in_contact=bool(cs is not None and cs.in_contact))
 
     def adopted(_m):
-        cs = _contact(ctx)
-        return cs if cs is not None and abs(cs.force_target - force_n) < 1e-3 else None
+        c = _contact(ctx)
+        return c if abs(c.force_target - force_n) < 1e-3 else None
 
-    cs = wait_until(ctx, adopted, ctx.reply_timeout_s, "waiting for CONTACT_STATUS to show the target")
-    if not cs.in_contact or ctx.no_wait:
-        return ok(f"force target {force_n:g} N (not in contact)", force_target_n=force_n, in_contact=False)
+    wait_until(ctx, adopted, ctx.wait_budget(30.0), "waiting for CONTACT_STATUS to show the target")
     since = [None]
 
     def settled(_m):
@@ -526,18 +531,11 @@ def contact_task(
     force settled (engage_only). FAILED state: Outcome.FAILED with the vehicle's STATUSTEXT.
     """
     v = ctx.vehicle
-    cs0 = _contact(ctx) or v.wait("CONTACT_STATUS", ctx.reply_timeout_s)
-    if force_n is None:
-        if cs0 is None or not cs0.force_target > 0:
-            raise CommandError(
-                Outcome.BAD_ARGS, "no force given and the vehicle has no force target; use --force N"
-            )
-        force_n = float(cs0.force_target)
     t_send = time.monotonic()
     send_command(
         ctx,
         dialect.MAV_CMD_AM_CONTACT_TASK,
-        (force_n, north_m, east_m, speed_m_s, 1 if retract else 0),
+        (0.0 if force_n is None else force_n, north_m, east_m, speed_m_s, 1 if retract else 0),
         what="contact task",
     )
     if ctx.no_wait:
@@ -568,6 +566,8 @@ def contact_task(
             if m.state in ACTIVE:
                 st["started"] = True
             lp = v.latest.get("LOCAL_POSITION_NED")
+            if m.state in (dialect.AM_CONTACT_STATE_ENGAGE, dialect.AM_CONTACT_STATE_SLIDE):
+                st["target"] = m.force_target
             if m.state == dialect.AM_CONTACT_STATE_ENGAGE and lp is not None:
                 st["engage_pos"] = (lp.x, lp.y)
             if m.state == dialect.AM_CONTACT_STATE_SLIDE and lp is not None:
@@ -595,11 +595,13 @@ def contact_task(
                 and cs.in_contact
             ):
                 t = v.sim_time_s or 0.0
-                if abs(cs.force_measured - force_n) <= 0.2:
+                if cs.state == dialect.AM_CONTACT_STATE_SLIDE:
+                    return True  # the vehicle itself counts the force as engaged
+                if abs(cs.force_measured - cs.force_target) <= 0.2 and cs.force_target > 0:
                     st["settle_since"] = t if st["settle_since"] is None else st["settle_since"]
                     return True if t - st["settle_since"] >= 0.5 else None
                 st["settle_since"] = None
-            return None
+            return True if cs.state == dialect.AM_CONTACT_STATE_DONE and cs.in_contact else None
         if cs.state == dialect.AM_CONTACT_STATE_DONE:
             return True
         if not retract and st["slide_start"] is not None:
@@ -623,7 +625,7 @@ def contact_task(
     wait_until(ctx, check, ctx.wait_budget(120.0), "running the contact task", report=report)
     cs = _contact(ctx)
     data = {
-        "force_target_n": force_n,
+        "force_target_n": force_n if force_n is not None else st.get("target"),
         "state": status.CONTACT_STATES.get(cs.state),
         "slid_m": round(st["slid_m"], 4),
         "in_contact": bool(cs.in_contact),
@@ -632,7 +634,7 @@ def contact_task(
         data["slide_force_error_max_n"] = round(st["slide_err_max"], 4)
         data["slide_force_error_rms_n"] = round(math.sqrt(st["slide_err_sq"] / st["slide_n"]), 4)
     what = "engaged" if engage_only else ("contact task done" if retract else "slide done, still in contact")
-    return ok(f"{what}: slid {st['slid_m']:.3f} m at {force_n:g} N", **data)
+    return ok(f"{what}: slid {st['slid_m']:.3f} m at {data['force_target_n'] or 0:g} N", **data)
 
 
 def contact_retract(ctx: Context) -> Result:

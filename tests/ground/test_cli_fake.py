@@ -65,7 +65,8 @@ class FakeVehicle:
         self.pos = [0.0, 0.0, 0.0]
         self.target = [0.0, 0.0, 0.0]
         self.landed = True
-        self.force_target = 0.0
+        self.force_target = 0.0  # the active (CONTACT_STATUS) target: 0 out of contact, like the real vehicle
+        self.stored_force = 0.0
         self.force = 0.0
         self.in_contact = False
         self.contact_state = dialect.AM_CONTACT_STATE_IDLE
@@ -207,7 +208,7 @@ class FakeVehicle:
             self.force = self.force_target + 0.05 * math.sin(self.contact_t * 20)
         elif state == dialect.AM_CONTACT_STATE_RETRACT:
             self.in_contact = False
-            self.force = 0.0
+            self.force = self.force_target = 0.0
         elif state == dialect.AM_CONTACT_STATE_FAILED:
             self.text(dialect.MAV_SEVERITY_CRITICAL, "Contact task failed: force limit exceeded")
             self.in_contact, self.force, self.contact_plan = False, 0.0, []
@@ -344,9 +345,15 @@ class FakeVehicle:
             if not m.param1 >= 0:
                 self._ack(c, dialect.MAV_RESULT_DENIED)
                 return
-            self.force_target = m.param1
+            self.stored_force = m.param1
+            if self.contact_plan:
+                self.force_target = m.param1
         elif c == dialect.MAV_CMD_AM_CONTACT_TASK:
-            self.force_target = m.param1
+            if m.param1 == 0 and self.stored_force <= 0:  # 0: the stored target, as the real vehicle reads it
+                self.text(dialect.MAV_SEVERITY_WARNING, "Contact denied: no force target set")
+                self._ack(c, dialect.MAV_RESULT_DENIED)
+                return
+            self.force_target = m.param1 or self.stored_force
             self.slide = (m.param2, m.param3)
             self.retract = m.param5 >= 0.5
             self.contact_t = 0.0
@@ -502,8 +509,8 @@ def test_flight_sequence(fake, capsys):
     rc, obj, err = run_json(fake, "contact", "task", "--north", "1", capsys=capsys, timeout=3)
     assert rc == 0, err
     ct = [m for m in fake.received if m.command == dialect.MAV_CMD_AM_CONTACT_TASK][-1]
-    assert (ct.param1, ct.param2, ct.param3, ct.param5) == (4, 1, 0, 1)
-    assert obj["state"] == "DONE" and obj["slide_force_error_max_n"] <= 0.2
+    assert (ct.param1, ct.param2, ct.param3, ct.param5) == (0, 1, 0, 1)  # 0: the stored target (force 4)
+    assert obj["state"] == "DONE" and obj["slide_force_error_max_n"] <= 0.2 and obj["force_target_n"] == 4
     assert obj["slid_m"] == pytest.approx(1.0, abs=0.1)
     assert '"phase": "slide"' in err  # progress as JSON lines on stderr
 
@@ -512,6 +519,7 @@ def test_flight_sequence(fake, capsys):
     assert rc == 0, err
     ct = [m for m in fake.received if m.command == dialect.MAV_CMD_AM_CONTACT_TASK][-1]
     assert ct.param2 == pytest.approx(0, abs=1e-6) and ct.param3 == pytest.approx(0.5) and ct.param5 == 0
+    assert ct.param1 == 3
     assert obj["in_contact"] is True
     rc, _, err = run(fake, "contact", "retract", capsys=capsys)
     assert rc == 0, err
@@ -560,9 +568,9 @@ def test_contact_task_failure(fake, capsys):
     assert rc == 1 and "force limit exceeded" in err
 
 
-def test_contact_without_force_target_is_bad_args(fake, capsys):
+def test_contact_without_force_target_is_denied(fake, capsys):
     rc, _, err = run(fake, "contact", "task", "--north", "1", capsys=capsys)
-    assert rc == 2 and "--force" in err
+    assert rc == 4 and "no force target set" in err
 
 
 def test_vehicle_goes_silent(fake, capsys):

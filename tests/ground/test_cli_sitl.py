@@ -5,7 +5,8 @@
    force within 0.2 N of the target while sliding.
 2. The same mission from the shipped `.plan` file with `mission run`.
 
-Instances 20 and 21 (ports 14560/14570 and 14561/14571), 127.0.0.1 only; every process started here is stopped.
+Instances 46 and 47 (API ports 14586, 14587; GCS ports 14596, 14597), 127.0.0.1 only; every process started
+here is stopped.
 GROUND_E2E_SPEED sets the simulator's --speed (default 1).
 """
 
@@ -89,15 +90,15 @@ def start(instance: int, tmp_path: pathlib.Path) -> Sitl:
 
 
 @pytest.fixture
-def sitl20(tmp_path):
-    s = start(20, tmp_path)
+def sitl_a(tmp_path):
+    s = start(46, tmp_path)
     yield s
     s.stop()
 
 
 @pytest.fixture
-def sitl21(tmp_path):
-    s = start(21, tmp_path)
+def sitl_b(tmp_path):
+    s = start(47, tmp_path)
     yield s
     s.stop()
 
@@ -115,8 +116,8 @@ def wait_disarmed(s: Sitl, timeout_s: float = 60.0) -> dict:
     pytest.fail(f"still armed/in the air after {timeout_s} s: {snap}")
 
 
-def test_contact_mission_from_the_cli(sitl20):
-    s = sitl20
+def test_contact_mission_from_the_cli(sitl_a):
+    s = sitl_a
     ok(ground(s.api, "--json", "arm"), "arm")
     r = ok(ground(s.api, "--json", "takeoff", "2"), "takeoff 2")
     assert abs(r["alt_m"] - 2.0) <= 0.2
@@ -164,8 +165,8 @@ def test_contact_mission_from_the_cli(sitl20):
     assert snap["armed"] is False and snap["landed_state"] == "ON_GROUND"
 
 
-def test_contact_mission_from_a_plan_file(sitl21):
-    s = sitl21
+def test_contact_mission_from_a_plan_file(sitl_b):
+    s = sitl_b
     r = ok(ground(s.api, "--json", "--wait-timeout", "300", "mission", "run", "--arm", str(PLAN), timeout=330),
            "mission run")
     assert r["reached"][-1] == r["count"] - 1 == 4
