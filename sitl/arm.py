@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from sitl.vec import add, axpy, cross, dot, jit, scale, solve_sym3, sub
+from sitl.vec import add, axpy, cross, dot, jit, refresh_stale_caches, scale, solve_sym3, sub
 
 E_AXIS_B = (0.0, -1.0, 0.0)  # joint axes z_A in B
 
@@ -173,9 +173,7 @@ def _s_entry(i, j, diag_b, k1, u1, k2, u2, m1, rr1, r_c1, m2, rr2, r_c2, hh, h, 
 
 
 @jit
-def composite_solve(
-    m_b, inertia_b, f_ext_b, tau_ext_b, omega_b, g_b, q1, q2, qd1, qd2, qdd1, qdd2, f_env_b, arm
-):
+def composite_solve(m_b, inertia_b, f_ext_b, tau_ext_b, omega_b, g_b, q1, q2, qd1, qd2, qdd1, qdd2, f_env_b, arm):
     """Body accelerations (a_b, omegad_b) of body + arm for prescribed q_dd, solved exactly (spec 4).
 
     f_ext_b: every force on the rotorcraft body except gravity and the arm (thrust, drag, ground,
@@ -186,9 +184,7 @@ def composite_solve(
     (J_c + [h]x^2 / M) omegad = tau_rest - h x F_rest / M (the inertia about the system CoM, SPD).
     """
     L1, L2, m1, m2 = arm[0], arm[1], arm[2], arm[3]
-    r_c1, r_c2, r_tip, rd_c1, rd_c2, rd_tip, rdd_c1, rdd_c2, u1, u2 = kinematics(
-        q1, q2, qd1, qd2, qdd1, qdd2, arm
-    )
+    r_c1, r_c2, r_tip, rd_c1, rd_c2, rd_tip, rdd_c1, rdd_c2, u1, u2 = kinematics(q1, q2, qd1, qd2, qdd1, qdd2, arm)
     M = m_b + m1 + m2
     e = E_AXIS_B
     # b_i = omega x (omega x r_ci) + 2 omega x rd_ci + rdd_ci
@@ -206,12 +202,8 @@ def composite_solve(
     tau_rest = sub(add(tau_ext_b, cross(r_tip, f_env_b)), cross(omega_b, Ib_w))
     tau_rest = sub(tau_rest, cross(r_c1, scale(m1, sub(b1, g_b))))
     tau_rest = sub(tau_rest, cross(r_c2, scale(m2, sub(b2, g_b))))
-    tau_rest = sub(
-        tau_rest, add(rod_inertia_apply(m1, L1, u1, a1), cross(W1, rod_inertia_apply(m1, L1, u1, W1)))
-    )
-    tau_rest = sub(
-        tau_rest, add(rod_inertia_apply(m2, L2, u2, a2), cross(W2, rod_inertia_apply(m2, L2, u2, W2)))
-    )
+    tau_rest = sub(tau_rest, add(rod_inertia_apply(m1, L1, u1, a1), cross(W1, rod_inertia_apply(m1, L1, u1, W1))))
+    tau_rest = sub(tau_rest, add(rod_inertia_apply(m2, L2, u2, a2), cross(W2, rod_inertia_apply(m2, L2, u2, W2))))
     # J_c = I_b + sum (I_ci + m_i ((r.r) I - r r^T)); S = J_c - ((h.h) I - h h^T) / M
     k1 = m1 * L1 * L1 / 12.0
     k2 = m2 * L2 * L2 / 12.0
@@ -258,9 +250,7 @@ def residual(
     Rows 0-2: m_b a_b - f_ext_b - m_b g_b - F_arm (N); rows 3-5: I_b omegad + omega x I_b omega - tau_ext_b
     - tau_arm (N m); rows 6-7: the joint torques the trial motion needs (N m). Affine in the accelerations.
     """
-    F_arm, tau_arm, t1, t2 = newton_euler(
-        omega_b, omegad_b, a_b, g_b, q1, q2, qd1, qd2, qdd1, qdd2, f_env_b, arm
-    )
+    F_arm, tau_arm, t1, t2 = newton_euler(omega_b, omegad_b, a_b, g_b, q1, q2, qd1, qd2, qdd1, qdd2, f_env_b, arm)
     Ib_w = (inertia_b[0] * omega_b[0], inertia_b[1] * omega_b[1], inertia_b[2] * omega_b[2])
     rF = sub(sub(scale(m_b, sub(a_b, g_b)), f_ext_b), F_arm)
     Ib_wd = (inertia_b[0] * omegad_b[0], inertia_b[1] * omegad_b[1], inertia_b[2] * omegad_b[2])
@@ -344,9 +334,7 @@ def mixed_solve(
     trial = base.copy()
     for j in range(n):
         trial[idx[j]] += 1.0
-        _res_into(
-            col, trial, m_b, inertia_b, f_ext_b, tau_ext_b, omega_b, g_b, q1, q2, qd1, qd2, f_env_b, arm
-        )
+        _res_into(col, trial, m_b, inertia_b, f_ext_b, tau_ext_b, omega_b, g_b, q1, q2, qd1, qd2, f_env_b, arm)
         trial[idx[j]] = base[idx[j]]
         for i in range(n):
             A[i, j] = col[idx[i]] - r0[idx[i]]
@@ -379,3 +367,6 @@ def mixed_solve(
     for j in range(n):
         acc[idx[j]] += sol[j]
     return (acc[0], acc[1], acc[2]), (acc[3], acc[4], acc[5]), acc[6], acc[7]
+
+
+refresh_stale_caches(globals(), "arm")

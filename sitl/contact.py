@@ -13,17 +13,13 @@ from __future__ import annotations
 
 import math
 
-from sitl.vec import jit
+from sitl.vec import jit, refresh_stale_caches
 
 
 @jit
 def plane_contact(p_w_m, v_w_m_s, point_w_m, n_w, k_n_m, b_n_s_m, mu, v_stick_m_s):
     """Force of the plane on a point at p with velocity v (W). Returns (F_w_n 3-tuple, F_n N, in_contact)."""
-    delta = (
-        n_w[0] * (point_w_m[0] - p_w_m[0])
-        + n_w[1] * (point_w_m[1] - p_w_m[1])
-        + n_w[2] * (point_w_m[2] - p_w_m[2])
-    )
+    delta = n_w[0] * (point_w_m[0] - p_w_m[0]) + n_w[1] * (point_w_m[1] - p_w_m[1]) + n_w[2] * (point_w_m[2] - p_w_m[2])
     if not delta > 0.0:
         return (0.0, 0.0, 0.0), 0.0, False
     vn = n_w[0] * v_w_m_s[0] + n_w[1] * v_w_m_s[1] + n_w[2] * v_w_m_s[2]
@@ -36,3 +32,6 @@ def plane_contact(p_w_m, v_w_m_s, point_w_m, n_w, k_n_m, b_n_s_m, mu, v_stick_m_
     vt = math.sqrt(vtx * vtx + vty * vty + vtz * vtz)
     c = mu * fn / (vt if vt > v_stick_m_s else v_stick_m_s)
     return (fn * n_w[0] - c * vtx, fn * n_w[1] - c * vty, fn * n_w[2] - c * vtz), fn, fn > 0.0
+
+
+refresh_stale_caches(globals(), "contact")

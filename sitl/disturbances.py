@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from sitl.vec import jit
+from sitl.vec import jit, refresh_stale_caches
 
 
 @jit
@@ -26,3 +26,6 @@ def wind_w_m_s(t_s, steady, gust_peak, gust_start_s, gust_duration_s, sine_amp, 
         steady[1] + g * gust_peak[1] + s * sine_amp[1],
         steady[2] + g * gust_peak[2] + s * sine_amp[2],
     )
+
+
+refresh_stale_caches(globals(), "disturbances")

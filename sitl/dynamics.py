@@ -23,7 +23,7 @@ from sitl.disturbances import wind_w_m_s
 from sitl.params import SimConfig
 from sitl.rotors import clip_speed, rotor_wrench
 from sitl.state import I_OMEGA, I_POS, I_Q, I_QD, I_QUAT, I_ROTOR, I_VEL, N_STATE
-from sitl.vec import add, cross, jit, matTvec, matvec, quat_to_rot
+from sitl.vec import add, cross, jit, matTvec, matvec, quat_to_rot, refresh_stale_caches
 
 
 def _layout(fields: tuple[tuple[str, int], ...]) -> tuple[dict[str, int], int]:
@@ -318,9 +318,7 @@ def _eval(t_s, x, u, p, xdot, aux):
     lkt, lbt = p[P_LIM_KT], p[P_LIM_BT]
     if p[P_FREE] > 0.5:
         ta1 = _clip(u[U_TAU], -tmax1, tmax1) + _limit_push(q1, qd1, p[P_QMIN], p[P_QMAX], lkt, lbt)
-        ta2 = _clip(u[U_TAU + 1], -tmax2, tmax2) + _limit_push(
-            q2, qd2, p[P_QMIN + 1], p[P_QMAX + 1], lkt, lbt
-        )
+        ta2 = _clip(u[U_TAU + 1], -tmax2, tmax2) + _limit_push(q2, qd2, p[P_QMIN + 1], p[P_QMAX + 1], lkt, lbt)
         acc_b, omd, qdd1, qdd2 = mixed_solve(
             m_b, inertia, f_ext_b, tau_ext_b, om, g_b, q1, q2, qd1, qd2, f_env_b, arm, True, True, ta1, ta2
         )
@@ -351,9 +349,7 @@ def _eval(t_s, x, u, p, xdot, aux):
             acc_b, omd, qdd1, qdd2 = mixed_solve(
                 m_b, inertia, f_ext_b, tau_ext_b, om, g_b, q1, q2, qd1, qd2, f_env_b, arm, sat1, sat2, v1, v2
             )
-            f_arm, tau_arm, t1, t2 = newton_euler(
-                om, omd, acc_b, g_b, q1, q2, qd1, qd2, qdd1, qdd2, f_env_b, arm
-            )
+            f_arm, tau_arm, t1, t2 = newton_euler(om, omd, acc_b, g_b, q1, q2, qd1, qd2, qdd1, qdd2, f_env_b, arm)
 
     # state derivative
     acc_w = matvec(R, acc_b)
@@ -412,3 +408,6 @@ def evaluate(t_s: float, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[n
     aux = np.empty(N_AUX)
     _eval(float(t_s), np.asarray(x, dtype=np.float64), np.asarray(u, dtype=np.float64), p, xdot, aux)
     return xdot, aux
+
+
+refresh_stale_caches(globals(), "dynamics")

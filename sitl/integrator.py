@@ -14,7 +14,7 @@ import numpy as np
 from sitl.dynamics import N_AUX, P_LAG, P_WMAX, P_WMIN, U_ROTOR, _eval
 from sitl.rotors import clip_speed
 from sitl.state import I_OMEGA, I_POS, I_Q, I_QD, I_QUAT, I_ROTOR, I_VEL, N_STATE
-from sitl.vec import jit
+from sitl.vec import jit, refresh_stale_caches
 
 METHOD_RK4 = 0
 METHOD_EULER = 1
@@ -98,3 +98,6 @@ def integrate(t0_s, dt_s, n_steps, method, x, u, p):
             euler_step(t, dt_s, a, u, p, b, aux)
         a, b = b, a
     return a
+
+
+refresh_stale_caches(globals(), "integrator")

@@ -37,6 +37,7 @@ class Plant:
         self._aux = np.empty(dyn.N_AUX)
         self._u = np.zeros(dyn.N_INPUT)
         self._aux_valid = False
+        self._state_cache: PlantState | None = None
         self._t_us = 0
         self.reset(PlantState())
 
@@ -52,6 +53,7 @@ class Plant:
         self._u[:] = 0.0
         self._u[dyn.U_ROTOR : dyn.U_ROTOR + 4] = state.rotor_omega_rad_s
         self._aux_valid = False
+        self._state_cache = None
 
     @property
     def t_us(self) -> int:
@@ -64,7 +66,10 @@ class Plant:
 
     @property
     def state(self) -> PlantState:
-        return PlantState.from_vector(self._x)
+        """The current state (built once per step, then cached)."""
+        if self._state_cache is None:
+            self._state_cache = PlantState.from_vector(self._x)
+        return self._state_cache
 
     @property
     def state_vector(self) -> np.ndarray:
@@ -92,6 +97,7 @@ class Plant:
         self._x, self._x_next = self._x_next, self._x
         self._t_us += self._dt_us
         self._aux_valid = False
+        self._state_cache = None
 
     def step_vector(self, u: np.ndarray) -> None:
         """Fast path: advance one step with a raw input vector (layout sitl.dynamics U_*)."""
@@ -100,6 +106,7 @@ class Plant:
         self._x, self._x_next = self._x_next, self._x
         self._t_us += self._dt_us
         self._aux_valid = False
+        self._state_cache = None
 
     # ---- outputs -----------------------------------------------------------------------------------------
     def outputs(self) -> np.ndarray:

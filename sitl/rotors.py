@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 
-from sitl.vec import jit
+from sitl.vec import jit, refresh_stale_caches
 
 SPIN_DIRECTIONS = ("CW", "CCW", "CW", "CCW")  # rotors 1..4
 S2 = (1.0, -1.0, -1.0, 1.0)  # roll row signs of M
@@ -50,3 +50,6 @@ def rotor_wrench(w1, w2, w3, w4, c_f, c_m, arm_length_m):
     u3 = a * (s1 + s2 - s3 - s4)
     u4 = c_m * (s1 - s2 + s3 - s4)
     return u1, u2, u3, u4
+
+
+refresh_stale_caches(globals(), "rotors")

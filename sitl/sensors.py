@@ -77,10 +77,6 @@ class DisturbanceTruth:
     arm_force_w_n: Vec3
 
 
-def _v3(a: np.ndarray, i: int) -> Vec3:
-    return (float(a[i]), float(a[i + 1]), float(a[i + 2]))
-
-
 def _rot(q) -> tuple[Vec3, Vec3, Vec3]:
     return frames.quat_to_rot(q)
 
@@ -131,22 +127,24 @@ class SensorModel:
         assert len(std) == self._N_NOISE
         self._std = np.array(std)
         self._noisy = bool(np.any(self._std > 0.0))
+        self._zeros = [0.0] * self._N_NOISE
         m = cfg.world.mag_field_ned_gauss
         self._mag_w = frames.ned_to_nwu(m)
 
     def sample(self, t_us: int, x: np.ndarray, aux: np.ndarray) -> SensorSample:
         """Sensor readings for state x and auxiliary outputs aux (see sitl.dynamics A_*)."""
         if self._noisy:
-            n = self._rng.standard_normal(self._N_NOISE) * self._std
+            n = (self._rng.standard_normal(self._N_NOISE) * self._std).tolist()
         else:
-            n = np.zeros(self._N_NOISE)
-        q = tuple(float(e) for e in x[SL_QUAT])
+            n = self._zeros
+        xl, al = x.tolist(), aux.tolist()
+        q = tuple(xl[SL_QUAT])
         R = _rot(q)
-        pos = tuple(float(e) for e in x[SL_POS])
-        vel = tuple(float(e) for e in x[SL_VEL])
-        om = tuple(float(e) for e in x[SL_OMEGA])
+        pos = tuple(xl[SL_POS])
+        vel = tuple(xl[SL_VEL])
+        om = tuple(xl[SL_OMEGA])
         g = self._world.gravity_m_s2
-        acc_b = _v3(aux, dyn.A_ACC)
+        acc_b = al[dyn.A_ACC : dyn.A_ACC + 3]
         g_b = _mtv(R, (0.0, 0.0, -g))
         spec = tuple(acc_b[i] - g_b[i] + n[i] for i in range(3))
         gyro = tuple(om[i] + n[3 + i] for i in range(3))
@@ -154,7 +152,7 @@ class SensorModel:
         mag = tuple(mag_b[i] + n[6 + i] for i in range(3))
         pos_o = tuple(pos[i] + n[9 + i] for i in range(3))
         vel_o = tuple(vel[i] + n[12 + i] for i in range(3))
-        if self._noisy and np.any(n[15:18] != 0.0):
+        if self._noisy and any(n[15:18]):
             dq = (1.0, 0.5 * n[15], 0.5 * n[16], 0.5 * n[17])
             qn = _quat_mul(q, dq)
             nn = math.sqrt(sum(e * e for e in qn))
@@ -162,11 +160,11 @@ class SensorModel:
         else:
             quat_o = q
         om_o = tuple(om[i] + n[18 + i] for i in range(3))
-        qj = tuple(float(x[SL_Q][i]) + n[21 + i] for i in range(2))
-        qdj = tuple(float(x[SL_QD][i]) + n[23 + i] for i in range(2))
-        tau = tuple(float(aux[dyn.A_TAU_J + i]) + n[25 + i] for i in range(2))
-        f_ee = tuple(float(aux[dyn.A_F_ENV + i]) + n[27 + i] for i in range(3))
-        f_n = float(aux[dyn.A_F_N])
+        qj = tuple(xl[SL_Q][i] + n[21 + i] for i in range(2))
+        qdj = tuple(xl[SL_QD][i] + n[23 + i] for i in range(2))
+        tau = tuple(al[dyn.A_TAU_J + i] + n[25 + i] for i in range(2))
+        f_ee = tuple(al[dyn.A_F_ENV + i] + n[27 + i] for i in range(3))
+        f_n = al[dyn.A_F_N]
         if self._noisy and f_n > 0.0:
             f_n = max(0.0, f_n + n[29])  # the normal component shares the z-axis noise of a floor contact
         wld = self._world
@@ -195,7 +193,7 @@ class SensorModel:
             joint_torque_nm=tau,
             force_ee_w_n=f_ee,
             normal_force_n=f_n,
-            in_contact=bool(aux[dyn.A_IN_CONTACT] > 0.5),
+            in_contact=al[dyn.A_IN_CONTACT] > 0.5,
             abs_pressure_hpa=press,
             pressure_alt_m=baro_alt,
             temperature_c=temp,
@@ -231,12 +229,13 @@ def euler_rates_and_accels(quat_w_b, omega_b, omegad_b) -> tuple[Vec3, Vec3, Vec
 def disturbance_truth(cfg: SimConfig, t_us: int, x: np.ndarray, aux: np.ndarray) -> DisturbanceTruth:
     """The lumped disturbance of the controller's design model (spec 2) and the external/arm forces."""
     tr, g = cfg.truth, cfg.world.gravity_m_s2
-    q = tuple(float(e) for e in x[SL_QUAT])
+    xl, al = x.tolist(), aux.tolist()
+    q = tuple(xl[SL_QUAT])
     R = _rot(q)
-    vel = tuple(float(e) for e in x[SL_VEL])
-    om = tuple(float(e) for e in x[SL_OMEGA])
-    acc_w = _mv(R, _v3(aux, dyn.A_ACC))
-    u1, u2, u3, u4 = (float(aux[dyn.A_U + i]) for i in range(4))
+    vel = xl[SL_VEL]
+    om = xl[SL_OMEGA]
+    acc_w = _mv(R, al[dyn.A_ACC : dyn.A_ACC + 3])
+    u1, u2, u3, u4 = al[dyn.A_U : dyn.A_U + 4]
     m = tr.mass_nominal_kg
     k = tr.drag_trans_nominal_n_s_m
     thrust_w = (u1 * R[0][2], u1 * R[1][2], u1 * R[2][2])
@@ -245,7 +244,7 @@ def disturbance_truth(cfg: SimConfig, t_us: int, x: np.ndarray, aux: np.ndarray)
         m * acc_w[1] - (thrust_w[1] - k[1] * vel[1]),
         m * acc_w[2] - (thrust_w[2] - k[2] * vel[2] - m * g),
     )
-    _, rates, accels = euler_rates_and_accels(q, om, _v3(aux, dyn.A_OMEGAD))
+    _, rates, accels = euler_rates_and_accels(q, om, al[dyn.A_OMEGAD : dyn.A_OMEGAD + 3])
     Ix, Iy, Iz = tr.inertia_nominal_kg_m2
     kr = tr.drag_rot_nominal_nm_s_rad
     pd, td, sd = rates
@@ -254,7 +253,7 @@ def disturbance_truth(cfg: SimConfig, t_us: int, x: np.ndarray, aux: np.ndarray)
         Iy * accels[1] - (u3 + pd * sd * (Iz - Ix) - kr[1] * td),
         Iz * accels[2] - (u4 + pd * td * (Ix - Iy) - kr[2] * sd),
     )
-    f_arm_w = _mv(R, _v3(aux, dyn.A_F_ARM))
+    f_arm_w = _mv(R, al[dyn.A_F_ARM : dyn.A_F_ARM + 3])
     d = cfg.disturbance
     return DisturbanceTruth(
         t_us=int(t_us),

@@ -70,7 +70,8 @@ class PlantState:
             v = getattr(self, name)
             if len(v) != n:
                 raise ValueError(f"PlantState.{name} needs {n} values, got {len(v)}")
-            object.__setattr__(self, name, tuple(float(e) for e in v))
+            if type(v) is not tuple or not all(type(e) is float for e in v):
+                object.__setattr__(self, name, tuple(float(e) for e in v))
 
     def to_vector(self) -> np.ndarray:
         """Flat float64 vector of length N_STATE in the layout of `SLICES`."""
@@ -84,7 +85,8 @@ class PlantState:
         """Inverse of `to_vector`."""
         if len(x) != N_STATE:
             raise ValueError(f"state vector needs {N_STATE} values, got {len(x)}")
-        return cls(**{name: tuple(float(e) for e in x[SLICES[name]]) for name, _ in _FIELDS})
+        xl = [float(e) for e in x]
+        return cls(**{name: tuple(xl[SLICES[name]]) for name, _ in _FIELDS})
 
     def replace(self, **changes) -> PlantState:
         """A copy with some fields changed."""
