@@ -16,9 +16,12 @@ import logging
 import math
 import os
 import sys
+from typing import TYPE_CHECKING
 
-from ground.logs.analyze import Analysis, AnalysisConfig, analyze_file
-from ground.logs.reader import TlogError
+from ground.logs.errors import TlogError, check_path
+
+if TYPE_CHECKING:  # the heavy modules (numba, the generated dialect) load only once the input checks out
+    from ground.logs.analyze import Analysis, AnalysisConfig
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +42,8 @@ def _warn(msg: str) -> None:
 
 
 def _config(args: argparse.Namespace | None) -> AnalysisConfig:
+    from ground.logs.analyze import AnalysisConfig
+
     if args is None:
         return AnalysisConfig()
     return AnalysisConfig(
@@ -51,8 +56,11 @@ def _config(args: argparse.Namespace | None) -> AnalysisConfig:
     )
 
 
-def _load(path: str, cfg: AnalysisConfig) -> Analysis:
-    return analyze_file(path, cfg)
+def _load(path: str, args: argparse.Namespace | None) -> Analysis:
+    check_path(path)
+    from ground.logs.analyze import analyze_file
+
+    return analyze_file(path, _config(args))
 
 
 def _guard(fn):
@@ -67,6 +75,10 @@ def _guard(fn):
         except (OSError, ValueError) as e:
             _err(f"{type(e).__name__}: {e}")
             return EXIT_BAD_INPUT
+        except BrokenPipeError:  # e.g. `ground log analyze FILE | head`
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            return EXIT_OK
         except KeyboardInterrupt:
             _err("interrupted")
             return 130
@@ -225,7 +237,7 @@ def format_text(res: Analysis) -> str:
 @_guard
 def cmd_analyze(path: str, json_out: bool = False, args: argparse.Namespace | None = None) -> int:
     """Print the metrics of a .tlog (text, or JSON with json_out). Returns the exit code."""
-    res = _load(path, _config(args))
+    res = _load(path, args)
     if json_out:
         print(json.dumps(res.to_dict(), indent=2, allow_nan=False))
     else:
@@ -247,8 +259,9 @@ def cmd_plot(path: str, out_dir: str, args: argparse.Namespace | None = None) ->
     """Write the PNG figures of a .tlog into out_dir. Returns the exit code."""
     from ground.logs import plots
 
-    res = _load(path, _config(args))
-    files = plots.write_all(res, _out_dir(out_dir))
+    out_dir = _out_dir(out_dir)
+    res = _load(path, args)
+    files = plots.write_all(res, out_dir)
     for f in files:
         print(f)
     return _exit_for(res, getattr(args, "allow_truncated", False))
@@ -259,8 +272,9 @@ def cmd_report(path: str, out_dir: str, args: argparse.Namespace | None = None) 
     """Write report.html (metrics and figures, self-contained) into out_dir. Returns the exit code."""
     from ground.logs import report
 
-    res = _load(path, _config(args))
-    out = report.write_report(res, _out_dir(out_dir))
+    out_dir = _out_dir(out_dir)
+    res = _load(path, args)
+    out = report.write_report(res, out_dir)
     print(out)
     return _exit_for(res, getattr(args, "allow_truncated", False))
 

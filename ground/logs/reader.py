@@ -26,9 +26,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ground.logs import _scan
+from ground.logs.errors import TlogError, check_path
 from protocol.mav import dialect
 
 log = logging.getLogger(__name__)
+
+__all__ = ["TlogError", "TlogData", "MessageColumns", "ReadStats", "read_tlog", "SCHEMAS", "SCHEMA_BY_NAME"]
 
 DEFAULT_CHUNK_BYTES = 32 << 20
 
@@ -46,10 +49,6 @@ _NP_TYPES = {
     "int64_t": "<i8",
     "uint64_t": "<u8",
 }
-
-
-class TlogError(Exception):
-    """A file that cannot be read as a .tlog (missing, a directory, empty, no MAVLink records)."""
 
 
 @dataclass(frozen=True)
@@ -283,19 +282,6 @@ def _parse_columns(schema: MessageSchema, wanted: Sequence[str] | None) -> list[
     return out
 
 
-def _check_path(path: str | os.PathLike) -> str:
-    p = os.fspath(path)
-    if not os.path.exists(p):
-        raise TlogError(f"{p}: no such file")
-    if os.path.isdir(p):
-        raise TlogError(f"{p}: is a directory, not a .tlog file")
-    if not os.access(p, os.R_OK):
-        raise TlogError(f"{p}: not readable")
-    if os.path.getsize(p) == 0:
-        raise TlogError(f"{p}: empty file")
-    return p
-
-
 def read_tlog(
     path: str | os.PathLike,
     messages: Iterable[str] | None = None,
@@ -311,7 +297,7 @@ def read_tlog(
     Raises TlogError for a missing file, a directory, an empty file, or (require_records) a file with no
     valid MAVLink record.
     """
-    p = _check_path(path)
+    p = check_path(path)
     size = os.path.getsize(p)
     stats = ReadStats(file_bytes=size)
     want_ids: set[int] | None = None

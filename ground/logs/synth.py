@@ -132,6 +132,31 @@ def write_sim_tlog(path: str | os.PathLike, spec: SynthSpec = SynthSpec()) -> Sy
     hsq_period = max(1, spec.rate_hz // 50)
     gps_period = max(1, spec.rate_hz // 10)
     gcs_period = max(1, spec.rate_hz // 50)
+    # every per-step value, vectorised (the loop below only packs)
+    tt = np.arange(n_steps) * dt_us * 1e-6
+    p_ref, v_ref = reference_ned(tt)
+    e_nwu = error_nwu(spec, tt)
+    wa = spec.err_omega_rad_s
+    att_ref = np.array([0.05 * np.sin(0.5 * tt), 0.03 * np.cos(0.5 * tt), 0.1 + 0 * tt])
+    att = att_ref - spec.eroll_amp_rad * np.array([np.sin(wa * tt), np.cos(wa * tt), np.sin(wa * tt)])
+    inc = tt >= spec.contact_start_s
+    if spec.contact_loss is not None:
+        inc &= ~((tt >= spec.contact_loss[0]) & (tt < spec.contact_loss[1]))
+    fn_all = np.where(inc, spec.force_target_n - spec.force_err_amp_n * np.sin(2 * np.pi * tt), 0.0)
+    P_ref = p_ref.T.tolist()
+    V_ref = v_ref.T.tolist()
+    P_act = (p_ref - e_nwu * np.array([[1.0], [-1.0], [-1.0]])).T.tolist()  # actual = ref - D e_nwu
+    E = e_nwu.T.tolist()
+    ATT_ref = att_ref.T.tolist()
+    ATT = att.T.tolist()
+    Q = np.array(euler_to_quat(*att)).T.tolist()
+    INC = inc.tolist()
+    FN = fn_all.tolist()
+    LF = np.array([0.1 * np.sin(tt), 0.05 + 0 * tt, 0.4905 + 0 * tt]).T.tolist()
+    LT = np.array([0.01 + 0 * tt, -0.02 * np.cos(tt), 0 * tt]).T.tolist()
+    QJ = np.array([0.3 * np.sin(tt), 0.2 * np.sin(tt)]).T.tolist()
+    ACC = (rng.normal(0, 0.05, (n_steps, 3)) - [0.0, 0.0, 9.81]).tolist()
+    JIT = rng.integers(0, 200, n_steps).tolist()
     with open(path, "wb") as f:
         w = _Writer(f)
         S = (spec.sim_sysid, spec.sim_compid)
@@ -143,23 +168,14 @@ def write_sim_tlog(path: str | os.PathLike, spec: SynthSpec = SynthSpec()) -> Sy
             if _in(spec.gap, t) and t > spec.gap[0]:
                 missing += 1
                 continue
-            tw = T0_UNIX_US + t_us + int(rng.integers(0, 200))
-            pos_ref, vel_ref = reference_ned(t)
-            e = error_nwu(spec, t)
-            pos = pos_ref - e * np.array([1.0, -1.0, -1.0])  # e_ned = D e_nwu; actual = ref - e
-            vel = vel_ref
-            wa = spec.err_omega_rad_s
-            att_ref = np.array([0.05 * math.sin(0.5 * t), 0.03 * math.cos(0.5 * t), 0.1])
-            e_att = spec.eroll_amp_rad * np.array([math.sin(wa * t), math.cos(wa * t), math.sin(wa * t)])
-            att = att_ref - e_att
-            q = euler_to_quat(*att)
-            in_contact = t >= spec.contact_start_s and not _in(spec.contact_loss, t)
-            fn = spec.force_target_n - spec.force_err_amp_n * math.sin(2 * math.pi * t) if in_contact else 0.0
-            lumped_f = np.array([0.1 * math.sin(t), 0.05, 0.4905])
-            lumped_tau = np.array([0.01, -0.02 * math.cos(t), 0.0])
+            tw = T0_UNIX_US + t_us + JIT[i]
+            pos_ref, vel_ref, pos, vel = P_ref[i], V_ref[i], P_act[i], V_ref[i]
+            att_ref, att, q, e = ATT_ref[i], ATT[i], Q[i], E[i]
+            in_contact, fn = bool(INC[i]), FN[i]
+            lumped_f, lumped_tau = LF[i], LT[i]
             sat = 1 if _in(spec.saturation, t) else 0
             rotors = [1.0 if (sat and k == 0) else 0.573 + 0.001 * k for k in range(4)]
-            qj = [0.3 * math.sin(t), 0.2 * math.sin(t)]
+            qj = QJ[i]
 
             if i % hb_period == 0:
                 mode = px4_custom_mode(PX4_MAIN_OFFBOARD) if t >= 1.0 else px4_custom_mode(PX4_MAIN_POSCTL)
@@ -194,8 +210,7 @@ def write_sim_tlog(path: str | os.PathLike, spec: SynthSpec = SynthSpec()) -> Sy
                         3,
                     ),
                 )
-            acc = [float(x) for x in rng.normal(0, 0.05, 3)]
-            acc[2] -= 9.81
+            acc = ACC[i]
             w.write(
                 tw,
                 *S,
@@ -225,9 +240,9 @@ def write_sim_tlog(path: str | os.PathLike, spec: SynthSpec = SynthSpec()) -> Sy
                     t_us,
                     dialect.MAV_FRAME_LOCAL_NED,
                     dialect.MAV_FRAME_LOCAL_NED,
-                    *[float(x) for x in pos],
-                    [float(x) for x in q],
-                    *[float(x) for x in vel],
+                    *pos,
+                    q,
+                    *vel,
                     0.01,
                     -0.02,
                     0.005,
@@ -253,8 +268,8 @@ def write_sim_tlog(path: str | os.PathLike, spec: SynthSpec = SynthSpec()) -> Sy
                 *S,
                 dialect.MAVLink_disturbance_truth_message(
                     t_us,
-                    [float(x) for x in lumped_f],
-                    [float(x) for x in lumped_tau],
+                    lumped_f,
+                    lumped_tau,
                     [0.0, 0.0, 0.0],
                     [0.0, 0.0, 0.0],
                     [0.0, 0.3 * fn, 0.0],
@@ -277,12 +292,12 @@ def write_sim_tlog(path: str | os.PathLike, spec: SynthSpec = SynthSpec()) -> Sy
                 *F,
                 dialect.MAVLink_controller_status_message(
                     t_us,
-                    [float(x) for x in pos_ref],
-                    [float(x) for x in vel_ref],
-                    [float(x) for x in att_ref],
+                    pos_ref,
+                    vel_ref,
+                    att_ref,
                     [float(x) * 0.1 for x in e] + [0.0, 0.0, 0.0],
                     [float(x) + spec.dob_bias_n for x in lumped_f],
-                    [float(x) for x in lumped_tau],
+                    lumped_tau,
                     [24.0, 0.0, 0.0, 0.0],
                     sat,
                     0x3F,
@@ -294,7 +309,7 @@ def write_sim_tlog(path: str | os.PathLike, spec: SynthSpec = SynthSpec()) -> Sy
                     *S,
                     dialect.MAVLink_hil_state_quaternion_message(
                         t_us,
-                        [float(x) for x in q],
+                        q,
                         0.01,
                         -0.02,
                         0.005,
@@ -338,12 +353,12 @@ def write_sim_tlog(path: str | os.PathLike, spec: SynthSpec = SynthSpec()) -> Sy
                 w.write(
                     tw + 50,
                     *F,
-                    dialect.MAVLink_local_position_ned_message(tb, *[float(x) for x in pos], *[float(x) for x in vel]),
+                    dialect.MAVLink_local_position_ned_message(tb, *pos, *vel),
                 )
                 w.write(
                     tw + 50,
                     *F,
-                    dialect.MAVLink_attitude_message(tb, *[float(x) for x in att], 0.01, -0.02, 0.005),
+                    dialect.MAVLink_attitude_message(tb, *att, 0.01, -0.02, 0.005),
                 )
                 w.write(
                     tw + 50,

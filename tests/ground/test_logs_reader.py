@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import struct
 import subprocess
@@ -37,9 +39,14 @@ def _records(n=300, seed=3):
     mav = dialect.MAVLink(None, 1, 1)
     out = []
     t = synth.T0_UNIX_US
-    classes = [dialect.MAVLink_odometry_message, dialect.MAVLink_controller_status_message,
-               dialect.MAVLink_heartbeat_message, dialect.MAVLink_statustext_message,
-               dialect.MAVLink_contact_wrench_message, dialect.MAVLink_hil_sensor_message]
+    classes = [
+        dialect.MAVLink_odometry_message,
+        dialect.MAVLink_controller_status_message,
+        dialect.MAVLink_heartbeat_message,
+        dialect.MAVLink_statustext_message,
+        dialect.MAVLink_contact_wrench_message,
+        dialect.MAVLink_hil_sensor_message,
+    ]
     for i in range(n):
         msg = synth.random_message(classes[i % len(classes)], rng)
         t += 1000
@@ -120,7 +127,7 @@ def test_garbage_between_records_is_skipped_and_counted(tmp_path):
         pieces.append(r)
         if i % 17 == 5:
             g = rng.integers(0, 256, size=int(rng.integers(1, 80))).astype(np.uint8)
-            g[:: 7] = 0xFD  # plenty of false magic bytes
+            g[::7] = 0xFD  # plenty of false magic bytes
             pieces.append(g.tobytes())
             inserted += g.size
             n_ins += 1
@@ -162,8 +169,11 @@ def test_small_chunks_give_identical_columns(sim_log):
 
 def test_selected_messages_and_columns(sim_log):
     path, truth = sim_log
-    d = read_tlog(path, messages=["HIL_ACTUATOR_CONTROLS", "ODOMETRY"],
-                  columns={"HIL_ACTUATOR_CONTROLS": ["controls[0:4]"], "ODOMETRY": ["x", "q"]})
+    d = read_tlog(
+        path,
+        messages=["HIL_ACTUATOR_CONTROLS", "ODOMETRY"],
+        columns={"HIL_ACTUATOR_CONTROLS": ["controls[0:4]"], "ODOMETRY": ["x", "q"]},
+    )
     assert set(d.messages) == {"HIL_ACTUATOR_CONTROLS", "ODOMETRY"}
     assert d["HIL_ACTUATOR_CONTROLS"]["controls"].shape == (truth.counts["HIL_ACTUATOR_CONTROLS"], 4)
     assert set(d["ODOMETRY"].fields) == {"time_usec", "x", "q"}
@@ -196,16 +206,19 @@ def test_pure_python_kernels_agree(tmp_path):
     recs = _records(40)
     p = tmp_path / "j.tlog"
     p.write_bytes(b"\x01\x02garbage" + b"".join(recs) + b"\xfd\x10")
-    code = "\n".join([
-        f"import sys, json, hashlib; sys.path.insert(0, {ROOT!r})",
-        "from ground.logs.reader import read_tlog",
-        f"d = read_tlog({str(p)!r})",
-        "md5 = lambda v: hashlib.md5(v.tobytes()).hexdigest()",
-        "h = {k: [md5(v) for v in m.fields.values()] for k, m in d.messages.items()}",
-        "print(json.dumps([d.stats.to_dict(), h]))",
-    ])
+    code = "\n".join(
+        [
+            f"import sys, json, hashlib; sys.path.insert(0, {ROOT!r})",
+            "from ground.logs.reader import read_tlog",
+            f"d = read_tlog({str(p)!r})",
+            "md5 = lambda v: hashlib.md5(v.tobytes()).hexdigest()",
+            "h = {k: [md5(v) for v in m.fields.values()] for k, m in d.messages.items()}",
+            "print(json.dumps([d.stats.to_dict(), h]))",
+        ]
+    )
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     out_py = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    out_jit = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out_py.stdout == out_jit.stdout
-    assert '"garbage_bytes": 9' in out_jit.stdout and '"truncated_bytes": 2' in out_jit.stdout
+    d = read_tlog(p)  # compiled, in this process
+    h = {k: [hashlib.md5(v.tobytes()).hexdigest() for v in m.fields.values()] for k, m in d.messages.items()}
+    assert json.loads(out_py.stdout) == json.loads(json.dumps([d.stats.to_dict(), h]))
+    assert d.stats.garbage_bytes == 9 and d.stats.truncated_bytes == 2
