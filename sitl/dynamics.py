@@ -195,6 +195,9 @@ A_ROTOR = A_INDEX["rotor_omega"]
 
 @jit
 def _clip(v, lo, hi):
+    """Clip v to [lo, hi]; a non-finite command (NaN) becomes 0 so that it cannot enter the state."""
+    if not (v == v):
+        return 0.0
     if v < lo:
         return lo
     if v > hi:

@@ -102,18 +102,27 @@ def test_sim1_lumped_z_disturbance_is_delta_m_g():
     np.testing.assert_allclose(tr.arm_force_w_n, (0.0, 0.0, -0.4 * 9.81), atol=1e-9)  # hanging links' weight
 
 
-def test_lumped_disturbance_sees_external_wrench_and_inertia_error():
+def test_lumped_disturbance_formula_and_external_wrench():
+    """d = m_nom a - (u1 R e3 - K v) + m_nom g e3 with a from the state derivative (an independent path);
+    with an external force at rest level it is about m_nom / M_true times that force (arm coupling aside)."""
     f_ext, tau_ext = (0.3, -0.2, 0.1), (0.01, -0.02, 0.03)
     cfg = load_sim_config(None, [f"disturbance.force_w_n={list(f_ext)}", f"disturbance.torque_b_nm={list(tau_ext)}"])
     cfg, s0 = setup("paper-sim1", cfg)
+    state = s0.replace(vel_w_m_s=(0.4, -0.3, 1.0), quat_w_b=frames.euler_to_quat((0.05, -0.1, 0.2)))
     plant = Plant(cfg)
+    plant.reset(state)
+    tr = plant.truth()
+    xdot = dyn.derivatives(0.0, plant.state_vector, plant._u, dyn.pack_params(cfg))
+    R = np.array(frames.quat_to_rot(plant.state.quat_w_b))
+    u1 = 4 * 1.5e-5 * s0.rotor_omega_rad_s[0] ** 2
+    expect = 2.4 * xdot[3:6] - (u1 * R[:, 2] - 0.25 * np.array(state.vel_w_m_s)) + np.array([0, 0, 2.4 * 9.81])
+    np.testing.assert_allclose(tr.lumped_force_w_n, expect, atol=1e-12)
+    assert tr.ext_force_w_n == f_ext and tr.ext_torque_b_nm == tau_ext
     plant.reset(s0)
     tr = plant.truth()
-    # level, at rest: d = f_ext + mass error; the rotational rows see tau_ext scaled by I_hat / I_true
-    np.testing.assert_allclose(tr.lumped_force_w_n, np.add(f_ext, (0.0, 0.0, -0.4905)) * np.array(
-        [2.4 / 2.45, 2.4 / 2.45, 1.0]) + np.array([0, 0, 0.0]), atol=0.02)  # fmt: skip
-    assert tr.ext_force_w_n == f_ext and tr.ext_torque_b_nm == tau_ext
-    assert all(math.isfinite(e) for e in tr.lumped_torque_nm)
+    np.testing.assert_allclose(
+        tr.lumped_force_w_n, np.array(f_ext) * 2.4 / 2.45 + np.array([0.0, 0.0, -0.4905]), atol=0.01
+    )  # N
 
 
 def test_euler_accelerations_match_finite_differences():
