@@ -214,9 +214,8 @@ class Commander:
         self.sched.arm()
         self.armed_at_us = s.t_us
         self.took_off = self.landed not in (LandedState.ON_GROUND, LandedState.UNDEFINED)
-        if not self.nav.home_set:
+        if not self.nav.home_set:  # PX4: home is where the vehicle arms, unless a GCS set it
             self.nav.home_ned = (s.pos_w_m[0], -s.pos_w_m[1], -s.pos_w_m[2])
-            self.nav.home_set = True
         if self.mode not in (FlightMode.MISSION, FlightMode.OFFBOARD, FlightMode.TAKEOFF):
             self.nav.hold(s)
         self.text(SEV_INFO, "Armed")

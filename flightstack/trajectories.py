@@ -1,13 +1,13 @@
 """Reference trajectories generated on board at 1 kHz, in the spec's world frame (NWU, metres, seconds).
 
 Each trajectory is a pure function of the time since its start: `sample(t_s) -> (pos_w_m, vel_w_m_s,
-acc_w_m_s2)`, continuous in position, velocity and acceleration at its start (they start at rest at the
-vehicle's position: rates ramp in with a smoothstep over `ramp_s`), so that a command given in flight
-causes no reference step. After `duration_s` a trajectory holds its end point.
+acc_w_m_s2)`, continuous in position and velocity (they start and end at rest: rates ramp in and out with a smoothstep
+over `ramp_s`), so that a command given in flight causes no reference step. After `duration_s` a trajectory
+holds its end point.
 
 - MinJerkMove: point to point (quintic minimum-jerk profile); used for takeoff, waypoints, repositions.
 - Spiral (AM_TRAJECTORY_SPIRAL, the paper's shape): x = cx + r sin(phase), y = cy + r cos(phase),
-  z = z0 + climb * t, started at the current position (so the centre is r south... of it, see below).
+  z = z0 + climb * t, started at the current position (the centre is r to the east, -y in NWU, of it).
 - Circle: the spiral with zero climb.
 - Line: straight segment of a given length along a NED heading at a speed, ramping in and out.
 """
@@ -32,6 +32,17 @@ def _ramp_phase(t_s: float, rate: float, ramp_s: float) -> tuple[float, float, f
     u = t_s / ramp_s
     phase = rate * ramp_s * (u**3 - 0.5 * u**4)
     return phase, rate * (3 * u * u - 2 * u**3), rate * (6 * u - 6 * u * u) / ramp_s
+
+
+def _ramp_in_out(t_s: float, rate: float, ramp_s: float, total_s: float) -> tuple[float, float, float]:
+    """Like _ramp_phase, with the rate also ramping back to 0 over the last ramp_s before total_s."""
+    tr = min(ramp_s, 0.5 * total_s)
+    if t_s >= total_s:
+        return rate * (total_s - tr), 0.0, 0.0
+    if t_s > total_s - tr:
+        ph, r, a = _ramp_phase(total_s - t_s, rate, tr)
+        return rate * (total_s - tr) - ph, r, -a
+    return _ramp_phase(t_s, rate, tr)
 
 
 def move_duration_s(dist_m: float, v_max: float, a_max: float) -> float:
@@ -72,9 +83,9 @@ class MinJerkMove:
 
 @dataclass(frozen=True)
 class Spiral:
-    """Paper spiral started at `start_w_m`: the centre is `radius` to the south-west... precisely, at
-    start - (0, r, 0) in NWU, so that phase 0 (x = 0, y = r) is the start point. `rate_rad_s` may be
-    negative (clockwise seen from above in NWU)."""
+    """Paper spiral started at `start_w_m`: the centre is start - (0, r, 0) in NWU, so that phase 0
+    (x = 0, y = r relative to the centre) is the start point. `duration_s` includes the 1 s ramps of the
+    rate in and out; `rate_rad_s` may be negative."""
 
     start_w_m: Vec3
     radius_m: float
@@ -84,11 +95,9 @@ class Spiral:
     ramp_s: float = 1.0
 
     def sample(self, t_s: float) -> Sample:
-        t = min(max(t_s, 0.0), self.duration_s)
-        th, thd, thdd = _ramp_phase(t, self.rate_rad_s, self.ramp_s)
-        zs, zd, zdd = _ramp_phase(t, self.climb_m_s, self.ramp_s)
-        if t_s >= self.duration_s:
-            thd = thdd = zd = zdd = 0.0
+        T = self.duration_s
+        th, thd, thdd = _ramp_in_out(t_s, self.rate_rad_s, self.ramp_s, T)
+        zs, zd, zdd = _ramp_in_out(t_s, self.climb_m_s, self.ramp_s, T)
         r = self.radius_m
         cx, cy = self.start_w_m[0], self.start_w_m[1] - r
         s, c = math.sin(th), math.cos(th)

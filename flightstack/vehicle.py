@@ -111,6 +111,8 @@ class VehicleApp:
         if self.ticks == 1:
             self.commander.s = s
             self.commander.sensors_ok = True
+            # home at the first position (PX4 sets it once the estimate is valid, and again at arming)
+            self.navigator.home_ned = (s.pos_w_m[0], -s.pos_w_m[1], -s.pos_w_m[2])
             if self._scenario is not None:
                 self.commander.start_scenario(self._scenario)
         self._handle_gcs_input()

@@ -130,7 +130,67 @@ class SimHarness:
         c = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=source_system,
                                        source_component=190, dialect="aerial_manipulator")
         self._clients.append(c)
-        c.wait_heartbeat(timeout=10)
+        c.wait_heartbeat(timeout=30)
         if heartbeat:
             c.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         return c
+
+
+# --- client helpers -------------------------------------------------------------------------------------------
+NAN = float("nan")
+
+
+def command(c, sysid: int, cmd: int, *params: float, timeout_s: float = 15.0, compid: int = 1, use_int: bool = False,
+            frame: int = 0, x: int = 0, y: int = 0, z: float = 0.0):
+    """Send COMMAND_LONG (or COMMAND_INT) and return its COMMAND_ACK (None on timeout)."""
+    p = list(params) + [0.0] * (7 - len(params))
+    if use_int:
+        c.mav.command_int_send(sysid, compid, frame, cmd, 0, 0, p[0], p[1], p[2], p[3], x, y, z)
+    else:
+        c.mav.command_long_send(sysid, compid, cmd, 0, *p)
+    return wait_msg(c, "COMMAND_ACK", lambda m: m.command == cmd, timeout_s)
+
+
+def wait_msg(c, types, cond=None, timeout_s: float = 15.0):
+    """First message of `types` (str or list) satisfying cond, within a wall timeout; None otherwise."""
+    t_end = time.monotonic() + timeout_s
+    while True:
+        left = t_end - time.monotonic()
+        if left <= 0:
+            return None
+        m = c.recv_match(type=types, blocking=True, timeout=min(left, 0.5))
+        if m is not None and (cond is None or cond(m)):
+            return m
+
+
+def collect(c, types, duration_s: float) -> list:
+    """Every message of `types` received during duration_s of wall time."""
+    out = []
+    t_end = time.monotonic() + duration_s
+    while time.monotonic() < t_end:
+        m = c.recv_match(type=types, blocking=True, timeout=max(0.01, min(0.2, t_end - time.monotonic())))
+        if m is not None:
+            out.append(m)
+    return out
+
+
+def drain(c) -> None:
+    while c.recv_match(blocking=False) is not None:
+        pass
+
+
+def texts_until(c, predicate, timeout_s: float = 5.0):
+    """Wait for a STATUSTEXT whose text satisfies predicate; returns the text or None."""
+    m = wait_msg(c, "STATUSTEXT", lambda m: predicate(m.text), timeout_s)
+    return None if m is None else m.text
+
+
+def takeoff_to(h, c, alt_m: float = 3.0) -> None:
+    """Arm and take off to alt_m above home; waits until the vehicle holds there."""
+    v = h.vehicle
+    ack = command(c, v.sysid, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, ack
+    home_alt = v.navigator.home_global()[2]
+    ack = command(c, v.sysid, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, home_alt + alt_m)
+    assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, ack
+    assert h.run_until(lambda: v.commander.mode.name == "HOLD" and v.commander.landed.name == "IN_AIR", 30)
