@@ -7,6 +7,11 @@ Never edit the generated file by hand: run this script (tests/protocol/test_dial
 committed file equals a fresh generation).
 
     python scripts/gen_dialect.py [--out FILE]
+    python scripts/gen_dialect.py --install [DIR]
+
+`--install` also puts the generated module and the XML into the installed pymavlink's dialects/v20 folder
+(or DIR), so that tools that load a dialect by name from disk find it in their own process:
+`mavlogdump.py --dialect aerial_manipulator sim.tlog`, `mavproxy.py --dialect aerial_manipulator`.
 """
 
 from __future__ import annotations
@@ -48,12 +53,34 @@ def generate(out_path: pathlib.Path) -> None:
     out_path.write_text(text)
 
 
+def pymavlink_v20_dir() -> pathlib.Path:
+    import pymavlink
+
+    return pathlib.Path(pymavlink.__file__).parent / "dialects" / "v20"
+
+
+def install(module: pathlib.Path, target: pathlib.Path | None = None) -> list[pathlib.Path]:
+    """Copy the generated module and our XML into pymavlink's dialects/v20 folder (or target)."""
+    target = target or pymavlink_v20_dir()
+    written = []
+    for src in (module, XML):
+        dst = target / src.name
+        shutil.copy(src, dst)
+        written.append(dst)
+    return written
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=pathlib.Path, default=OUT, help="output module path")
+    ap.add_argument("--install", nargs="?", const="", default=None, metavar="DIR",
+                    help="also install into pymavlink's dialects/v20 folder (or DIR) for mavlogdump/MAVProxy")
     args = ap.parse_args()
     generate(args.out)
     print(f"wrote {args.out}")
+    if args.install is not None:
+        for path in install(args.out, pathlib.Path(args.install) if args.install else None):
+            print(f"installed {path}")
     return 0
 
 

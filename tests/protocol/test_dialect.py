@@ -55,7 +55,8 @@ def _theirs(path: pathlib.Path):
 
 
 def _shipped() -> list[pathlib.Path]:
-    paths = sorted(p for p in V20.glob("*.xml") if p.name not in INCLUDED)
+    # (our own XML is there too after `scripts/gen_dialect.py --install`)
+    paths = sorted(p for p in V20.glob("*.xml") if p.name not in INCLUDED and p.name != OUR_XML.name)
     assert len(paths) >= 10, f"expected pymavlink's dialect XMLs in {V20}"
     return paths
 
@@ -96,6 +97,13 @@ def test_generated_module_is_a_fresh_generation(tmp_path):
     committed = GENERATED.read_text()
     assert fresh == committed, "protocol/generated is stale or hand-edited: run scripts/gen_dialect.py"
     assert str(tmp_path) not in fresh
+
+
+def test_install_puts_module_and_xml_where_pymavlink_tools_look(tmp_path):
+    written = gen_dialect.install(GENERATED, tmp_path)
+    assert sorted(p.name for p in written) == ["aerial_manipulator.py", "aerial_manipulator.xml"]
+    assert (tmp_path / "aerial_manipulator.py").read_text() == GENERATED.read_text()
+    assert gen_dialect.pymavlink_v20_dir() == V20
 
 
 def _value(rng: random.Random, ftype: str):
