@@ -741,7 +741,7 @@ class ZenohLink:
         self._cond = threading.Condition()
         self._closed = False
         self._session_key = None
-        self._pub = self._sub = None
+        self._pub = self._sub = self._matching = None
         self._rfd, self._wfd = os.pipe()
         os.set_blocking(self._rfd, False)
         os.set_blocking(self._wfd, False)
@@ -755,6 +755,7 @@ class ZenohLink:
             raise
         try:
             self._pub = self._session.declare_publisher(pub_key, express=True)
+            self._matching = self._pub.declare_matching_listener(self._on_matching)
             self._sub = self._session.declare_subscriber(sub_key, self._on_sample)
         except Exception as exc:
             self.close()
@@ -788,14 +789,14 @@ class ZenohLink:
         except Exception:  # closed session
             return False
 
-    def wait_for_peer(self, timeout_s: float, poll_s: float = 0.02) -> bool:
-        """Wait until a matching subscriber is known (zenoh has no blocking call for it: short sleeps)."""
-        deadline = time.monotonic() + timeout_s
-        while not self.peer_connected:
-            if time.monotonic() >= deadline:
-                return False
-            time.sleep(poll_s)
-        return True
+    def wait_for_peer(self, timeout_s: float | None) -> bool:
+        """Wait until a subscriber matches what this side publishes (woken by zenoh's matching listener)."""
+        with self._cond:
+            return self._cond.wait_for(lambda: self.peer_connected or self._closed, timeout_s) and not self._closed
+
+    def _on_matching(self, status) -> None:  # zenoh thread
+        with self._cond:
+            self._cond.notify_all()
 
     def recv(self, timeout_s: float | None) -> bytes:
         with self._cond:
@@ -842,7 +843,7 @@ class ZenohLink:
                 return
             self._closed = True
             self._cond.notify_all()
-        for entity in (self._sub, self._pub):
+        for entity in (self._matching, self._sub, self._pub):
             if entity is not None:
                 try:
                     entity.undeclare()
