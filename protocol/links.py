@@ -224,6 +224,7 @@ class TcpServerLink(_StreamMixin):
         self._peer: socket.socket | None = None
         self._peer_addr = None
         self._peer_poll: select.poll | None = None
+        self._closed = False
         ls = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
         try:
             # SO_REUSEADDR lets a restart bind while old connections sit in TIME_WAIT; on Linux it does not
@@ -281,6 +282,8 @@ class TcpServerLink(_StreamMixin):
         """Block until a peer is connected (True) or the timeout passes (False)."""
         if self._peer is not None:
             return True
+        if self._closed:
+            raise LinkClosed(f"{self.url}: link closed")
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while True:
             remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
@@ -353,6 +356,8 @@ class TcpServerLink(_StreamMixin):
     def send(self, data: bytes) -> None:
         """Send to the connected peer; without a peer the data is dropped (nobody to tell)."""
         if self._peer is None:
+            if self._closed:
+                raise LinkClosed(f"{self.url}: link closed")
             return
         self._sock_send(self._peer, data)
 
@@ -365,6 +370,7 @@ class TcpServerLink(_StreamMixin):
         self._drop_peer()
 
     def close(self) -> None:
+        self._closed = True
         self._drop_peer()
         with contextlib.suppress(OSError):
             self._listener.close()
@@ -493,8 +499,11 @@ class _UdpBase:
         self._poll.register(self._sock, select.POLLIN)
         self.bytes_in = self.bytes_out = 0
         self.send_errors = 0
+        self._closed = False
 
     def _recvfrom(self, timeout_s: float | None):
+        if self._closed:
+            raise LinkClosed(f"{self.url}: link closed")
         try:
             return self._sock.recvfrom(RECV_CHUNK)
         except BlockingIOError:
@@ -511,6 +520,8 @@ class _UdpBase:
             return None
 
     def _sendto(self, data: bytes, addr) -> None:
+        if self._closed:
+            raise LinkClosed(f"{self.url}: link closed")
         try:
             self._sock.sendto(data, addr)
             self.bytes_out += len(data)
@@ -524,6 +535,7 @@ class _UdpBase:
         return self._sock.fileno()
 
     def close(self) -> None:
+        self._closed = True
         with contextlib.suppress(OSError):
             self._sock.close()
 
@@ -568,6 +580,8 @@ class UdpInLink(_UdpBase):
         return data
 
     def send(self, data: bytes) -> None:
+        if self._closed:
+            raise LinkClosed(f"{self.url}: link closed")
         for addr in self.peers:
             self._sendto(data, addr)
 

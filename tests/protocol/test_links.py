@@ -350,3 +350,21 @@ def test_zenoh_between_two_processes_over_the_loopback_rendezvous():
             child.kill()
             child.wait()
         sim.close()
+
+
+def test_use_after_close_raises_link_closed():
+    port = _free_port()
+    links = [
+        open_link(f"tcpin:127.0.0.1:{port}"),
+        open_link(f"udpin:127.0.0.1:{_free_port(socket.SOCK_DGRAM)}"),
+        open_link(f"udpout:127.0.0.1:{_free_port(socket.SOCK_DGRAM)}"),
+    ]
+    client = open_link(f"tcp:127.0.0.1:{port}", connect_timeout_s=2.0)
+    links.append(client)
+    for link in links:
+        link.close()
+        link.close()  # twice is fine
+        with pytest.raises(LinkClosed):
+            link.recv(None)  # never blocks on a closed link
+        with pytest.raises(LinkClosed):
+            link.send(b"x")
