@@ -95,6 +95,18 @@ def load_param_file(path: str) -> list[tuple[str, str, int]]:
     return out
 
 
+def _warm_up() -> None:
+    """Compile (or load from numba's cache) the control kernels before the sim link opens, on a throwaway
+    scheduler, so that no tick of the run waits on the compiler."""
+    from flightstack.params import ParamStore
+    from flightstack.scheduler import Scheduler
+    from protocol.simlink import SimSensorFrame
+
+    s = Scheduler(ParamStore())
+    s.arm()
+    s.on_sensor_frame(SimSensorFrame(0))
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     logging.basicConfig(
@@ -165,6 +177,7 @@ def main(argv: list[str] | None = None) -> int:
         log.error("cannot start the vehicle: %s", exc)
         return 2 if isinstance(exc, ValueError) else 3
 
+    _warm_up()
     url = args.sim_link or f"tcp:127.0.0.1:{ids.sim_port(n)}"
     stop = {"sig": None}
     loop_ref: dict = {}

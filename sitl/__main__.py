@@ -71,8 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     import numpy as np
 
     from protocol.links import LinkError, open_link
+    from protocol.simlink import SimActuatorFrame
     from protocol.tlog import TlogWriter
-    from sitl import scenarios
+    from sitl import scenarios, wire
     from sitl.bridge import SimBridge
     from sitl.params import ConfigError, load_sim_config
     from sitl.plant import Plant
@@ -89,6 +90,13 @@ def main(argv: list[str] | None = None) -> int:
     if duration_s is None and args.scenario is not None:
         duration_s = ids.SCENARIO_DURATION_S[args.scenario]
     duration_us = None if duration_s is None else int(round(duration_s * 1e6))
+
+    # Compile (or load from numba's cache) every kernel before the link opens, so that no step of the run
+    # waits on the compiler: a first-time compile can take longer than the peer's stall timeout.
+    warm = Plant(cfg, np.random.default_rng(0))
+    warm.reset(state0)
+    wire.sensor_frame(warm)
+    warm.step(wire.actuators_to_inputs(SimActuatorFrame(0))[0])
 
     rngs = np.random.SeedSequence(args.seed).spawn(1)
     plant = Plant(cfg, np.random.default_rng(rngs[0]))

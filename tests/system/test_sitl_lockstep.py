@@ -1,0 +1,216 @@
+"""The two real processes, started by scripts/start_sitl.sh, in lockstep over TCP and over zenoh.
+
+- The paper scenarios through the processes give the in-process closed loop's trajectory to the last bit.
+- --speed 1 and --speed 0 give identical sim.tlog content.
+- A killed or stalled peer is noticed, both stop, start_sitl.sh exits non-zero, nothing is left running.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from protocol.mav import mavutil
+from tests.system.procs import Procs, read_log, wait_exit
+
+
+@pytest.fixture
+def procs():
+    p = Procs()
+    yield p
+    p.stop_all()
+
+
+def tlog_packets(path) -> list[bytes]:
+    """The packets of a tlog (timestamps stripped), in order."""
+    out = []
+    data = pathlib.Path(path).read_bytes()
+    i = 0
+    while i + 8 < len(data):
+        i += 8
+        magic = data[i]
+        ln = data[i + 1] + (12 if magic == 0xFD else 8)
+        if magic == 0xFD and data[i + 2] & 1:
+            ln += 13
+        out.append(data[i:i + ln])
+        i += ln
+    return out
+
+
+def odometry_ned(path) -> np.ndarray:
+    m = mavutil.mavlink_connection(str(path))
+    rows = []
+    while (msg := m.recv_match(type="ODOMETRY")) is not None:
+        rows.append((msg.time_usec, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, *msg.q))
+    m.close()
+    return np.array(rows)
+
+
+def actuator_controls(path) -> np.ndarray:
+    m = mavutil.mavlink_connection(str(path))
+    rows = []
+    while (msg := m.recv_match(type="HIL_ACTUATOR_CONTROLS")) is not None:
+        rows.append((msg.time_usec, *msg.controls[:6]))
+    m.close()
+    return np.array(rows)
+
+
+def run_sitl(procs, tmp_path, name, *args, timeout_s=240):
+    log_dir = tmp_path / name
+    out = tmp_path / f"{name}.out"
+    p = procs.start_sitl_sh(*args, "--log-dir", str(log_dir), "--headless", log_path=out)
+    rc = wait_exit(p, timeout_s)
+    return rc, log_dir, read_log(out)
+
+
+def in_process(scenario: str, duration_s: float):
+    import closed_loop
+
+    return closed_loop.build(scenario).run(duration_s)
+
+
+@pytest.mark.parametrize("scenario", ["paper-sim2", "paper-sim3"])
+def test_processes_give_the_in_process_trajectory_bit_for_bit(procs, tmp_path, scenario):
+    duration = 2.0
+    rc, log_dir, out = run_sitl(procs, tmp_path, "run", "--instance", "50", "--speed", "0",
+                                "--scenario", scenario, "--duration", str(duration))
+    assert rc == 0, out[-3000:]
+    odo = odometry_ned(log_dir / "sim.tlog")
+    ref = in_process(scenario, duration)
+    assert odo.shape[0] == int(duration * 1000)
+    assert np.array_equal(odo[:, 0], np.round(ref.t_s * 1e6))
+    pos_ned = ref.pos_w_m * (1.0, -1.0, -1.0)
+    # Exact: the same float32 values reach both controllers, so the flights are the same flight.
+    assert np.array_equal(odo[:, 1:4].astype(np.float32), pos_ned.astype(np.float32))
+    run = json.loads((log_dir / "run.json").read_text())
+    assert run["scenario"] == scenario and run["exit"]["status"] == 0
+    assert run["flight_params"]["DOB_EN"] == 63
+
+
+def test_speed_one_and_speed_zero_give_identical_sim_tlog_content(procs, tmp_path):
+    args = ("--instance", "51", "--scenario", "paper-sim1", "--duration", "1.5")
+    rc0, d0, out0 = run_sitl(procs, tmp_path, "fast", *args, "--speed", "0")
+    rc1, d1, out1 = run_sitl(procs, tmp_path, "real", *args, "--speed", "1")
+    assert rc0 == 0, out0[-2000:]
+    assert rc1 == 0, out1[-2000:]
+    a, b = tlog_packets(d0 / "sim.tlog"), tlog_packets(d1 / "sim.tlog")
+    assert len(a) > 1500 * 7
+    assert a == b
+
+
+def test_zenoh_sim_link_flies_the_same_flight(procs, tmp_path):
+    rc, log_dir, out = run_sitl(procs, tmp_path, "zenoh", "--instance", "52", "--speed", "0",
+                                "--scenario", "paper-sim3", "--duration", "1.0",
+                                "--sim-link", "zenoh:am/53/sim")
+    assert rc == 0, out[-3000:]
+    odo = odometry_ned(log_dir / "sim.tlog")
+    ref = in_process("paper-sim3", 1.0)
+    assert odo.shape[0] == 1000
+    assert np.array_equal(odo[:, 1:4].astype(np.float32), (ref.pos_w_m * (1.0, -1.0, -1.0)).astype(np.float32))
+
+
+def _pids(pattern: str) -> list[int]:
+    r = subprocess.run(["pgrep", "-f", "--", pattern], capture_output=True, text=True)
+    return [int(x) for x in r.stdout.split()]
+
+
+def _start_running(procs, tmp_path, instance: int):
+    """start_sitl.sh at real-time speed, idle vehicle; returns (process, sitl pid, flightstack pid)."""
+    out = tmp_path / "out.txt"
+    p = procs.start_sitl_sh("--instance", str(instance), "--speed", "1", "--log-dir", str(tmp_path / "logs"),
+                            log_path=out)
+    tlog = tmp_path / "logs" / "sim.tlog"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if tlog.exists() and tlog.stat().st_size > 200_000:  # lockstep is running
+            break
+        assert p.poll() is None, read_log(out)
+        time.sleep(0.1)
+    else:
+        raise AssertionError("the SITL did not start: " + read_log(out)[-2000:])
+    sitl = _pids(f"-m sitl --instance {instance} ")
+    fs = _pids(f"-m flightstack --instance {instance} ")
+    assert len(sitl) == 1 and len(fs) == 1
+    return p, out, sitl[0], fs[0]
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def test_killed_flight_stack_stops_the_simulator_and_the_launcher(procs, tmp_path):
+    p, out, sitl_pid, fs_pid = _start_running(procs, tmp_path, 53)
+    os.kill(fs_pid, signal.SIGKILL)
+    t0 = time.monotonic()
+    rc = wait_exit(p, 15)
+    assert rc not in (0, None), read_log(out)
+    assert time.monotonic() - t0 < 8.0
+    assert _gone(sitl_pid) and _gone(fs_pid)
+    text = read_log(out)
+    assert "flight stack" in text and ("closed" in text or "lost" in text)
+
+
+def test_killed_simulator_stops_the_flight_stack(procs, tmp_path):
+    p, out, sitl_pid, fs_pid = _start_running(procs, tmp_path, 54)
+    os.kill(sitl_pid, signal.SIGKILL)
+    rc = wait_exit(p, 15)
+    assert rc not in (0, None)
+    assert _gone(sitl_pid) and _gone(fs_pid)
+    assert "simulator" in read_log(out)
+    # gcs.tlog and sim.tlog written up to the kill stay readable
+    assert odometry_ned(tmp_path / "logs" / "sim.tlog").shape[0] > 100
+
+
+def test_stalled_flight_stack_is_noticed_within_two_seconds(procs, tmp_path):
+    p, out, sitl_pid, fs_pid = _start_running(procs, tmp_path, 55)
+    os.kill(fs_pid, signal.SIGSTOP)
+    t0 = time.monotonic()
+    try:
+        deadline = time.monotonic() + 10
+        while not _gone(sitl_pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        waited = time.monotonic() - t0
+    finally:
+        os.kill(fs_pid, signal.SIGCONT)
+    assert _gone(sitl_pid)
+    assert waited < 4.0
+    rc = wait_exit(p, 15)
+    assert rc not in (0, None)
+    assert "stalled" in read_log(out)
+
+
+def test_ctrl_c_stops_both(procs, tmp_path):
+    p, out, sitl_pid, fs_pid = _start_running(procs, tmp_path, 56)
+    os.killpg(p.pid, signal.SIGINT)  # what a terminal's Ctrl-C sends to the foreground group
+    rc = wait_exit(p, 15)
+    assert rc == 130
+    assert _gone(sitl_pid) and _gone(fs_pid)
+    run = json.loads((tmp_path / "logs" / "run.json").read_text())
+    assert run["exit"]["status"] == 130
+
+
+def test_two_instances_side_by_side(procs, tmp_path):
+    outs = []
+    ps = []
+    for inst in (57, 58):
+        o = tmp_path / f"{inst}.out"
+        ps.append(procs.start_sitl_sh("--instance", str(inst), "--speed", "0", "--scenario", "paper-sim1",
+                                      "--duration", "1", "--log-dir", str(tmp_path / str(inst)), log_path=o))
+        outs.append(o)
+    for p, o in zip(ps, outs, strict=True):
+        assert wait_exit(p, 120) == 0, read_log(o)[-2000:]
+    a = odometry_ned(tmp_path / "57" / "sim.tlog")
+    b = odometry_ned(tmp_path / "58" / "sim.tlog")
+    assert a.shape == b.shape == (1000, 11)
+    assert np.array_equal(a, b)  # same seed, same scenario: the same flight
