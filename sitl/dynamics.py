@@ -39,6 +39,7 @@ U_ROTOR = 0  # 4 rotor speed commands, rad/s
 U_QDD = 4  # 2 joint acceleration commands, rad/s^2 (servo mode)
 U_TAU = 6  # 2 joint torque commands, N m (free mode)
 N_INPUT = 8
+assert (U_ROTOR, U_QDD, U_TAU, N_INPUT) == (0, 4, 6, 8)  # Plant.set_inputs concatenates in this order
 
 
 @dataclass(frozen=True)
@@ -195,8 +196,8 @@ A_ROTOR = A_INDEX["rotor_omega"]
 
 @jit
 def _clip(v, lo, hi):
-    """Clip v to [lo, hi]; a non-finite command (NaN) becomes 0 so that it cannot enter the state."""
-    if not (v == v):
+    """Clip v to [lo, hi]; a NaN command becomes 0 (and +-inf the bound) so that it cannot enter the state."""
+    if math.isnan(v):
         return 0.0
     if v < lo:
         return lo

@@ -215,8 +215,7 @@ def to_dict(cfg: SimConfig) -> dict[str, dict[str, typing.Any]]:
     for f in dataclasses.fields(cfg):
         sec = getattr(cfg, f.name)
         out[f.name] = {
-            g.name: list(v) if isinstance(v := getattr(sec, g.name), tuple) else v
-            for g in dataclasses.fields(sec)
+            g.name: list(v) if isinstance(v := getattr(sec, g.name), tuple) else v for g in dataclasses.fields(sec)
         }
     return out
 
@@ -333,9 +332,7 @@ def parse_override(text: str) -> tuple[str, str, typing.Any]:
     return sec, key, value
 
 
-def load_sim_config(
-    path: str | pathlib.Path | None = None, overrides: typing.Sequence[str] = ()
-) -> SimConfig:
+def load_sim_config(path: str | pathlib.Path | None = None, overrides: typing.Sequence[str] = ()) -> SimConfig:
     """Defaults, then the TOML file at `path` (if any), then `section.key=value` overrides; validated.
 
     Raises ConfigError naming the offending key (unknown key, wrong type, NaN/inf, negative mass, ...).

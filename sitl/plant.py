@@ -83,10 +83,11 @@ class Plant:
     # ---- stepping ----------------------------------------------------------------------------------------
     def set_inputs(self, inputs: PlantInputs) -> None:
         """Hold these inputs from now on (without stepping)."""
-        u = self._u
-        u[0:4] = inputs.rotor_omega_cmd_rad_s
-        u[4:6] = inputs.joint_qdd_cmd_rad_s2
-        u[6:8] = inputs.joint_torque_cmd_nm
+        # one assignment in the layout of sitl.dynamics U_* (rotor 4, qdd 2, torque 2) when given tuples
+        try:
+            self._u[:] = inputs.rotor_omega_cmd_rad_s + inputs.joint_qdd_cmd_rad_s2 + inputs.joint_torque_cmd_nm
+        except (TypeError, ValueError):  # lists or arrays
+            self._u[:] = inputs.to_vector()
         self._aux_valid = False
 
     def step(self, inputs: PlantInputs | None = None) -> None:

@@ -53,9 +53,7 @@ def tip_b_m(cfg: SimConfig, q: tuple[float, float]) -> tuple[float, float, float
 def resting_height_m(cfg: SimConfig) -> float:
     """Body CoM height (W z, m) at which the level vehicle rests on its gear (static spring deflection)."""
     g = cfg.ground
-    defl = (
-        total_mass_kg(cfg) * cfg.world.gravity_m_s2 / (4.0 * g.stiffness_n_m) if g.stiffness_n_m > 0 else 0.0
-    )
+    defl = total_mass_kg(cfg) * cfg.world.gravity_m_s2 / (4.0 * g.stiffness_n_m) if g.stiffness_n_m > 0 else 0.0
     return g.height_w_m + g.gear_height_m - defl
 
 
