@@ -228,6 +228,7 @@ def main(argv: list[str] | None = None) -> int:
         reason.value,
         loop.counters(),
     )
+    log.info("tick profile %s", json.dumps(loop.profile()))
     if reason is SimEndReason.COMPLETED:
         return 0
     if reason is SimEndReason.INTERRUPTED:

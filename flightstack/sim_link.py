@@ -148,9 +148,13 @@ class SimLinkLoop:
         """Mean wall time per tick (us) of decoding, the vehicle tick (control, commander, GCS), encoding
         and the send call."""
         n = max(1, self.ticks)
-        return {"ticks": self.ticks, "decode_us": 1e6 * self.prof_decode_s / n,
-                "tick_us": 1e6 * self.prof_tick_s / n, "encode_us": 1e6 * self.prof_encode_s / n,
-                "send_us": 1e6 * self.prof_send_s / n}
+        return {
+            "ticks": self.ticks,
+            "decode_us": 1e6 * self.prof_decode_s / n,
+            "tick_us": 1e6 * self.prof_tick_s / n,
+            "encode_us": 1e6 * self.prof_encode_s / n,
+            "send_us": 1e6 * self.prof_send_s / n,
+        }
 
     def counters(self) -> dict[str, int]:
         return {

@@ -145,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
             tlog.close()
     counters = bridge.counters()
     runner.profile.decode = bridge.decode_s
+    runner.profile.sense = bridge.sense_s
+    runner.profile.encode = bridge.encode_s
     log.info("run ended at t = %.3f s after %d steps: %s; link counters %s",
              plant.t_us * 1e-6, runner.steps, reason.value, counters)
     log.info("step profile %s", json.dumps(runner.profile.as_dict()))

@@ -59,6 +59,8 @@ class SimBridge:
         self.bad_controls = 0
         self.peer_heartbeat = False
         self.decode_s = 0.0  # wall time spent parsing incoming bytes (profiling)
+        self.sense_s = 0.0  # sampling the sensors and building the frame
+        self.encode_s = 0.0  # encoding the frame's messages
 
     # -- out -------------------------------------------------------------------------------------------
     def send_sensor_frame(self, plant, resend: bool = False) -> None:
@@ -67,7 +69,9 @@ class SimBridge:
         if resend and self._last_sent is not None and self._last_sent[0] == t_us:
             data = self._last_sent[1]
         else:
+            t0 = time.perf_counter()
             frame = wire.sensor_frame(plant)
+            t1 = time.perf_counter()
             data = codec.encode_sensor_frame(frame, self.ss)
             extra = []
             if t_us % ids.HIL_STATE_PERIOD_US == 0:
@@ -77,6 +81,8 @@ class SimBridge:
             if extra:
                 data = data + b"".join(extra)
             self._last_sent = (t_us, data)
+            self.sense_s += t1 - t0
+            self.encode_s += time.perf_counter() - t1
         self.link.send(data)
         if self.tlog is not None and not resend:
             self.tlog.write_many(self._split(data))

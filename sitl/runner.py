@@ -61,13 +61,17 @@ class StepProfile:
     decode: float = 0.0
     physics: float = 0.0
     pace: float = 0.0
+    sense: float = 0.0
+    encode: float = 0.0
+    wall: float = 0.0
     steps: int = 0
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         n = max(1, self.steps)
-        return {"steps": self.steps, **{f"{k}_us": 1e6 * getattr(self, k) / n
-                                        for k in ("sense_encode", "wait", "decode", "physics", "pace")}}
+        return {"steps": self.steps, "wall_s": self.wall,
+                **{f"{k}_us": 1e6 * getattr(self, k) / n
+                   for k in ("sense_encode", "sense", "encode", "wait", "decode", "physics", "pace")}}
 
 
 class LockstepRunner:
@@ -91,6 +95,8 @@ class LockstepRunner:
                 return EndReason.INTERRUPTED
             t_us = self.plant.t_us
             if cfg.duration_us is not None and t_us >= cfg.duration_us:
+                if wall0 is not None:
+                    self.profile.wall = time.perf_counter() - wall0
                 return EndReason.COMPLETED
             prof = self.profile
             t0 = time.perf_counter()
