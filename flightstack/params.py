@@ -106,9 +106,7 @@ def _control_params() -> list[ParamDef]:
             _f(f"NTSM_{ax}_GAMMA", 0.8, 0.01, 0.99, "", f"NTSM {word}: reaching-law exponent gamma"),
             _f(f"NTSM_{ax}_LAM", lam, 0.0, 1000.0, "1/s", f"NTSM {word}: reaching-law linear gain lambda"),
             _f(f"NTSM_{ax}_ETA", eta, 0.0, 1000.0, "", f"NTSM {word}: reaching-law power gain eta"),
-            _f(
-                f"NTSM_{ax}_BL", 0.01, 1e-6, 1.0, unit, f"NTSM {word}: boundary layer Phi of the reaching law"
-            ),
+            _f(f"NTSM_{ax}_BL", 0.01, 1e-6, 1.0, unit, f"NTSM {word}: boundary layer Phi of the reaching law"),
         ]
     p.append(_i("DOB_EN", 63, 0, 63, "", "Observer enable bitmask: bit0 x, 1 y, 2 z, 3 roll, 4 pitch, 5 yaw"))
     for ax, word in zip(AXES, _AXIS_WORDS, strict=True):
@@ -152,6 +150,7 @@ def _control_params() -> list[ParamDef]:
         _f("MIX_CM", 2.5e-7, 1e-10, 1e-3, "N m/(rad/s)^2", "Rotor drag-torque coefficient c_M"),
         _f("MIX_W_MIN", 100.0, 0.0, 5000.0, "rad/s", "Lowest rotor speed command while armed"),
         _f("MIX_W_MAX", 1100.0, 1.0, 5000.0, "rad/s", "Highest rotor speed command"),
+        _i("MIX_MODE", 0, 0, 1, "", "Saturation: 0 clip each rotor (spec); 1 keep roll/pitch, then thrust, then yaw"),
         _f("ADM_MD", 1.0, 1e-3, 100.0, "kg", "Admittance virtual mass M_d"),
         _f("ADM_DD", 50.0, 0.0, 1e4, "N s/m", "Admittance damping D_d"),
         _f("ADM_KD", 0.0, 0.0, 1e5, "N/m", "Admittance stiffness K_d (0: integral force action)"),

@@ -20,6 +20,9 @@ from flightstack.control._jit import njit
 S2 = (1.0, -1.0, -1.0, 1.0)
 S3 = (1.0, 1.0, -1.0, -1.0)
 S4 = (1.0, -1.0, 1.0, -1.0)
+_S2 = np.array(S2)
+_S3 = np.array(S3)
+_S4 = np.array(S4)
 
 
 @njit
@@ -34,9 +37,15 @@ def allocate(
     wmin: float,
     wmax: float,
     w_out: np.ndarray,
+    mode: int = 0,
 ) -> tuple[float, float, float, float, int]:
     """Rotor speeds (rad/s) into w_out[0:4]; returns the applied (u1, u2, u3, u4) and the clip bits
-    (bit i: rotor i clipped, bit 4+i: clipped at w_max)."""
+    (bit i: rotor i's unconstrained w_i^2 was outside the limits, bit 4+i: above w_max^2).
+
+    mode 0 (spec section 3): clip each w_i^2 to [w_min^2, w_max^2].
+    mode 1 (prioritised, not in the spec): when some w_i^2 is out of range, keep roll/pitch first (scaled
+    down only if their spread alone exceeds the range), then thrust (shifted into range), then as much yaw
+    as still fits; the result is clipped as in mode 0 (only rounding remains to clip)."""
     a = 0.5 * math.sqrt(2.0) * d * cf
     b1 = u1 / (4.0 * cf)
     b2 = u2 / (4.0 * a)
@@ -45,26 +54,52 @@ def allocate(
     lo = wmin * wmin
     hi = wmax * wmax
     bits = 0
+    w2 = np.empty(4)
+    for i in range(4):
+        w2[i] = b1 + _S2[i] * b2 + _S3[i] * b3 + _S4[i] * b4
+        if not w2[i] >= lo:  # also NaN
+            bits |= 1 << i
+        elif w2[i] > hi:
+            bits |= (1 << i) | (1 << (4 + i))
+    if bits != 0 and mode == 1 and b1 == b1 and b2 == b2 and b3 == b3 and b4 == b4:
+        r = np.empty(4)
+        for i in range(4):
+            r[i] = _S2[i] * b2 + _S3[i] * b3
+        rmin = r.min()
+        rmax = r.max()
+        span = hi - lo
+        if rmax - rmin > span:
+            k = span / (rmax - rmin)
+            for i in range(4):
+                r[i] *= k
+            rmin *= k
+            rmax *= k
+        t = min(max(b1, lo - rmin), hi - rmax)
+        ky = 1.0
+        for i in range(4):
+            y = _S4[i] * b4
+            base = t + r[i]
+            if y > 0.0 and base + y > hi:
+                ky = min(ky, max(0.0, (hi - base) / y))
+            elif y < 0.0 and base + y < lo:
+                ky = min(ky, max(0.0, (lo - base) / y))
+        for i in range(4):
+            w2[i] = t + r[i] + ky * _S4[i] * b4
     a1 = 0.0
     a2 = 0.0
     a3 = 0.0
     a4 = 0.0
     for i in range(4):
-        s2 = 1.0 if (i == 0 or i == 3) else -1.0
-        s3 = 1.0 if i < 2 else -1.0
-        s4 = 1.0 if (i == 0 or i == 2) else -1.0
-        w2 = b1 + s2 * b2 + s3 * b3 + s4 * b4
-        if not w2 >= lo:  # NaN clips low
-            w2 = lo
-            bits |= 1 << i
-        elif w2 > hi:
-            w2 = hi
-            bits |= (1 << i) | (1 << (4 + i))
-        w_out[i] = math.sqrt(w2)
-        a1 += cf * w2
-        a2 += s2 * a * w2
-        a3 += s3 * a * w2
-        a4 += s4 * cm * w2
+        x = w2[i]
+        if not x >= lo:
+            x = lo
+        elif x > hi:
+            x = hi
+        w_out[i] = math.sqrt(x)
+        a1 += cf * x
+        a2 += _S2[i] * a * x
+        a3 += _S3[i] * a * x
+        a4 += _S4[i] * cm * x
     return a1, a2, a3, a4, bits
 
 
@@ -75,6 +110,7 @@ class RotorGeometry:
     d: float = 0.275  # m
     w_min: float = 100.0  # rad/s
     w_max: float = 1100.0  # rad/s
+    mode: int = 0  # 0: per-rotor clipping (spec); 1: prioritised desaturation (roll/pitch > thrust > yaw)
 
     def __post_init__(self) -> None:
         if not (self.cf > 0 and self.cm > 0 and self.d > 0 and 0 <= self.w_min < self.w_max):
@@ -100,5 +136,5 @@ class Allocator:
         """(rotor speeds rad/s (4,), applied wrench (u1..u4), clip bits)."""
         g = self.geometry
         w = np.zeros(4)
-        a1, a2, a3, a4, bits = allocate(u1, u2, u3, u4, g.cf, g.cm, g.d, g.w_min, g.w_max, w)
+        a1, a2, a3, a4, bits = allocate(u1, u2, u3, u4, g.cf, g.cm, g.d, g.w_min, g.w_max, w, g.mode)
         return w, (a1, a2, a3, a4), bits

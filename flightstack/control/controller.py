@@ -153,7 +153,17 @@ def control_tick(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
 
     # --- allocator with clipping (section 3) ------------------------------------------------------------
     a1, a2, a3, a4, rbits = allocate(
-        u1, u2, u3, u4, g[L.G_CF], g[L.G_CM], g[L.G_D], g[L.G_WMIN], g[L.G_WMAX], out[L.O_W : L.O_W + 4]
+        u1,
+        u2,
+        u3,
+        u4,
+        g[L.G_CF],
+        g[L.G_CM],
+        g[L.G_D],
+        g[L.G_WMIN],
+        g[L.G_WMAX],
+        out[L.O_W : L.O_W + 4],
+        int(g[L.G_MIXMODE]),
     )
     out[L.O_WRENCH] = a1
     out[L.O_WRENCH + 1] = a2

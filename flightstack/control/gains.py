@@ -88,7 +88,9 @@ class ControllerGains:
             (g("MDL_KRL"), g("MDL_KPT"), g("MDL_KYW")),
             g("MDL_G"),
         )
-        rotors = RotorGeometry(g("MIX_CF"), g("MIX_CM"), g("MIX_D"), g("MIX_W_MIN"), g("MIX_W_MAX"))
+        rotors = RotorGeometry(
+            g("MIX_CF"), g("MIX_CM"), g("MIX_D"), g("MIX_W_MIN"), g("MIX_W_MAX"), p.get_int("MIX_MODE")
+        )
         ik = IkGains(g("IK_L1"), g("IK_L2"), g("IK_REACH"), p.get_int("IK_ELBOW"))
         limits = SetpointLimits(
             pos_max_m=g("POS_SP_MAX"),
@@ -155,6 +157,7 @@ class ControllerGains:
         v[L.G_FF] = 1.0 if pid.feed_forward else 0.0
         v[L.G_STOW : L.G_STOW + 2] = self.stow_rad
         v[L.G_TS] = self.Ts
+        v[L.G_MIXMODE] = float(r.mode)
         v[L.G_WSCALE] = 1.0 / ROTOR_OMEGA_MAX_RAD_S
         v[L.G_QSCALE] = 1.0 / JOINT_QDD_MAX_RAD_S2
         return v

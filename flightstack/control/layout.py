@@ -66,7 +66,8 @@ G_STOW = 81  # 2
 G_TS = 83
 G_WSCALE = 84  # 1 / ROTOR_OMEGA_MAX (wire scaling of controls[0..3])
 G_QSCALE = 85  # 1 / JOINT_QDD_MAX (wire scaling of controls[4..5])
-NG = 86
+G_MIXMODE = 86  # allocator mode (0 spec clipping, 1 prioritised desaturation)
+NG = 87
 
 # --- Controller state vector ------------------------------------------------------------------------------
 X_L = 0  # 6: observer states L

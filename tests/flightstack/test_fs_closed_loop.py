@@ -115,3 +115,14 @@ def test_bad_setpoints_in_closed_loop_never_reach_the_rotors():
     w = log.rotor_omega
     assert np.all(np.isfinite(w)) and np.all((w >= 100.0) & (w <= 1100.0))
     assert np.max(np.abs(log.err_w_m[:, :2])) < 1e-3 and np.max(np.abs(log.err_w_m[:, 2])) < 0.03
+
+
+def test_prioritised_allocator_survives_a_large_setpoint_step():
+    """A 3 m / 3 m position step saturates the rotors; MIX_MODE = 1 keeps attitude authority (the spec's
+    per-rotor clipping, MIX_MODE = 0, loses yaw and then attitude on this step)."""
+    loop = closed_loop.build(
+        "paper-sim1", "NTSM+DOB", params={"MIX_MODE": 1}, setpoint=Setpoint(pos_w_m=(3.0, -2.0, 1.0)), with_truth=False
+    )
+    log = loop.run(8.0)
+    assert np.max(np.abs(log.out[:, L.O_E + 3 : L.O_E + 6])) < math.radians(35)
+    assert np.max(np.abs(log.err_w_m[-1000:])) < 1e-3

@@ -267,3 +267,27 @@ def test_joint_pid_limits_and_antiwindup():
     assert pid.update(q_d=math.nan, qd_d=0.0, q=0.0, qd=0.0) == 0.0 or True  # never NaN out
     pid.reset()
     assert math.isfinite(pid.update(q_d=math.nan, qd_d=0.0, q=0.0, qd=0.0))
+
+
+def test_allocator_prioritised_mode_keeps_roll_pitch_and_thrust_over_yaw():
+    geo = RotorGeometry(mode=1)
+    alloc = Allocator(geo)
+    M = geo.matrix()
+    # feasible: identical to the spec's clipping mode
+    w2 = np.array([400.0, 500.0, 600.0, 700.0]) ** 2
+    w, applied, bits = alloc.update(*(M @ w2))
+    assert bits == 0 and np.allclose(w**2, w2)
+    # roll/pitch/thrust feasible, yaw too large: yaw is cut, the rest exact
+    u = (24.0, 0.3, -0.2, 2.0)
+    w, applied, bits = alloc.update(*u)
+    assert bits != 0
+    assert applied[:3] == pytest.approx(u[:3], rel=1e-9, abs=1e-9)
+    assert 0.0 < applied[3] < u[3]
+    np.testing.assert_allclose(applied, M @ (w**2), rtol=1e-12)
+    # roll beyond the rotors' spread: the roll/pitch direction is kept, thrust shifted into range
+    u = (60.0, 8.0, 4.0, 0.0)
+    w, applied, bits = alloc.update(*u)
+    assert np.all((w >= 100.0 - 1e-9) & (w <= 1100.0 + 1e-9))
+    assert applied[2] / applied[1] == pytest.approx(0.5, rel=1e-9)
+    w, applied, bits = alloc.update(math.nan, 0.0, 0.0, 0.0)
+    assert np.all(np.isfinite(w))

@@ -1,0 +1,141 @@
+"""Benchmark of the flight-control tick and of the in-process closed loop.
+
+Prints the median time per full control tick (observers, position NTSM, Eq.14 + command filter, attitude
+NTSM, allocator, observer updates, admittance, IK, joint PID), at three levels:
+    kernel      the compiled tick on flat vectors (control_tick)
+    controller  Controller.update: Setpoint + Measurement -> ControllerOutput
+    scheduler   Scheduler.on_sensor_frame: SimSensorFrame -> SimActuatorFrame (estimator, setpoint
+                validation, controller, channel map), with a per-tick trajectory setpoint (Sim 2)
+and the closed loop's real-time factor (plant + scheduler exchanging sim-link frames, no sockets) with
+where its time goes.
+
+    .venv/bin/python scripts/bench_control.py [--ticks 20000] [--loop-s 5] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import statistics
+import sys
+import time
+
+HERE = pathlib.Path(__file__).resolve().parent
+for _p in (HERE.parent, HERE):
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
+
+import closed_loop  # noqa: E402
+import numpy as np  # noqa: E402
+
+from flightstack.control import layout as L  # noqa: E402, N812
+from flightstack.control.controller import control_tick  # noqa: E402
+from flightstack.estimator import measurement_from_frame  # noqa: E402
+from flightstack.scenarios import get_scenario  # noqa: E402
+from sitl import wire  # noqa: E402
+
+
+def median_us(fn, n_ticks: int, batch: int = 500) -> float:
+    """Median over batches of the mean time per call, in us."""
+    for _ in range(min(batch, 200)):
+        fn()
+    per = []
+    for _ in range(max(1, n_ticks // batch)):
+        t0 = time.perf_counter_ns()
+        for _ in range(batch):
+            fn()
+        per.append((time.perf_counter_ns() - t0) / batch / 1e3)
+    return statistics.median(per)
+
+
+def bench(n_ticks: int, loop_s: float) -> dict:
+    res: dict = {}
+    # a state in mid-flight of Sim 2 (arm moving, observers converged)
+    loop = closed_loop.build("paper-sim2", "NTSM+DOB")
+    loop.run(2.0, record=False)
+    sched = loop.scheduler
+    ctl = sched.controller
+    plant = loop.plant
+    frame = wire.sample_to_frame(plant.sample(), plant.truth())
+    meas = measurement_from_frame(frame)
+    sp = sched.setpoint
+    g, x, spv = ctl._g, ctl._x.copy(), sp.to_vector()
+    out = np.empty(L.NO)
+
+    res["kernel_us"] = median_us(lambda: control_tick(g, x, meas.vec, spv, out), n_ticks)
+    res["controller_us"] = median_us(lambda: ctl.update(sp, meas), n_ticks)
+    src = get_scenario("paper-sim2").setpoint_at_us
+    sched.setpoint_source = src
+    res["scheduler_us"] = median_us(lambda: sched.on_sensor_frame(frame), n_ticks)
+    sched.setpoint_source = None
+    res["scheduler_const_sp_us"] = median_us(lambda: sched.on_sensor_frame(frame), n_ticks)
+    # pieces of the scheduler tick
+    res["estimator_us"] = median_us(lambda: measurement_from_frame(frame), n_ticks)
+    res["setpoint_gen_us"] = median_us(lambda: src(1_234_000), n_ticks)
+    res["setpoint_check_us"] = median_us(lambda: sched.set_setpoint(sp), n_ticks)
+
+    # closed loop
+    loop = closed_loop.build("paper-sim2", "NTSM+DOB")
+    t0 = time.perf_counter()
+    loop.run(loop_s, record=False)
+    wall = time.perf_counter() - t0
+    res["closed_loop_rtf"] = loop_s / wall
+    res["closed_loop_step_us"] = wall / (loop_s * 1e3) * 1e6
+    loop_nt = closed_loop.build("paper-sim2", "NTSM+DOB", with_truth=False)
+    t0 = time.perf_counter()
+    loop_nt.run(loop_s, record=False)
+    wall = time.perf_counter() - t0
+    res["closed_loop_no_truth_rtf"] = loop_s / wall
+    # where the closed loop's time goes (per step)
+    p = loop.plant
+    smp, tr = p.sample(), p.truth()
+    act = loop.scheduler.on_sensor_frame(frame)
+    inputs, _ = wire.actuators_to_inputs(act)
+    n = max(1000, n_ticks // 10)
+
+    def fresh_sample():
+        p._aux_valid = False  # as after a step: the auxiliary outputs are recomputed once
+        return p.sample()
+
+    res["plant_sample_us"] = median_us(fresh_sample, n, 100)
+    res["plant_truth_us"] = median_us(p.truth, n, 100)
+    res["plant_step_us"] = median_us(lambda: p.step(inputs), n, 100)
+    res["wire_sensor_frame_us"] = median_us(lambda: wire.sample_to_frame(smp, tr), n)
+    res["wire_actuators_us"] = median_us(lambda: wire.actuators_to_inputs(wire.round_actuator_frame(act)), n)
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="Median us per control tick and closed-loop real-time factor.")
+    ap.add_argument("--ticks", type=int, default=20000)
+    ap.add_argument("--loop-s", type=float, default=5.0, help="simulated seconds of the closed-loop run")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    r = bench(args.ticks, args.loop_s)
+    if args.json:
+        print(json.dumps({k: round(v, 3) for k, v in r.items()}, indent=2))
+        return 0
+    print("control tick (median us per tick; target <= 10 us for the full tick)")
+    print(f"  kernel (compiled tick on flat vectors)        {r['kernel_us']:8.2f}")
+    print(f"  controller (Setpoint + Measurement -> output) {r['controller_us']:8.2f}")
+    print(f"  scheduler (frame -> actuator frame, Sim 2)    {r['scheduler_us']:8.2f}")
+    print(f"    same, constant setpoint                     {r['scheduler_const_sp_us']:8.2f}")
+    print(f"    of which estimator                          {r['estimator_us']:8.2f}")
+    print(f"    of which setpoint generation (trajectory)   {r['setpoint_gen_us']:8.2f}")
+    print(f"    of which setpoint validation                {r['setpoint_check_us']:8.2f}")
+    print("closed loop (plant RK4 + scheduler over sim-link frames; target >= 40x real time)")
+    print(
+        f"  real-time factor                              {r['closed_loop_rtf']:8.1f}x"
+        f"  ({r['closed_loop_step_us']:.1f} us per step)"
+    )
+    print(f"  without DISTURBANCE_TRUTH                     {r['closed_loop_no_truth_rtf']:8.1f}x")
+    print("  per step (median us):")
+    for k in ("plant_sample_us", "plant_truth_us", "plant_step_us", "wire_sensor_frame_us", "wire_actuators_us"):
+        print(f"    {k[:-3]:42s}  {r[k]:8.2f}")
+    print(f"    {'scheduler tick':42s}  {r['scheduler_us']:8.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
