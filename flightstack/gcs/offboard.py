@@ -5,8 +5,9 @@
 - SET_POSITION_TARGET_LOCAL_NED: per axis a position, a velocity and/or an acceleration (PX4 takes mixed
   axes too); a velocity-only or acceleration-only axis integrates its reference from where the vehicle is.
   yaw and yaw rate optional. NaN in a used field = not set (as PX4); inf anywhere -> message ignored.
+  The FORCE bit (9) matters only when accelerations are used (as in PX4): force setpoints are refused.
   Frames: MAV_FRAME_LOCAL_NED, LOCAL_OFFSET_NED (position relative to the vehicle), BODY_NED (velocity and
-  acceleration rotated by the yaw), BODY_OFFSET_NED (both). Unsupported type masks (the FORCE bit, an axis
+  acceleration rotated by the yaw), BODY_OFFSET_NED (both). Unsupported type masks (force setpoints, an axis
   with nothing set) and frames are ignored with one STATUSTEXT per distinct cause.
 - SET_ATTITUDE_TARGET: our controller is the NTSM position cascade of the paper and takes no attitude or thrust
   reference, so an attitude target keeps the offboard signal alive but the vehicle holds its position
@@ -26,8 +27,12 @@ SEV_WARNING = 4
 FORCE_BIT = 1 << 9
 IGN_YAW = 1 << 10
 IGN_YAW_RATE = 1 << 11
-SUPPORTED_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
-                    M.MAV_FRAME_BODY_OFFSET_NED)
+SUPPORTED_FRAMES = (
+    M.MAV_FRAME_LOCAL_NED,
+    M.MAV_FRAME_LOCAL_OFFSET_NED,
+    M.MAV_FRAME_BODY_NED,
+    M.MAV_FRAME_BODY_OFFSET_NED,
+)
 ENTRY_RATE_WINDOW_US = 1_000_000
 MAX_GAP_US = 500_000
 
@@ -59,9 +64,12 @@ class Offboard:
         self.last_us = t_us
 
     def entry_ok(self, now_us: int) -> bool:
-        return (self.last_us is not None and now_us - self.last_us <= MAX_GAP_US
-                and self.last_us - self.stream_start_us >= ENTRY_RATE_WINDOW_US - MAX_GAP_US
-                and now_us - self.stream_start_us >= ENTRY_RATE_WINDOW_US)
+        return (
+            self.last_us is not None
+            and now_us - self.last_us <= MAX_GAP_US
+            and self.last_us - self.stream_start_us >= ENTRY_RATE_WINDOW_US - MAX_GAP_US
+            and now_us - self.stream_start_us >= ENTRY_RATE_WINDOW_US
+        )
 
     def signal_ok(self, now_us: int) -> bool:
         return self.last_us is not None and now_us - self.last_us <= MAX_GAP_US
@@ -90,7 +98,7 @@ class Offboard:
                 return
             self._note(now)
             self.target = OffboardTarget(None, None, None, None, None, now, attitude_only=True)
-            self._warn(v, "att", "Offboard: attitude targets not supported by the NTSM cascade; holding position")
+            self._warn(v, "att", "Offboard: attitude target unsupported, holding")
         else:
             self._warn(v, "global", "Offboard: SET_POSITION_TARGET_GLOBAL_INT not supported; ignored")
 
@@ -98,10 +106,11 @@ class Offboard:
         mask = msg.type_mask
         fr = msg.coordinate_frame
         if fr not in SUPPORTED_FRAMES:
-            self._warn(v, f"frame{fr}", f"Offboard: frame {fr} not supported (LOCAL_NED, BODY_NED, *_OFFSET_NED)")
+            self._warn(v, f"frame{fr}", f"Offboard: frame {fr} not supported; ignored")
             return
-        if mask & FORCE_BIT:
-            self._warn(v, "force", "Offboard: force setpoints (type_mask bit 9) not supported; ignored")
+        if mask & FORCE_BIT and (mask & 0b111_000_000) != 0b111_000_000:
+            # PX4: the FORCE bit matters only when the acceleration fields are used
+            self._warn(v, "force", "Offboard: force setpoints not supported; ignored")
             return
         vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy, msg.afz, msg.yaw, msg.yaw_rate)
         if any(math.isinf(x) for x in vals):
@@ -116,7 +125,7 @@ class Offboard:
         acc = group(6, (msg.afx, msg.afy, msg.afz))
         for k in range(3):
             if pos[k] is None and vel[k] is None and acc[k] is None:
-                self._warn(v, f"mask{mask}", f"Offboard: type_mask 0x{mask:x} leaves an axis unset; ignored")
+                self._warn(v, f"mask{mask}", f"Offboard: type_mask 0x{mask:x} sets no axis; ignored")
                 return
         yaw = None if (mask & IGN_YAW or math.isnan(msg.yaw)) else msg.yaw
         yaw_rate = None if (mask & IGN_YAW_RATE or math.isnan(msg.yaw_rate)) else msg.yaw_rate
@@ -148,8 +157,14 @@ class Offboard:
             self._warn(v, "range", "Offboard: position beyond POS_SP_MAX ignored")
             return
         self._note(now)
-        self.target = OffboardTarget(pos_w, vel_w, acc_w, None if yaw is None else frames.wrap_pi(-yaw),
-                                     None if yaw_rate is None else -yaw_rate, now)
+        self.target = OffboardTarget(
+            pos_w,
+            vel_w,
+            acc_w,
+            None if yaw is None else frames.wrap_pi(-yaw),
+            None if yaw_rate is None else -yaw_rate,
+            now,
+        )
 
     def behaviour(self, nav, s: NavState) -> OffboardFollow:
         return OffboardFollow(self, s, nav.yaw_target(s))

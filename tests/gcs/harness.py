@@ -12,6 +12,7 @@ that streams at a wall-clock rate needs simulated time to pass at that rate.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 
@@ -82,6 +83,7 @@ class SimHarness:
             self.error = exc
 
     def start(self) -> SimHarness:
+        self.step()  # the first step compiles the numba kernels (may take long): no client timeout runs yet
         self._thread = threading.Thread(target=self._run, name="sim-harness", daemon=True)
         self._thread.start()
         return self
@@ -91,10 +93,8 @@ class SimHarness:
         if self._thread is not None:
             self._thread.join(timeout=10)
         for c in self._clients:
-            try:
+            with contextlib.suppress(Exception):
                 c.close()
-            except Exception:  # noqa: BLE001
-                pass
         self.vehicle.close()
 
     def __enter__(self) -> SimHarness:
