@@ -151,3 +151,20 @@ def test_sample_is_a_frozen_dataclass():
     assert isinstance(s.t_us, int) and s.t_us == 0
     plant.step(PlantInputs())
     assert plant.sample().t_us == 1000 and plant.t_us == 1000
+
+
+def test_spec_euler_rate_matrix_matches_quaternion_kinematics():
+    """Spec 1's W(phi, theta): Euler rates from body rates equal d/dt of the angles of the integrated quaternion."""
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        e = rng.uniform(-1.2, 1.2, 3)
+        om = rng.normal(0, 1, 3)
+        q = np.array(frames.euler_to_quat(tuple(e)))
+        w, x, y, z = q
+        qdot = 0.5 * np.array([-(x * om[0] + y * om[1] + z * om[2]), w * om[0] + y * om[2] - z * om[1],
+                               w * om[1] + z * om[0] - x * om[2], w * om[2] + x * om[1] - y * om[0]])  # fmt: skip
+        h = 1e-7
+        ep = np.array(frames.quat_to_euler(tuple((q + h * qdot) / np.linalg.norm(q + h * qdot))))
+        em = np.array(frames.quat_to_euler(tuple((q - h * qdot) / np.linalg.norm(q - h * qdot))))
+        _, rates, _ = euler_rates_and_accels(tuple(q), om, (0.0, 0.0, 0.0))
+        np.testing.assert_allclose((ep - em) / (2 * h), rates, atol=1e-6)
