@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+from sitl.arm import kinematics
 from sitl.params import SimConfig
 from sitl.state import PlantState
 
@@ -42,12 +43,11 @@ def arm_ik(cfg: SimConfig, n_down_m: float, n_fwd_m: float) -> tuple[float, floa
 
 
 def tip_b_m(cfg: SimConfig, q: tuple[float, float]) -> tuple[float, float, float]:
-    """Tip position in B (m) for joint angles q (spec 4 FK)."""
-    L1, L2 = cfg.arm.link_length_m
-    nx = L1 * math.cos(q[0]) + L2 * math.cos(q[0] + q[1])
-    ny = L1 * math.sin(q[0]) + L2 * math.sin(q[0] + q[1])
-    r0 = cfg.arm.mount_b_m
-    return (r0[0] + ny, r0[1], r0[2] - nx)
+    """Tip position in B (m) for joint angles q (spec 4 FK, from the plant's own kinematics)."""
+    a = cfg.arm
+    arm = (*a.link_length_m, *a.link_mass_kg, *a.mount_b_m)
+    r_tip = kinematics(float(q[0]), float(q[1]), 0.0, 0.0, 0.0, 0.0, arm)[2]
+    return (float(r_tip[0]), float(r_tip[1]), float(r_tip[2]))
 
 
 def resting_height_m(cfg: SimConfig) -> float:
