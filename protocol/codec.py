@@ -166,6 +166,7 @@ class MessageCodec:
     decode: Callable[[bytes], tuple]
     source: str
     flat: dict[str, tuple[int, int]]  # field -> (index in the flat unpacked payload tuple, array length or 0)
+    wire_formats: tuple[str, ...]  # struct format of each wire field, e.g. "Q", "21f"
 
     @property
     def size(self) -> int:
@@ -184,11 +185,13 @@ def _build_codec(name: str) -> MessageCodec:
         raise RuntimeError(f"{name}: unexpected native_format {native!r}")
     arrays_wire = dict(zip(wire, cls.array_lengths, strict=True))
     fmt = "<"
+    tokens = []
     for fname, ch in zip(wire, native[1:], strict=True):
         if types_by_name[fname].startswith("char"):
             raise NotImplementedError(f"{name}.{fname}: char fields are not supported by the fast codec")
         n = arrays_wire[fname]
-        fmt += f"{n}{ch}" if n else ch
+        tokens.append(f"{n}{ch}" if n else ch)
+        fmt += tokens[-1]
     payload = struct.Struct(fmt)
     if payload.format != cls.unpacker.format or payload.size != cls.unpacker.size:
         raise RuntimeError(f"{name}: layout {fmt} differs from pymavlink's {cls.unpacker.format}")
@@ -253,6 +256,7 @@ def _build_codec(name: str) -> MessageCodec:
         decode=ns[f"decode_{fn}"],
         source=src,
         flat={f: (offsets[f], arrays_wire[f]) for f in fieldnames},
+        wire_formats=tuple(tokens),
     )
 
 
@@ -701,7 +705,16 @@ def _build_sensor_encoder() -> Callable[[SimSensorFrame, SeqState], bytes]:
     for m_i, msg in enumerate(SENSOR_FRAME_MESSAGES):
         c = _CODECS_BY_NAME[msg]
         wire_args = []
-        for fld in c.wire_fieldnames:
+        # a tail of the payload made of constants only is packed once, here (ODOMETRY's covariances)
+        k_tail = len(c.wire_fieldnames)
+        while k_tail > 0 and (msg, c.wire_fieldnames[k_tail - 1]) in SENSOR_FRAME_CONSTANTS:
+            k_tail -= 1
+        tail_values = []
+        for fld in c.wire_fieldnames[k_tail:]:
+            v = SENSOR_FRAME_CONSTANTS[(msg, fld)]
+            tail_values += list(v) if c.flat[fld][1] else [v]
+        tail = struct.pack("<" + "".join(c.wire_formats[k_tail:]), *tail_values)
+        for fld in c.wire_fieldnames[:k_tail]:
             if fld == "time_usec":
                 wire_args.append(loads["time_usec"])
                 continue
@@ -713,11 +726,15 @@ def _build_sensor_encoder() -> Callable[[SimSensorFrame, SeqState], bytes]:
                 wire_args.append(f"*{cname}" if c.flat[fld][1] else cname)
             else:
                 raise RuntimeError(f"{msg}.{fld} is neither in SENSOR_FRAME_FIELDS nor SENSOR_FRAME_CONSTANTS")
-        ns[f"_S{m_i}"] = c.payload.pack
+        prefix = struct.Struct("<" + "".join(c.wire_formats[:k_tail]))
+        assert prefix.size + len(tail) == c.size
+        ns[f"_S{m_i}"] = prefix.pack
+        ns[f"_T{m_i}"] = tail
         ns[f"_CE{m_i}"] = bytes((c.crc_extra,))
         lo, hi = c.msgid & 0xFFFF, c.msgid >> 16
+        packed = f"_S{m_i}({', '.join(wire_args)})" + (f" + _T{m_i}" if tail else "")
         lines += [
-            f"    p = _S{m_i}({', '.join(wire_args)}).rstrip(b'\\0') or b'\\0'",
+            f"    p = ({packed}).rstrip(b'\\0') or b'\\0'",
             f"    h = _H(0xFD, len(p), 0, 0, seq, sysid, compid, {lo}, {hi}) + p",
             "    out.append(h)",
             f"    out.append(_C16(_crc(h[1:] + _CE{m_i}, 0xFFFF)))",
