@@ -50,6 +50,15 @@ def crc_table() -> np.ndarray:
 CRC_TABLE = crc_table()
 
 
+def crc_table2(t0: np.ndarray) -> np.ndarray:
+    """Table for two bytes per step (slicing by 2): the CRC is linear, so after c ^= b0 | b1 << 8,
+    c = T1[c & 0xFF] ^ T0[c >> 8] with T1[i] = (T0[i] >> 8) ^ T0[T0[i] & 0xFF]."""
+    return ((t0 >> 8) ^ t0[t0 & 0xFF]).astype(np.uint16)
+
+
+CRC_TABLE2 = crc_table2(CRC_TABLE)
+
+
 @njit(cache=True)
 def _crc(buf, start, stop, extra, table):
     crc = np.int64(0xFFFF)
@@ -213,6 +222,24 @@ def scan_records(
 
 
 @njit(cache=True)
+def gather_segments(buf, poff, plen, idx, seg_src, seg_dst, seg_len, out):
+    """Like gather_payloads, but copies only byte segments of the payload (the fields asked for):
+    out[r, seg_dst[s] : seg_dst[s] + seg_len[s]] = payload[seg_src[s] : ...], zero past the payload's end."""
+    for r in range(idx.size):
+        i = idx[r]
+        o = poff[i]
+        m = plen[i]
+        for s in range(seg_src.size):
+            a = seg_src[s]
+            cnt = seg_len[s]
+            if a + cnt > m:
+                cnt = m - a
+            if cnt > 0:
+                d = seg_dst[s]
+                out[r, d : d + cnt] = buf[o + a : o + a + cnt]
+
+
+@njit(cache=True)
 def gather_payloads(buf, poff, plen, idx, width, out):
     """out[r, :] = payload of record idx[r], zero-padded (MAVLink 2 truncates trailing zeros) or cut to
     `width` bytes (pymavlink ignores bytes past the message's length)."""
@@ -222,5 +249,209 @@ def gather_payloads(buf, poff, plen, idx, width, out):
         m = plen[i]
         if m > width:
             m = width
-        for j in range(m):
-            out[r, j] = buf[o + j]
+        out[r, :m] = buf[o : o + m]
+
+
+@njit(cache=True)
+def crc_rows(rows, start, stop, extra, table, out):
+    """out[r] = MAVLink CRC of rows[r, start:stop] followed by the CRC extra byte (for writing packets in
+    bulk: rows hold equal-length packets, start = 1 skips the magic byte)."""
+    for r in range(rows.shape[0]):
+        crc = np.int64(0xFFFF)
+        for i in range(start, stop):
+            crc = (crc >> 8) ^ np.int64(table[(crc ^ np.int64(rows[r, i])) & 0xFF])
+        crc = (crc >> 8) ^ np.int64(table[(crc ^ np.int64(extra)) & 0xFF])
+        out[r] = crc & 0xFFFF
+
+
+@njit(cache=True)
+def frame_records(
+    buf,
+    n,
+    final,
+    crc_extra,
+    state,
+    counters,
+    unknown_counts,
+    out_poff,
+    out_plen,
+    out_msgid,
+    out_ts,
+    out_sys,
+    out_comp,
+    out_start,
+    out_extra,
+):
+    """Fast path of `scan_records` for a buffer that is in sync: framing only, the CRCs are checked
+    afterwards in bulk by `check_crcs`. Returns (rows, stop offset, clean, unknown records); clean is
+    False as soon as a record does not frame (bad magic, implausible unknown record), and the caller then
+    falls back to `scan_records` for the whole buffer. Known records also get out_start (offset of the
+    length byte, where the CRC starts) and out_extra (their CRC extra). `state`, `counters` and
+    `unknown_counts` are scratch copies that the caller keeps only if the buffer is clean and every CRC
+    checks out."""
+    window = np.uint64(PLAUSIBLE_DT_US)
+    have_last = state[1] != 0
+    last_ts = np.uint64(state[2])
+    k = 0
+    p = 0
+    n_unknown = 0
+    while p + 9 <= n:
+        magic = buf[p + 8]
+        if magic == MAGIC_V2:
+            hdr = 10
+        elif magic == MAGIC_V1:
+            hdr = 6
+        else:
+            return k, p, False, n_unknown
+        if p + 8 + hdr > n:
+            break
+        plen = np.int64(buf[p + 9])
+        if magic == MAGIC_V2:
+            sig = SIGNATURE_LEN if (buf[p + 10] & 1) != 0 else 0
+            msgid = np.int64(buf[p + 15]) | (np.int64(buf[p + 16]) << 8) | (np.int64(buf[p + 17]) << 16)
+            sysid = buf[p + 13]
+            compid = buf[p + 14]
+        else:
+            sig = 0
+            msgid = np.int64(buf[p + 13])
+            sysid = buf[p + 11]
+            compid = buf[p + 12]
+        end = p + 8 + hdr + plen + 2 + sig
+        if end > n:
+            break
+        ts = _ts(buf, p)
+        extra = -1
+        if msgid < N_IDS:
+            extra = crc_extra[msgid]
+        if extra >= 0:
+            out_poff[k] = p + 8 + hdr
+            out_plen[k] = plen
+            out_msgid[k] = msgid
+            out_ts[k] = ts
+            out_sys[k] = sysid
+            out_comp[k] = compid
+            out_start[k] = p + 9
+            out_extra[k] = extra
+            k += 1
+            counters[C_KNOWN] += 1
+            if magic == MAGIC_V1:
+                counters[C_V1] += 1
+            if sig != 0:
+                counters[C_SIGNED] += 1
+        else:
+            if have_last and not _close(ts, last_ts, window):
+                return k, p, False, n_unknown
+            n_unknown += 1
+            counters[C_UNKNOWN] += 1
+            if msgid < N_IDS:
+                unknown_counts[msgid] += 1
+            else:
+                counters[C_UNKNOWN_HIGH] += 1
+        have_last = True
+        last_ts = ts
+        p = end
+    if final and p < n:
+        return k, p, False, n_unknown  # an incomplete last record: let the exact scan count it
+    state[0] = 1
+    state[1] = 1 if have_last else 0
+    state[2] = last_ts
+    return k, p, True, n_unknown
+
+
+@njit(cache=True)
+def _step(c, b, table):
+    return (c >> 8) ^ np.int64(table[(c ^ np.int64(b)) & 0xFF])
+
+
+@njit(cache=True)
+def check_crcs(buf, start, poff, plen, extra, k, table, table2):
+    """Number of the first k records whose CRC fails. The CRC of record i covers buf[start[i] : poff[i] +
+    plen[i]] plus its extra byte; four records are computed interleaved (independent chains overlap in
+    the CPU, the table-driven CRC is otherwise latency-bound), two bytes per step (`CRC_TABLE2`)."""
+    bad = 0
+    i = 0
+    while i < k:
+        m = min(4, k - i)
+        c0 = np.int64(0xFFFF)
+        c1 = np.int64(0xFFFF)
+        c2 = np.int64(0xFFFF)
+        c3 = np.int64(0xFFFF)
+        s0 = start[i]
+        e0 = poff[i] + plen[i]
+        s1 = start[i + 1] if m > 1 else 0
+        e1 = poff[i + 1] + plen[i + 1] if m > 1 else 0
+        s2 = start[i + 2] if m > 2 else 0
+        e2 = poff[i + 2] + plen[i + 2] if m > 2 else 0
+        s3 = start[i + 3] if m > 3 else 0
+        e3 = poff[i + 3] + plen[i + 3] if m > 3 else 0
+        common = e0 - s0
+        if m > 1:
+            common = min(common, e1 - s1)
+        if m > 2:
+            common = min(common, e2 - s2)
+        if m > 3:
+            common = min(common, e3 - s3)
+        if m == 4:
+            half = common // 2
+            for h in range(half):
+                j = 2 * h
+                x0 = c0 ^ (np.int64(buf[s0 + j]) | (np.int64(buf[s0 + j + 1]) << 8))
+                x1 = c1 ^ (np.int64(buf[s1 + j]) | (np.int64(buf[s1 + j + 1]) << 8))
+                x2 = c2 ^ (np.int64(buf[s2 + j]) | (np.int64(buf[s2 + j + 1]) << 8))
+                x3 = c3 ^ (np.int64(buf[s3 + j]) | (np.int64(buf[s3 + j + 1]) << 8))
+                c0 = np.int64(table2[x0 & 0xFF]) ^ np.int64(table[x0 >> 8])
+                c1 = np.int64(table2[x1 & 0xFF]) ^ np.int64(table[x1 >> 8])
+                c2 = np.int64(table2[x2 & 0xFF]) ^ np.int64(table[x2 >> 8])
+                c3 = np.int64(table2[x3 & 0xFF]) ^ np.int64(table[x3 >> 8])
+            done = 2 * half
+        else:
+            done = 0
+        for j in range(s0 + done, e0):
+            c0 = _step(c0, buf[j], table)
+        if m > 1:
+            for j in range(s1 + done, e1):
+                c1 = _step(c1, buf[j], table)
+        if m > 2:
+            for j in range(s2 + done, e2):
+                c2 = _step(c2, buf[j], table)
+        if m > 3:
+            for j in range(s3 + done, e3):
+                c3 = _step(c3, buf[j], table)
+        for q in range(m):
+            if q == 0:
+                c = c0
+                e = e0
+            elif q == 1:
+                c = c1
+                e = e1
+            elif q == 2:
+                c = c2
+                e = e2
+            else:
+                c = c3
+                e = e3
+            c = _step(c, extra[i + q], table) & 0xFFFF
+            got = np.int64(buf[e]) | (np.int64(buf[e + 1]) << 8)
+            if c != got:
+                bad += 1
+        i += m
+    return bad
+
+
+@njit(cache=True)
+def group_by_id(msgid, k, counts):
+    """Counting sort of the first k ids (all < N_IDS): returns the row order grouped by id, stable.
+    `counts` (int64[N_IDS], zero on entry) holds each id's count on return."""
+    for i in range(k):
+        counts[msgid[i]] += 1
+    starts = np.empty(counts.size, dtype=np.int64)
+    acc = 0
+    for j in range(counts.size):
+        starts[j] = acc
+        acc += counts[j]
+    order = np.empty(k, dtype=np.int64)
+    for i in range(k):
+        m = msgid[i]
+        order[starts[m]] = i
+        starts[m] += 1
+    return order

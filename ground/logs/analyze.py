@@ -32,6 +32,7 @@ from protocol.mav import dialect, mavutil
 AXES = ("x", "y", "z")
 ANGLES = ("roll", "pitch", "yaw")
 _FLIP = np.array([1.0, -1.0, -1.0])  # NED <-> NWU, FRD <-> FLU, Euler (phi, theta, psi) -> (phi, -theta, -psi)
+_EPS = 1e-9  # s: window edges are inclusive (as in scripts/paper_metrics.py)
 MAX_LIST = 200  # cap on listed events (STATUSTEXT, gaps, contact losses) in the result
 
 # what analyze needs from a log (the reader decodes only these fields)
@@ -160,8 +161,8 @@ def axis_stats(t: np.ndarray, e: np.ndarray, window: tuple[float, float], ss_fro
     [ss_from, end], max and RMS over the whole log."""
     u = unit
     out: dict = {}
-    w = (t >= window[0]) & (t <= window[1])
-    ss = t >= ss_from
+    w = (t >= window[0] - _EPS) & (t <= window[1] + _EPS)
+    ss = t >= ss_from - _EPS
     for key, mask in (("window", w), ("steady_state", ss), ("all", slice(None))):
         v = e[mask]
         v = v[np.isfinite(v)]
@@ -519,7 +520,7 @@ def observer_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig
         err = es - tr
         axes = {}
         names = AXES if label == "force" else ANGLES
-        ss = t >= ss_from
+        ss = t >= ss_from - _EPS
         for i, n in enumerate(names):
             st = axis_stats(t, err[:, i], window, ss_from, unit)
             st["estimate_ss_mean_" + unit] = float(np.mean(es[ss, i])) if np.any(ss) else None
@@ -559,7 +560,9 @@ def contact_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig,
     period = median_period(t)
     out: dict = {"measured": f"{src}", "samples": int(t.size), "sample_period_s": period}
     out["time_in_contact_s"] = float(np.count_nonzero(inc) * period)
-    out["force_peak_n"] = float(np.max(f)) if f.size else None
+    in_w = (t >= t0 + cfg.window_s[0] - _EPS) & (t <= t0 + cfg.window_s[1] + _EPS)
+    out["force_peak_n"] = float(np.max(f[in_w])) if np.any(in_w) else None  # in the metrics window
+    out["force_peak_all_n"] = float(np.max(f)) if f.size else None
     if not np.any(inc):
         out["t_contact_s"] = None
         out["note"] = "no contact in the log"
@@ -593,7 +596,7 @@ def contact_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig,
     e = tgt - f
     a = t_c + cfg.force_settle_s
     b = t0 + cfg.window_s[1]
-    w = (t >= a) & (t <= b) & np.isfinite(e)
+    w = (t >= a - _EPS) & (t <= b + _EPS) & np.isfinite(e)
     win = {"from_s": a - t0, "to_s": min(b, t_end) - t0, "samples": int(np.count_nonzero(w))}
     if np.any(w):
         ew = e[w]
@@ -606,7 +609,7 @@ def contact_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig,
             }
         )
     out["after_transient"] = win
-    w2 = (t >= a) & np.isfinite(e)
+    w2 = (t >= a - _EPS) & np.isfinite(e)
     if np.any(w2):
         ew = e[w2]
         out["after_transient_all"] = {

@@ -320,6 +320,9 @@ def read_tlog(
     ts = np.empty(max_rows, dtype=np.uint64)
     sysid = np.empty(max_rows, dtype=np.uint8)
     compid = np.empty(max_rows, dtype=np.uint8)
+    start = np.empty(max_rows, dtype=np.int64)
+    extra = np.empty(max_rows, dtype=np.int64)
+    scratch = (np.zeros(_scan.N_IDS, dtype=np.int64), np.zeros(_scan.N_COUNTERS, dtype=np.int64))
     parts: dict[int, dict[str, list[np.ndarray]]] = {}
     total_counts: dict[int, int] = {}
 
@@ -337,21 +340,22 @@ def read_tlog(
                     f.seek(-1, os.SEEK_CUR)
             buf = np.frombuffer(carry + data, dtype=np.uint8)
             n = buf.size
-            k, stop = _scan.scan_records(
+            k, stop = _scan_chunk(
                 buf,
                 n,
                 final,
-                _CRC_EXTRA,
                 state,
                 counters,
                 unknown_counts,
-                _scan.CRC_TABLE,
+                scratch,
                 poff,
                 plen,
                 msgid,
                 ts,
                 sysid,
                 compid,
+                start,
+                extra,
             )
             if k:
                 _decode_chunk(
@@ -405,11 +409,90 @@ def read_tlog(
     return TlogData(path=p, stats=stats, messages=out)
 
 
+def _scan_chunk(
+    buf, n, final, state, counters, unknown_counts, scratch, poff, plen, msgid, ts, sysid, compid, start, extra
+):
+    """Scan one buffer: the fast path (framing, then all CRCs in bulk) while the log is clean, the exact
+    record-by-record scan (resync, bad CRCs, truncation) otherwise. Both give the same rows and counts."""
+    if state[0] == 1:
+        unk, cnt = scratch
+        st = state.copy()
+        cnt[:] = 0
+        k, stop, clean, n_unknown = _scan.frame_records(
+            buf, n, final, _CRC_EXTRA, st, cnt, unk, poff, plen, msgid, ts, sysid, compid, start, extra
+        )
+        if clean and k:
+            clean = _scan.check_crcs(buf, start, poff, plen, extra, k, _scan.CRC_TABLE, _scan.CRC_TABLE2) == 0
+        if clean:
+            state[:] = st
+            counters += cnt
+            if n_unknown:
+                unknown_counts += unk
+                unk[:] = 0
+            return k, stop
+        if n_unknown:
+            unk[:] = 0
+    return _scan.scan_records(
+        buf,
+        n,
+        final,
+        _CRC_EXTRA,
+        state,
+        counters,
+        unknown_counts,
+        _scan.CRC_TABLE,
+        poff,
+        plen,
+        msgid,
+        ts,
+        sysid,
+        compid,
+    )
+
+
+class _Plan:
+    """How to decode one message type: the columns asked for, and the payload byte segments they need
+    (copied into a compact record whose dtype keeps only those fields)."""
+
+    def __init__(self, schema: MessageSchema, columns: list[tuple[str, slice | None]]):
+        self.columns = columns
+        names = sorted({n for n, _ in columns}, key=lambda n: schema.dtype.fields[n][1])
+        spans = [(schema.dtype.fields[n][1], schema.dtype.fields[n][0].itemsize) for n in names]
+        segs: list[list[int]] = []  # [src, dst, len], adjacent fields merged
+        dst_of = {}
+        width = 0
+        for n, (off, size) in zip(names, spans, strict=True):
+            if segs and segs[-1][0] + segs[-1][2] == off:
+                segs[-1][2] += size
+            else:
+                segs.append([off, width, size])
+            dst_of[n] = width
+            width += size
+        self.full = width == schema.width
+        if self.full:
+            self.dtype = schema.dtype
+            self.width = schema.width
+        else:
+            self.dtype = np.dtype(
+                {
+                    "names": names,
+                    "formats": [schema.dtype.fields[n][0] for n in names],
+                    "offsets": [dst_of[n] for n in names],
+                    "itemsize": width,
+                }
+            )
+            self.width = width
+        self.seg_src = np.array([g[0] for g in segs], dtype=np.int64)
+        self.seg_dst = np.array([g[1] for g in segs], dtype=np.int64)
+        self.seg_len = np.array([g[2] for g in segs], dtype=np.int64)
+
+
 def _decode_chunk(buf, k, poff, plen, msgid, ts, sysid, compid, want_ids, columns, plans, parts, total_counts):
-    ids = msgid[:k]
-    order = np.argsort(ids, kind="stable")
-    sorted_ids = ids[order]
-    uniq, starts, counts = np.unique(sorted_ids, return_index=True, return_counts=True)
+    id_counts = np.zeros(_scan.N_IDS, dtype=np.int64)
+    order = _scan.group_by_id(msgid, k, id_counts)
+    uniq = np.nonzero(id_counts)[0]
+    counts = id_counts[uniq]
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     for mid, s, c in zip(uniq.tolist(), starts.tolist(), counts.tolist(), strict=True):
         total_counts[mid] = total_counts.get(mid, 0) + c
         if want_ids is not None and mid not in want_ids:
@@ -417,13 +500,16 @@ def _decode_chunk(buf, k, poff, plen, msgid, ts, sysid, compid, want_ids, column
         schema = SCHEMAS[mid]
         plan = plans.get(mid)
         if plan is None:
-            plan = plans[mid] = _parse_columns(schema, columns.get(schema.name))
+            plan = plans[mid] = _Plan(schema, _parse_columns(schema, columns.get(schema.name)))
         idx = order[s : s + c]
-        raw = np.zeros((c, schema.width), dtype=np.uint8)
-        _scan.gather_payloads(buf, poff, plen, idx, schema.width, raw)
-        rec = raw.view(schema.dtype).reshape(c)
+        raw = np.zeros((c, plan.width), dtype=np.uint8)
+        if plan.full:
+            _scan.gather_payloads(buf, poff, plen, idx, plan.width, raw)
+        else:
+            _scan.gather_segments(buf, poff, plen, idx, plan.seg_src, plan.seg_dst, plan.seg_len, raw)
+        rec = raw.view(plan.dtype).reshape(c)
         dest = parts.setdefault(mid, {})
-        for name, sl in plan:
+        for name, sl in plan.columns:
             col = rec[name]
             if sl is not None:
                 col = col[:, sl]

@@ -136,12 +136,15 @@ def test_garbage_between_records_is_skipped_and_counted(tmp_path):
     clean = tmp_path / "c.tlog"
     clean.write_bytes(b"".join(recs))
     ours, ref = read_tlog(p), read_tlog(clean)
+    small = read_tlog(p, chunk_bytes=997)  # chunks alternate between the exact and the fast scan
+    assert small.stats.to_dict() == ours.stats.to_dict()
     assert ours.stats.records == len(recs)
     assert ours.stats.garbage_bytes == inserted + 33
     assert ours.stats.resyncs == n_ins + 1
     for name, m in ref.messages.items():
         for f, v in m.fields.items():
             assert np.array_equal(ours[name][f], v, equal_nan=v.dtype.kind == "f"), (name, f)
+            assert np.array_equal(small[name][f], v, equal_nan=v.dtype.kind == "f"), (name, f)
 
 
 def test_bad_crc_record_is_dropped_and_counted(tmp_path):

@@ -1,0 +1,347 @@
+#!/usr/bin/env python3
+"""Benchmark the .tlog reader against pymavlink, and `log analyze` on a one-hour 1 kHz sim.tlog.
+
+Writes (or reuses, cached in /tmp) a sim.tlog-like file of DURATION simulated seconds at 1 kHz with the
+sim link's mix: every step HIL_SENSOR, ODOMETRY, JOINT_STATE, CONTACT_WRENCH, DISTURBANCE_TRUTH (simulator)
+and HIL_ACTUATOR_CONTROLS, CONTROLLER_STATUS (flight stack); HIL_STATE_QUATERNION at 50 Hz, HIL_GPS at
+10 Hz, two HEARTBEATs at 1 Hz. The file is generated in bulk: per message type a numpy structured array of
+payloads, header bytes, and CRCs computed by a compiled kernel (full-length MAVLink 2 packets).
+
+Then prints:
+- decode throughput (messages/s) of ground.logs.reader (whole file, every field of every message; median
+  of --repeat runs) and of pymavlink's `mavutil.mavlink_connection(file)` recv_match loop on the first
+  --pymavlink-messages messages (median of --repeat runs, extrapolated rate), and their ratio;
+- that both decoded the same values on that prefix (every field);
+- wall time and peak RSS of `python -m ground.logs analyze FILE --json` on the full file (a child process,
+  measured with resource.getrusage(RUSAGE_CHILDREN)).
+
+Targets: ratio >= 20; analyze of one hour < 60 s and < 2 GB.
+
+    python scripts/bench_log.py [--duration 3600] [--file FILE] [--repeat 3] [--pymavlink-messages 100000] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import resource
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from ground.logs import _scan, crosscheck  # noqa: E402
+from ground.logs.reader import SCHEMA_BY_NAME, read_tlog  # noqa: E402
+
+T0_UNIX_US = 1_760_000_000_000_000
+BLOCK_STEPS = 20_000  # steps generated at once (divisible by the 20, 100 and 1000 step periods)
+
+PER_STEP = [  # (message, sysid, compid) in the order of one lockstep exchange
+    ("HIL_SENSOR", 1, 51),
+    ("ODOMETRY", 1, 51),
+    ("JOINT_STATE", 1, 51),
+    ("CONTACT_WRENCH", 1, 51),
+    ("DISTURBANCE_TRUTH", 1, 51),
+    ("HIL_ACTUATOR_CONTROLS", 1, 1),
+    ("CONTROLLER_STATUS", 1, 1),
+]
+
+
+def _packets(name: str, sysid: int, compid: int, payload: np.ndarray, t_log_us: np.ndarray, seq0: int) -> np.ndarray:
+    """(n, 8 + 10 + L + 2) uint8: tlog timestamp + MAVLink 2 packet for each payload row."""
+    schema = SCHEMA_BY_NAME[name]
+    n = payload.shape[0]
+    L = schema.width
+    raw = payload.view(np.uint8).reshape(n, L)
+    rec = np.empty((n, 8 + 10 + L + 2), dtype=np.uint8)
+    rec[:, :8] = t_log_us.astype(">u8").view(np.uint8).reshape(n, 8)
+    rec[:, 8] = 0xFD
+    rec[:, 9] = L
+    rec[:, 10] = 0
+    rec[:, 11] = 0
+    rec[:, 12] = (seq0 + np.arange(n)) & 0xFF
+    rec[:, 13] = sysid
+    rec[:, 14] = compid
+    rec[:, 15] = schema.msgid & 0xFF
+    rec[:, 16] = (schema.msgid >> 8) & 0xFF
+    rec[:, 17] = schema.msgid >> 16
+    rec[:, 18 : 18 + L] = raw
+    crc = np.empty(n, dtype=np.int64)
+    _scan.crc_rows(rec, 9, 18 + L, schema.crc_extra, _scan.CRC_TABLE, crc)
+    rec[:, 18 + L] = crc & 0xFF
+    rec[:, 19 + L] = crc >> 8
+    return rec
+
+
+def _payloads(step0: int, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Field values of n steps from step0: a Sim 1 spiral with small errors, contact after 2 s."""
+    k = step0 + np.arange(n)
+    t_us = k * 1000
+    t = t_us * 1e-6
+    out = {}
+    z = lambda name: np.zeros(n, dtype=SCHEMA_BY_NAME[name].dtype)  # noqa: E731
+    ref = np.stack([np.sin(0.5 * t), -np.cos(0.5 * t), -0.01 * t], axis=1)
+    err = np.stack([0.01 * np.sin(2 * np.pi * t), 0.005 * np.cos(2 * np.pi * t), 0.002 + 0 * t], axis=1)
+    hs = z("HIL_SENSOR")
+    hs["time_usec"] = t_us
+    hs["xacc"], hs["yacc"], hs["zacc"] = rng.normal(0, 0.05, (3, n))
+    hs["zacc"] -= 9.81
+    hs["xgyro"], hs["ygyro"], hs["zgyro"] = rng.normal(0, 0.01, (3, n))
+    hs["abs_pressure"] = 1013.0
+    hs["temperature"] = 20.0
+    hs["fields_updated"] = 0x1FFF
+    out["HIL_SENSOR"] = hs
+    od = z("ODOMETRY")
+    od["time_usec"] = t_us
+    od["x"], od["y"], od["z"] = (ref - err).T
+    yaw = 0.1 + 0.01 * np.sin(t)
+    od["q"] = np.stack([np.cos(yaw / 2), 0 * t, 0 * t, np.sin(yaw / 2)], axis=1)
+    od["vx"], od["vy"] = 0.5 * np.cos(0.5 * t), 0.5 * np.sin(0.5 * t)
+    od["pose_covariance"] = np.nan
+    od["velocity_covariance"] = np.nan
+    od["frame_id"] = od["child_frame_id"] = 1
+    od["estimator_type"] = 6
+    od["quality"] = 100
+    out["ODOMETRY"] = od
+    js = z("JOINT_STATE")
+    js["time_usec"] = t_us
+    js["position"] = np.stack([0.3 * np.sin(t), 0.2 * np.sin(t)], axis=1)
+    js["velocity"] = np.stack([0.3 * np.cos(t), 0.2 * np.cos(t)], axis=1)
+    js["torque"] = 0.1
+    out["JOINT_STATE"] = js
+    inc = t >= 2.0
+    fn = np.where(inc, 4.0 - 0.1 * np.sin(2 * np.pi * t), 0.0)
+    cw = z("CONTACT_WRENCH")
+    cw["time_usec"] = t_us
+    cw["force_ned"] = np.stack([0 * t, 0.3 * fn, -fn], axis=1)
+    cw["normal_force"] = fn
+    cw["in_contact"] = inc
+    out["CONTACT_WRENCH"] = cw
+    dt = z("DISTURBANCE_TRUTH")
+    dt["time_usec"] = t_us
+    dt["lumped_force"] = np.stack([0.1 * np.sin(t), 0.3 * fn, 0.4905 + 0 * t], axis=1)
+    dt["lumped_torque"] = np.stack([0.01 + 0 * t, -0.02 * np.cos(t), 0 * t], axis=1)
+    dt["arm_force"] = np.stack([0 * t, 0.3 * fn, 0 * t], axis=1)
+    out["DISTURBANCE_TRUTH"] = dt
+    hac = z("HIL_ACTUATOR_CONTROLS")
+    hac["time_usec"] = t_us
+    c = np.zeros((n, 16))
+    c[:, :4] = 0.573 + 0.001 * rng.normal(0, 1, (n, 4))
+    c[:, 4] = 0.001 * np.sin(t)
+    hac["controls"] = c
+    hac["mode"] = 128
+    hac["flags"] = 1
+    out["HIL_ACTUATOR_CONTROLS"] = hac
+    cs = z("CONTROLLER_STATUS")
+    cs["time_usec"] = t_us
+    cs["pos_ref"] = ref
+    cs["vel_ref"] = np.stack([0.5 * np.cos(0.5 * t), 0.5 * np.sin(0.5 * t), -0.01 + 0 * t], axis=1)
+    cs["att_ref"] = np.stack([0 * t, 0 * t, yaw + 0.001], axis=1)
+    cs["sliding"][:, :3] = err * 0.1
+    cs["dob_force"] = dt["lumped_force"] + 0.01
+    cs["dob_torque"] = dt["lumped_torque"]
+    cs["wrench"][:, 0] = 24.0
+    cs["saturated"] = (np.sin(0.01 * t) > 0.999).astype(np.uint8)
+    cs["dob_enabled"] = 0x3F
+    out["CONTROLLER_STATUS"] = cs
+    return out
+
+
+def _low_rate(step0: int, n_steps: int, period: int, name: str) -> np.ndarray:
+    k = step0 + np.arange(0, n_steps, period)
+    m = np.zeros(k.size, dtype=SCHEMA_BY_NAME[name].dtype)
+    t_us = k * 1000
+    if name == "HIL_STATE_QUATERNION":
+        m["time_usec"] = t_us
+        m["attitude_quaternion"] = [1, 0, 0, 0]
+        m["lat"], m["lon"], m["alt"] = 473977420, 85455940, 488000
+    elif name == "HIL_GPS":
+        m["time_usec"] = t_us
+        m["fix_type"] = 3
+        m["lat"], m["lon"], m["alt"] = 473977420, 85455940, 488000
+        m["eph"] = m["epv"] = 100
+        m["satellites_visible"] = 10
+    elif name == "HEARTBEAT":
+        m["type"], m["autopilot"], m["base_mode"] = 2, 12, 128 | 1
+        m["custom_mode"] = 6 << 16
+        m["system_status"], m["mavlink_version"] = 4, 3
+    return m
+
+
+def write_bench_log(path: str, duration_s: float, seed: int = 0) -> int:
+    """Write the benchmark sim.tlog; returns the number of messages."""
+    rng = np.random.default_rng(seed)
+    n_total = int(round(duration_s * 1000))
+    seq = {}
+    count = 0
+    tmp = path + ".part"
+    with open(tmp, "wb") as f:
+        for step0 in range(0, n_total, BLOCK_STEPS):
+            n = min(BLOCK_STEPS, n_total - step0)
+            t_log = T0_UNIX_US + (step0 + np.arange(n)) * 1000
+            pay = _payloads(step0, n, rng)
+            rows = []
+            for name, sy, co in PER_STEP:
+                rows.append(_packets(name, sy, co, pay[name], t_log + 20 * len(rows), seq.get((sy, co), 0)))
+                seq[(sy, co)] = seq.get((sy, co), 0) + n
+            block = np.concatenate(rows, axis=1)  # (n, bytes of one step)
+            # lower-rate messages lead their group of steps: 50 Hz, then 10 Hz, then 1 Hz
+            for name, period, sy, co in (
+                ("HIL_STATE_QUATERNION", 20, 1, 51),
+                ("HIL_GPS", 100, 1, 51),
+                ("HEARTBEAT", 1000, 1, 1),
+            ):
+                if n % period:
+                    break
+                g = n // period
+                pk = _packets(name, sy, co, _low_rate(step0, n, period, name), t_log[::period], 0)
+                block = np.concatenate([pk, block.reshape(g, -1)], axis=1)
+            f.write(block.tobytes())
+            count += n * len(PER_STEP) + n // 20 + n // 100 + n // 1000
+    os.replace(tmp, path)
+    return count
+
+
+def _time_reader(path: str, repeat: int) -> tuple[list[float], int]:
+    times = []
+    n = 0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        d = read_tlog(path)
+        times.append(time.perf_counter() - t0)
+        n = d.stats.records
+        del d
+    return times, n
+
+
+def _time_pymavlink(path: str, n_msgs: int, repeat: int) -> tuple[list[float], crosscheck.PymavlinkRead]:
+    times = []
+    ref = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        ref = crosscheck.read_with_pymavlink(path, limit=n_msgs)
+        times.append(time.perf_counter() - t0)
+    return times, ref
+
+
+def _time_analyze(path: str) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    t0 = time.perf_counter()
+    p = subprocess.run(
+        [sys.executable, "-m", "ground.logs", "analyze", path, "--json"],
+        cwd=str(ROOT),
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    wall = time.perf_counter() - t0
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    out = {"wall_s": wall, "peak_rss_mb": ru.ru_maxrss / 1024.0, "exit": p.returncode}
+    if p.returncode == 0:
+        j = json.loads(p.stdout)
+        out["duration_s"] = j["summary"]["duration_s"]
+        out["messages"] = j["summary"]["messages"]
+    else:
+        out["stderr"] = p.stderr.strip()[-500:]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--file", help="benchmark this .tlog instead of the generated one")
+    ap.add_argument("--duration", type=float, default=3600.0, help="simulated seconds to generate (default 3600)")
+    ap.add_argument("--cache", default="/tmp/am_bench_sim_{d}s.tlog", help="where the generated file is cached")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per measurement; medians are reported")
+    ap.add_argument(
+        "--pymavlink-messages",
+        type=int,
+        default=100_000,
+        help="messages pymavlink decodes per run (a prefix of the file; its rate is extrapolated)",
+    )
+    ap.add_argument("--no-analyze", action="store_true", help="skip timing `log analyze`")
+    ap.add_argument("--json", action="store_true", help="print the results as JSON")
+    args = ap.parse_args(argv)
+
+    res: dict = {}
+    if args.file:
+        path = args.file
+    else:
+        path = args.cache.format(d=int(args.duration))
+        if not os.path.exists(path):
+            t0 = time.perf_counter()
+            n = write_bench_log(path, args.duration)
+            res["generate_s"] = time.perf_counter() - t0
+            print(
+                f"wrote {path}: {n} messages, {os.path.getsize(path) / 1e9:.2f} GB in {res['generate_s']:.1f} s",
+                file=sys.stderr,
+            )
+    res["file"] = path
+    res["file_gb"] = os.path.getsize(path) / 1e9
+
+    # analyze first, in a child process, so that its peak RSS is its own
+    if not args.no_analyze:
+        res["analyze"] = _time_analyze(path)
+        print(f"log analyze: {res['analyze']}", file=sys.stderr)
+
+    times, n_ours = _time_reader(path, args.repeat)
+    res["reader_s"] = statistics.median(times)
+    res["reader_runs_s"] = times
+    res["messages"] = n_ours
+    res["reader_msgs_per_s"] = n_ours / res["reader_s"]
+
+    ptimes, ref = _time_pymavlink(path, args.pymavlink_messages, args.repeat)
+    res["pymavlink_messages"] = ref.n
+    res["pymavlink_s"] = statistics.median(ptimes)
+    res["pymavlink_msgs_per_s"] = ref.n / res["pymavlink_s"]
+    res["ratio"] = res["reader_msgs_per_s"] / res["pymavlink_msgs_per_s"]
+    res["pymavlink_full_file_estimate_s"] = n_ours / res["pymavlink_msgs_per_s"]
+
+    # identical values on the prefix pymavlink decoded (our reader on the whole file, cut per type)
+    ours = read_tlog(path)
+    problems = crosscheck.compare(ours, ref, prefix=True)
+    res["identical_on_prefix"] = not problems
+    res["mismatches"] = problems[:20]
+    del ours
+    res["bench_peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+    ok = res["ratio"] >= 20 and res["identical_on_prefix"]
+    if "analyze" in res:
+        a = res["analyze"]
+        ok = ok and a["exit"] == 0 and a["wall_s"] < 60 and a["peak_rss_mb"] < 2048
+    res["targets_met"] = ok
+    if args.json:
+        print(json.dumps(res, indent=2))
+    else:
+        print(f"file: {path} ({res['file_gb']:.2f} GB, {n_ours} messages)")
+        print(
+            f"ground.logs.reader: {res['reader_msgs_per_s'] / 1e6:.2f} M msg/s "
+            f"(median of {len(times)}: {res['reader_s']:.2f} s for the whole file)"
+        )
+        print(
+            f"pymavlink recv_match: {res['pymavlink_msgs_per_s'] / 1e3:.1f} k msg/s (median of {len(ptimes)} runs "
+            f"on the first {ref.n} messages; whole file would take ~{res['pymavlink_full_file_estimate_s']:.0f} s)"
+        )
+        print(f"ratio: {res['ratio']:.0f}x (target >= 20x)")
+        print(
+            f"decoded values identical on the prefix: {res['identical_on_prefix']}"
+            + ("" if not problems else f" ({problems[:3]})")
+        )
+        if "analyze" in res:
+            a = res["analyze"]
+            print(
+                f"log analyze: {a['wall_s']:.1f} s wall, peak RSS {a['peak_rss_mb']:.0f} MB, exit {a['exit']} "
+                f"(targets < 60 s, < 2048 MB)"
+            )
+        print("targets met" if ok else "TARGETS NOT MET")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
