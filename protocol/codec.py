@@ -644,12 +644,19 @@ def _build_sensor_decoder() -> Callable[[dict[int, bytes]], SimSensorFrame]:
     ns: dict = {"_SF": SimSensorFrame, "CodecError": CodecError}
     for m, v in var.items():
         c = _CODECS_BY_NAME[m]
-        ns[f"_U_{v}"] = c.payload.unpack
-        ns[f"_Z_{v}"] = bytes(c.size)
+        # unpack only the payload's prefix that holds the fields the frame uses (not ODOMETRY's covariances)
+        used = {"time_usec"}
+        for msg, fields in SENSOR_FRAME_FIELDS.values():
+            if msg == m:
+                used.update([fields] if isinstance(fields, str) else fields)
+        k = max(c.wire_fieldnames.index(f) for f in used) + 1
+        prefix = struct.Struct("<" + "".join(c.wire_formats[:k]))
+        ns[f"_U_{v}"] = prefix.unpack_from
+        ns[f"_Z_{v}"] = bytes(prefix.size)
         lines += [
             f"    p = parts[{c.msgid}]",
             "    n = len(p)",
-            f"    {v} = _U_{v}(p if n == {c.size} else bytes(p[:{c.size}]) + _Z_{v}[n:])",
+            f"    {v} = _U_{v}(p if n >= {prefix.size} else bytes(p) + _Z_{v}[n:])",
         ]
     times = [f"{v}[{ref(m, 'time_usec')[0]}]" for m, v in var.items()]
     lines += [
