@@ -528,3 +528,11 @@ def test_parser_keep_raw_gives_the_exact_frame_bytes():
         assert len(p.raw) == len(got) - (len(raw) - len(p.raw))
     assert raw == frames + [v1]
     assert len(got) == len(raw)
+
+
+def test_bench_codec_runs():
+    import bench_codec
+
+    res = bench_codec.run(batches=2, per_batch=3)
+    for name in ("sensor frame pack", "sensor frame parse", "actuator frame pack", "actuator frame parse"):
+        assert res[name]["codec_us"] > 0 and res[name]["pymavlink_us"] > 0
