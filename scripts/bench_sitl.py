@@ -8,6 +8,7 @@ ratio, and where a lockstep step's wall time goes, from both processes' own prof
 
     physics     plant step (RK4)                 sitl
     sense       sensor sampling and frame build  sitl
+    log         writing sim.tlog                 sitl
     control     the flight stack's tick          flightstack (NTSM+DOB, commander, GCS streams)
     encode      MAVLink packing, both sides
     decode      MAVLink parsing, both sides
@@ -105,6 +106,7 @@ def run_processes(scenario: str, duration: float, instance: int, cpu: int | None
         "step_us": step_us,
         "physics_us": sp["physics_us"],
         "sense_us": sp["sense_us"],
+        "log_us": sp["tlog_us"],
         "control_us": fp["tick_us"],
         "encode_us": sp["encode_us"] + fp["encode_us"],
         "decode_us": sp["decode_us"] + fp["decode_us"],
@@ -152,7 +154,7 @@ def main() -> int:
     print(f"  in one process (closed loop)              : {rtf_in:6.1f} x real time")
     print(f"  ratio in-process / processes              : {rtf_in / med['rtf']:6.2f}")
     print("  per step (us):")
-    for k in ("physics", "sense", "control", "encode", "decode", "transport"):
+    for k in ("physics", "sense", "control", "log", "encode", "decode", "transport"):
         print(f"    {k:10s} {med[k + '_us']:8.1f}   {100 * med[k + '_us'] / med['step_us']:5.1f} %")
     print(f"  on the wire (encode + decode + transport): {100 * wire / med['step_us']:.1f} % of a step")
     return 0

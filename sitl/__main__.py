@@ -140,6 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         reason = runner.run()
     finally:
+        bridge.flush_tlog()
         link.close()
         if tlog is not None:
             tlog.close()
@@ -147,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     runner.profile.decode = bridge.decode_s
     runner.profile.sense = bridge.sense_s
     runner.profile.encode = bridge.encode_s
+    runner.profile.tlog = bridge.tlog_s
     log.info("run ended at t = %.3f s after %d steps: %s; link counters %s",
              plant.t_us * 1e-6, runner.steps, reason.value, counters)
     log.info("step profile %s", json.dumps(runner.profile.as_dict()))

@@ -59,6 +59,8 @@ class SimBridge:
         self.bad_controls = 0
         self.peer_heartbeat = False
         self.decode_s = 0.0  # wall time spent parsing incoming bytes (profiling)
+        self._tlog_buf: list[bytes] = []  # this step's packets, both ways: one write per step
+        self.tlog_s = 0.0  # writing sim.tlog
         self.sense_s = 0.0  # sampling the sensors and building the frame
         self.encode_s = 0.0  # encoding the frame's messages
 
@@ -85,7 +87,7 @@ class SimBridge:
             self.encode_s += time.perf_counter() - t1
         self.link.send(data)
         if self.tlog is not None and not resend:
-            self.tlog.write_many(self._split(data))
+            self._tlog_buf.extend(self._split(data))
 
     def _split(self, data: bytes) -> list[bytes]:
         """Cut our own concatenated frames at their boundaries (for one tlog record each)."""
@@ -140,6 +142,7 @@ class SimBridge:
                 parsed = self._queue.popleft()
                 act = self._handle(parsed, t_us)
                 if act is not None:
+                    self.flush_tlog()
                     return act
             remaining = deadline - time.monotonic()
             if remaining <= 0.0:
@@ -152,7 +155,7 @@ class SimBridge:
 
     def _handle(self, parsed, t_us: int) -> SimActuatorFrame | None:
         if self.tlog is not None:
-            self.tlog.write(raw_frame(parsed))
+            self._tlog_buf.append(raw_frame(parsed))
         msgid = parsed[0]
         if msgid == codec.MSG_HIL_ACTUATOR_CONTROLS:
             try:
@@ -171,6 +174,14 @@ class SimBridge:
             self.peer_heartbeat = True
         self.other_messages += 1
         return None
+
+    def flush_tlog(self) -> None:
+        """Hand this step's packets (sent and received) to sim.tlog in one system call."""
+        if self._tlog_buf and self.tlog is not None:
+            t0 = time.perf_counter()
+            self.tlog.write_many(self._tlog_buf)
+            self._tlog_buf = []
+            self.tlog_s += time.perf_counter() - t0
 
     def plant_inputs(self, act: SimActuatorFrame):
         """Plant inputs from an actuator frame: rotor speed = c * 1100 rad/s (c clipped to 0..1), joint

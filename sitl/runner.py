@@ -63,6 +63,7 @@ class StepProfile:
     pace: float = 0.0
     sense: float = 0.0
     encode: float = 0.0
+    tlog: float = 0.0
     wall: float = 0.0
     steps: int = 0
     extra: dict = field(default_factory=dict)
@@ -71,7 +72,7 @@ class StepProfile:
         n = max(1, self.steps)
         return {"steps": self.steps, "wall_s": self.wall,
                 **{f"{k}_us": 1e6 * getattr(self, k) / n
-                   for k in ("sense_encode", "sense", "encode", "wait", "decode", "physics", "pace")}}
+                   for k in ("sense_encode", "sense", "encode", "wait", "decode", "tlog", "physics", "pace")}}
 
 
 class LockstepRunner:
