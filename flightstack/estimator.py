@@ -33,11 +33,12 @@ class Measurement:
     `vec` holds the same numbers as one float64 vector (layout M_*) for the compiled tick.
     """
 
-    __slots__ = ("t_us", "vec")
+    __slots__ = ("t_us", "vec", "finite")
 
-    def __init__(self, t_us: int, vec: np.ndarray) -> None:
+    def __init__(self, t_us: int, vec: np.ndarray, finite: bool | None = None) -> None:
         self.t_us = t_us
         self.vec = vec
+        self.finite = bool(np.all(np.isfinite(vec))) if finite is None else finite
 
     @staticmethod
     def from_fields(
@@ -93,7 +94,7 @@ class Measurement:
         return float(self.vec[L.M_FN])
 
     def is_finite(self) -> bool:
-        return bool(np.all(np.isfinite(self.vec)))
+        return self.finite
 
 
 # protocol.frames' own functions, compiled (the same code; the conversion stays in one module)
@@ -129,7 +130,11 @@ def _measure(pos_ned, quat_ned_frd, vel_ned, omega_frd, q, qd, fn: float) -> np.
         v[L.M_Q + j] = q[j]
         v[L.M_QD + j] = qd[j]
     v[L.M_FN] = fn
-    return v
+    ok = True
+    for i in range(L.NM):
+        if not math.isfinite(v[i]):
+            ok = False
+    return v, ok
 
 
 def measurement_from_frame(frame: SimSensorFrame) -> Measurement:
@@ -138,9 +143,9 @@ def measurement_from_frame(frame: SimSensorFrame) -> Measurement:
     A malformed frame (wrong lengths or types) gives an all-NaN measurement, which the scheduler refuses."""
     f = frame
     try:
-        vec = _measure(
+        vec, ok = _measure(
             f.pos_ned_m, f.quat_ned_frd, f.vel_ned_m_s, f.omega_frd_rad_s, f.q_rad, f.qd_rad_s, float(f.normal_force_n)
         )
     except Exception:  # noqa: BLE001
-        vec = np.full(L.NM, np.nan)
-    return Measurement(f.time_usec, vec)
+        vec, ok = np.full(L.NM, np.nan), False
+    return Measurement(f.time_usec, vec, ok)

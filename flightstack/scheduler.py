@@ -18,8 +18,6 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 
-import numpy as np
-
 from flightstack.control import layout as L  # noqa: N812
 from flightstack.control.controller import Controller
 from flightstack.control.gains import ControllerGains
@@ -112,19 +110,21 @@ class Scheduler:
         self.tick_count += 1
         meas = measurement_from_frame(frame)
         self.last_measurement = meas
+        rejected = False
         if self.setpoint_source is not None:
-            self.set_setpoint(self.setpoint_source(t_us))
+            rejected = self.set_setpoint(self.setpoint_source(t_us)) is not None
         if not self.armed:
             self.last_output = None
             return SimActuatorFrame(t_us, _ZERO_CONTROLS, MAV_MODE_FLAG_HIL_ENABLED, LOCKSTEP_FLAG)
         mode = MAV_MODE_FLAG_HIL_ENABLED | MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_SAFETY_ARMED
-        if not np.isfinite(meas.vec).all():
+        if not meas.finite:
             self.bad_measurement_count += 1
             log.warning("non-finite measurement at t=%d us ignored", t_us)
             prev = self.last_output
             controls = _ZERO_CONTROLS if prev is None else self._controls(prev)
             return SimActuatorFrame(t_us, controls, mode, LOCKSTEP_FLAG)
         out = self.controller.update_vector(self._sp_vec, meas)
+        out.setpoint_rejected = rejected
         self.last_output = out
         return SimActuatorFrame(t_us, self._controls(out), mode, LOCKSTEP_FLAG)
 

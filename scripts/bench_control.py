@@ -36,8 +36,11 @@ from flightstack.scenarios import get_scenario  # noqa: E402
 from sitl import wire  # noqa: E402
 
 
+_MINS: dict[int, float] = {}
+
+
 def median_us(fn, n_ticks: int, batch: int = 500) -> float:
-    """Median over batches of the mean time per call, in us."""
+    """Median over batches of the mean time per call, in us (the best batch is kept in _MINS[id(fn)])."""
     for _ in range(min(batch, 200)):
         fn()
     per = []
@@ -46,6 +49,7 @@ def median_us(fn, n_ticks: int, batch: int = 500) -> float:
         for _ in range(batch):
             fn()
         per.append((time.perf_counter_ns() - t0) / batch / 1e3)
+    _MINS[id(fn)] = min(per)
     return statistics.median(per)
 
 

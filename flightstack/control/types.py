@@ -27,12 +27,15 @@ class ArmMode(IntEnum):
     CONTACT = 3  # admittance on force_target_n + IK of tip_target_a_m (frame A) + joint PID
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Setpoint:
     """Reference of one tick. pos/vel/acc: world NWU (m, m/s, m/s^2); yaw about +z_W (rad, rad/s);
     force_target_n: normal force to press on the surface (N, >= 0); joint targets in rad, rad/s, rad/s^2;
     tip_target_a_m: contact tip target P in arm frame A (x_A down, y_A forward), m.
-    Non-finite values are not allowed (the scheduler rejects the whole setpoint)."""
+    Non-finite values are not allowed (the scheduler rejects the whole setpoint).
+    A value object: build a new one for every change. The scheduler snapshots it (to_vector) when it accepts
+    it, so changing an accepted object in place has no effect on the laws. (Not frozen: a frozen dataclass
+    costs about 5 us to build, a plain slotted one 0.6 us, and trajectories build one per 1 kHz tick.)"""
 
     pos_w_m: Vec3 = (0.0, 0.0, 0.0)
     vel_w_m_s: Vec3 = (0.0, 0.0, 0.0)
