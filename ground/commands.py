@@ -897,7 +897,7 @@ def mission_run(ctx: Context, items: list[missionfiles.MissionItem], do_arm: boo
                 ctx.progress(
                     "reached",
                     seq=m.seq,
-                    command=command_name(items[m.seq].command) if 0 <= m.seq < len(items) else None,
+                    item=command_name(items[m.seq].command) if 0 <= m.seq < len(items) else None,
                 )
             elif t == "MISSION_CURRENT" and m.seq != current[0]:
                 current[0] = m.seq

@@ -20,6 +20,7 @@ import dataclasses
 import json
 import math
 import pathlib
+import struct
 
 # MAV_FRAME values (common.xml)
 FRAME_GLOBAL = 0
@@ -336,11 +337,22 @@ def _wpl_line(
     seq: int, current: bool, frame: int, command: int, params: list[float], autocontinue: bool
 ) -> str:
     def fmt(v: float) -> str:
-        return "nan" if math.isnan(v) else repr(float(v))
+        return "nan" if math.isnan(v) else _short(float(v))
 
     fields = [str(seq), str(int(current)), str(frame), str(command)] + [fmt(float(v)) for v in params]
     fields.append(str(int(autocontinue)))
     return "\t".join(fields)
+
+
+def _short(v: float) -> str:
+    """Shortest text of v; a value that is a float32 (downloaded from a vehicle) prints as its float32 text."""
+    f32 = struct.unpack("<f", struct.pack("<f", v))[0] if abs(v) < 3.4e38 else None
+    if f32 == v:
+        for digits in range(1, 10):
+            s = f"{v:.{digits}g}"
+            if struct.unpack("<f", struct.pack("<f", float(s)))[0] == v:
+                return repr(float(s))
+    return repr(v)
 
 
 def save(mission: Mission, path: str | pathlib.Path) -> None:
