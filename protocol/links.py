@@ -2,7 +2,8 @@
 
     tcpin:HOST:PORT       TCP server: listens, serves one peer at a time (TCP_NODELAY); sitl's sim link
     tcp:HOST:PORT         TCP client (TCP_NODELAY); `connect_timeout_s` retries until the server is up
-    udpin:HOST:PORT       UDP bound to HOST:PORT; remembers every peer that sent to it, send() goes to all
+    udpin:HOST:PORT       UDP bound to HOST:PORT; remembers the peers that sent to it (the 16 most recent),
+                          send() goes to all of them
     udpout:HOST:PORT      UDP toward HOST:PORT, from an optional fixed local port
                           (`source_port=` argument or `?source_port=N`; e.g. the GCS link from 18570+instance)
     zenoh:PREFIX[?connect=EP[,EP]&listen=EP[,EP]&role=sim|fs]
@@ -25,7 +26,8 @@ Every link has the same small interface (`Link`):
                                        zenoh subscriber matched)
     url: str, stats() -> dict
 
-Errors: LinkError (bad URL, port in use, cannot connect); LinkClosed(LinkError) (peer closed a stream).
+Errors: LinkError (bad URL, port in use, cannot connect); LinkClosed(LinkError) (peer closed a stream, or
+the link was closed here).
 Nothing here busy-waits: waits are poll() on the socket or a condition variable, and every buffer is bounded.
 """
 
