@@ -35,6 +35,9 @@ log = logging.getLogger(__name__)
 _NAME_RE = re.compile(r"^[A-Z][A-Z0-9_]{0,15}$")
 
 Subscriber = Callable[[str, float], None]
+#: A cross-parameter check: called with a view of the store in which the candidate values are already
+#: set (get / get_int like the store); returns None or the reason the combination is invalid.
+Validator = Callable[["ParamView"], "str | None"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,6 +205,22 @@ def all_param_defs() -> tuple[ParamDef, ...]:
     return tuple(_REGISTRY)
 
 
+class ParamView:
+    """Read-only view of a store with some values replaced (what a validator sees)."""
+
+    def __init__(self, store: ParamStore, overrides: dict[str, float]) -> None:
+        self._store = store
+        self._over = overrides
+
+    def get(self, name: str) -> float:
+        if name in self._over:
+            return self._over[name]
+        return self._store.get(name)
+
+    def get_int(self, name: str) -> int:
+        return int(self.get(name))
+
+
 class ParamStore:
     """Validated parameter values with change notification.
 
@@ -216,6 +235,7 @@ class ParamStore:
             raise ValueError("duplicate parameter names")
         self._values = [d.default for d in self._defs]
         self._subs: list[Subscriber] = []
+        self._validators: list[Validator] = []
 
     # --- lookup -----------------------------------------------------------------------------------
     def __len__(self) -> int:
@@ -250,39 +270,59 @@ class ParamStore:
 
     # --- changes ----------------------------------------------------------------------------------
     def check(self, name: str, value: float) -> str | None:
-        i = self._index.get(name)
-        if i is None:
-            return f"unknown parameter {name!r}"
-        return self._defs[i].check(value)
+        """None if `name = value` would be accepted (its own range and every cross-parameter validator)."""
+        return self._check_all({name: value})
+
+    def _check_all(self, values: dict[str, float]) -> str | None:
+        for name, value in values.items():
+            i = self._index.get(name)
+            if i is None:
+                return f"unknown parameter {name!r}"
+            reason = self._defs[i].check(value)
+            if reason is not None:
+                return reason
+        if self._validators:
+            view = ParamView(self, {k: float(v) for k, v in values.items()})
+            for fn in self._validators:
+                reason = fn(view)
+                if reason is not None:
+                    return reason
+        return None
 
     def set(self, name: str, value: float) -> str | None:
         """Set one value. Returns None when accepted, else the reason (value unchanged)."""
-        reason = self.check(name, value)
+        return self.set_many({name: value})
+
+    def set_many(self, values: dict[str, float]) -> str | None:
+        """Set several values atomically: all are checked together first; nothing changes if one is rejected."""
+        reason = self._check_all(values)
         if reason is not None:
             log.info("parameter set rejected: %s", reason)
             return reason
-        i = self._index[name]
-        v = float(value)
-        if self._values[i] == v:
-            return None
-        self._values[i] = v
-        for cb in list(self._subs):
-            cb(name, v)
+        changed = []
+        for k, v in values.items():
+            i = self._index[k]
+            fv = float(v)
+            if self._values[i] != fv:
+                self._values[i] = fv
+                changed.append((k, fv))
+        for k, fv in changed:
+            for cb in list(self._subs):
+                cb(k, fv)
         return None
 
-    def set_many(self, values: dict[str, float]) -> str | None:
-        """Set several values atomically: all are checked first; nothing changes if one is rejected."""
-        for k, v in values.items():
-            reason = self.check(k, v)
-            if reason is not None:
-                return reason
-        for k, v in values.items():
-            self.set(k, v)
-        return None
+    def add_validator(self, fn: Validator) -> Callable[[], None]:
+        """Register a cross-parameter check run before every set; returns a function that removes it."""
+        self._validators.append(fn)
+
+        def _remove() -> None:
+            if fn in self._validators:
+                self._validators.remove(fn)
+
+        return _remove
 
     def reset_defaults(self) -> None:
-        for d in self._defs:
-            self.set(d.name, d.default)
+        self.set_many({d.name: d.default for d in self._defs})
 
     def subscribe(self, callback: Subscriber) -> Callable[[], None]:
         """Call `callback(name, value)` after every accepted change; returns an unsubscribe function."""

@@ -19,7 +19,7 @@ from flightstack.control.joint_pid import JointPidGains
 from flightstack.control.ntsm import NtsmGains
 from flightstack.control.position import CommandFilterGains
 from flightstack.control.types import SetpointLimits
-from flightstack.params import AXES, ParamStore
+from flightstack.params import AXES, ParamStore, ParamView
 from protocol.ids import JOINT_QDD_MAX_RAD_S2, ROTOR_OMEGA_MAX_RAD_S
 
 TS_S = 0.001  # control period (the sim link's 1 kHz lockstep step), s
@@ -67,7 +67,7 @@ class ControllerGains:
     Ts: float = TS_S
 
     @staticmethod
-    def from_params(p: ParamStore) -> ControllerGains:
+    def from_params(p: ParamStore | ParamView) -> ControllerGains:
         g = p.get
         ntsm = tuple(
             NtsmGains(

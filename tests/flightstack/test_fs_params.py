@@ -87,3 +87,17 @@ def test_bad_definitions_rejected():
         ParamDef("A" * 17, "float", 0, 0, 1, "", "x")
     with pytest.raises(ValueError):
         ParamDef("OK_NAME", "float", 2, 0, 1, "", "default out of range")
+
+
+def test_cross_parameter_validation_by_the_controller():
+    from flightstack.control.controller import Controller
+
+    p = ParamStore()
+    c = Controller(p)
+    reason = p.set("MIX_W_MIN", 2000.0)  # in its own range, but above MIX_W_MAX
+    assert reason is not None and "inconsistent" in reason
+    assert p.get("MIX_W_MIN") == 100.0
+    assert p.set_many({"MIX_W_MIN": 2000.0, "MIX_W_MAX": 3000.0}) is None  # together they are fine
+    assert c.gains.rotors.w_min == 100.0  # rebuilt only at the next tick
+    c.close()
+    assert p.set("MIX_W_MIN", 4000.0) is None  # no validator left
