@@ -28,6 +28,7 @@ from protocol.mav import dialect
 
 EARTH_RADIUS_M = 6371000.0  # PX4's CONSTANTS_RADIUS_OF_EARTH, for its azimuthal-equidistant local projection
 FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
+CRASH_TILT_RAD = math.radians(75.0)  # an armed vehicle tilted beyond this is treated as crashed
 
 
 class Outcome(enum.Enum):
@@ -97,6 +98,10 @@ def wait_until(
         now = time.monotonic()
         if msgs:
             last_rx = now
+        att = v.latest.get("ATTITUDE")
+        if att is not None and v.armed and max(abs(att.roll), abs(att.pitch)) > CRASH_TILT_RAD:
+            raise CommandError(Outcome.FAILED, f"the vehicle tilted to roll {math.degrees(att.roll):.0f} deg, "
+                               f"pitch {math.degrees(att.pitch):.0f} deg while {what} (crashed?)")
         r = check(msgs)
         if r is not None:
             return r

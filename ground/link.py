@@ -108,7 +108,8 @@ def open_transport(url: str, timeout_s: float = 5.0):
         try:
             return open_link(url, role="fs", connect_timeout_s=timeout_s)
         except Exception as e:  # noqa: BLE001 - a bad URL or a port in use, reported as one line
-            raise LinkError("bad_url", f"cannot open {url}: {e}") from e
+            kind = "bad_url" if "bad link URL" in str(e) or "needs a" in str(e) else "no_connection"
+            raise LinkError(kind, f"cannot open {url}: {e}") from e
     if url.startswith("zenoh:"):
         raise LinkError("bad_url", "zenoh URLs need protocol.links, which is not available in this checkout")
     return _MavutilTransport(url)

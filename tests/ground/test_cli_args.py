@@ -136,6 +136,26 @@ def test_bad_files_exit_6_before_connecting(tmp_path):
     assert p.returncode == 6 and "signing key" in p.stderr
 
 
+def test_log_commands_are_hooked(capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["log", "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "analyze" in out and "plot" in out and "report" in out
+    p = ground("log", "analyze", "/nonexistent.tlog")
+    assert p.returncode != 0 and p.stderr.strip()
+
+
+def test_port_in_use_is_no_connection():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    try:
+        p = ground("--connect", f"udpin:127.0.0.1:{s.getsockname()[1]}", "--timeout", "1", "status")
+    finally:
+        s.close()
+    assert p.returncode == 3 and "in use" in p.stderr
+
+
 def test_bad_url_exit_2():
     p = ground("--connect", "carrier-pigeon:home", "--timeout", "1", "status")
     assert p.returncode == 2 and "carrier-pigeon" in p.stderr

@@ -93,6 +93,7 @@ class FakeVehicle:
         }
         self.param_sets: list = []
         self.silent = False
+        self.flipped = False
         self.stop_evt = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
 
@@ -166,7 +167,7 @@ class FakeVehicle:
         tb = int(self.sim_s * 1000)
         p = self.pos
         self.mav.local_position_ned_send(tb, p[0], p[1], p[2], 0.0, 0.0, 0.0)
-        self.mav.attitude_send(tb, 0.01, -0.02, 0.5, 0, 0, 0)
+        self.mav.attitude_send(tb, 3.0 if self.flipped else 0.01, -0.02, 0.5, 0, 0, 0)
         self.mav.extended_sys_state_send(0, dialect.MAV_LANDED_STATE_ON_GROUND if self.landed
                                          else dialect.MAV_LANDED_STATE_IN_AIR)
         self.mav.sys_status_send(1, 1, 1, 500, 16200, -1, 90, 0, 0, 0, 0, 0, 0)
@@ -571,6 +572,13 @@ def test_contact_task_failure(fake, capsys):
 def test_contact_without_force_target_is_denied(fake, capsys):
     rc, _, err = run(fake, "contact", "task", "--north", "1", capsys=capsys)
     assert rc == 4 and "no force target set" in err
+
+
+def test_crash_is_a_failure_not_a_timeout(fake, capsys):
+    run(fake, "arm", capsys=capsys)
+    threading.Timer(0.5, lambda: setattr(fake, "flipped", True)).start()
+    rc, _, err = run(fake, "takeoff", "50", capsys=capsys)
+    assert rc == 1 and "crashed" in err and "roll 172 deg" in err
 
 
 def test_vehicle_goes_silent(fake, capsys):
