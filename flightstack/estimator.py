@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
-from flightstack.control._jit import njit
+from flightstack.control._jit import njit, refresh_stale_caches
 from protocol import frames
 from protocol.simlink import SimSensorFrame
 
@@ -149,3 +149,6 @@ def measurement_from_frame(frame: SimSensorFrame) -> Measurement:
     except Exception:  # noqa: BLE001
         vec, ok = np.full(L.NM, np.nan), False
     return Measurement(f.time_usec, vec, ok)
+
+
+refresh_stale_caches(globals(), "estimator", extra=(_flip_vec3, _flip_quat, _quat_to_euler))

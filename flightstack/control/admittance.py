@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from flightstack.control._jit import njit
+from flightstack.control._jit import njit, refresh_stale_caches
 
 
 @njit
@@ -69,3 +69,6 @@ class Admittance:
         g = self.gains
         self.dx, self.dx_dot, _ = admittance_step(self.dx, self.dx_dot, f_d, f_n, g.Md, g.Dd, g.Kd, g.dx_max, g.Ts)
         return self.dx, self.dx_dot
+
+
+refresh_stale_caches(globals(), "admittance")

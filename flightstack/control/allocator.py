@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightstack.control._jit import njit
+from flightstack.control._jit import njit, refresh_stale_caches
 
 S2 = (1.0, -1.0, -1.0, 1.0)
 S3 = (1.0, 1.0, -1.0, -1.0)
@@ -138,3 +138,6 @@ class Allocator:
         w = np.zeros(4)
         a1, a2, a3, a4, bits = allocate(u1, u2, u3, u4, g.cf, g.cm, g.d, g.w_min, g.w_max, w, g.mode)
         return w, (a1, a2, a3, a4), bits
+
+
+refresh_stale_caches(globals(), "allocator")

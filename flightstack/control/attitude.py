@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from flightstack.control._jit import njit
+from flightstack.control._jit import njit, refresh_stale_caches
 
 
 @njit
@@ -45,3 +45,6 @@ def attitude_torques(
     u3 = Iy * acc_th + kth * thd - phid * psid * (Iz - Ix) - tau_th
     u4 = Iz * acc_psi + kpsi * psid - phid * thd * (Ix - Iy) - tau_psi
     return u2, u3, u4
+
+
+refresh_stale_caches(globals(), "attitude")

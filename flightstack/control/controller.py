@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
-from flightstack.control._jit import njit
+from flightstack.control._jit import njit, refresh_stale_caches
 from flightstack.control.admittance import admittance_step
 from flightstack.control.allocator import allocate
 from flightstack.control.attitude import attitude_torques, wrap_angle
@@ -355,3 +355,6 @@ class Controller:
     def state_vector(self) -> np.ndarray:
         """Copy of the internal state (layout X_*), for logs and tests."""
         return self._x.copy()
+
+
+refresh_stale_caches(globals(), "controller")

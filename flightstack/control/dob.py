@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from flightstack.control._jit import njit
+from flightstack.control._jit import njit, refresh_stale_caches
 
 
 @njit
@@ -99,3 +99,6 @@ class DisturbanceObserver:
     def feed(self, u: float, g_n: float) -> None:
         g = self.gains
         self.L = dob_step(self.L, g.K, self.d_hat, u, g_n, g.Ts)
+
+
+refresh_stale_caches(globals(), "dob")

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from flightstack.control._jit import njit
+from flightstack.control._jit import njit, refresh_stale_caches
 
 
 @njit
@@ -86,3 +86,6 @@ class InverseKinematics:
 
     def forward(self, q1: float, q2: float) -> tuple[float, float]:
         return fk(q1, q2, self.gains.L1, self.gains.L2)
+
+
+refresh_stale_caches(globals(), "ik")

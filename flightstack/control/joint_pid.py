@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from flightstack.control._jit import njit
+from flightstack.control._jit import njit, refresh_stale_caches
 
 
 @njit
@@ -86,3 +86,6 @@ class JointPid:
             g.Ts,
         )
         return u
+
+
+refresh_stale_caches(globals(), "joint_pid")

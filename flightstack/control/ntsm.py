@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from flightstack.control._jit import njit
+from flightstack.control._jit import njit, refresh_stale_caches
 
 
 @njit
@@ -75,3 +75,6 @@ class NtsmAxis:
         """(s, nu) for error e and error rate e_dot (units of the axis)."""
         g = self.gains
         return ntsm_law(e, e_dot, g.alpha, g.beta, g.gamma, g.lam, g.eta, g.phi_bl)
+
+
+refresh_stale_caches(globals(), "ntsm")

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from flightstack.control._jit import njit
+from flightstack.control._jit import njit, refresh_stale_caches
 
 
 @njit
@@ -83,3 +83,6 @@ class CommandFilter:
         g = self.gains
         self.xc, self.xc_dot, xc_dd = command_filter_step(self.xc, self.xc_dot, r, g.wf, g.zeta, g.Ts)
         return self.xc, self.xc_dot, xc_dd
+
+
+refresh_stale_caches(globals(), "position")

@@ -12,7 +12,7 @@ from enum import IntEnum
 import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
-from flightstack.control._jit import njit
+from flightstack.control._jit import njit, refresh_stale_caches
 
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
@@ -296,3 +296,6 @@ class ControllerOutput:
             f"ControllerOutput(t_us={self.t_us}, rotors={self.rotor_omega_cmd_rad_s}, "
             f"joints={self.joint_qdd_cmd_rad_s2}, sat=0x{self.saturation_bits:x})"
         )
+
+
+refresh_stale_caches(globals(), "types")
