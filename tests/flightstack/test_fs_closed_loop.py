@@ -126,3 +126,13 @@ def test_prioritised_allocator_survives_a_large_setpoint_step():
     log = loop.run(8.0)
     assert np.max(np.abs(log.out[:, L.O_E + 3 : L.O_E + 6])) < math.radians(35)
     assert np.max(np.abs(log.err_w_m[-1000:])) < 1e-3
+
+
+def test_admittance_stiffness_leaves_the_predicted_force_error():
+    """K_d > 0: steady force F_d - K_d dx_ss, dx_ss = (F_d + k_e g0) / (k_e + K_d) (spec section 9)."""
+    sp = Setpoint(pos_w_m=(0.0, 1.0, 0.0), force_target_n=4.0, arm_mode=ArmMode.CONTACT)
+    loop = closed_loop.build("paper-sim3", "NTSM+DOB", params={"ADM_KD": 50.0}, setpoint=sp, with_truth=False)
+    log = loop.run(10.0)
+    k_e, g0, kd = 500.0, 0.010, 50.0
+    predicted = kd * (4.0 + k_e * g0) / (k_e + kd)
+    assert 4.0 - np.mean(log.force_n[-2000:]) == pytest.approx(predicted, abs=0.01)
