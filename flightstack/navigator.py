@@ -597,6 +597,7 @@ class Navigator:
         self.cruise_speed = params.get("MPC_XY_CRUISE")
         self.last_setpoint: Setpoint | None = None
         self._yaw_hold: float | None = None
+        self._last_contact: ContactTask | None = None
 
     # --- helpers ------------------------------------------------------------------------------------
     def home_w(self) -> Vec3:
@@ -650,29 +651,34 @@ class Navigator:
 
     # --- behaviour switches (called by the commander) ------------------------------------------------
     def set_behaviour(self, b: Behaviour) -> None:
+        self.contact_task()  # remember the task being replaced, for contact_state()
         self.behaviour = b
 
     def hold(self, s: NavState) -> None:
-        self.behaviour = Hold(s.pos_w_m, self.yaw_target(s))
+        self.set_behaviour(Hold(s.pos_w_m, self.yaw_target(s)))
 
     def hold_at_reference(self, s: NavState) -> None:
         """Hold where the reference is (no jump) if it is near the vehicle, else where the vehicle is."""
         sp = self.last_setpoint
         if sp is not None and math.dist(sp.pos_w_m, s.pos_w_m) < 0.5:
-            self.behaviour = Hold(sp.pos_w_m, sp.yaw_rad)
+            self.set_behaviour(Hold(sp.pos_w_m, sp.yaw_rad))
         else:
             self.hold(s)
 
     def contact_task(self) -> ContactTask | None:
         b = self.behaviour
         if isinstance(b, ContactTask):
-            return b
-        if isinstance(b, MissionRun) and isinstance(b.sub, ContactTask):
-            return b.sub
-        return None
+            ct = b
+        elif isinstance(b, MissionRun) and isinstance(b.sub, ContactTask):
+            ct = b.sub
+        else:
+            return None
+        self._last_contact = ct
+        return ct
 
     def contact_state(self) -> int:
-        ct = self.contact_task()
+        """State of the running contact task; after it, its final DONE / FAILED until the next one."""
+        ct = self.contact_task() or self._last_contact
         return ct.state if ct is not None else CS.AM_CONTACT_STATE_IDLE
 
     def is_landing(self) -> bool:

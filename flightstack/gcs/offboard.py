@@ -3,7 +3,7 @@
 - Entry: OFFBOARD can be selected only after setpoints have streamed above 2 Hz for 1 s (no gap > 0.5 s).
 - Loss: in OFFBOARD, no setpoint for COM_OF_LOSS_T (simulated time) -> the commander's offboard-loss failsafe.
 - SET_POSITION_TARGET_LOCAL_NED: per axis a position, a velocity and/or an acceleration (PX4 takes mixed
-  axes too); a velocity-only or acceleration-only axis integrates its reference from where the vehicle is.
+  axes too), followed through a velocity- and acceleration-limited reference (OffboardFollow).
   yaw and yaw rate optional. NaN in a used field = not set (as PX4); inf anywhere -> message ignored.
   The FORCE bit (9) matters only when accelerations are used (as in PX4): force setpoints are refused.
   Frames: MAV_FRAME_LOCAL_NED, LOCAL_OFFSET_NED (position relative to the vehicle), BODY_NED (velocity and
@@ -171,9 +171,14 @@ class Offboard:
 
 
 class OffboardFollow(Behaviour):
-    """Follows the offboard target; velocity/acceleration-only axes integrate their own position reference."""
+    """Follows the offboard target through a rate- and acceleration-limited reference (per axis), so that a
+    position step from a client becomes a path the NTSM position loop can fly (PX4's own position controller
+    limits velocity and acceleration in the same way): a position axis closes its error with a gain
+    OFB_KP at most MPC_XY_CRUISE (z: MPC_Z_V_AUTO_UP/DN) plus the target's velocity; a velocity axis ramps to
+    the target velocity; an acceleration-only axis integrates it. Acceleration limit MPC_ACC_HOR."""
 
     name = "offboard"
+    KP = 1.5  # 1/s
 
     def __init__(self, ob: Offboard, s: NavState, yaw: float) -> None:
         self.ob = ob
@@ -185,33 +190,41 @@ class OffboardFollow(Behaviour):
     def update(self, nav, s):
         dt = max(0, s.t_us - self.last_us) * 1e-6
         self.last_us = s.t_us
+        p = nav.params
+        amax = p.get("MPC_ACC_HOR")
+        vxy = p.get("MPC_XY_CRUISE")
         tg = self.ob.target
-        vel = [0.0, 0.0, 0.0]
         acc = [0.0, 0.0, 0.0]
         yaw_rate = 0.0
         stale = self.ob.lost(s.t_us)
+        v_des_all = []
+        for k in range(3):
+            if tg is None or tg.attitude_only or stale:
+                v_des, a_ff = 0.0, 0.0
+            elif tg.pos[k] is not None:
+                vmax = vxy if k < 2 else p.get("MPC_Z_V_AUTO_UP" if tg.pos[k] > self.ref[k] else "MPC_Z_V_AUTO_DN")
+                e = tg.pos[k] - self.ref[k]
+                v_des = max(-vmax, min(vmax, self.KP * e)) + (tg.vel[k] or 0.0)
+                a_ff = 0.0
+            elif tg.vel[k] is not None:
+                v_des, a_ff = tg.vel[k], 0.0
+            else:
+                v_des, a_ff = self.vref[k] + (tg.acc[k] or 0.0) * dt, tg.acc[k] or 0.0
+            v_des_all.append((v_des, a_ff))
+        # the velocity change is limited as a vector (|a| <= MPC_ACC_HOR), not per axis
+        dvs = [vd - self.vref[k] for k, (vd, _) in enumerate(v_des_all)]
+        n = math.sqrt(sum(d * d for d in dvs))
+        scale = min(1.0, amax * dt / n) if n > 0 else 1.0
+        for k in range(3):
+            dv = dvs[k] * scale
+            self.vref[k] += dv
+            self.ref[k] += self.vref[k] * dt
+            acc[k] = dv / dt if dt > 0 else v_des_all[k][1]
         if tg is not None and not tg.attitude_only and not stale:
-            for k in range(3):
-                a = tg.acc[k] or 0.0
-                if tg.pos[k] is not None:
-                    self.ref[k] = tg.pos[k]
-                    vel[k] = tg.vel[k] or 0.0
-                elif tg.vel[k] is not None:
-                    vel[k] = tg.vel[k]
-                    self.ref[k] += vel[k] * dt
-                else:  # acceleration only
-                    self.vref[k] += a * dt
-                    vel[k] = self.vref[k]
-                    self.ref[k] += vel[k] * dt
-                acc[k] = a
-                if tg.vel[k] is not None:
-                    self.vref[k] = tg.vel[k]
             if tg.yaw is not None:
                 self.yaw = tg.yaw
             if tg.yaw_rate is not None:
                 yaw_rate = tg.yaw_rate
                 if tg.yaw is None:
                     self.yaw = frames.wrap_pi(self.yaw + yaw_rate * dt)
-        else:
-            self.vref = [0.0, 0.0, 0.0]
-        return make_setpoint(tuple(self.ref), tuple(vel), tuple(acc), self.yaw, nav.arm, yaw_rate)
+        return make_setpoint(tuple(self.ref), tuple(self.vref), tuple(acc), self.yaw, nav.arm, yaw_rate)

@@ -44,8 +44,17 @@ class SimHarness:
         if params:
             r = store.set_many(params)
             assert r is None, r
-        self.vehicle = VehicleApp(store, gcs_urls=gcs_urls, instance=instance, scenario=scenario,
-                                  log_dir=log_dir, signing_key=signing_key)
+        # another run of this suite may hold the instance's ports: try instance + 100 k (bounded)
+        for k in range(6):
+            try:
+                inst = instance + 100 * k
+                self.vehicle = VehicleApp(store, gcs_urls=gcs_urls, instance=inst, scenario=scenario,
+                                          log_dir=log_dir, signing_key=signing_key)
+                self.instance = inst
+                break
+            except OSError:
+                if k == 5 or gcs_urls is not None:
+                    raise
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
@@ -69,10 +78,14 @@ class SimHarness:
         try:
             t_wall0 = time.monotonic()
             t_sim0 = self.plant.t_us
+            speed = self.speed
             while not self._stop.is_set():
                 with self._lock:
                     for _ in range(20):
                         self.step()
+                if self.speed != speed:  # re-anchor the pacing when a test changes the speed
+                    speed = self.speed
+                    t_wall0, t_sim0 = time.monotonic(), self.plant.t_us
                 if self.speed > 0:
                     ahead = (self.plant.t_us - t_sim0) * 1e-6 / self.speed - (time.monotonic() - t_wall0)
                     if ahead > 0:

@@ -198,7 +198,7 @@ def test_bad_input_gets_its_answer_and_leaves_the_hover_alone():
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             for junk in (b"\x00" * 10, b"\xfd\x09\x00", b"\xfd" + bytes(range(40)), bytes(300)):
-                s.sendto(junk, ("127.0.0.1", ids.gcs_local_port(17)))
+                s.sendto(junk, ("127.0.0.1", ids.gcs_local_port(h.instance)))
         finally:
             s.close()
         h.run_until(lambda: False, 1.0)

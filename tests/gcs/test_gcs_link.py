@@ -92,9 +92,9 @@ def test_several_ground_stations_and_answering_whoever_talks():
     with SimHarness(instance=12) as h:
         v = h.vehicle
         gcs = h.gcs_client()  # on the GCS port
-        api = h.gcs_client(port=ids.api_port(12))  # on the API port
+        api = h.gcs_client(port=ids.api_port(h.instance))  # on the API port
         # a third station that talks first, from an arbitrary port, to the vehicle's GCS-side local port
-        third = mavutil.mavlink_connection(f"udpout:127.0.0.1:{ids.gcs_local_port(12)}", source_system=254,
+        third = mavutil.mavlink_connection(f"udpout:127.0.0.1:{ids.gcs_local_port(h.instance)}", source_system=254,
                                            dialect="aerial_manipulator")
         h._clients.append(third)
         third.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
@@ -184,7 +184,7 @@ def _signed_client(h, key: bytes | None, port: int, srcsys: int = 250):
 def test_signing_rejects_unsigned_wrong_and_replayed(tmp_path):
     with SimHarness(instance=14, signing_key=KEY, log_dir=str(tmp_path)) as h:
         v = h.vehicle
-        good = _signed_client(h, KEY, ids.gcs_port(14))
+        good = _signed_client(h, KEY, ids.gcs_port(h.instance))
         hb = good.wait_heartbeat(timeout=5)
         assert hb is not None and good.mav.signing.goodsig_count > 0, "vehicle must sign what it sends"
         ack = command(good, v.sysid, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
@@ -194,7 +194,7 @@ def test_signing_rejects_unsigned_wrong_and_replayed(tmp_path):
 
         # unsigned and wrongly signed commands from the API side get no answer and are counted
         rej0 = v.endpoint.signer.stats.rejected
-        bad = _signed_client(h, None, ids.api_port(14), srcsys=249)
+        bad = _signed_client(h, None, ids.api_port(h.instance), srcsys=249)
         assert bad.wait_heartbeat(timeout=10) is not None  # learn the vehicle's address
         bad.mav.command_long_send(v.sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -205,7 +205,7 @@ def test_signing_rejects_unsigned_wrong_and_replayed(tmp_path):
             enc.signing.timestamp = v.endpoint.signer.timestamp + 1000
             pkt = M.MAVLink_command_long_message(v.sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0,
                                                  0).pack(enc)
-            sock.sendto(pkt, ("127.0.0.1", ids.gcs_local_port(14)))
+            sock.sendto(pkt, ("127.0.0.1", ids.gcs_local_port(h.instance)))
             # a replay of a good signed frame: capture one by signing with the right key, send it twice
             enc2 = M.MAVLink(None, 247, 190)
             enc2.signing.secret_key = KEY
@@ -213,8 +213,8 @@ def test_signing_rejects_unsigned_wrong_and_replayed(tmp_path):
             enc2.signing.timestamp = v.endpoint.signer.timestamp + 2000
             ok_pkt = M.MAVLink_command_long_message(v.sysid, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
                                                     M.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0).pack(enc2)
-            sock.sendto(ok_pkt, ("127.0.0.1", ids.gcs_local_port(14)))
-            sock.sendto(ok_pkt, ("127.0.0.1", ids.gcs_local_port(14)))
+            sock.sendto(ok_pkt, ("127.0.0.1", ids.gcs_local_port(h.instance)))
+            sock.sendto(ok_pkt, ("127.0.0.1", ids.gcs_local_port(h.instance)))
             assert h.run_until(lambda: v.endpoint.signer.stats.rejected >= rej0 + 3, 10)
         finally:
             sock.close()
@@ -239,5 +239,6 @@ def test_gcs_tlog_holds_both_directions(tmp_path):
         if m is None:
             break
         seen.add((m.get_type(), m.get_srcSystem()))
-    assert ("HEARTBEAT", 16) in seen and ("AUTOPILOT_VERSION", 16) in seen and ("COMMAND_ACK", 16) in seen
+    me = h.vehicle.sysid
+    assert ("HEARTBEAT", me) in seen and ("AUTOPILOT_VERSION", me) in seen and ("COMMAND_ACK", me) in seen
     assert ("COMMAND_LONG", 255) in seen and ("HEARTBEAT", 255) in seen
