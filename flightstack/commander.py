@@ -441,15 +441,15 @@ class Commander:
         if not self.armed or self.landed != LandedState.ON_GROUND:
             return
         t_land = self.params.get("COM_DISARM_LAND")
-        if self.landed_at_us is not None and t_land >= 0 and self.took_off:
-            if (s.t_us - self.landed_at_us) * 1e-6 >= t_land:
-                self.disarm(DisarmReason.AUTO_LANDED)
-                self.landed_at_us = None
-                return
+        landed_for_s = (s.t_us - self.landed_at_us) * 1e-6 if self.landed_at_us is not None else -1.0
+        if self.took_off and t_land >= 0 and landed_for_s >= t_land:
+            self.disarm(DisarmReason.AUTO_LANDED)
+            self.landed_at_us = None
+            return
         t_pre = self.params.get("COM_DISARM_PRFLT")
-        if not self.took_off and t_pre >= 0 and self.armed_at_us is not None and self.landed == LandedState.ON_GROUND:
-            if (s.t_us - self.armed_at_us) * 1e-6 >= t_pre:
-                self.disarm(DisarmReason.AUTO_PREFLIGHT)
+        armed_for_s = (s.t_us - self.armed_at_us) * 1e-6 if self.armed_at_us is not None else -1.0
+        if not self.took_off and t_pre >= 0 and armed_for_s >= t_pre:
+            self.disarm(DisarmReason.AUTO_PREFLIGHT)
 
     # --- failsafes --------------------------------------------------------------------------------------------
     def _raise(self, reason: FailsafeReason, action: str) -> bool:

@@ -28,15 +28,15 @@ FORCE_MAGIC = 21196
 SEV_WARNING = 4
 
 
-class BadParam(Exception):
+class BadParamError(Exception):
     pass
 
 
 def _finite(x: float, what: str, lo: float = -math.inf, hi: float = math.inf) -> float:
     if not math.isfinite(x):
-        raise BadParam(f"{what} is not finite")
+        raise BadParamError(f"{what} is not finite")
     if x < lo or x > hi:
-        raise BadParam(f"{what} {x:g} outside [{lo:g}, {hi:g}]")
+        raise BadParamError(f"{what} {x:g} outside [{lo:g}, {hi:g}]")
     return x
 
 
@@ -44,7 +44,7 @@ def _nan_or_finite(x: float, what: str) -> float:
     if math.isnan(x):
         return x
     if math.isinf(x):
-        raise BadParam(f"{what} is infinite")
+        raise BadParamError(f"{what} is infinite")
     return x
 
 
@@ -72,7 +72,7 @@ class Cmd:
             return self.x * 1e-7, self.y * 1e-7
         lat, lon = self.p[4], self.p[5]
         if math.isinf(lat) or math.isinf(lon):
-            raise BadParam("latitude/longitude infinite")
+            raise BadParamError("latitude/longitude infinite")
         if math.isnan(lat) or math.isnan(lon) or (lat == 0 and lon == 0):
             return math.nan, math.nan
         return lat, lon
@@ -115,7 +115,7 @@ class CommandService:
         else:
             try:
                 result, reason = handler(Cmd(msg), link)
-            except BadParam as exc:
+            except BadParamError as exc:
                 result, reason = DENIED, f"Command {msg.command} denied: {exc}"
         if result == ACCEPTED:
             self.counts["accepted"] += 1
@@ -137,7 +137,7 @@ class CommandService:
             return self.v.commander.request_arm(force)
         if p1 == 0.0:
             return self.v.commander.request_disarm(force)
-        raise BadParam(f"param1 must be 0 or 1, got {p1}")
+        raise BadParamError(f"param1 must be 0 or 1, got {p1}")
 
     def takeoff(self, c: Cmd, link):
         alt = _nan_or_finite(c.p[6], "altitude")
@@ -158,7 +158,7 @@ class CommandService:
     def set_mode(self, c: Cmd, link):
         base = _finite(c.p[0], "base mode", 0, 255)
         if not int(base) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            raise BadParam("only custom (PX4) modes are supported: set MAV_MODE_FLAG_CUSTOM_MODE_ENABLED")
+            raise BadParamError("only custom (PX4) modes are supported: set MAV_MODE_FLAG_CUSTOM_MODE_ENABLED")
         main = int(_finite(c.p[1], "custom main mode", 0, 255))
         sub = int(_finite(c.p[2], "custom sub mode", 0, 255)) if not math.isnan(c.p[2]) else 0
         mode = FlightMode.from_px4(main, sub)
@@ -174,7 +174,7 @@ class CommandService:
             return self.v.navigator.home_global()[2] + alt
         if c.frame in navmod.GLOBAL_FRAMES:
             return alt
-        raise BadParam(f"frame {c.frame} not supported (global AMSL or relative altitude frames)")
+        raise BadParamError(f"frame {c.frame} not supported (global AMSL or relative altitude frames)")
 
     def reposition(self, c: Cmd, link):
         v = self.v
@@ -183,12 +183,12 @@ class CommandService:
             return TEMP_REJECTED, "Reposition rejected: no sensor data yet"
         speed = c.p[0]
         if math.isinf(speed):
-            raise BadParam("ground speed infinite")
+            raise BadParamError("ground speed infinite")
         yaw_deg = _nan_or_finite(c.p[3], "yaw")
         lat, lon = c.latlon_deg()
         alt = self._alt_amsl(c, _nan_or_finite(c.p[6], "altitude"))
         if not math.isnan(lat) and not (-90 <= lat <= 90 and -180 <= lon <= 180):
-            raise BadParam("latitude/longitude out of range")
+            raise BadParamError("latitude/longitude out of range")
         cur_ned = frames.nwu_to_ned(s.pos_w_m)
         n, e = cur_ned[0], cur_ned[1]
         if not math.isnan(lat):
@@ -216,9 +216,9 @@ class CommandService:
         else:
             lat, lon = c.latlon_deg()
             if math.isnan(lat):
-                raise BadParam("latitude/longitude missing")
+                raise BadParamError("latitude/longitude missing")
             if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-                raise BadParam("latitude/longitude out of range")
+                raise BadParamError("latitude/longitude out of range")
             alt = _finite(c.p[6], "altitude", -1000, 10000)
             if c.is_int and c.frame in navmod.RELATIVE_FRAMES:
                 alt = v.navigator.home_global()[2] + alt
@@ -244,7 +244,7 @@ class CommandService:
             return DENIED, "Mission start denied: no mission"
         if math.isfinite(first) and first > 0:
             if int(first) >= len(nav.mission):
-                raise BadParam("first item beyond the mission")
+                raise BadParamError("first item beyond the mission")
             nav.mission_current = int(first)
         elif nav.mission_current >= len(nav.mission):
             nav.mission_current = 0
@@ -306,13 +306,13 @@ class CommandService:
         if f == 0.0:
             f = v.navigator.force_target_n
             if f <= 0.0:
-                raise BadParam("force 0 and no force target set")
+                raise BadParamError("force 0 and no force target set")
         sn = _finite(0.0 if math.isnan(p[1]) else p[1], "slide north", -100, 100)
         se = _finite(0.0 if math.isnan(p[2]) else p[2], "slide east", -100, 100)
         speed = _finite(0.0 if math.isnan(p[3]) else p[3], "speed", 0.0, 2.0)
         retract = 1.0 if math.isnan(p[4]) else _finite(p[4], "retract", 0, 1)
         if retract not in (0.0, 1.0):
-            raise BadParam("retract must be 0 or 1")
+            raise BadParamError("retract must be 0 or 1")
         if v.navigator.contact_task() is not None and v.navigator.contact_state() not in (
             M.AM_CONTACT_STATE_DONE,
             M.AM_CONTACT_STATE_FAILED,
@@ -330,7 +330,7 @@ class CommandService:
         p = c.p
         kind = _finite(p[0], "type", 0, 2)
         if kind != int(kind):
-            raise BadParam("type must be 0 (spiral), 1 (circle) or 2 (line)")
+            raise BadParamError("type must be 0 (spiral), 1 (circle) or 2 (line)")
         kind = int(kind)
         size = _finite(p[1], "radius/length", 0.0, 500.0)
         rate = _finite(p[2], "rate", -10.0, 10.0)
@@ -338,16 +338,16 @@ class CommandService:
         dur = _finite(0.0 if math.isnan(p[4]) else p[4], "duration", 0.0, 3600.0)
         if kind in (M.AM_TRAJECTORY_SPIRAL, M.AM_TRAJECTORY_CIRCLE):
             if size <= 0 or dur <= 0:
-                raise BadParam("spiral/circle need radius > 0 and duration > 0")
+                raise BadParamError("spiral/circle need radius > 0 and duration > 0")
             if abs(size * rate) > v.params.get("MPC_XY_VEL_MAX"):
-                raise BadParam(f"speed {abs(size * rate):.1f} m/s above MPC_XY_VEL_MAX")
+                raise BadParamError(f"speed {abs(size * rate):.1f} m/s above MPC_XY_VEL_MAX")
             if kind == M.AM_TRAJECTORY_SPIRAL and abs(p4) > v.params.get("MPC_Z_V_AUTO_UP"):
-                raise BadParam("climb rate above MPC_Z_V_AUTO_UP")
+                raise BadParamError("climb rate above MPC_Z_V_AUTO_UP")
         else:
             if rate <= 0 or rate > v.params.get("MPC_XY_VEL_MAX"):
-                raise BadParam("line speed must be in (0, MPC_XY_VEL_MAX]")
+                raise BadParamError("line speed must be in (0, MPC_XY_VEL_MAX]")
             if size <= 0 and dur <= 0:
-                raise BadParam("line needs a length or a duration")
+                raise BadParamError("line needs a length or a duration")
         s = v.commander.s
         if s is not None:
             traj = v.navigator.make_trajectory(s, kind, size, rate, p4, dur)
@@ -367,4 +367,3 @@ class CommandService:
 
     def contact_retract(self, c: Cmd, link):
         return self.v.commander.request_retract()
-

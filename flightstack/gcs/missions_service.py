@@ -102,8 +102,21 @@ def item_from_msg(msg) -> MissionItem:
             sx, sy = 1.0, 1.0
         x = _to_i32(msg.x * sx)
         y = _to_i32(msg.y * sy)
-    return MissionItem(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2,
-                       msg.param3, msg.param4, x, y, msg.z, getattr(msg, "mission_type", 0))
+    return MissionItem(
+        msg.seq,
+        msg.frame,
+        msg.command,
+        msg.current,
+        msg.autocontinue,
+        msg.param1,
+        msg.param2,
+        msg.param3,
+        msg.param4,
+        x,
+        y,
+        msg.z,
+        getattr(msg, "mission_type", 0),
+    )
 
 
 def _to_i32(v: float) -> int:
@@ -123,8 +136,9 @@ class MissionService:
 
     def _request(self) -> None:
         u = self.upload
-        self.v.send(M.MAVLink_mission_request_int_message(u["partner"][0], u["partner"][1], u["expected"], 0),
-                    u["link"])
+        self.v.send(
+            M.MAVLink_mission_request_int_message(u["partner"][0], u["partner"][1], u["expected"], 0), u["link"]
+        )
         u["last_req"] = time.monotonic()
 
     def mission_current_msg(self):
@@ -163,21 +177,20 @@ class MissionService:
             return
         if t == "MISSION_CURRENT" or t == "MISSION_ITEM_REACHED":
             return
-        if mtype != M.MAV_MISSION_TYPE_MISSION and t in ("MISSION_COUNT", "MISSION_REQUEST_LIST",
-                                                          "MISSION_CLEAR_ALL"):
+        if mtype != M.MAV_MISSION_TYPE_MISSION and t in ("MISSION_COUNT", "MISSION_REQUEST_LIST", "MISSION_CLEAR_ALL"):
             if mtype == M.MAV_MISSION_TYPE_ALL and t == "MISSION_CLEAR_ALL":
                 pass
             else:
-                self.v.send(M.MAVLink_mission_ack_message(partner[0], partner[1], M.MAV_MISSION_UNSUPPORTED,
-                                                          mtype), link)
+                self.v.send(
+                    M.MAVLink_mission_ack_message(partner[0], partner[1], M.MAV_MISSION_UNSUPPORTED, mtype), link
+                )
                 return
         if t == "MISSION_COUNT":
             self._start_upload(msg, link, partner)
         elif t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             self._on_item(msg, link, partner)
         elif t == "MISSION_REQUEST_LIST":
-            self.v.send(M.MAVLink_mission_count_message(partner[0], partner[1], len(self.v.navigator.mission), 0),
-                        link)
+            self.v.send(M.MAVLink_mission_count_message(partner[0], partner[1], len(self.v.navigator.mission), 0), link)
         elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             self._send_item(msg.seq, link, partner)
         elif t == "MISSION_CLEAR_ALL":
@@ -214,8 +227,15 @@ class MissionService:
             self._ack(link, partner, M.MAV_MISSION_NO_SPACE)
             self.v.text(SEV_WARNING, f"Mission rejected: {n} items, at most {MAX_ITEMS}")
             return
-        self.upload = {"link": link, "partner": partner, "count": n, "items": [], "expected": 0,
-                       "last_req": 0.0, "retries": 0}
+        self.upload = {
+            "link": link,
+            "partner": partner,
+            "count": n,
+            "items": [],
+            "expected": 0,
+            "last_req": 0.0,
+            "retries": 0,
+        }
         self._request()
 
     def _on_item(self, msg, link, partner) -> None:
@@ -259,9 +279,26 @@ class MissionService:
             self._ack(link, partner, M.MAV_MISSION_INVALID_SEQUENCE)
             return
         it = nav.mission[seq]
-        self.v.send(M.MAVLink_mission_item_int_message(
-            partner[0], partner[1], seq, it.frame, it.command, 1 if seq == nav.mission_current else 0,
-            it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, 0), link)
+        self.v.send(
+            M.MAVLink_mission_item_int_message(
+                partner[0],
+                partner[1],
+                seq,
+                it.frame,
+                it.command,
+                1 if seq == nav.mission_current else 0,
+                it.autocontinue,
+                it.param1,
+                it.param2,
+                it.param3,
+                it.param4,
+                it.x,
+                it.y,
+                it.z,
+                0,
+            ),
+            link,
+        )
 
     def update(self) -> None:
         """Per tick: repeat a lost request, cancel a dead upload (wall-time bounded, see module docstring)."""

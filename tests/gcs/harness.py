@@ -31,9 +31,18 @@ M = dialect
 
 
 class SimHarness:
-    def __init__(self, instance: int = 10, speed: float = 0.0, plant_scenario: str = "default",
-                 sim_overrides: tuple[str, ...] = (), params: dict | None = None, signing_key: bytes | None = None,
-                 log_dir: str | None = None, scenario: str | None = None, gcs_urls=None) -> None:
+    def __init__(
+        self,
+        instance: int = 10,
+        speed: float = 0.0,
+        plant_scenario: str = "default",
+        sim_overrides: tuple[str, ...] = (),
+        params: dict | None = None,
+        signing_key: bytes | None = None,
+        log_dir: str | None = None,
+        scenario: str | None = None,
+        gcs_urls=None,
+    ) -> None:
         self.instance = instance
         self.speed = speed
         cfg = load_sim_config(None, list(sim_overrides))
@@ -48,8 +57,9 @@ class SimHarness:
         for k in range(6):
             try:
                 inst = instance + 100 * k
-                self.vehicle = VehicleApp(store, gcs_urls=gcs_urls, instance=inst, scenario=scenario,
-                                          log_dir=log_dir, signing_key=signing_key)
+                self.vehicle = VehicleApp(
+                    store, gcs_urls=gcs_urls, instance=inst, scenario=scenario, log_dir=log_dir, signing_key=signing_key
+                )
                 self.instance = inst
                 break
             except OSError:
@@ -140,8 +150,9 @@ class SimHarness:
     def gcs_client(self, port: int | None = None, source_system: int = 255, heartbeat: bool = True):
         """A pymavlink client listening where the vehicle sends (GCS port of the instance by default)."""
         port = ids.gcs_port(self.instance) if port is None else port
-        c = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=source_system,
-                                       source_component=190, dialect="aerial_manipulator")
+        c = mavutil.mavlink_connection(
+            f"udpin:127.0.0.1:{port}", source_system=source_system, source_component=190, dialect="aerial_manipulator"
+        )
         self._clients.append(c)
         c.wait_heartbeat(timeout=30)
         if heartbeat:
@@ -153,8 +164,19 @@ class SimHarness:
 NAN = float("nan")
 
 
-def command(c, sysid: int, cmd: int, *params: float, timeout_s: float = 15.0, compid: int = 1, use_int: bool = False,
-            frame: int = 0, x: int = 0, y: int = 0, z: float = 0.0):
+def command(
+    c,
+    sysid: int,
+    cmd: int,
+    *params: float,
+    timeout_s: float = 15.0,
+    compid: int = 1,
+    use_int: bool = False,
+    frame: int = 0,
+    x: int = 0,
+    y: int = 0,
+    z: float = 0.0,
+):
     """Send COMMAND_LONG (or COMMAND_INT) and return its COMMAND_ACK (None on timeout)."""
     p = list(params) + [0.0] * (7 - len(params))
     if use_int:

@@ -39,8 +39,9 @@ def test_offboard_entry_rule_setpoints_and_loss_failsafe():
         ack = command(c, sysid, M.MAV_CMD_DO_SET_MODE, 1, ids.PX4_MAIN_OFFBOARD, 0)
         assert ack.result == M.MAV_RESULT_DENIED  # no stream yet
         _stream(c, sysid, POS_ONLY, (1.0, 0.5, -z), (0, 0, 0), 1.3)
-        c.mav.set_position_target_local_ned_send(0, sysid, 1, M.MAV_FRAME_LOCAL_NED, POS_ONLY, 1.0, 0.5, -z,
-                                                 0, 0, 0, 0, 0, 0, 0, 0)
+        c.mav.set_position_target_local_ned_send(
+            0, sysid, 1, M.MAV_FRAME_LOCAL_NED, POS_ONLY, 1.0, 0.5, -z, 0, 0, 0, 0, 0, 0, 0, 0
+        )
         ack = command(c, sysid, M.MAV_CMD_DO_SET_MODE, 1, ids.PX4_MAIN_OFFBOARD, 0)
         assert ack.result == M.MAV_RESULT_ACCEPTED
         hb = wait_msg(c, "HEARTBEAT", lambda m: ids.px4_mode_split(m.custom_mode)[0] == ids.PX4_MAIN_OFFBOARD)

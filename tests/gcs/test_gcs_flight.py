@@ -60,8 +60,10 @@ def test_arm_takeoff_mission_contact_land_disarm():
         assert command(c, sysid, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
         ack = command(c, sysid, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, v.navigator.home_global()[2] + 3.0)
         assert ack.result == M.MAV_RESULT_ACCEPTED
-        assert wait_msg(c, "EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_TAKEOFF) or \
-            v.commander.landed.name == "IN_AIR"
+        assert (
+            wait_msg(c, "EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_TAKEOFF)
+            or v.commander.landed.name == "IN_AIR"
+        )
         assert h.run_until(lambda: v.commander.mode.name == "HOLD", 60)
         drain(c)
         gp = wait_msg(c, "GLOBAL_POSITION_INT")
@@ -77,8 +79,14 @@ def test_arm_takeoff_mission_contact_land_disarm():
         back = _download(c, sysid)
         assert [m.command for m in back] == [it[1] for it in items]
         assert [(m.x, m.y) for m in back] == [(it[6], it[7]) for it in items]
-        ack = command(c, sysid, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ids.PX4_MAIN_AUTO,
-                      ids.PX4_AUTO_MISSION)
+        ack = command(
+            c,
+            sysid,
+            M.MAV_CMD_DO_SET_MODE,
+            M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            ids.PX4_MAIN_AUTO,
+            ids.PX4_AUTO_MISSION,
+        )
         assert ack.result == M.MAV_RESULT_ACCEPTED
         reached = []
         t_end = time.monotonic() + 90
@@ -113,8 +121,10 @@ def test_arm_takeoff_mission_contact_land_disarm():
 
         assert command(c, sysid, M.MAV_CMD_NAV_LAND).result == M.MAV_RESULT_ACCEPTED
         assert wait_msg(c, "EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_LANDING) is not None
-        assert wait_msg(c, "EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_ON_GROUND,
-                        timeout_s=90) is not None
+        assert (
+            wait_msg(c, "EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_ON_GROUND, timeout_s=90)
+            is not None
+        )
         hb = wait_msg(c, "HEARTBEAT", lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, timeout_s=30)
         assert hb is not None, "no auto-disarm after landing"
 
@@ -172,22 +182,38 @@ def test_bad_input_gets_its_answer_and_leaves_the_hover_alone():
             assert ack is not None and ack.result == M.MAV_RESULT_DENIED, (cmd, params, ack)
         assert wait_msg(c, "STATUSTEXT", lambda m: "denied" in m.text.lower()) is not None
         # COMMAND_INT with an unsupported frame
-        ack = command(c, sysid, M.MAV_CMD_DO_REPOSITION, -1, 0, 0, NAN, use_int=True, frame=M.MAV_FRAME_BODY_FRD,
-                      x=473977420, y=85455940, z=500.0)
+        ack = command(
+            c,
+            sysid,
+            M.MAV_CMD_DO_REPOSITION,
+            -1,
+            0,
+            0,
+            NAN,
+            use_int=True,
+            frame=M.MAV_FRAME_BODY_FRD,
+            x=473977420,
+            y=85455940,
+            z=500.0,
+        )
         assert ack.result == M.MAV_RESULT_DENIED
         # offboard setpoints with unsupported type masks / frames: ignored + STATUSTEXT (once per cause)
         drain(c)
-        c.mav.set_position_target_local_ned_send(0, sysid, 1, M.MAV_FRAME_LOCAL_NED, 0b0000_0010_0000_0000,
-                                                 5, 5, -5, 0, 0, 0, 1, 1, 1, 0, 0)  # FORCE bit
+        c.mav.set_position_target_local_ned_send(
+            0, sysid, 1, M.MAV_FRAME_LOCAL_NED, 0b0000_0010_0000_0000, 5, 5, -5, 0, 0, 0, 1, 1, 1, 0, 0
+        )  # FORCE bit
         assert wait_msg(c, "STATUSTEXT", lambda m: "force" in m.text.lower()) is not None
-        c.mav.set_position_target_local_ned_send(0, sysid, 1, M.MAV_FRAME_GLOBAL_INT, 0b0000_1111_1111_1000,
-                                                 5, 5, -5, 0, 0, 0, 0, 0, 0, 0, 0)
+        c.mav.set_position_target_local_ned_send(
+            0, sysid, 1, M.MAV_FRAME_GLOBAL_INT, 0b0000_1111_1111_1000, 5, 5, -5, 0, 0, 0, 0, 0, 0, 0, 0
+        )
         assert wait_msg(c, "STATUSTEXT", lambda m: "frame" in m.text.lower()) is not None
-        c.mav.set_position_target_local_ned_send(0, sysid, 1, M.MAV_FRAME_LOCAL_NED, 0b0000_1101_1111_1111,
-                                                 5, 5, -5, 0, 0, 0, 0, 0, 0, 0, 0)  # nothing set on any axis
+        c.mav.set_position_target_local_ned_send(
+            0, sysid, 1, M.MAV_FRAME_LOCAL_NED, 0b0000_1101_1111_1111, 5, 5, -5, 0, 0, 0, 0, 0, 0, 0, 0
+        )  # nothing set on any axis
         assert wait_msg(c, "STATUSTEXT", lambda m: "type_mask" in m.text) is not None
-        c.mav.set_position_target_local_ned_send(0, sysid, 1, M.MAV_FRAME_LOCAL_NED, 0b0000_1111_1111_1000,
-                                                 math.inf, 5, -5, 0, 0, 0, 0, 0, 0, 0, 0)
+        c.mav.set_position_target_local_ned_send(
+            0, sysid, 1, M.MAV_FRAME_LOCAL_NED, 0b0000_1111_1111_1000, math.inf, 5, -5, 0, 0, 0, 0, 0, 0, 0, 0
+        )
         assert wait_msg(c, "STATUSTEXT", lambda m: "inf" in m.text) is not None
         # OFFBOARD without a setpoint stream: denied
         ack = command(c, sysid, M.MAV_CMD_DO_SET_MODE, 1, ids.PX4_MAIN_OFFBOARD, 0)
@@ -215,24 +241,34 @@ def test_bad_mission_item_is_rejected_and_the_old_mission_kept():
         c = h.gcs_client()
         v = h.vehicle
         sysid = v.sysid
-        good = [(M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, 0, 0, 3.0),
-                (M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, NAN, 10000, 20000, -3.0),
-                (M.MAV_FRAME_MISSION, M.MAV_CMD_AM_CONTACT_TASK, 4.0, 0.2, 0.0, 0.05, 1, 0, 0.0),
-                (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, 0, 0, 0.0)]
+        good = [
+            (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, 0, 0, 3.0),
+            (M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, NAN, 10000, 20000, -3.0),
+            (M.MAV_FRAME_MISSION, M.MAV_CMD_AM_CONTACT_TASK, 4.0, 0.2, 0.0, 0.05, 1, 0, 0.0),
+            (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, 0, 0, 0.0),
+        ]
         _upload(c, sysid, good)
         assert len(v.navigator.mission) == 4
         ll = _ll(1, 1)
         cases = [
             ((M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 31000, 0, 0, 0, 0, *ll, 3.0), M.MAV_MISSION_UNSUPPORTED),
             ((M.MAV_FRAME_BODY_FRD, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, *ll, 3.0), M.MAV_MISSION_UNSUPPORTED_FRAME),
-            ((M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, *ll, NAN),
-             M.MAV_MISSION_INVALID_PARAM7),
-            ((M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, math.inf, 0, 0, 0, *ll, 3.0),
-             M.MAV_MISSION_INVALID_PARAM1),
-            ((M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, 950_000_000, ll[1], 500.0),
-             M.MAV_MISSION_INVALID_PARAM5_X),
-            ((M.MAV_FRAME_MISSION, M.MAV_CMD_AM_SET_FORCE_TARGET, NAN, 0, 0, 0, 0, 0, 0.0),
-             M.MAV_MISSION_INVALID_PARAM1),
+            (
+                (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, *ll, NAN),
+                M.MAV_MISSION_INVALID_PARAM7,
+            ),
+            (
+                (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, math.inf, 0, 0, 0, *ll, 3.0),
+                M.MAV_MISSION_INVALID_PARAM1,
+            ),
+            (
+                (M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, 950_000_000, ll[1], 500.0),
+                M.MAV_MISSION_INVALID_PARAM5_X,
+            ),
+            (
+                (M.MAV_FRAME_MISSION, M.MAV_CMD_AM_SET_FORCE_TARGET, NAN, 0, 0, 0, 0, 0, 0.0),
+                M.MAV_MISSION_INVALID_PARAM1,
+            ),
             ((M.MAV_FRAME_MISSION, M.MAV_CMD_AM_TRAJECTORY, 9, 1, 0.5, 0, 10, 0, 0.0), M.MAV_MISSION_INVALID_PARAM1),
         ]
         for bad_item, result in cases:

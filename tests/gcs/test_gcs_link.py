@@ -33,9 +33,22 @@ def test_heartbeat_identity_streams_intervals_and_one_shots():
         assert st.onboard_control_sensors_present & M.MAV_SYS_STATUS_SENSOR_GPS
         ext = wait_msg(c, "EXTENDED_SYS_STATE")
         assert ext.landed_state == M.MAV_LANDED_STATE_ON_GROUND
-        want = {"ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "GPS_RAW_INT",
-                "HOME_POSITION", "BATTERY_STATUS", "VFR_HUD", "POSITION_TARGET_LOCAL_NED", "SYSTEM_TIME",
-                "CONTACT_STATUS", "CONTROLLER_STATUS", "GPS_GLOBAL_ORIGIN", "MISSION_CURRENT"}
+        want = {
+            "ATTITUDE",
+            "ATTITUDE_QUATERNION",
+            "LOCAL_POSITION_NED",
+            "GLOBAL_POSITION_INT",
+            "GPS_RAW_INT",
+            "HOME_POSITION",
+            "BATTERY_STATUS",
+            "VFR_HUD",
+            "POSITION_TARGET_LOCAL_NED",
+            "SYSTEM_TIME",
+            "CONTACT_STATUS",
+            "CONTROLLER_STATUS",
+            "GPS_GLOBAL_ORIGIN",
+            "MISSION_CURRENT",
+        }
         # the slowest streams (0.2 Hz) also as one-shots, so that a loaded machine does not make this slow
         for mid in (M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, M.MAVLINK_MSG_ID_HOME_POSITION):
             assert command(c, v.sysid, M.MAV_CMD_REQUEST_MESSAGE, mid).result == M.MAV_RESULT_ACCEPTED
@@ -53,9 +66,13 @@ def test_heartbeat_identity_streams_intervals_and_one_shots():
         ack = command(c, v.sysid, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         assert ack.result == M.MAV_RESULT_ACCEPTED
         av = wait_msg(c, "AUTOPILOT_VERSION")
-        for bit in (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2, M.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
-                    M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT, M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
-                    M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED):
+        for bit in (
+            M.MAV_PROTOCOL_CAPABILITY_MAVLINK2,
+            M.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+            M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT,
+            M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+            M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
+        ):
             assert av.capabilities & bit
         assert not av.capabilities & M.MAV_PROTOCOL_CAPABILITY_FTP
         assert not av.capabilities & M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
@@ -94,8 +111,9 @@ def test_several_ground_stations_and_answering_whoever_talks():
         gcs = h.gcs_client()  # on the GCS port
         api = h.gcs_client(port=ids.api_port(h.instance))  # on the API port
         # a third station that talks first, from an arbitrary port, to the vehicle's GCS-side local port
-        third = mavutil.mavlink_connection(f"udpout:127.0.0.1:{ids.gcs_local_port(h.instance)}", source_system=254,
-                                           dialect="aerial_manipulator")
+        third = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{ids.gcs_local_port(h.instance)}", source_system=254, dialect="aerial_manipulator"
+        )
         h._clients.append(third)
         third.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         assert third.wait_heartbeat(timeout=5) is not None
@@ -124,9 +142,23 @@ def test_parameter_protocol():
                 break
         assert len(got) == n
         names = {m.param_id for m in got.values()}
-        for px4 in ("MIS_TAKEOFF_ALT", "NAV_ACC_RAD", "MPC_XY_CRUISE", "COM_OF_LOSS_T", "COM_OBL_RC_ACT",
-                    "NAV_DLL_ACT", "COM_DL_LOSS_T", "GF_MAX_HOR_DIST", "GF_MAX_VER_DIST", "GF_ACTION",
-                    "SYS_AUTOSTART", "MAV_SYS_ID", "NTSM_X_LAM", "DOB_X_K", "ADM_DD"):
+        for px4 in (
+            "MIS_TAKEOFF_ALT",
+            "NAV_ACC_RAD",
+            "MPC_XY_CRUISE",
+            "COM_OF_LOSS_T",
+            "COM_OBL_RC_ACT",
+            "NAV_DLL_ACT",
+            "COM_DL_LOSS_T",
+            "GF_MAX_HOR_DIST",
+            "GF_MAX_VER_DIST",
+            "GF_ACTION",
+            "SYS_AUTOSTART",
+            "MAV_SYS_ID",
+            "NTSM_X_LAM",
+            "DOB_X_K",
+            "ADM_DD",
+        ):
             assert px4 in names, px4
         sysid_msg = next(m for m in got.values() if m.param_id == "MAV_SYS_ID")
         assert sysid_msg.param_type == M.MAV_PARAM_TYPE_INT32 and decode_int(sysid_msg.param_value) == v.sysid
@@ -203,16 +235,18 @@ def test_signing_rejects_unsigned_wrong_and_replayed(tmp_path):
             enc.signing.secret_key = bytes(32)
             enc.signing.sign_outgoing = True
             enc.signing.timestamp = v.endpoint.signer.timestamp + 1000
-            pkt = M.MAVLink_command_long_message(v.sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0,
-                                                 0).pack(enc)
+            pkt = M.MAVLink_command_long_message(
+                v.sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+            ).pack(enc)
             sock.sendto(pkt, ("127.0.0.1", ids.gcs_local_port(h.instance)))
             # a replay of a good signed frame: capture one by signing with the right key, send it twice
             enc2 = M.MAVLink(None, 247, 190)
             enc2.signing.secret_key = KEY
             enc2.signing.sign_outgoing = True
             enc2.signing.timestamp = v.endpoint.signer.timestamp + 2000
-            ok_pkt = M.MAVLink_command_long_message(v.sysid, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
-                                                    M.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0).pack(enc2)
+            ok_pkt = M.MAVLink_command_long_message(
+                v.sysid, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0
+            ).pack(enc2)
             sock.sendto(ok_pkt, ("127.0.0.1", ids.gcs_local_port(h.instance)))
             sock.sendto(ok_pkt, ("127.0.0.1", ids.gcs_local_port(h.instance)))
             assert h.run_until(lambda: v.endpoint.signer.stats.rejected >= rej0 + 3, 10)
