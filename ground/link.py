@@ -153,7 +153,7 @@ class Vehicle:
         self.on_statustext = on_statustext
         self.time_boot_ms: int | None = None
         self._last_hb_sent = 0.0
-        self._queue: list = []
+        self._chunks: dict[int, list[str]] = {}  # STATUSTEXT id -> chunks so far
 
     # -- low level --
     def close(self) -> None:
@@ -216,7 +216,14 @@ class Vehicle:
             self.time_boot_ms = tb if self.time_boot_ms is None else max(self.time_boot_ms, tb)
         if t == "STATUSTEXT":
             text = m.text if isinstance(m.text, str) else bytes(m.text).decode("utf-8", "replace")
+            raw_len = len(text)
             text = text.rstrip("\x00")
+            msg_id = getattr(m, "id", 0) or 0
+            if msg_id:  # MAVLink 2 chunked text: chunks of 50 characters, the last one shorter
+                self._chunks.setdefault(msg_id, []).append(text)
+                if len(text) >= 50 and raw_len >= 50 and len(self._chunks[msg_id]) < 20:
+                    return
+                text = "".join(self._chunks.pop(msg_id))
             self.statustexts.append((time.monotonic(), m.severity, text))
             if self.on_statustext is not None:
                 self.on_statustext(m.severity, text)

@@ -122,7 +122,15 @@ class FakeVehicle:
         return (time.monotonic() - self.t0) * self.speed
 
     def text(self, sev: int, s: str) -> None:
-        self.mav.statustext_send(sev, s.encode())
+        if len(s) < 50:
+            self.mav.statustext_send(sev, s.encode())
+            return
+        self.text_id = getattr(self, "text_id", 0) + 1  # MAVLink 2 chunks: 50 characters each, same id
+        chunks = [s[i:i + 50] for i in range(0, len(s), 50)]
+        if len(chunks[-1]) == 50:
+            chunks.append("")
+        for k, c in enumerate(chunks):
+            self.mav.statustext_send(sev, c.encode(), self.text_id, k)
 
     # --- loop ---
     def _run(self) -> None:
@@ -541,6 +549,13 @@ def test_denied_command_prints_the_vehicles_reason(fake, capsys):
     rc, obj, err = run_json(fake, "arm", capsys=capsys)
     assert rc == 4 and obj["outcome"] == "denied" and obj["result"] == "DENIED"
     assert "Arming denied: battery low" in obj["statustext"]
+
+
+def test_long_reason_in_chunks_is_joined(fake, capsys):
+    reason = "Mode change denied: no RC; manual, altitude, acro and stabilized need a stick input (PX4 rule)"
+    fake.deny[dialect.MAV_CMD_DO_SET_MODE] = reason
+    rc, _, err = run(fake, "mode", "posctl", capsys=capsys)
+    assert rc == 4 and reason in err.splitlines()[-1]
 
 
 def test_takeoff_while_disarmed_is_denied(fake, capsys):
