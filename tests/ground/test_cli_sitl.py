@@ -77,16 +77,21 @@ def ok(p: subprocess.CompletedProcess, what: str) -> dict | None:
 
 
 def start(instance: int, tmp_path: pathlib.Path) -> Sitl:
-    s = Sitl(instance, tmp_path)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        if s.proc.poll() is not None:
-            pytest.fail(f"start_sitl.sh exited with {s.proc.returncode}:\n{s.log()}")
-        p = ground(s.api, "--json", "status", cli_timeout=3.0, timeout=30)
-        if p.returncode == 0 and json.loads(p.stdout)["pos_ned_m"] is not None:
-            return s
-    s.stop()
-    pytest.fail(f"the SITL did not answer on {s.api} within 60 s:\n{s.log()}")
+    """start_sitl.sh, then wait until `ground status` answers with a position. One retry if it dies while
+    starting (on a loaded 2-core machine the flight stack may give up connecting before the simulator is up)."""
+    logs = []
+    for attempt in range(2):
+        d = tmp_path / f"try{attempt}"
+        d.mkdir()
+        s = Sitl(instance, d)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and s.proc.poll() is None:
+            p = ground(s.api, "--json", "status", cli_timeout=3.0, timeout=30)
+            if p.returncode == 0 and json.loads(p.stdout)["pos_ned_m"] is not None:
+                return s
+        s.stop()
+        logs.append(f"attempt {attempt + 1}: exit {s.proc.returncode}\n{s.log()}")
+    pytest.fail(f"the SITL did not answer on udp port {ids.api_port(instance)}:\n" + "\n".join(logs))
 
 
 @pytest.fixture
