@@ -172,7 +172,8 @@ def _control_params() -> list[ParamDef]:
         _i("ARM_FF_EN", 0, 0, 1, "", "1: add the joint acceleration setpoint as feed-forward (not in spec)"),
         _f("ARM_STOW_Q1", 1.5708, -3.1416, 3.1416, "rad", "Stow pose, joint 1 (link 1 forward)"),
         _f("ARM_STOW_Q2", 2.618, -3.1416, 3.1416, "rad", "Stow pose, joint 2 (folded back up)"),
-        _f("ARM_Q_MAX", 3.1416, 0.1, 3.1416, "rad", "Largest accepted |joint angle setpoint|"),
+        _f("ARM_Q1_MAX", 1.9, 0.1, 3.1416, "rad", "Largest accepted |joint 1 angle setpoint| (joint limit)"),
+        _f("ARM_Q2_MAX", 2.7, 0.1, 3.1416, "rad", "Largest accepted |joint 2 angle setpoint| (joint limit)"),
         _f("ARM_QD_MAX", 10.0, 0.1, 100.0, "rad/s", "Largest accepted |joint rate setpoint|"),
     ]
     return p

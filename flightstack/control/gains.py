@@ -98,7 +98,7 @@ class ControllerGains:
             acc_max_m_s2=g("POS_SP_AMAX"),
             yaw_rate_max_rad_s=g("ATT_YR_MAX"),
             force_max_n=g("ADM_F_MAX"),
-            q_max_rad=g("ARM_Q_MAX"),
+            q_max_rad=(g("ARM_Q1_MAX"), g("ARM_Q2_MAX")),
             qd_max_rad_s=g("ARM_QD_MAX"),
             qdd_max_rad_s2=g("ARM_QDD_MAX"),
             tip_max_m=ik.L1 + ik.L2 + 0.5,

@@ -95,7 +95,7 @@ class SetpointLimits:
     acc_max_m_s2: float = 20.0
     yaw_rate_max_rad_s: float = 3.5
     force_max_n: float = 20.0
-    q_max_rad: float = math.pi
+    q_max_rad: tuple[float, float] = (1.9, 2.7)  # per joint
     qd_max_rad_s: float = 10.0
     qdd_max_rad_s2: float = 300.0
     tip_max_m: float = 1.0
@@ -107,7 +107,8 @@ class SetpointLimits:
         v[L.LIM_ACC] = self.acc_max_m_s2
         v[L.LIM_YAWR] = self.yaw_rate_max_rad_s
         v[L.LIM_F] = self.force_max_n
-        v[L.LIM_Q] = self.q_max_rad
+        v[L.LIM_Q] = self.q_max_rad[0]
+        v[L.LIM_Q + 1] = self.q_max_rad[1]
         v[L.LIM_QD] = self.qd_max_rad_s
         v[L.LIM_QDD] = self.qdd_max_rad_s2
         v[L.LIM_TIP] = self.tip_max_m
@@ -152,7 +153,7 @@ def check_setpoint_vector(sp: np.ndarray, lim: np.ndarray) -> int:
     if a != math.floor(a) or a < 0.0 or a > _N_ARM_MODES - 1:
         return 1 + L.S_ARM
     for j in range(2):
-        if abs(sp[L.S_QT + j]) > lim[L.LIM_Q]:
+        if abs(sp[L.S_QT + j]) > lim[L.LIM_Q + j]:
             return 1 + L.S_QT + j
         if abs(sp[L.S_QDT + j]) > lim[L.LIM_QD]:
             return 1 + L.S_QDT + j
@@ -175,7 +176,8 @@ def _reason(code: int, sp: np.ndarray, lim: np.ndarray) -> str:
         for first, n, li, fname in _GROUPS:
             if first <= i < first + n:
                 name = fname if n == 1 else f"{fname}[{i - first}]"
-                bound = f"|x| <= {lim[li]:g}" if li >= 0 else "finite"
+                lj = li + (i - first if li == L.LIM_Q else 0)
+                bound = f"|x| <= {lim[lj]:g}" if li >= 0 else "finite"
     if not math.isfinite(v):
         return f"non-finite setpoint field {name} = {v}"
     return f"setpoint field {name} = {v:g} outside {bound}"

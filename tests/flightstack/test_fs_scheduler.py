@@ -91,6 +91,7 @@ def test_one_tick_per_frame_on_sensor_time_and_disarmed_zero():
         Setpoint(pos_w_m=(1e9, 0.0, 0.0)),
         Setpoint(vel_w_m_s=(500.0, 0.0, 0.0)),
         Setpoint(q_target_rad=(10.0, 0.0)),
+        Setpoint(q_target_rad=(2.0, 0.0)),  # beyond joint 1 limit ARM_Q1_MAX = 1.9
         Setpoint(tip_target_a_m=(math.nan, 0.0)),
         Setpoint(arm_mode=7),  # type: ignore[arg-type]
         Setpoint(pos_w_m=(0.0, 0.0)),  # type: ignore[arg-type]
