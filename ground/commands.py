@@ -117,6 +117,12 @@ def wait_until(
             next_report = now + report_every_s
 
 
+def _signed(msg) -> bool:
+    """True if the message arrived with a MAVLink 2 signature (incompat flag bit 0), checked or not."""
+    header = getattr(msg, "_header", None)
+    return bool(getattr(msg, "_signed", False) or (header is not None and header.incompat_flags & 1))
+
+
 def send_command(
     ctx: Context,
     command: int,
@@ -137,9 +143,12 @@ def send_command(
         on_progress=lambda pct: ctx.progress("in progress", percent=pct),
     )
     if res.ack is None:
-        raise CommandError(
-            Outcome.TIMEOUT, f"{name}: no COMMAND_ACK within {ctx.reply_timeout_s:g} s", {"command": command}
-        )
+        hint = ""
+        hb = ctx.vehicle.heartbeat
+        if hb is not None and _signed(hb) and ctx.vehicle.mav.signing.secret_key is None:
+            hint = " (the vehicle signs its messages: it may reject unsigned commands; use --signing-key FILE)"
+        raise CommandError(Outcome.TIMEOUT, f"{name}: no COMMAND_ACK within {ctx.reply_timeout_s:g} s{hint}",
+                           {"command": command})
     if not res.accepted:
         raise CommandError(
             Outcome.DENIED,

@@ -720,6 +720,7 @@ def test_signing(capsys, tmp_path):
         rc = cli.main(["--connect", f"udpout:127.0.0.1:{fv.port}", "--timeout", "1.5", "arm"])
         _, err = capsys.readouterr()
         assert rc == 5 and not fv.armed  # unsigned command ignored by a vehicle that requires signing
+        assert "--signing-key" in err
         rc = cli.main(["--connect", f"udpout:127.0.0.1:{fv.port}", "--signing-key", str(keyfile), "arm"])
         _, err = capsys.readouterr()
         assert rc == 0 and fv.armed, err
