@@ -6,8 +6,9 @@ Modes follow PX4's (custom_mode = main << 16 | sub << 24, protocol/ids.py): Posi
 paper scenarios). Without a remote control, Position behaves as Hold (PX4 does the same with centred sticks).
 
 Landed state (MAV_LANDED_STATE), from the measurement and what the vehicle is asked to do:
-- ON_GROUND -> TAKEOFF when armed and asked to climb; -> IN_AIR once 0.3 m above the ground height seen
-  while landed (or climbing faster than 0.3 m/s);
+- ON_GROUND -> TAKEOFF when armed and the reference is 0.2 m above the ground height seen while landed
+  (takeoff command, a mission's takeoff item, offboard...); -> IN_AIR once the vehicle is 0.3 m above it (or
+  climbs faster than 0.3 m/s);
 - IN_AIR -> LANDING while a land behaviour runs;
 - LANDING -> ON_GROUND when the vehicle has not moved (|v| < 0.1 m/s) for 1 s although the descending
   reference is already 0.15 m below it (the ground holds it up). Then auto-disarm after COM_DISARM_LAND.
@@ -402,6 +403,29 @@ class Commander:
         if st == L.ON_GROUND:
             if not self.armed or self.ground_z is None:
                 self.ground_z = s.pos_w_m[2]
+                return
+            # armed on the ground: whatever lifts the vehicle (takeoff command, a mission's takeoff item,
+            # offboard, a reposition) is seen from the reference and the measurement
+            sp = self.nav.last_setpoint
+            if sp is not None and sp.pos_w_m[2] > self.ground_z + 0.2:
+                self.landed = L.TAKEOFF
+                st = L.TAKEOFF
+            elif s.pos_w_m[2] > self.ground_z + 0.3 or s.vel_w_m_s[2] > 0.3:
+                self.landed = L.IN_AIR
+                self.took_off = True
+                return
+            else:
+                return
+        if not self.armed:  # disarmed off the ground (forced disarm, sim restart): on ground once still 1 s
+            v = s.vel_w_m_s
+            if abs(v[0]) + abs(v[1]) + abs(v[2]) < 0.1:
+                if self._still_since_us is None:
+                    self._still_since_us = s.t_us
+                if s.t_us - self._still_since_us >= 1_000_000:
+                    self.landed = L.ON_GROUND
+                    self.ground_z = s.pos_w_m[2]
+            else:
+                self._still_since_us = None
             return
         if st == L.TAKEOFF:
             gz = self.ground_z if self.ground_z is not None else s.pos_w_m[2]

@@ -294,3 +294,41 @@ def test_bad_mission_item_is_rejected_and_the_old_mission_kept():
         assert v.navigator.mission == []
         # mission start with no mission: denied
         assert command(c, sysid, M.MAV_CMD_MISSION_START, 0, 0).result == M.MAV_RESULT_DENIED
+
+
+def test_mission_from_the_ground_takeoff_waypoint_land():
+    """A mission started on the ground: its takeoff item lifts the vehicle (landed state TAKEOFF, IN_AIR, no
+    pre-flight auto-disarm), its land item lands it, and the vehicle disarms itself."""
+    with SimHarness(instance=21, params={"COM_DISARM_PRFLT": 3.0}) as h:
+        c = h.gcs_client()
+        v = h.vehicle
+        sysid = v.sysid
+        items = [
+            (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, 0, 0, 2.5),
+            (M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, NAN, 15000, 0, -2.6),  # 1.5 m north
+            (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, 0, 0, 0.0),
+        ]
+        _upload(c, sysid, items)
+        assert command(c, sysid, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+        assert command(c, sysid, M.MAV_CMD_MISSION_START, 0, 0).result == M.MAV_RESULT_ACCEPTED
+        seen = []
+        reached = []
+        t_end = time.monotonic() + 120
+        while time.monotonic() < t_end:
+            m = wait_msg(c, ["EXTENDED_SYS_STATE", "MISSION_ITEM_REACHED", "HEARTBEAT"], timeout_s=2)
+            if m is None:
+                continue
+            if m.get_type() == "EXTENDED_SYS_STATE" and (not seen or seen[-1] != m.landed_state):
+                seen.append(m.landed_state)
+            elif m.get_type() == "MISSION_ITEM_REACHED":
+                reached.append(m.seq)
+            elif m.get_type() == "HEARTBEAT" and reached == [0, 1, 2] and not m.base_mode & 128:
+                break
+        assert reached == [0, 1, 2]
+        L = M
+        for st in (L.MAV_LANDED_STATE_IN_AIR, L.MAV_LANDED_STATE_LANDING, L.MAV_LANDED_STATE_ON_GROUND):
+            assert st in seen, seen
+        assert seen[-1] == L.MAV_LANDED_STATE_ON_GROUND
+        assert not v.commander.armed and v.commander.last_disarm_reason.name == "AUTO_LANDED"
+        p = v.commander.s.pos_w_m
+        assert abs(p[0] - 1.5) < 0.3, p

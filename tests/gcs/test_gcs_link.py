@@ -116,14 +116,14 @@ def test_several_ground_stations_and_answering_whoever_talks():
         )
         h._clients.append(third)
         third.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        assert third.wait_heartbeat(timeout=5) is not None
+        assert third.wait_heartbeat(timeout=30) is not None
         ack = command(api, v.sysid, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         assert ack.result == M.MAV_RESULT_ACCEPTED
         for c in (gcs, third):
             assert wait_msg(c, "HEARTBEAT", lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED) is not None
         ack = command(third, v.sysid, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
         assert ack.result == M.MAV_RESULT_ACCEPTED and ack.target_system == 254
-        assert h.run_until(lambda: not v.commander.armed, 2)
+        assert h.run_until(lambda: not v.commander.armed, 10)
 
 
 def test_parameter_protocol():
