@@ -24,7 +24,7 @@ from flightstack.control.allocator import allocate
 from flightstack.control.attitude import attitude_torques, wrap_angle
 from flightstack.control.dob import dob_estimate, dob_init, dob_step, known_terms
 from flightstack.control.gains import ControllerGains
-from flightstack.control.ik import ik_solve
+from flightstack.control.ik import fk, ik_solve
 from flightstack.control.joint_pid import joint_pid_step
 from flightstack.control.ntsm import ntsm_law
 from flightstack.control.position import command_filter_step, thrust_attitude, translational_force
@@ -253,10 +253,9 @@ def control_tick(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
             qd2t = sp[L.S_QDT + 1]
             qdd_t1 = sp[L.S_QDDT]
             qdd_t2 = sp[L.S_QDDT + 1]
-        c1 = math.cos(q1t)
-        c12 = math.cos(q1t + q2t)
-        out[L.O_TIP] = L1 * c1 + L2 * c12
-        out[L.O_TIP + 1] = L1 * math.sin(q1t) + L2 * math.sin(q1t + q2t)
+        tip_x, tip_y = fk(q1t, q2t, L1, L2)
+        out[L.O_TIP] = tip_x
+        out[L.O_TIP + 1] = tip_y
     out[L.O_ADM] = x[L.X_ADM]
     out[L.O_ADM + 1] = x[L.X_ADM + 1]
     out[L.O_QREF] = q1t
