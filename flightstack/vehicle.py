@@ -47,7 +47,8 @@ class VehicleApp:
     params: a ParamStore (None: defaults); gcs_urls: GCS link URLs (None: PX4's two UDP links of the
     instance; [] for none); scenario: a flightstack.scenarios name, armed and started at the first frame;
     log_dir: where gcs.tlog goes (None: no tlog); signing_key: 32-byte MAVLink 2 key (None: signing off);
-    home: (lat deg, lon deg, alt m AMSL) of the local origin, the ground under the world origin.
+    home: (lat deg, lon deg, alt m AMSL) of the local origin, the ground under the world origin;
+    mission_file: a .plan or QGC WPL 110 file, validated here (ValueError), armed and started at t = 0.
     """
 
     def __init__(
@@ -60,6 +61,7 @@ class VehicleApp:
         signing_key: bytes | None = None,
         home: tuple[float, float, float] = DEFAULT_HOME,
         scheduler: Scheduler | None = None,
+        mission_file: str | None = None,
     ) -> None:
         self.params = params if params is not None else ParamStore()
         self.instance = instance
@@ -85,6 +87,12 @@ class VehicleApp:
                 reason = self.params.set_many(self._scenario.params)
                 if reason:
                     raise ValueError(f"scenario {scenario}: {reason}")
+        self._start_mission = False
+        if mission_file is not None:
+            from flightstack.gcs.missions_service import load_mission_file  # noqa: PLC0415
+
+            self.navigator.mission = load_mission_file(mission_file, self.params)  # ValueError: bad file
+            self._start_mission = True
         urls = default_gcs_urls(instance) if gcs_urls is None else list(gcs_urls)
         tlog = os.path.join(log_dir, "gcs.tlog") if log_dir else None
         if log_dir:
@@ -115,6 +123,12 @@ class VehicleApp:
             self.navigator.home_ned = (s.pos_w_m[0], -s.pos_w_m[1], -s.pos_w_m[2])
             if self._scenario is not None:
                 self.commander.start_scenario(self._scenario)
+            elif self._start_mission:  # --mission FILE: armed and started at t = 0
+                result, reason = self.commander.request_arm()
+                if result == 0:
+                    result, reason = self.commander.set_mode(FlightMode.MISSION, "mission file")
+                if result != 0:
+                    self.text(2, f"Mission file not started: {reason}")
         self._handle_gcs_input()
         self.commander.update(s)
         sp = self.navigator.update(s)

@@ -42,6 +42,7 @@ class SimHarness:
         log_dir: str | None = None,
         scenario: str | None = None,
         gcs_urls=None,
+        mission_file: str | None = None,
     ) -> None:
         self.instance = instance
         self.speed = speed
@@ -58,7 +59,13 @@ class SimHarness:
             try:
                 inst = instance + 100 * k
                 self.vehicle = VehicleApp(
-                    store, gcs_urls=gcs_urls, instance=inst, scenario=scenario, log_dir=log_dir, signing_key=signing_key
+                    store,
+                    gcs_urls=gcs_urls,
+                    instance=inst,
+                    scenario=scenario,
+                    log_dir=log_dir,
+                    signing_key=signing_key,
+                    mission_file=mission_file,
                 )
                 self.instance = inst
                 break

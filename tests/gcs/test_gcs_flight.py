@@ -332,3 +332,23 @@ def test_mission_from_the_ground_takeoff_waypoint_land():
         assert not v.commander.armed and v.commander.last_disarm_reason.name == "AUTO_LANDED"
         p = v.commander.s.pos_w_m
         assert abs(p[0] - 1.5) < 0.3, p
+
+
+def test_mission_file_is_armed_and_flown_from_t0():
+    """--mission FILE: the ground CLI's contact-task .plan, started at simulated time 0 from the ground."""
+    from tests.conftest import ROOT
+
+    plan = str(ROOT / "ground" / "missions" / "contact_task.plan")
+    with SimHarness(instance=24, mission_file=plan) as h:
+        v = h.vehicle
+        assert v.commander.armed and v.commander.mode.name == "MISSION"
+        c = h.gcs_client()
+        reached = []
+        t_end = time.monotonic() + 150
+        while time.monotonic() < t_end and not (reached and reached[-1] == 4 and not v.commander.armed):
+            m = wait_msg(c, "MISSION_ITEM_REACHED", timeout_s=1)
+            if m is not None:
+                reached.append(m.seq)
+        assert reached == [0, 1, 2, 3, 4], reached
+        assert h.run_until(lambda: not v.commander.armed, 30)
+        assert v.navigator.contact_state() == M.AM_CONTACT_STATE_DONE
