@@ -36,21 +36,24 @@ from flightstack.scenarios import get_scenario  # noqa: E402
 from sitl import wire  # noqa: E402
 
 
-_MINS: dict[int, float] = {}
-
-
-def median_us(fn, n_ticks: int, batch: int = 500) -> float:
-    """Median over batches of the mean time per call, in us (the best batch is kept in _MINS[id(fn)])."""
-    for _ in range(min(batch, 200)):
+def median_us(fn, n_calls: int, batch: int = 0) -> float:
+    """Median time of one call in us, each call timed on its own (robust to other processes' bursts on a
+    shared machine), minus the timer's own overhead."""
+    pc = time.perf_counter_ns
+    for _ in range(200):
         fn()
-    per = []
-    for _ in range(max(1, n_ticks // batch)):
-        t0 = time.perf_counter_ns()
-        for _ in range(batch):
-            fn()
-        per.append((time.perf_counter_ns() - t0) / batch / 1e3)
-    _MINS[id(fn)] = min(per)
-    return statistics.median(per)
+    n = max(200, n_calls if batch == 0 else n_calls)
+    ts = [0] * n
+    empty = [0] * n
+    for k in range(n):
+        t0 = pc()
+        fn()
+        t1 = pc()
+        ts[k] = t1 - t0
+        t0 = pc()
+        t1 = pc()
+        empty[k] = t1 - t0
+    return (statistics.median(ts) - statistics.median(empty)) / 1e3
 
 
 def bench(n_ticks: int, loop_s: float) -> dict:
@@ -96,7 +99,7 @@ def bench(n_ticks: int, loop_s: float) -> dict:
     smp, tr = p.sample(), p.truth()
     act = loop.scheduler.on_sensor_frame(frame)
     inputs, _ = wire.actuators_to_inputs(act)
-    n = max(1000, n_ticks // 10)
+    n = max(1000, n_ticks // 10)  # plant calls are slower: fewer of them
 
     def fresh_sample():
         p._aux_valid = False  # as after a step: the auxiliary outputs are recomputed once
