@@ -236,3 +236,137 @@ def takeoff_to(h, c, alt_m: float = 3.0) -> None:
     ack = command(c, v.sysid, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, home_alt + alt_m)
     assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, ack
     assert h.run_until(lambda: v.commander.mode.name == "HOLD" and v.commander.landed.name == "IN_AIR", 30)
+
+
+# --- the issue's sequence, over MAVLink only (used in process and against the real processes) -------------
+def _ll_of(home_lat_e7: int, home_lon_e7: int, n_m: float, e_m: float) -> tuple[int, int]:
+    import math
+
+    lat0 = home_lat_e7 * 1e-7
+    lat = lat0 + math.degrees(n_m / 6_371_000.0)
+    lon = home_lon_e7 * 1e-7 + math.degrees(e_m / (6_371_000.0 * math.cos(math.radians(lat0))))
+    return int(round(lat * 1e7)), int(round(lon * 1e7))
+
+
+def landed_state(c) -> int:
+    return wait_msg(c, "EXTENDED_SYS_STATE").landed_state
+
+
+def fly_issue_sequence(c, sysid: int, timeout_scale: float = 1.0) -> dict:
+    """HEARTBEAT as PX4 quadrotor, full parameter download, set + read back a gain, arm, takeoff to 3 m,
+    a 4-item mission with MISSION_ITEM_REACHED for each, a contact task at 4 N, land, disarm; the landed
+    state at each stage. Asserts as it goes; returns what it saw."""
+    import math
+
+    ts = timeout_scale
+    out: dict = {}
+    hb = wait_msg(c, "HEARTBEAT", lambda m: m.get_srcSystem() == sysid, 30 * ts)
+    assert (hb.type, hb.autopilot) == (M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4)
+    assert landed_state(c) == M.MAV_LANDED_STATE_ON_GROUND
+    # the whole parameter list
+    drain(c)
+    c.mav.param_request_list_send(sysid, 1)
+    got: dict = {}
+    count = None
+    t_end = time.monotonic() + 60 * ts
+    while time.monotonic() < t_end and (count is None or len(got) < count):
+        m = wait_msg(c, "PARAM_VALUE", timeout_s=5 * ts)
+        if m is None:
+            break
+        count = m.param_count
+        got[m.param_index] = m.param_id
+    assert count is not None and len(got) == count, (len(got), count)
+    out["param_count"] = count
+    c.mav.param_set_send(sysid, 1, b"NTSM_Z_ETA", 5.5, M.MAV_PARAM_TYPE_REAL32)
+    assert wait_msg(c, "PARAM_VALUE", lambda m: m.param_id == "NTSM_Z_ETA" and m.param_value == 5.5) is not None
+    c.mav.param_request_read_send(sysid, 1, b"NTSM_Z_ETA", -1)
+    assert wait_msg(c, "PARAM_VALUE", lambda m: m.param_id == "NTSM_Z_ETA").param_value == 5.5
+    # arm, take off to 3 m above home
+    assert command(c, sysid, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    command(c, sysid, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
+    home = wait_msg(c, "HOME_POSITION")
+    ack = command(c, sysid, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, home.altitude * 1e-3 + 3.0)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    states = []
+    t_end = time.monotonic() + 60 * ts
+    while time.monotonic() < t_end:
+        m = wait_msg(c, ["EXTENDED_SYS_STATE", "GLOBAL_POSITION_INT"], timeout_s=2)
+        if m is None:
+            continue
+        if m.get_type() == "EXTENDED_SYS_STATE":
+            if not states or states[-1] != m.landed_state:
+                states.append(m.landed_state)
+        elif abs(m.relative_alt - 3000) < 50 and abs(m.vz) < 10:
+            break
+    assert M.MAV_LANDED_STATE_IN_AIR in states, states
+    out["takeoff_states"] = states
+    assert landed_state(c) == M.MAV_LANDED_STATE_IN_AIR
+    # a 4-item mission (relative-altitude global frame), flown with MISSION_ITEM_REACHED each
+    pts = [(2.0, 0.0), (2.0, 2.0), (0.0, 2.0), (0.0, 0.0)]
+    c.mav.mission_count_send(sysid, 1, len(pts), 0)
+    while True:
+        r = wait_msg(c, ["MISSION_REQUEST_INT", "MISSION_ACK"])
+        assert r is not None
+        if r.get_type() == "MISSION_ACK":
+            assert r.type == M.MAV_MISSION_ACCEPTED, r
+            break
+        x, y = _ll_of(home.latitude, home.longitude, *pts[r.seq])
+        cmd = M.MAV_CMD_NAV_LOITER_TIME if r.seq == 2 else M.MAV_CMD_NAV_WAYPOINT
+        c.mav.mission_item_int_send(
+            sysid,
+            1,
+            r.seq,
+            M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            cmd,
+            0,
+            1,
+            1.0 if r.seq == 2 else 0.0,
+            0,
+            0,
+            NAN,
+            x,
+            y,
+            3.0,
+            0,
+        )
+    ack = command(c, sysid, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 4)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    reached = []
+    t_end = time.monotonic() + 120 * ts
+    while len(reached) < 4 and time.monotonic() < t_end:
+        m = wait_msg(c, "MISSION_ITEM_REACHED", timeout_s=2)
+        if m is not None:
+            reached.append(m.seq)
+    assert reached == [0, 1, 2, 3], reached
+    out["reached"] = reached
+    assert landed_state(c) == M.MAV_LANDED_STATE_IN_AIR
+    # contact task at 4 N: approach, engage, slide 0.2 m north, retract
+    ack = command(c, sysid, M.MAV_CMD_AM_CONTACT_TASK, 4.0, 0.2, 0.0, 0.05, 1)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    cstates, forces = [], []
+    t_end = time.monotonic() + 180 * ts
+    while time.monotonic() < t_end:
+        m = wait_msg(c, "CONTACT_STATUS", timeout_s=2)
+        if m is None:
+            continue
+        if not cstates or cstates[-1] != m.state:
+            cstates.append(m.state)
+        if m.state == M.AM_CONTACT_STATE_SLIDE:
+            forces.append(m.force_measured)
+        if m.state in (M.AM_CONTACT_STATE_DONE, M.AM_CONTACT_STATE_FAILED):
+            break
+    assert [s for s in cstates if s != M.AM_CONTACT_STATE_IDLE] == [1, 2, 3, 4, 5], cstates
+    assert forces and abs(sum(forces) / len(forces) - 4.0) < 0.5, forces
+    out["slide_force_mean_n"] = sum(forces) / len(forces)
+    assert landed_state(c) == M.MAV_LANDED_STATE_IN_AIR
+    # land, touch down, disarm by itself
+    assert command(c, sysid, M.MAV_CMD_NAV_LAND).result == M.MAV_RESULT_ACCEPTED
+    assert wait_msg(c, "EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_LANDING) is not None
+    assert (
+        wait_msg(c, "EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_ON_GROUND, 90 * ts) is not None
+    )
+    hb = wait_msg(c, "HEARTBEAT", lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 30 * ts)
+    assert hb is not None, "no auto-disarm after landing"
+    gp = wait_msg(c, "GLOBAL_POSITION_INT")
+    assert abs(gp.relative_alt) < 100 and math.isfinite(gp.lat)
+    return out

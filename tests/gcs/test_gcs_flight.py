@@ -8,7 +8,7 @@ import time
 
 from protocol import ids
 
-from .harness import NAN, M, SimHarness, command, drain, takeoff_to, wait_msg
+from .harness import NAN, M, SimHarness, command, drain, fly_issue_sequence, takeoff_to, wait_msg
 
 LAT0, LON0 = 47.397742, 8.545594
 
@@ -51,82 +51,12 @@ def _landed(c, v) -> int:
 
 
 def test_arm_takeoff_mission_contact_land_disarm():
-    """The issue's sequence in one process: each stage with its landed state."""
+    """The issue's sequence in one process (the same MAVLink-only script as the real-process test)."""
     with SimHarness(instance=16) as h:
         c = h.gcs_client()
-        v = h.vehicle
-        sysid = v.sysid
-        assert _landed(c, v) == M.MAV_LANDED_STATE_ON_GROUND
-        assert command(c, sysid, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
-        ack = command(c, sysid, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, v.navigator.home_global()[2] + 3.0)
-        assert ack.result == M.MAV_RESULT_ACCEPTED
-        assert (
-            wait_msg(c, "EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_TAKEOFF)
-            or v.commander.landed.name == "IN_AIR"
-        )
-        assert h.run_until(lambda: v.commander.mode.name == "HOLD", 60)
-        drain(c)
-        gp = wait_msg(c, "GLOBAL_POSITION_INT")
-        assert abs(gp.relative_alt - 3000) < 100, gp.relative_alt
-        assert _landed(c, v) == M.MAV_LANDED_STATE_IN_AIR
-
-        wp = [(2.0, 0.0), (2.0, 2.0), (0.0, 2.0), (0.0, 0.0)]
-        items = []
-        for k, (n, e) in enumerate(wp):
-            cmd = M.MAV_CMD_NAV_LOITER_TIME if k == 2 else M.MAV_CMD_NAV_WAYPOINT
-            items.append((M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd, 1.0 if k == 2 else 0.0, 0, 0, NAN, *_ll(n, e), 3.0))
-        _upload(c, sysid, items)
-        back = _download(c, sysid)
-        assert [m.command for m in back] == [it[1] for it in items]
-        assert [(m.x, m.y) for m in back] == [(it[6], it[7]) for it in items]
-        ack = command(
-            c,
-            sysid,
-            M.MAV_CMD_DO_SET_MODE,
-            M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-            ids.PX4_MAIN_AUTO,
-            ids.PX4_AUTO_MISSION,
-        )
-        assert ack.result == M.MAV_RESULT_ACCEPTED
-        reached = []
-        t_end = time.monotonic() + 90
-        while len(reached) < 4 and time.monotonic() < t_end:
-            m = wait_msg(c, "MISSION_ITEM_REACHED", timeout_s=2)
-            if m is not None:
-                reached.append(m.seq)
-        assert reached == [0, 1, 2, 3]
-        cur = wait_msg(c, "MISSION_CURRENT")
-        assert cur.total == 4 and cur.mission_state == M.MISSION_STATE_COMPLETE
-        p = v.commander.s.pos_w_m
-        assert math.hypot(p[0], p[1]) < 0.35 and abs(p[2] - v.navigator.home_w()[2] - 3.0) < 0.3
-
-        ack = command(c, sysid, M.MAV_CMD_AM_CONTACT_TASK, 4.0, 0.2, 0.0, 0.05, 1)
-        assert ack.result == M.MAV_RESULT_ACCEPTED
-        states, forces = [], []
-        t_end = time.monotonic() + 120
-        while time.monotonic() < t_end:
-            m = wait_msg(c, "CONTACT_STATUS", timeout_s=2)
-            if m is None:
-                continue
-            if not states or states[-1] != m.state:
-                states.append(m.state)
-            if m.state == M.AM_CONTACT_STATE_SLIDE:
-                forces.append(m.force_measured)
-            if m.state in (M.AM_CONTACT_STATE_DONE, M.AM_CONTACT_STATE_FAILED):
-                break
-        assert states[-1] == M.AM_CONTACT_STATE_DONE, states
-        assert [s for s in states if s != M.AM_CONTACT_STATE_IDLE] == [1, 2, 3, 4, 5]
-        assert forces and abs(sum(forces) / len(forces) - 4.0) < 0.5, forces
-        assert _landed(c, v) == M.MAV_LANDED_STATE_IN_AIR
-
-        assert command(c, sysid, M.MAV_CMD_NAV_LAND).result == M.MAV_RESULT_ACCEPTED
-        assert wait_msg(c, "EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_LANDING) is not None
-        assert (
-            wait_msg(c, "EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_ON_GROUND, timeout_s=90)
-            is not None
-        )
-        hb = wait_msg(c, "HEARTBEAT", lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, timeout_s=30)
-        assert hb is not None, "no auto-disarm after landing"
+        out = fly_issue_sequence(c, h.vehicle.sysid)
+        assert out["reached"] == [0, 1, 2, 3]
+        assert not h.vehicle.commander.armed
 
 
 def test_bad_input_gets_its_answer_and_leaves_the_hover_alone():
