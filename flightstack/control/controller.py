@@ -276,6 +276,13 @@ def control_tick(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
     out[L.O_QDD] = c1u
     out[L.O_QDD + 1] = c2u
     bits |= (cl1 << L.SAT_JOINT0) | (cl2 << (L.SAT_JOINT0 + 1))
+    # a non-finite state would stay so forever (filters, observers, integrals): start them afresh instead
+    for i in range(L.NX):
+        if not math.isfinite(x[i]):
+            for j in range(L.NX):
+                x[j] = 0.0
+            bits |= 1 << L.SAT_STATE_RESET
+            break
     out[L.O_SAT] = float(bits)
 
     # --- the sim link's normalised controls (design.md section 1 channel map) ----------------------------

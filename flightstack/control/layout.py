@@ -106,6 +106,7 @@ SAT_UZ_FLOOR = 9
 SAT_JOINT0 = 10  # bits 10, 11: joint acceleration command clipped
 SAT_REACH = 12
 SAT_ADM = 13
+SAT_STATE_RESET = 14  # a controller state was non-finite and has been reset (never expected)
 
 # --- Setpoint limits vector (validation kernel) ---------------------------------------------------------
 LIM_POS = 0

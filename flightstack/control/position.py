@@ -41,6 +41,8 @@ def thrust_attitude(
         u1y *= sc
         flags |= 1
     u1 = math.sqrt(u1x * u1x + u1y * u1y + u1z * u1z)
+    if not u1 > 1e-9:  # zero thrust (floor 0): no direction to point at
+        return u1x, u1y, u1z, 0.0, 0.0, 0.0, flags
     cp = math.cos(psi)
     sp = math.sin(psi)
     a = (u1x * sp - u1y * cp) / u1

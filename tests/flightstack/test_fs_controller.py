@@ -111,3 +111,18 @@ def test_compiled_tick_equals_the_laws_composed_by_hand(seed):
         np.testing.assert_allclose(out.joint_qdd_cmd_rad_s2, qdd, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(out.vec[L.O_DHAT : L.O_DHAT + 6], dh, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(out.wrench_applied, applied, rtol=1e-12, atol=1e-12)
+
+
+def test_controller_never_latches_a_non_finite_state():
+    """Even fed a non-finite measurement directly (the scheduler never does), the next good tick is clean."""
+    ctl = Controller(ParamStore())
+    good = Measurement.from_fields(0, (0.0, 1.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    bad = Measurement.from_fields(1000, (0.0, 1.0, 0.0), (math.nan, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    sp = Setpoint(pos_w_m=(0.0, 1.0, 0.0))
+    ctl.update(sp, good)
+    out = ctl.update(sp, bad)
+    assert np.all(np.isfinite(out.rotor_omega_cmd_rad_s))  # the allocator clips NaN to w_min
+    assert out.saturation_bits >> L.SAT_STATE_RESET & 1
+    assert np.all(np.isfinite(ctl.state_vector))
+    out = ctl.update(sp, good)
+    assert np.all(np.isfinite(out.vec))

@@ -291,3 +291,8 @@ def test_allocator_prioritised_mode_keeps_roll_pitch_and_thrust_over_yaw():
     assert applied[2] / applied[1] == pytest.approx(0.5, rel=1e-9)
     w, applied, bits = alloc.update(math.nan, 0.0, 0.0, 0.0)
     assert np.all(np.isfinite(w))
+
+
+def test_thrust_attitude_zero_thrust_is_finite():
+    out = thrust_attitude(0.0, 0.0, 0.0, 0.3, 0.0, math.tan(math.radians(35)))
+    assert all(math.isfinite(v) for v in out) and out[3] == 0.0
