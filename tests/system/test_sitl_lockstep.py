@@ -158,7 +158,7 @@ def test_killed_flight_stack_stops_the_simulator_and_the_launcher(procs, tmp_pat
     assert time.monotonic() - t0 < 8.0
     assert _gone(sitl_pid) and _gone(fs_pid)
     text = read_log(out)
-    assert "flight stack" in text and ("closed" in text or "lost" in text)
+    assert "sim link closed by the flight stack" in text
 
 
 def test_killed_simulator_stops_the_flight_stack(procs, tmp_path):
@@ -167,27 +167,29 @@ def test_killed_simulator_stops_the_flight_stack(procs, tmp_path):
     rc = wait_exit(p, 15)
     assert rc not in (0, None)
     assert _gone(sitl_pid) and _gone(fs_pid)
-    assert "simulator" in read_log(out)
+    assert "sim link closed by the simulator" in read_log(out)
     # gcs.tlog and sim.tlog written up to the kill stay readable
     assert odometry_ned(tmp_path / "logs" / "sim.tlog").shape[0] > 100
 
 
 def test_stalled_flight_stack_is_noticed_within_two_seconds(procs, tmp_path):
+    """SIGSTOP the flight stack: the simulator's clock cannot advance, so it must say so after 2 s of wall
+    time (its stall timeout), then both stop and the launcher exits non-zero."""
     p, out, sitl_pid, fs_pid = _start_running(procs, tmp_path, 55)
     os.kill(fs_pid, signal.SIGSTOP)
     t0 = time.monotonic()
     try:
-        deadline = time.monotonic() + 10
-        while not _gone(sitl_pid) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        waited = time.monotonic() - t0
+        deadline = t0 + 10
+        while "flight stack stalled" not in read_log(out) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        noticed = time.monotonic() - t0
     finally:
         os.kill(fs_pid, signal.SIGCONT)
-    assert _gone(sitl_pid)
-    assert waited < 4.0
+    # the timeout itself is 2.0 s; the rest is the poll above and a loaded machine's scheduling
+    assert 2.0 <= noticed < 3.0, noticed
     rc = wait_exit(p, 15)
     assert rc not in (0, None)
-    assert "stalled" in read_log(out)
+    assert _gone(sitl_pid) and _gone(fs_pid)
 
 
 def test_ctrl_c_stops_both(procs, tmp_path):
