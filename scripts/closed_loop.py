@@ -1,7 +1,7 @@
 """In-process closed loop: the sitl plant and the flight-stack scheduler in one process, no sockets.
 
 Each step exchanges exactly what the two processes exchange over the sim link:
-    plant -> SensorSample (+ DisturbanceTruth) -> sitl.wire.sample_to_frame (NED/FRD, float32)
+    plant -> sitl.wire.sensor_frame (SensorSample + DisturbanceTruth in NED/FRD, float32; the bridge's path)
           -> Scheduler.on_sensor_frame (one control tick) -> SimActuatorFrame -> float32 controls
           -> sitl.wire.actuators_to_inputs (omega = c 1100 rad/s, qdd = c 300 rad/s^2) -> plant.step
 so a run here and a run through the real processes see the same bits.
@@ -89,7 +89,7 @@ class ClosedLoop:
     def step(self):
         """One exchange: sensor frame -> one control tick -> actuator frame -> one plant step."""
         p = self.plant
-        frame = wire.sample_to_frame(p.sample(), p.truth() if self.with_truth else None)
+        frame = wire.sensor_frame(p, self.with_truth)  # = sample_to_frame(p.sample(), p.truth()), same bits
         act = self.scheduler.on_sensor_frame(frame)
         inputs, _bad = wire.actuators_to_inputs(wire.round_actuator_frame(act))
         p.step(inputs)
