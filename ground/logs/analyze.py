@@ -105,12 +105,16 @@ def _jsonable(x):
 # small pure helpers
 
 
-def dedup_times(t: np.ndarray) -> np.ndarray:
+def dedup_times(t: np.ndarray, allow_slice: bool = False):
     """Indices that sort `t` and keep the last record of each repeated time (the simulator re-sends the
-    t = 0 frames until the flight stack answers)."""
+    t = 0 frames until the flight stack answers). With allow_slice, slice(None) when `t` is already
+    strictly increasing (no copy)."""
     if t.size == 0:
         return np.zeros(0, dtype=np.int64)
-    if np.all(t[1:] >= t[:-1]):
+    d = np.diff(t)
+    if allow_slice and np.all(d > 0):
+        return slice(None)
+    if np.all(d >= 0):
         order = np.arange(t.size)
         ts = t
     else:
@@ -178,6 +182,18 @@ def axis_stats(t: np.ndarray, e: np.ndarray, window: tuple[float, float], ss_fro
 
 def _windows(t: np.ndarray, t0: float, t_end: float, cfg: AnalysisConfig) -> tuple[tuple[float, float], float]:
     return (t0 + cfg.window_s[0], t0 + cfg.window_s[1]), t_end - cfg.steady_state_s
+
+
+MAX_SERIES_POINTS = 400_000  # per series kept for plots (every k-th sample beyond that)
+
+
+def _put(series: dict | None, key: str, **arrays) -> None:
+    """Keep a time series for the plots (nothing when series is None), at most MAX_SERIES_POINTS."""
+    if series is None:
+        return
+    n = len(arrays["t"])
+    k = max(1, -(-n // MAX_SERIES_POINTS))
+    series[key] = {name: (v[::k] if isinstance(v, np.ndarray) else v) for name, v in arrays.items()}
 
 
 def _vector_section(t, e, names, t0, t_end, cfg, unit) -> dict:
@@ -272,9 +288,7 @@ def _changes(t: np.ndarray, values: list) -> list[tuple[float, object]]:
 
 def summarize(log: TlogData, t0: float) -> dict:
     s = log.stats
-    own = [log.time_s(n) for n, m in log.messages.items() if len(m) and m.own_time_s() is not None]
-    t_lo = min(float(x.min()) for x in own) if own else 0.0
-    t_hi = max(float(x.max()) for x in own) if own else log.log_time_span_s()
+    t_lo, t_hi = run_start(log), run_end(log)
     first_log_us = min((int(m.t_log_us.min()) for m in log.messages.values() if len(m)), default=0)
     out: dict = {
         "file": os.path.basename(log.path),
@@ -396,8 +410,8 @@ def _series(log: TlogData, name: str):
     if m is None:
         return None
     t = log.time_s(name)
-    idx = dedup_times(t)
-    return t[idx], idx
+    idx = dedup_times(t, allow_slice=True)
+    return (t if isinstance(idx, slice) else t[idx]), idx
 
 
 def _pos_actual(log: TlogData):
@@ -449,8 +463,10 @@ def tracking_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig
     e = (r - a) * _FLIP
     sec = _vector_section(t, e, AXES, t0, t_end, cfg, "m")
     sec.update({"reference": ref[0], "actual": act[0], "frame": "world NWU (x north, y west, z up)"})
-    series["tracking"] = {"t": t - t0, "ref_nwu": r * _FLIP, "act_nwu": a * _FLIP, "e_nwu": e}
-    series["position"] = {"t": act[1] - t0, "act_nwu": act[2] * _FLIP}
+    if series is not None:
+        _put(series, "tracking", t=t - t0, ref_nwu=r * _FLIP, act_nwu=a * _FLIP, e_nwu=e)
+    if series is not None:
+        _put(series, "position", t=act[1] - t0, act_nwu=act[2] * _FLIP)
     return sec, None
 
 
@@ -495,7 +511,8 @@ def attitude_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig
     e = wrap_pi(r - a) * _FLIP
     sec = _vector_section(t, e, ANGLES, t0, t_end, cfg, "rad")
     sec.update({"reference": ref[0], "actual": act[0], "frame": "paper Euler (phi, theta, psi), body FLU"})
-    series["attitude"] = {"t": t - t0, "ref": r * _FLIP, "act": a * _FLIP, "e": e}
+    if series is not None:
+        _put(series, "attitude", t=t - t0, ref=r * _FLIP, act=a * _FLIP, e=e)
     return sec, None
 
 
@@ -528,7 +545,7 @@ def observer_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig
             st["estimate_final_" + unit] = float(es[-1, i])
             axes[n] = st
         out[label] = {"error": "estimate - truth", "axes": axes}
-        series["observer_" + label] = {"t": t - t0, "est": es, "truth": tr}
+        _put(series, "observer_" + label, t=t - t0, est=es, truth=tr)
     out["window_s"] = [window[0] - t0, min(window[1], t_end) - t0]
     return out, None
 
@@ -589,7 +606,7 @@ def contact_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig,
             "contact force error: no force target in the log (CONTACT_STATUS, FORCE_TARGET); "
             "give one with --force-target N"
         )
-        series["contact"] = {"t": t - t0, "force": f, "target": None, "in_contact": inc}
+        _put(series, "contact", t=t - t0, force=f, target=None, in_contact=inc)
         return out, unavailable
     tgt_src, tgt = target
     out["target"] = tgt_src
@@ -617,7 +634,7 @@ def contact_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig,
             "rms_n": float(np.sqrt(np.mean(ew * ew))),
             "max_abs_n": float(np.max(np.abs(ew))),
         }
-    series["contact"] = {"t": t - t0, "force": f, "target": tgt, "in_contact": inc}
+    _put(series, "contact", t=t - t0, force=f, target=tgt, in_contact=inc)
     return out, unavailable
 
 
@@ -648,7 +665,7 @@ def saturation_section(log: TlogData, t0: float, series: dict):
         "fraction": float(np.count_nonzero(anyr) / max(anyr.size, 1)),
         "episodes": int(np.count_nonzero(edges == 1)),
     }
-    series["saturation"] = {"t": t - t0, "any": anyr}
+    _put(series, "saturation", t=t - t0, any=anyr)
     return out, None
 
 
@@ -697,22 +714,32 @@ def timing_section(log: TlogData, cfg: AnalysisConfig):
 # ----------------------------------------------------------------------------------------------------
 
 
+def _own_bounds(log: TlogData) -> list[tuple[float, float]]:
+    return [b for m in log.messages.values() if (b := m.own_time_bounds_s()) is not None]
+
+
 def run_start(log: TlogData) -> float:
-    t = [float(log.time_s(n).min()) for n, m in log.messages.items() if len(m) and m.own_time_s() is not None]
-    return min(t) if t else 0.0
+    b = _own_bounds(log)
+    return min(x[0] for x in b) if b else 0.0
 
 
 def run_end(log: TlogData) -> float:
-    t = [float(log.time_s(n).max()) for n, m in log.messages.items() if len(m) and m.own_time_s() is not None]
-    return max(t) if t else log.log_time_span_s()
+    b = _own_bounds(log)
+    return max(x[1] for x in b) if b else log.log_time_span_s()
 
 
-def analyze(log: TlogData, cfg: AnalysisConfig = AnalysisConfig()) -> Analysis:
-    """All metrics of a decoded log."""
+def analyze(log: TlogData, cfg: AnalysisConfig = AnalysisConfig(), keep_series: bool = True) -> Analysis:
+    """All metrics of a decoded log. keep_series: keep the time series the plots need (`Analysis.series`,
+    at most MAX_SERIES_POINTS samples each); off for metrics only (less memory on long logs)."""
     t0 = run_start(log)
     t_end = run_end(log)
-    series: dict = {}
-    res = Analysis(path=log.path, config=_jsonable(asdict(cfg)), summary=summarize(log, t0), series=series)
+    series: dict | None = {} if keep_series else None
+    res = Analysis(
+        path=log.path,
+        config=_jsonable(asdict(cfg)),
+        summary=summarize(log, t0),
+        series=series if series is not None else {},
+    )
     res.reader = log.stats.to_dict()
     res.reader.pop("counts", None)
     for name, fn in (
@@ -734,12 +761,13 @@ def analyze(log: TlogData, cfg: AnalysisConfig = AnalysisConfig()) -> Analysis:
     if why:
         res.unavailable.append(why)
     js = _series(log, "JOINT_STATE")
-    if js is not None:
-        series["joints"] = {"t": js[0] - t0, "q": log["JOINT_STATE"]["position"][js[1]]}
+    if js is not None and series is not None:
+        _put(series, "joints", t=js[0] - t0, q=log["JOINT_STATE"]["position"][js[1]])
     hac = _series(log, "HIL_ACTUATOR_CONTROLS")
     if hac is not None:
         c = log["HIL_ACTUATOR_CONTROLS"]["controls"][hac[1]]
-        series["rotors"] = {"t": hac[0] - t0, "omega": c[:, :4] * ids.ROTOR_OMEGA_MAX_RAD_S}
+        if series is not None:
+            _put(series, "rotors", t=hac[0] - t0, omega=c[:, :4] * ids.ROTOR_OMEGA_MAX_RAD_S)
     else:
         res.unavailable.append("rotor speeds: no HIL_ACTUATOR_CONTROLS (sim link) in the log")
     if js is None:
@@ -759,7 +787,7 @@ def analyze(log: TlogData, cfg: AnalysisConfig = AnalysisConfig()) -> Analysis:
     return res
 
 
-def analyze_file(path: str | os.PathLike, cfg: AnalysisConfig = AnalysisConfig()) -> Analysis:
+def analyze_file(path: str | os.PathLike, cfg: AnalysisConfig = AnalysisConfig(), keep_series: bool = True) -> Analysis:
     """Read only what the analysis needs from a .tlog and analyse it."""
     log = read_tlog(path, messages=list(NEEDED_COLUMNS), columns={k: v for k, v in NEEDED_COLUMNS.items() if v})
-    return analyze(log, cfg)
+    return analyze(log, cfg, keep_series=keep_series)

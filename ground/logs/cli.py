@@ -56,11 +56,11 @@ def _config(args: argparse.Namespace | None) -> AnalysisConfig:
     )
 
 
-def _load(path: str, args: argparse.Namespace | None) -> Analysis:
+def _load(path: str, args: argparse.Namespace | None, keep_series: bool = True) -> Analysis:
     check_path(path)
     from ground.logs.analyze import analyze_file
 
-    return analyze_file(path, _config(args))
+    return analyze_file(path, _config(args), keep_series=keep_series)
 
 
 def _guard(fn):
@@ -69,16 +69,16 @@ def _guard(fn):
     def wrapper(*a, **k) -> int:
         try:
             return fn(*a, **k)
+        except BrokenPipeError:  # e.g. `ground log analyze FILE | head`
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            return EXIT_OK
         except TlogError as e:
             _err(str(e))
             return EXIT_BAD_INPUT
         except (OSError, ValueError) as e:
             _err(f"{type(e).__name__}: {e}")
             return EXIT_BAD_INPUT
-        except BrokenPipeError:  # e.g. `ground log analyze FILE | head`
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, sys.stdout.fileno())
-            return EXIT_OK
         except KeyboardInterrupt:
             _err("interrupted")
             return 130
@@ -237,7 +237,7 @@ def format_text(res: Analysis) -> str:
 @_guard
 def cmd_analyze(path: str, json_out: bool = False, args: argparse.Namespace | None = None) -> int:
     """Print the metrics of a .tlog (text, or JSON with json_out). Returns the exit code."""
-    res = _load(path, args)
+    res = _load(path, args, keep_series=False)
     if json_out:
         print(json.dumps(res.to_dict(), indent=2, allow_nan=False))
     else:

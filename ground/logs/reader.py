@@ -33,7 +33,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["TlogError", "TlogData", "MessageColumns", "ReadStats", "read_tlog", "SCHEMAS", "SCHEMA_BY_NAME"]
 
-DEFAULT_CHUNK_BYTES = 32 << 20
+DEFAULT_CHUNK_BYTES = 16 << 20
 
 _NP_TYPES = {
     "float": "<f4",
@@ -177,6 +177,20 @@ class MessageColumns:
     def __contains__(self, key: str) -> bool:
         return key in self.fields
 
+    @property
+    def has_own_time(self) -> bool:
+        tf = self.schema.time_field
+        return tf is not None and tf in self.fields
+
+    def own_time_bounds_s(self) -> tuple[float, float] | None:
+        """(first, last) of the message's own clock in seconds, without building the time array."""
+        if not self.has_own_time or not len(self):
+            return None
+        tf = self.schema.time_field
+        scale = 1e-6 if tf == "time_usec" else 1e-3
+        v = self.fields[tf]
+        return float(v.min()) * scale, float(v.max()) * scale
+
     def own_time_s(self) -> np.ndarray | None:
         """The message's own clock in seconds (time_usec or time_boot_ms), or None."""
         tf = self.schema.time_field
@@ -222,13 +236,14 @@ class TlogData:
         if self._clock is None:
             t_log, t_own = [], []
             for m in self.messages.values():
-                own = m.own_time_s()
-                if own is None or not len(m):
+                if not m.has_own_time or not len(m):
                     continue
                 # sample at most ~2000 points per type: enough for a piecewise-linear map
                 step = max(1, len(m) // 2000)
+                tf = m.schema.time_field
+                scale = 1e-6 if tf == "time_usec" else 1e-3
                 t_log.append(m.t_log_us[::step].astype(np.float64))
-                t_own.append(own[::step])
+                t_own.append(m.fields[tf][::step].astype(np.float64) * scale)
             if not t_log:
                 return None
             tl = np.concatenate(t_log)
@@ -315,13 +330,13 @@ def read_tlog(
     state = np.array([1, 0, 0], dtype=np.uint64)
     max_rows = (chunk_bytes + _scan.MAX_RECORD) // _scan.MIN_RECORD + 1
     poff = np.empty(max_rows, dtype=np.int64)
-    plen = np.empty(max_rows, dtype=np.int64)
-    msgid = np.empty(max_rows, dtype=np.int64)
+    plen = np.empty(max_rows, dtype=np.int32)
+    msgid = np.empty(max_rows, dtype=np.int32)
     ts = np.empty(max_rows, dtype=np.uint64)
     sysid = np.empty(max_rows, dtype=np.uint8)
     compid = np.empty(max_rows, dtype=np.uint8)
     start = np.empty(max_rows, dtype=np.int64)
-    extra = np.empty(max_rows, dtype=np.int64)
+    extra = np.empty(max_rows, dtype=np.int32)
     scratch = (np.zeros(_scan.N_IDS, dtype=np.int64), np.zeros(_scan.N_COUNTERS, dtype=np.int64))
     parts: dict[int, dict[str, list[np.ndarray]]] = {}
     total_counts: dict[int, int] = {}

@@ -16,9 +16,12 @@ A_X, A_Y, E_Z = 0.05, 0.02, 0.01
 
 @pytest.fixture(scope="module")
 def clean(tmp_path_factory):
-    """25 s at 1 kHz, no contact loss, no gap."""
+    """25 s at 500 Hz (fewer messages to write; the metrics do not depend on the rate), no contact loss,
+    no gap."""
     p = tmp_path_factory.mktemp("an") / "sim.tlog"
-    spec = synth.SynthSpec(duration_s=25.0, contact_loss=None, gap=None, ex_amp_m=A_X, ey_amp_m=A_Y, ez_offset_m=E_Z)
+    spec = synth.SynthSpec(
+        duration_s=25.0, rate_hz=500, contact_loss=None, gap=None, ex_amp_m=A_X, ey_amp_m=A_Y, ez_offset_m=E_Z
+    )
     synth.write_sim_tlog(p, spec)
     log = read_tlog(p, messages=list(an.NEEDED_COLUMNS), columns={k: v for k, v in an.NEEDED_COLUMNS.items() if v})
     return p, spec, log, an.analyze(log)
@@ -46,7 +49,7 @@ def test_tracking_error_known_sinusoid(clean):
     # z: a constant offset (z up): steady-state mean = offset, sign as in the paper (reference - actual)
     assert z["steady_state"]["mean_m"] == pytest.approx(E_Z, abs=1e-5)
     assert z["window"]["rms_m"] == pytest.approx(E_Z, abs=1e-5)
-    assert x["window"]["samples"] == 20001 and x["steady_state"]["samples"] == 5001
+    assert x["window"]["samples"] == 10001 and x["steady_state"]["samples"] == 2501
 
 
 def test_attitude_error_known(clean):
@@ -78,7 +81,7 @@ def test_contact_force_metrics(clean):
     assert w["rms_n"] == pytest.approx(spec.force_err_amp_n / math.sqrt(2), rel=2e-3)
     assert w["max_abs_n"] == pytest.approx(spec.force_err_amp_n, rel=1e-4)
     assert w["mean_force_n"] == pytest.approx(spec.force_target_n, abs=1e-3)
-    assert c["time_in_contact_s"] == pytest.approx(25.0 - spec.contact_start_s + 0.001, abs=1e-6)
+    assert c["time_in_contact_s"] == pytest.approx(25.0 - spec.contact_start_s + 0.002, abs=1e-6)
     assert c["loss_of_contact_events"] == 0
 
 
@@ -115,7 +118,7 @@ def test_configurable_windows(clean):
     _, _, log, _ = clean
     res = an.analyze(log, an.AnalysisConfig(window_s=(5.0, 15.0), steady_state_s=2.0, force_settle_s=1.0))
     x = res.tracking["axes"]["x"]
-    assert x["window"]["samples"] == 10001 and x["steady_state"]["samples"] == 2001
+    assert x["window"]["samples"] == 5001 and x["steady_state"]["samples"] == 1001
     assert res.contact["after_transient"]["from_s"] == pytest.approx(3.0)
 
 
