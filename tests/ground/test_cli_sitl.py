@@ -5,9 +5,8 @@
    force within 0.2 N of the target while sliding.
 2. The same mission from the shipped `.plan` file with `mission run`.
 
-Instances 46 and 47 (API ports 14586, 14587; GCS ports 14596, 14597), 127.0.0.1 only; every process started
-here is stopped.
-GROUND_E2E_SPEED sets the simulator's --speed (default 1).
+Instance 46 (API port 14586, GCS port 14596), 127.0.0.1 only; every process started here is stopped.
+GROUND_E2E_SPEED sets the simulator's --speed (default 2; the machine may run it slower).
 """
 
 from __future__ import annotations
@@ -29,7 +28,7 @@ from protocol import ids
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 PY = str(ROOT / ".venv" / "bin" / "python") if (ROOT / ".venv" / "bin" / "python").exists() else sys.executable
 START = ROOT / "scripts" / "start_sitl.sh"
-SPEED = float(os.environ.get("GROUND_E2E_SPEED", "1"))
+SPEED = float(os.environ.get("GROUND_E2E_SPEED", "2"))
 PLAN = ROOT / "ground" / "missions" / "contact_task.plan"
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(not START.exists(), reason="scripts/start_sitl.sh missing")]
@@ -94,16 +93,10 @@ def start(instance: int, tmp_path: pathlib.Path) -> Sitl:
     pytest.fail(f"the SITL did not answer on udp port {ids.api_port(instance)}:\n" + "\n".join(logs))
 
 
-@pytest.fixture
-def sitl_a(tmp_path):
-    s = start(46, tmp_path)
-    yield s
-    s.stop()
-
-
-@pytest.fixture
-def sitl_b(tmp_path):
-    s = start(47, tmp_path)
+@pytest.fixture(scope="module")
+def sitl(tmp_path_factory):
+    """One SITL instance for both missions (they run in file order; each ends landed and disarmed)."""
+    s = start(46, tmp_path_factory.mktemp("sitl46"))
     yield s
     s.stop()
 
@@ -121,11 +114,14 @@ def wait_disarmed(s: Sitl, timeout_s: float = 60.0) -> dict:
     pytest.fail(f"still armed/in the air after {timeout_s} s: {snap}")
 
 
-def test_contact_mission_from_the_cli(sitl_a):
-    s = sitl_a
+def test_contact_mission_from_the_cli(sitl):
+    s = sitl
     # the vehicle starts sliding once the force is within AM_ENGAGE_TOL for AM_ENGAGE_T; hold it to 0.1 N
     r = ok(ground(s.api, "--json", "param", "set", "AM_ENGAGE_TOL", "0.1"), "param set")
     assert r["value"] == pytest.approx(0.1)
+    # at --speed 2 on a loaded machine the seconds between two CLI processes are several simulated seconds:
+    # give the arm -> takeoff gap more than the default 10 s before the vehicle disarms itself
+    ok(ground(s.api, "--json", "param", "set", "COM_DISARM_PRFLT", "60"), "param set")
     ok(ground(s.api, "--json", "arm"), "arm")
     r = ok(ground(s.api, "--json", "takeoff", "2"), "takeoff 2")
     assert abs(r["alt_m"] - 2.0) <= 0.2
@@ -136,7 +132,7 @@ def test_contact_mission_from_the_cli(sitl_a):
 
     # slide 1 m north at 4 N, staying in contact; meanwhile a second ground station samples status --json
     slide = subprocess.Popen([PY, "-m", "ground", "--connect", s.api, "--timeout", "5", "--json", "contact", "task",
-                              "--north", "1", "--speed", "0.1", "--stay"], cwd=ROOT, stdout=subprocess.PIPE,
+                              "--north", "1", "--speed", "0.15", "--stay"], cwd=ROOT, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
     samples: list[dict] = []
     stop = threading.Event()
@@ -173,8 +169,8 @@ def test_contact_mission_from_the_cli(sitl_a):
     assert snap["armed"] is False and snap["landed_state"] == "ON_GROUND"
 
 
-def test_contact_mission_from_a_plan_file(sitl_b):
-    s = sitl_b
+def test_contact_mission_from_a_plan_file(sitl):
+    s = sitl
     ok(ground(s.api, "--json", "param", "set", "AM_ENGAGE_TOL", "0.1"), "param set")
     # Started on the ground, the vehicle's commander keeps its landed state ON_GROUND while the mission's takeoff
     # item lifts it, and its no-takeoff-after-arming disarm then drops it mid-air (a flight-stack bug, reported).
