@@ -5,6 +5,8 @@
     plant.step(PlantInputs(...))        # advance one dt (config.integrator), inputs held over the step
     plant.sample() -> SensorSample      # sensors at the current time (uses the last inputs)
     plant.truth() -> DisturbanceTruth   # lumped design-model disturbance etc.
+    plant.sensor_frame_values()         # both at once as SimSensorFrame fields (wire frames, float32)
+    plant.geodetic()                    # (lat, lon, alt) of a GPS fix (a sample's noise draw when noisy)
 
 No I/O, no clock reads; the runner owns the loop.
 """
@@ -16,7 +18,7 @@ import numpy as np
 from sitl import dynamics as dyn
 from sitl.integrator import euler_step, rk4_step
 from sitl.params import SimConfig
-from sitl.sensors import DisturbanceTruth, SensorModel, SensorSample, disturbance_truth
+from sitl.sensors import DisturbanceTruth, SensorModel, SensorSample
 from sitl.state import N_STATE, PlantState
 
 PlantInputs = dyn.PlantInputs
@@ -35,6 +37,7 @@ class Plant:
         self._x = np.empty(N_STATE)
         self._x_next = np.empty(N_STATE)
         self._aux = np.empty(dyn.N_AUX)
+        self._xdot = np.empty(N_STATE)  # scratch for the output evaluation
         self._u = np.zeros(dyn.N_INPUT)
         self._aux_valid = False
         self._state_cache: PlantState | None = None
@@ -110,18 +113,32 @@ class Plant:
         self._state_cache = None
 
     # ---- outputs -----------------------------------------------------------------------------------------
+    def _outputs(self) -> np.ndarray:
+        """The auxiliary outputs at the current state with the held inputs (evaluated once; not a copy)."""
+        if not self._aux_valid:
+            dyn._eval(self._t_us * 1e-6, self._x, self._u, self._p, self._xdot, self._aux)
+            self._aux_valid = True
+        return self._aux
+
     def outputs(self) -> np.ndarray:
         """Auxiliary outputs (layout sitl.dynamics A_*) at the current state with the held inputs."""
-        if not self._aux_valid:
-            xdot = np.empty(N_STATE)
-            dyn._eval(self._t_us * 1e-6, self._x, self._u, self._p, xdot, self._aux)
-            self._aux_valid = True
-        return self._aux.copy()
+        return self._outputs().copy()
 
     def sample(self) -> SensorSample:
         """Sensor readings at the current time (draws noise from the generator when noise is configured)."""
-        return self._sensors.sample(self._t_us, self._x, self.outputs())
+        return self._sensors.sample(self._t_us, self._x, self._outputs())
 
     def truth(self) -> DisturbanceTruth:
         """Lumped design-model disturbance, external and arm forces at the current time."""
-        return disturbance_truth(self.config, self._t_us, self._x, self.outputs())
+        return self._sensors.truth(self._t_us, self._x, self._outputs())
+
+    def sensor_frame_values(self, with_truth: bool = True) -> tuple:
+        """`sample()` and `truth()` as the fields of protocol.simlink.SimSensorFrame, in order (NED / FRD,
+        float32-rounded; truth fields zero when not `with_truth`): one noise draw like `sample()`, one kernel
+        call, no intermediate dataclasses. sitl.wire.sensor_frame wraps it."""
+        return self._sensors.frame_values(self._t_us, self._x, self._outputs(), with_truth)
+
+    def geodetic(self) -> tuple[float, float, float]:
+        """(lat deg, lon deg, alt AMSL m) of a GPS fix now: what `sample()` would report, drawing the same
+        noise vector from the generator (so a noisy run's generator advances as it did for a sample)."""
+        return self._sensors.geodetic(self._x)

@@ -4,6 +4,9 @@
   to a SimSensorFrame in wire frames (NED/FRD, through protocol.frames), every float rounded to float32
   exactly as `SimSensorFrame.rounded()` rounds it (same bits; done in one array conversion because
   `rounded()` costs ~30 us per frame, more than the whole control tick).
+- `sensor_frame(plant)`: the same frame for the plant's current step straight from the compiled sensor
+  kernel (sitl._sensor_kernel: flips through the compiled protocol.frames, float32 rounding in the kernel);
+  the bridge's per-step path.
 - `actuators_to_inputs(act)`: SimActuatorFrame controls (float32) to PlantInputs: rotor speed = c * 1100 rad/s
   (c clipped to 0..1), joint acceleration = c * 300 rad/s^2 (c clipped to -1..1); a NaN/inf channel commands
   0 and is counted.
@@ -114,11 +117,14 @@ def actuators_to_inputs(act: SimActuatorFrame) -> tuple[PlantInputs, int]:
 
 
 def sensor_frame(plant, with_truth: bool = True) -> SimSensorFrame:
-    """The frame the simulator sends for the plant's current step (sensors + disturbance truth)."""
-    return sample_to_frame(plant.sample(), plant.truth() if with_truth else None)
+    """The frame the simulator sends for the plant's current step (sensors + disturbance truth).
+
+    Same bits as `sample_to_frame(plant.sample(), plant.truth() if with_truth else None)` (and the same noise
+    draw), computed in one compiled call (`Plant.sensor_frame_values`) without the intermediate dataclasses."""
+    return SimSensorFrame(*plant.sensor_frame_values(with_truth))
 
 
 def geodetic(plant) -> tuple[float, float, float]:
-    """(lat deg, lon deg, alt AMSL m) of the vehicle's GPS fix at the current step."""
-    s = plant.sample()
-    return s.lat_deg, s.lon_deg, s.alt_amsl_m
+    """(lat deg, lon deg, alt AMSL m) of the vehicle's GPS fix at the current step: the values of a fresh
+    `plant.sample()` (which, when noise is configured, draws a new noise vector), without building it."""
+    return plant.geodetic()
