@@ -113,7 +113,9 @@ def _euler_rates(phi: float, th: float, p: float, q: float, r: float) -> tuple[f
 
 
 @njit
-def _measure(pos_ned, quat_ned_frd, vel_ned, omega_frd, q, qd, fn: float) -> np.ndarray:
+def measure_kernel(pos_ned, quat_ned_frd, vel_ned, omega_frd, q, qd, fn: float) -> tuple[np.ndarray, bool]:
+    """Measurement vector (layout M_*) from the wire-frame odometry, joint state and normal force, and
+    whether every value is finite."""
     v = np.empty(L.NM)
     pos = _flip_vec3(pos_ned)
     vel = _flip_vec3(vel_ned)
@@ -143,7 +145,7 @@ def measurement_from_frame(frame: SimSensorFrame) -> Measurement:
     A malformed frame (wrong lengths or types) gives an all-NaN measurement, which the scheduler refuses."""
     f = frame
     try:
-        vec, ok = _measure(
+        vec, ok = measure_kernel(
             f.pos_ned_m, f.quat_ned_frd, f.vel_ned_m_s, f.omega_frd_rad_s, f.q_rad, f.qd_rad_s, float(f.normal_force_n)
         )
     except Exception:  # noqa: BLE001

@@ -18,11 +18,14 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 
+import numpy as np
+
 from flightstack.control import layout as L  # noqa: N812
-from flightstack.control.controller import Controller
+from flightstack.control._jit import njit, refresh_stale_caches
+from flightstack.control.controller import Controller, control_tick
 from flightstack.control.gains import ControllerGains
 from flightstack.control.types import ControllerOutput, Setpoint, check_setpoint_vector, validate_setpoint_vector
-from flightstack.estimator import Measurement, measurement_from_frame
+from flightstack.estimator import Measurement, measure_kernel
 from flightstack.params import ParamStore
 from protocol.simlink import LOCKSTEP_FLAG, N_CONTROLS, SimActuatorFrame, SimSensorFrame
 
@@ -35,6 +38,20 @@ MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 _ZERO_CONTROLS = (0.0,) * N_CONTROLS
 
 SetpointSource = Callable[[int], Setpoint]
+
+
+@njit
+def _frame_tick(g, x, lim, cand_sp, cur_sp, pos, quat, vel, om, q, qd, fn, armed, out):
+    """One scheduler step in one compiled call: estimator (measure_kernel), setpoint validation
+    (check_setpoint_vector: the candidate is used only if valid, else the setpoint in force), then, armed
+    and with a finite measurement, the control tick (control_tick). Returns (measurement vector, finite,
+    validation code of the candidate)."""
+    m, finite = measure_kernel(pos, quat, vel, om, q, qd, fn)
+    code = check_setpoint_vector(cand_sp, lim)
+    sp = cand_sp if code == 0 else cur_sp
+    if armed and finite:
+        control_tick(g, x, m, sp, out)
+    return m, finite, code
 
 
 class Scheduler:
@@ -108,27 +125,53 @@ class Scheduler:
         t_us = frame.time_usec
         self.now_us = t_us
         self.tick_count += 1
-        meas = measurement_from_frame(frame)
+        cand_sp = None
+        cand = self._sp_vec
+        if self.setpoint_source is not None:
+            cand_sp = self.setpoint_source(t_us)
+            try:
+                cand = cand_sp.to_vector()
+            except (TypeError, ValueError, IndexError, AttributeError) as exc:
+                self._reject(f"malformed setpoint: {exc}")
+                cand_sp, cand = None, self._sp_vec
+        g, x, dob_mask = self.controller.kernel_args()
+        out = np.empty(L.NO)
+        f = frame
+        try:
+            mvec, finite, code = _frame_tick(
+                g, x, self._lim_vec, cand, self._sp_vec, f.pos_ned_m, f.quat_ned_frd, f.vel_ned_m_s,
+                f.omega_frd_rad_s, f.q_rad, f.qd_rad_s, float(f.normal_force_n), self.armed, out,
+            )  # fmt: skip
+        except Exception:  # noqa: BLE001 - malformed frame: no control from it
+            mvec, finite, code = np.full(L.NM, np.nan), False, 0
+        meas = Measurement(t_us, mvec, finite)
         self.last_measurement = meas
         rejected = False
-        if self.setpoint_source is not None:
-            rejected = self.set_setpoint(self.setpoint_source(t_us)) is not None
+        if cand_sp is not None:
+            if code == 0:
+                self._setpoint = cand_sp
+                self._sp_vec = cand
+            else:
+                self._reject(validate_setpoint_vector(cand, self._lim_vec) or "rejected")
+                rejected = True
         if not self.armed:
             self.last_output = None
             return SimActuatorFrame(t_us, _ZERO_CONTROLS, MAV_MODE_FLAG_HIL_ENABLED, LOCKSTEP_FLAG)
         mode = MAV_MODE_FLAG_HIL_ENABLED | MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_SAFETY_ARMED
-        if not meas.finite:
+        if not finite:
             self.bad_measurement_count += 1
             log.warning("non-finite measurement at t=%d us ignored", t_us)
             prev = self.last_output
             controls = _ZERO_CONTROLS if prev is None else self._controls(prev)
             return SimActuatorFrame(t_us, controls, mode, LOCKSTEP_FLAG)
-        out = self.controller.update_vector(self._sp_vec, meas)
-        out.setpoint_rejected = rejected
-        self.last_output = out
-        return SimActuatorFrame(t_us, self._controls(out), mode, LOCKSTEP_FLAG)
+        res = ControllerOutput(t_us, out, dob_mask, rejected)
+        self.last_output = res
+        return SimActuatorFrame(t_us, tuple(out[L.O_CTRL : L.O_CTRL + N_CONTROLS].tolist()), mode, LOCKSTEP_FLAG)
 
     @staticmethod
     def _controls(out: ControllerOutput) -> tuple[float, ...]:
         # normalised and clipped to the channel ranges by the compiled tick (NaN never passes its clips)
         return tuple(out.vec[L.O_CTRL : L.O_CTRL + N_CONTROLS].tolist())
+
+
+refresh_stale_caches(globals(), "scheduler")

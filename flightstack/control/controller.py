@@ -349,6 +349,14 @@ class Controller:
             self._sp_obj = setpoint
         return self.update_vector(self._sp_vec, meas)
 
+    def kernel_args(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """(gains vector, state vector, DOB enable mask) for a caller that runs control_tick inside a larger
+        compiled step (the scheduler); gains rebuilt first if a parameter changed. The state is updated in
+        place by that call."""
+        if self._stale:
+            self._rebuild()
+        return self._g, self._x, self._dob_mask
+
     def update_vector(self, sp_vec: np.ndarray, meas) -> ControllerOutput:
         """One tick with the setpoint already flattened (Setpoint.to_vector(), layout S_*)."""
         if self._stale:
