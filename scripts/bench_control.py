@@ -101,14 +101,18 @@ def bench(n_ticks: int, loop_s: float) -> dict:
     inputs, _ = wire.actuators_to_inputs(act)
     n = max(1000, n_ticks // 10)  # plant calls are slower: fewer of them
 
-    def fresh_sample():
-        p._aux_valid = False  # as after a step: the auxiliary outputs are recomputed once
-        return p.sample()
+    def fresh(fn):
+        def call():
+            p._aux_valid = False  # as after a step: the plant's auxiliary outputs are recomputed once
+            return fn()
 
-    res["plant_sample_us"] = median_us(fresh_sample, n, 100)
-    res["plant_truth_us"] = median_us(p.truth, n, 100)
-    res["plant_step_us"] = median_us(lambda: p.step(inputs), n, 100)
-    res["wire_sensor_frame_us"] = median_us(lambda: wire.sample_to_frame(smp, tr), n)
+        return call
+
+    res["sensor_frame_us"] = median_us(fresh(lambda: wire.sensor_frame(p)), n)
+    res["plant_sample_us"] = median_us(fresh(p.sample), n)
+    res["plant_truth_us"] = median_us(fresh(p.truth), n)
+    res["wire_sample_to_frame_us"] = median_us(lambda: wire.sample_to_frame(smp, tr), n)
+    res["plant_step_us"] = median_us(lambda: p.step(inputs), n)
     res["wire_actuators_us"] = median_us(lambda: wire.actuators_to_inputs(wire.round_actuator_frame(act)), n)
     return res
 
@@ -138,9 +142,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"  without DISTURBANCE_TRUTH                     {r['closed_loop_no_truth_rtf']:8.1f}x")
     print("  per step (median us):")
-    for k in ("plant_sample_us", "plant_truth_us", "plant_step_us", "wire_sensor_frame_us", "wire_actuators_us"):
-        print(f"    {k[:-3]:42s}  {r[k]:8.2f}")
-    print(f"    {'scheduler tick':42s}  {r['scheduler_us']:8.2f}")
+    print(f"    {'sensor frame (wire.sensor_frame: sitl side)':44s}{r['sensor_frame_us']:8.2f}")
+    print(
+        f"      for reference: plant.sample {r['plant_sample_us']:.2f}, plant.truth {r['plant_truth_us']:.2f}, "
+        f"wire.sample_to_frame {r['wire_sample_to_frame_us']:.2f}"
+    )
+    print(f"    {'scheduler tick (flight-stack side)':44s}{r['scheduler_us']:8.2f}")
+    print(f"    {'actuator frame -> plant inputs':44s}{r['wire_actuators_us']:8.2f}")
+    print(f"    {'plant RK4 step':44s}{r['plant_step_us']:8.2f}")
     return 0
 
 
