@@ -1186,6 +1186,8 @@ def collect_status(ctx: Context, budget_s: float = 2.5) -> dict:
     v = ctx.vehicle
     t0 = time.monotonic()
     want = set(status.SNAPSHOT_MESSAGES)
+    for mid in (dialect.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, dialect.MAVLINK_MSG_ID_SYS_STATUS):
+        v.request(mid)  # 1 Hz streams: ask instead of waiting up to a second for them
     deadline = t0 + min(budget_s, ctx.reply_timeout_s)
     while time.monotonic() < deadline and not want <= set(v.latest):
         v.pump(0.05)

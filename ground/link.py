@@ -154,6 +154,7 @@ class Vehicle:
         self.time_boot_ms: int | None = None
         self._last_hb_sent = 0.0
         self._chunks: dict[int, list[str]] = {}  # STATUSTEXT id -> chunks so far
+        self._asked_hb: set[int] = set()
 
     # -- low level --
     def close(self) -> None:
@@ -195,6 +196,8 @@ class Vehicle:
             if m.get_type() == "BAD_DATA":
                 continue
             src = m.get_srcSystem()
+            if self.heartbeat is None and m.get_type() != "HEARTBEAT" and m.get_srcComponent() == 1:
+                self._ask_heartbeat(src)
             if self.target_sysid is None:
                 if m.get_type() == "HEARTBEAT" and _is_autopilot(m):
                     self.target_sysid = src
@@ -206,6 +209,20 @@ class Vehicle:
             self._note(m)
             out.append(m)
         return out
+
+    def _ask_heartbeat(self, sysid: int) -> None:
+        """Telemetry from an autopilot component arrived before its 1 Hz HEARTBEAT: ask for the heartbeat now
+        (MAV_CMD_REQUEST_MESSAGE), once per system, so that connecting takes one round trip."""
+        if sysid in self._asked_hb or (self.target_sysid is not None and sysid != self.target_sysid):
+            return
+        self._asked_hb.add(sysid)
+        self.send(self.mav.command_long_encode(sysid, 1, dialect.MAV_CMD_REQUEST_MESSAGE, 0,
+                                               dialect.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0))
+
+    def request(self, msg_id: int) -> None:
+        """MAV_CMD_REQUEST_MESSAGE for one message (fire and forget: the message itself is the answer)."""
+        self.send(self.mav.command_long_encode(self.target_sysid or 0, self.target_compid,
+                                               dialect.MAV_CMD_REQUEST_MESSAGE, 0, msg_id, 0, 0, 0, 0, 0, 0))
 
     def _note(self, m) -> None:
         t = m.get_type()

@@ -4,10 +4,12 @@ and an unreachable vehicle (a clear error within --timeout). Runs the real entry
 from __future__ import annotations
 
 import json
+import os
 import pathlib
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 
 import pytest
@@ -18,8 +20,22 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 PY = str(ROOT / ".venv" / "bin" / "python") if (ROOT / ".venv" / "bin" / "python").exists() else sys.executable
 
 
+def fast_env() -> dict:
+    """The environment for the subprocesses started here, with a byte-code cache outside the tree: the
+    generated dialect module is 1.8 MB of source, and compiling it on every start (PYTHONDONTWRITEBYTECODE)
+    costs 1-2 s per CLI call."""
+    env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env.setdefault("PYTHONPYCACHEPREFIX", os.path.join(tempfile.gettempdir(), "ground-tests-pycache"))
+    return env
+
+
+ENV = fast_env()
+
+
 def ground(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
-    return subprocess.run([PY, "-m", "ground", *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    return subprocess.run([PY, "-m", "ground", *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT,
+                          env=ENV)
 
 
 def free_udp_port() -> int:
@@ -115,7 +131,7 @@ def test_console_script_exists():
     if not script.exists():
         pytest.skip("console script not installed in .venv")
     p = subprocess.run([str(script), "--connect", f"udpin:127.0.0.1:{free_udp_port()}", "--timeout", "1", "land"],
-                       capture_output=True, text=True, timeout=30)
+                       capture_output=True, text=True, timeout=30, env=ENV)
     assert p.returncode == 3
 
 

@@ -12,11 +12,13 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import pathlib
 import socket
 import struct
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 
@@ -31,6 +33,19 @@ PY = str(ROOT / ".venv" / "bin" / "python") if (ROOT / ".venv" / "bin" / "python
 HOME = (47.397742, 8.545594, 488.0)  # lat deg, lon deg, alt m AMSL
 SYSID = 21  # as instance 20
 R_EARTH = 6371000.0
+
+
+def fast_env() -> dict:
+    """The environment for the subprocesses started here, with a byte-code cache outside the tree: the
+    generated dialect module is 1.8 MB of source, and compiling it on every start (PYTHONDONTWRITEBYTECODE)
+    costs 1-2 s per CLI call."""
+    env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env.setdefault("PYTHONPYCACHEPREFIX", os.path.join(tempfile.gettempdir(), "ground-tests-pycache"))
+    return env
+
+
+ENV = fast_env()
 
 
 def local_from_global(lat: float, lon: float) -> tuple[float, float]:
@@ -751,11 +766,11 @@ def test_zenoh_link(capsys):
 def test_subprocess_denied_and_ok(fake):
     fake.deny[dialect.MAV_CMD_DO_SET_MODE] = "Mode change denied: no position estimate"
     base = [PY, "-m", "ground", "--connect", f"udpout:127.0.0.1:{fake.port}", "--timeout", "3"]
-    p = subprocess.run([*base, "mode", "posctl"], capture_output=True, text=True, timeout=30, cwd=ROOT)
+    p = subprocess.run([*base, "mode", "posctl"], capture_output=True, text=True, timeout=30, cwd=ROOT, env=ENV)
     assert p.returncode == 4 and "no position estimate" in p.stderr
     assert len(p.stderr.strip().splitlines()) <= 3
     del fake.deny[dialect.MAV_CMD_DO_SET_MODE]
     p = subprocess.run([*base, "--json", "mode", "AUTO.loiter"], capture_output=True, text=True, timeout=30,
-                       cwd=ROOT)
+                       cwd=ROOT, env=ENV)
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["mode"] == "AUTO.LOITER"

@@ -18,6 +18,7 @@ import pathlib
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 
@@ -31,6 +32,19 @@ START = ROOT / "scripts" / "start_sitl.sh"
 SPEED = float(os.environ.get("GROUND_E2E_SPEED", "2"))
 PLAN = ROOT / "ground" / "missions" / "contact_task.plan"
 
+
+def fast_env() -> dict:
+    """The environment for the subprocesses started here, with a byte-code cache outside the tree: the
+    generated dialect module is 1.8 MB of source, and compiling it on every start (PYTHONDONTWRITEBYTECODE)
+    costs 1-2 s per CLI call."""
+    env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env.setdefault("PYTHONPYCACHEPREFIX", os.path.join(tempfile.gettempdir(), "ground-tests-pycache"))
+    return env
+
+
+ENV = fast_env()
+
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(not START.exists(), reason="scripts/start_sitl.sh missing")]
 
 
@@ -43,7 +57,7 @@ class Sitl:
         self.proc = subprocess.Popen(
             ["bash", str(START), "--instance", str(instance), "--speed", str(SPEED), "--headless",
              "--log-dir", str(log_dir / "run"), "--duration", str(duration_s)],
-            cwd=ROOT, stdout=self.out, stderr=subprocess.STDOUT, start_new_session=True)
+            cwd=ROOT, stdout=self.out, stderr=subprocess.STDOUT, start_new_session=True, env=ENV)
         self.log_path = log_dir / "start_sitl.out"
 
     def log(self) -> str:
@@ -64,7 +78,7 @@ class Sitl:
 
 def ground(url: str, *args: str, timeout: float = 120.0, cli_timeout: float = 5.0) -> subprocess.CompletedProcess:
     return subprocess.run([PY, "-m", "ground", "--connect", url, "--timeout", str(cli_timeout), *args],
-                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+                          capture_output=True, text=True, timeout=timeout, cwd=ROOT, env=ENV)
 
 
 def ok(p: subprocess.CompletedProcess, what: str) -> dict | None:
@@ -132,7 +146,7 @@ def test_contact_mission_from_the_cli(sitl):
 
     # slide 1 m north at 4 N, staying in contact; meanwhile a second ground station samples status --json
     slide = subprocess.Popen([PY, "-m", "ground", "--connect", s.api, "--timeout", "5", "--json", "contact", "task",
-                              "--north", "1", "--speed", "0.15", "--stay"], cwd=ROOT, stdout=subprocess.PIPE,
+                              "--north", "1", "--speed", "0.15", "--stay"], cwd=ROOT, env=ENV, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
     samples: list[dict] = []
     stop = threading.Event()
