@@ -2,92 +2,113 @@
 
 Each scenario gives the setpoint as a function of simulated time and the parameter overrides that define
 it. The initial plant state and the world (contact plane) belong to sitl/scenarios.py. "NTSM" variants are
-the same scenarios with DOB_EN = 0.
+the same scenarios with DOB_EN = 0 (CONTROLLER_VARIANTS).
+
+The trajectories are small compiled functions that write the flat setpoint vector (layout S_*), so that a
+1 kHz loop can take the vector directly (`FlightScenario.vector_at_us`, Scheduler.setpoint_vector_source);
+`setpoint_at_us` gives the same values as a Setpoint object (built from that vector: one implementation).
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from flightstack.control import layout as L  # noqa: N812
+from flightstack.control._jit import njit, refresh_stale_caches
 from flightstack.control.types import ArmMode, Setpoint
 
-SetpointFn = Callable[[float], Setpoint]
-
-
-def _spiral(t: float) -> Setpoint:
-    """Sim 1: x_d = sin 0.5t, y_d = cos 0.5t, z_d = t; arm held at q = (0, 0)."""
-    s, c = math.sin(0.5 * t), math.cos(0.5 * t)
-    return Setpoint(
-        pos_w_m=(s, c, t),
-        vel_w_m_s=(0.5 * c, -0.5 * s, 1.0),
-        acc_w_m_s2=(-0.25 * s, -0.25 * c, 0.0),
-        arm_mode=ArmMode.HOLD,
-        q_target_rad=(0.0, 0.0),
-    )
-
-
-def _spiral_arm(t: float) -> Setpoint:
-    """Sim 2: Sim 1 with q_d = (sin t, sin t) rad tracked by the joint PID."""
-    s, c = math.sin(0.5 * t), math.cos(0.5 * t)
-    sq, cq = math.sin(t), math.cos(t)
-    return Setpoint(
-        pos_w_m=(s, c, t),
-        vel_w_m_s=(0.5 * c, -0.5 * s, 1.0),
-        acc_w_m_s2=(-0.25 * s, -0.25 * c, 0.0),
-        arm_mode=ArmMode.JOINT_TRAJ,
-        q_target_rad=(sq, sq),
-        qd_target_rad_s=(cq, cq),
-        qdd_target_rad_s2=(-sq, -sq),
-    )
-
-
-def _contact_slide(t: float) -> Setpoint:
-    """Sim 3: x_d = 0, y_d = cos 0.5t, z_d = 0, pressing F_d = 4 N at the tip target P = (0.25, 0) in A."""
-    s, c = math.sin(0.5 * t), math.cos(0.5 * t)
-    return Setpoint(
-        pos_w_m=(0.0, c, 0.0),
-        vel_w_m_s=(0.0, -0.5 * s, 0.0),
-        acc_w_m_s2=(0.0, -0.25 * c, 0.0),
-        force_target_n=4.0,
-        arm_mode=ArmMode.CONTACT,
-        tip_target_a_m=(0.25, 0.0),
-    )
-
-
+HOVER, SIM1, SIM2, SIM3 = 0, 1, 2, 3
 HOVER_ALT_M = 2.0
 HOVER_CLIMB_S = 5.0
+SIM3_FORCE_N = 4.0
+SIM3_TIP_A_M = (0.25, 0.0)
+_HOLD = float(ArmMode.HOLD)
+_STOW = float(ArmMode.STOW)
+_TRAJ = float(ArmMode.JOINT_TRAJ)
+_CONTACT = float(ArmMode.CONTACT)
 
 
-def _hover(t: float) -> Setpoint:
-    """From the ground at home (sitl's "hover" start): a minimum-jerk climb from z = 0 to HOVER_ALT_M over
-    HOVER_CLIMB_S, then hold; arm stowed. (A step of the position setpoint saturates the rotors.)"""
-    tau = min(max(t / HOVER_CLIMB_S, 0.0), 1.0)
-    h, T = HOVER_ALT_M, HOVER_CLIMB_S
-    z = h * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
-    vz = h / T * (30 * tau**2 - 60 * tau**3 + 30 * tau**4)
-    az = h / T**2 * (60 * tau - 180 * tau**2 + 120 * tau**3)
-    return Setpoint(pos_w_m=(0.0, 0.0, z), vel_w_m_s=(0.0, 0.0, vz), acc_w_m_s2=(0.0, 0.0, az), arm_mode=ArmMode.STOW)
+@njit
+def trajectory_vector(kind: int, t: float, out: np.ndarray) -> None:
+    """Setpoint vector (layout S_*) of scenario `kind` at time t (s), world NWU.
+
+    SIM1: x_d = sin 0.5t, y_d = cos 0.5t, z_d = t; arm held at q = (0, 0).
+    SIM2: SIM1 with q_d = (sin t, sin t) rad (and its rates) tracked by the joint PID.
+    SIM3: x_d = 0, y_d = cos 0.5t, z_d = 0, pressing F_d = 4 N at the tip target P = (0.25, 0) m in A.
+    HOVER: from the ground at home (sitl's "hover" start), a minimum-jerk climb from z = 0 to HOVER_ALT_M
+           over HOVER_CLIMB_S, then hold; arm stowed (a position step would saturate the rotors)."""
+    for i in range(L.NS):
+        out[i] = 0.0
+    out[L.S_TIP] = SIM3_TIP_A_M[0]
+    out[L.S_TIP + 1] = SIM3_TIP_A_M[1]
+    s = np.sin(0.5 * t)
+    c = np.cos(0.5 * t)
+    if kind == HOVER:
+        tau = min(max(t / HOVER_CLIMB_S, 0.0), 1.0)
+        h = HOVER_ALT_M
+        T = HOVER_CLIMB_S
+        out[L.S_POS + 2] = h * (10.0 * tau**3 - 15.0 * tau**4 + 6.0 * tau**5)
+        out[L.S_VEL + 2] = h / T * (30.0 * tau**2 - 60.0 * tau**3 + 30.0 * tau**4)
+        out[L.S_ACC + 2] = h / T**2 * (60.0 * tau - 180.0 * tau**2 + 120.0 * tau**3)
+        out[L.S_ARM] = _STOW
+    elif kind == SIM3:
+        out[L.S_POS + 1] = c
+        out[L.S_VEL + 1] = -0.5 * s
+        out[L.S_ACC + 1] = -0.25 * c
+        out[L.S_FD] = SIM3_FORCE_N
+        out[L.S_ARM] = _CONTACT
+    else:
+        out[L.S_POS] = s
+        out[L.S_POS + 1] = c
+        out[L.S_POS + 2] = t
+        out[L.S_VEL] = 0.5 * c
+        out[L.S_VEL + 1] = -0.5 * s
+        out[L.S_VEL + 2] = 1.0
+        out[L.S_ACC] = -0.25 * s
+        out[L.S_ACC + 1] = -0.25 * c
+        if kind == SIM2:
+            sq = np.sin(t)
+            cq = np.cos(t)
+            out[L.S_ARM] = _TRAJ
+            for j in range(2):
+                out[L.S_QT + j] = sq
+                out[L.S_QDT + j] = cq
+                out[L.S_QDDT + j] = -sq
+        else:
+            out[L.S_ARM] = _HOLD
 
 
 @dataclass(frozen=True)
 class FlightScenario:
     name: str
-    setpoint: SetpointFn  # t_s -> Setpoint
+    kind: int  # HOVER, SIM1, SIM2, SIM3
     duration_s: float
-    params: dict[str, float] = field(default_factory=dict)  # overrides of the defaults
+    params: dict[str, float] = field(default_factory=dict)  # overrides of the parameter defaults
     description: str = ""
 
+    def vector_at_us(self, t_us: int) -> np.ndarray:
+        """The setpoint vector (layout S_*) at simulated time t_us."""
+        v = np.empty(L.NS)
+        trajectory_vector(self.kind, t_us * 1e-6, v)
+        return v
+
     def setpoint_at_us(self, t_us: int) -> Setpoint:
-        return self.setpoint(t_us * 1e-6)
+        """The same setpoint as a Setpoint object."""
+        return Setpoint.from_vector(self.vector_at_us(t_us))
+
+    def setpoint(self, t_s: float) -> Setpoint:
+        v = np.empty(L.NS)
+        trajectory_vector(self.kind, float(t_s), v)
+        return Setpoint.from_vector(v)
 
 
 SCENARIOS: dict[str, FlightScenario] = {
-    "hover": FlightScenario("hover", _hover, 20.0, {}, "take off from home, hover 2 m above it"),
-    "paper-sim1": FlightScenario("paper-sim1", _spiral, 30.0, {}, "spec Sim 1: spiral, arm held"),
-    "paper-sim2": FlightScenario("paper-sim2", _spiral_arm, 30.0, {}, "spec Sim 2: spiral, arm swinging"),
-    "paper-sim3": FlightScenario("paper-sim3", _contact_slide, 30.0, {}, "spec Sim 3: slide along y, 4 N"),
+    "hover": FlightScenario("hover", HOVER, 20.0, {}, "take off from home, hover 2 m above it"),
+    "paper-sim1": FlightScenario("paper-sim1", SIM1, 30.0, {}, "spec Sim 1: spiral, arm held"),
+    "paper-sim2": FlightScenario("paper-sim2", SIM2, 30.0, {}, "spec Sim 2: spiral, arm swinging"),
+    "paper-sim3": FlightScenario("paper-sim3", SIM3, 30.0, {}, "spec Sim 3: slide along y, 4 N"),
 }
 
 #: Parameter overrides of the controller variants compared in the paper.
@@ -102,3 +123,6 @@ def get_scenario(name: str) -> FlightScenario:
         return SCENARIOS[name]
     except KeyError:
         raise KeyError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}") from None
+
+
+refresh_stale_caches(globals(), "scenarios")

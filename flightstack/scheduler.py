@@ -36,8 +36,10 @@ MAV_MODE_FLAG_HIL_ENABLED = 32
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 
 _ZERO_CONTROLS = (0.0,) * N_CONTROLS
+_SP_SHAPE = (L.NS,)
 
 SetpointSource = Callable[[int], Setpoint]
+SetpointVectorSource = Callable[[int], np.ndarray]  # t_us -> setpoint vector (layout S_*), e.g. FlightScenario
 
 
 @njit
@@ -61,10 +63,12 @@ class Scheduler:
         controller: Controller | None = None,
         setpoint: Setpoint | None = None,
         setpoint_source: SetpointSource | None = None,
+        setpoint_vector_source: SetpointVectorSource | None = None,
     ) -> None:
         self.params = params
         self.controller = controller if controller is not None else Controller(params)
         self.setpoint_source = setpoint_source
+        self.setpoint_vector_source = setpoint_vector_source
         self.armed = False
         self.now_us: int | None = None
         self.tick_count = 0
@@ -98,7 +102,14 @@ class Scheduler:
     @property
     def setpoint(self) -> Setpoint:
         """The setpoint in force (the last accepted one)."""
+        if self._setpoint is None:  # accepted as a vector: build the object once, on demand
+            self._setpoint = Setpoint.from_vector(self._sp_vec)
         return self._setpoint
+
+    @property
+    def setpoint_vector(self) -> np.ndarray:
+        """The setpoint in force as its vector (layout S_*); read-only by convention."""
+        return self._sp_vec
 
     def set_setpoint(self, sp: Setpoint) -> str | None:
         """Accept `sp` for the next ticks, or return why it is rejected (the previous one stays)."""
@@ -127,10 +138,18 @@ class Scheduler:
         self.tick_count += 1
         cand_sp = None
         cand = self._sp_vec
-        if self.setpoint_source is not None:
+        new = False
+        if self.setpoint_vector_source is not None:
+            v = self.setpoint_vector_source(t_us)
+            if isinstance(v, np.ndarray) and v.shape == _SP_SHAPE and v.dtype == np.float64:
+                cand, new = v, True
+            else:
+                self._reject(f"malformed setpoint vector: {type(v).__name__} {getattr(v, 'shape', '')}")
+        elif self.setpoint_source is not None:
             cand_sp = self.setpoint_source(t_us)
             try:
                 cand = cand_sp.to_vector()
+                new = True
             except (TypeError, ValueError, IndexError, AttributeError) as exc:
                 self._reject(f"malformed setpoint: {exc}")
                 cand_sp, cand = None, self._sp_vec
@@ -147,7 +166,7 @@ class Scheduler:
         meas = Measurement(t_us, mvec, finite)
         self.last_measurement = meas
         rejected = False
-        if cand_sp is not None:
+        if new:
             if code == 0:
                 self._setpoint = cand_sp
                 self._sp_vec = cand

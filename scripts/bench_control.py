@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pathlib
 import statistics
 import sys
@@ -72,9 +73,13 @@ def bench(n_ticks: int, loop_s: float) -> dict:
 
     res["kernel_us"] = median_us(lambda: control_tick(g, x, meas.vec, spv, out), n_ticks)
     res["controller_us"] = median_us(lambda: ctl.update(sp, meas), n_ticks)
-    src = get_scenario("paper-sim2").setpoint_at_us
-    sched.setpoint_source = src
+    sc = get_scenario("paper-sim2")
+    src = sc.setpoint_at_us
+    sched.setpoint_vector_source = sc.vector_at_us
     res["scheduler_us"] = median_us(lambda: sched.on_sensor_frame(frame), n_ticks)
+    sched.setpoint_vector_source = None
+    sched.setpoint_source = src
+    res["scheduler_obj_us"] = median_us(lambda: sched.on_sensor_frame(frame), n_ticks)
     sched.setpoint_source = None
     res["scheduler_const_sp_us"] = median_us(lambda: sched.on_sensor_frame(frame), n_ticks)
     # pieces of the scheduler tick
@@ -130,11 +135,12 @@ def main(argv: list[str] | None = None) -> int:
     print("control tick (median us per tick; target <= 10 us for the full tick)")
     print(f"  kernel (compiled tick on flat vectors)        {r['kernel_us']:8.2f}")
     print(f"  controller (Setpoint + Measurement -> output) {r['controller_us']:8.2f}")
-    print(f"  scheduler (frame -> actuator frame, Sim 2)    {r['scheduler_us']:8.2f}")
+    print(f"  scheduler (frame -> actuator frame, Sim 2)    {r['scheduler_us']:8.2f}  (trajectory as a vector)")
+    print(f"    same, trajectory as Setpoint objects        {r['scheduler_obj_us']:8.2f}")
     print(f"    same, constant setpoint                     {r['scheduler_const_sp_us']:8.2f}")
-    print(f"    of which estimator                          {r['estimator_us']:8.2f}")
-    print(f"    of which setpoint generation (trajectory)   {r['setpoint_gen_us']:8.2f}")
-    print(f"    of which setpoint validation                {r['setpoint_check_us']:8.2f}")
+    print(f"    estimator alone                             {r['estimator_us']:8.2f}")
+    print(f"    Setpoint object of the trajectory           {r['setpoint_gen_us']:8.2f}")
+    print(f"    set_setpoint (to_vector + validation)       {r['setpoint_check_us']:8.2f}")
     print("closed loop (plant RK4 + scheduler over sim-link frames; target >= 40x real time)")
     print(
         f"  real-time factor                              {r['closed_loop_rtf']:8.1f}x"
@@ -150,6 +156,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"    {'scheduler tick (flight-stack side)':44s}{r['scheduler_us']:8.2f}")
     print(f"    {'actuator frame -> plant inputs':44s}{r['wire_actuators_us']:8.2f}")
     print(f"    {'plant RK4 step':44s}{r['plant_step_us']:8.2f}")
+    parts = r["sensor_frame_us"] + r["scheduler_us"] + r["wire_actuators_us"] + r["plant_step_us"]
+    print(f"    {'sum of the parts':44s}{parts:8.2f}   (= {1e6 / parts / 1e3:.1f}x real time if nothing else ran)")
+    la = os.getloadavg()
+    print(
+        f"machine load average during the run: {la[0]:.1f} / {la[1]:.1f} / {la[2]:.1f} on {os.cpu_count()} cores"
+        " (a shared machine: the wall-clock real-time factor falls with the load, the medians much less)"
+    )
     return 0
 
 

@@ -105,7 +105,7 @@ class ClosedLoop:
             if record:
                 frames_.append(frame)
                 outs.append(sched.last_output)
-                sps.append(sched.setpoint)
+                sps.append(sched.setpoint_vector)
         wall = time.perf_counter() - t0
         if not record:
             return None
@@ -118,12 +118,13 @@ def _make_log(frames_, outs, sps, wall) -> RunLog:
     out = np.stack([o.vec if o is not None else zero for o in outs]) if n else np.zeros((0, L.NO))
     pos = np.array([f.pos_ned_m for f in frames_]) * (1.0, -1.0, -1.0)
     lump = np.array([f.lumped_force_ned_n for f in frames_]) * (1.0, -1.0, -1.0)
+    sp = np.stack(sps) if n else np.zeros((0, L.NS))
     return RunLog(
         t_s=np.array([f.time_usec for f in frames_]) * 1e-6,
         pos_w_m=pos,
-        ref_pos_w_m=np.array([s.pos_w_m for s in sps]),
+        ref_pos_w_m=sp[:, L.S_POS : L.S_POS + 3],
         force_n=np.array([f.normal_force_n for f in frames_]),
-        force_target_n=np.array([s.force_target_n for s in sps]),
+        force_target_n=sp[:, L.S_FD],
         in_contact=np.array([f.in_contact for f in frames_], dtype=bool),
         q_rad=np.array([f.q_rad for f in frames_]),
         out=out,
@@ -162,7 +163,7 @@ def build(
     if setpoint is not None:
         sched = Scheduler(store, setpoint=setpoint)
     else:
-        sched = Scheduler(store, setpoint=fs.setpoint_at_us(0), setpoint_source=fs.setpoint_at_us)
+        sched = Scheduler(store, setpoint=fs.setpoint_at_us(0), setpoint_vector_source=fs.vector_at_us)
     sched.arm()
     return ClosedLoop(plant, sched, with_truth=with_truth)
 

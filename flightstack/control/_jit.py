@@ -24,7 +24,12 @@ log = logging.getLogger(__name__)
 _ROOT = pathlib.Path(__file__).resolve().parent.parent.parent
 KERNEL_SOURCES = tuple(
     sorted((_ROOT / "flightstack" / "control").glob("*.py"))
-    + [_ROOT / "flightstack" / "estimator.py", _ROOT / "flightstack" / "scheduler.py", _ROOT / "protocol" / "frames.py"]
+    + [
+        _ROOT / "flightstack" / "estimator.py",
+        _ROOT / "flightstack" / "scheduler.py",
+        _ROOT / "flightstack" / "scenarios.py",
+        _ROOT / "protocol" / "frames.py",
+    ]
 )
 
 

@@ -49,6 +49,15 @@ class Setpoint:
     qdd_target_rad_s2: Vec2 = (0.0, 0.0)
     tip_target_a_m: Vec2 = (0.25, 0.0)
 
+    @staticmethod
+    def from_vector(v: np.ndarray) -> Setpoint:
+        """Inverse of to_vector (arm_mode becomes an ArmMode)."""
+        t = v.tolist()
+        return Setpoint(
+            (t[0], t[1], t[2]), (t[3], t[4], t[5]), (t[6], t[7], t[8]), t[9], t[10], t[11], ArmMode(int(t[12])),
+            (t[13], t[14]), (t[15], t[16]), (t[17], t[18]), (t[19], t[20]),
+        )  # fmt: skip
+
     def to_vector(self) -> np.ndarray:
         """The flat float64 vector of flightstack.control.layout (S_*)."""
         p, v, a = self.pos_w_m, self.vel_w_m_s, self.acc_w_m_s2

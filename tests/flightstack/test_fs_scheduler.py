@@ -132,3 +132,30 @@ def test_parameter_change_takes_effect_next_tick():
     assert b[0] == pytest.approx(math.sqrt(3.0 * 9.81 / (4 * 1.5e-5)) / 1100.0, rel=1e-6) and b[0] > a[0]
     assert p.set("POS_SP_VMAX", 1.0) is None
     assert s.set_setpoint(Setpoint(vel_w_m_s=(2.0, 0.0, 0.0))) is not None
+
+
+def test_scenario_vectors_and_setpoints_agree():
+    from flightstack.scenarios import SCENARIOS
+
+    for sc in SCENARIOS.values():
+        for t_us in (0, 1_234_000, 7_000_000):
+            v = sc.vector_at_us(t_us)
+            assert np.array_equal(sc.setpoint_at_us(t_us).to_vector(), v)
+    t = 3.0
+    sp = SCENARIOS["paper-sim2"].setpoint(t)
+    assert sp.pos_w_m == pytest.approx((math.sin(0.5 * t), math.cos(0.5 * t), t))
+    assert sp.q_target_rad == pytest.approx((math.sin(t),) * 2) and sp.arm_mode == ArmMode.JOINT_TRAJ
+    sp3 = SCENARIOS["paper-sim3"].setpoint(t)
+    assert sp3.force_target_n == 4.0 and sp3.arm_mode == ArmMode.CONTACT and sp3.pos_w_m[2] == 0.0
+
+
+@pytest.mark.parametrize("bad", [np.full(21, np.nan), np.zeros(20), [0.0] * 21, np.zeros(21, dtype=np.float32)])
+def test_bad_setpoint_vectors_rejected(bad):
+    good = Setpoint(pos_w_m=(0.0, 1.0, 0.0))
+    s = Scheduler(ParamStore(), setpoint=good)
+    s.arm()
+    ref = s.on_sensor_frame(_frame(0)).controls
+    s.setpoint_vector_source = lambda t_us: bad
+    out = s.on_sensor_frame(_frame(1000)).controls
+    assert s.rejected_count == 1 and s.setpoint is good
+    assert out == pytest.approx(ref, abs=1e-6)
