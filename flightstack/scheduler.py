@@ -7,8 +7,11 @@ The actuator frame carries the same time_usec, flags bit 0 (lockstep) and the ch
 XML: controls[0..3] = rotor omega / ROTOR_OMEGA_MAX (0..1), controls[4..5] = joint qdd / JOINT_QDD_MAX
 (-1..1), the rest 0. Disarmed: all controls 0 and the controller held in reset.
 
-Setpoints come from `set_setpoint` (commander, navigator, GCS) or from a `setpoint_source(t_us)` callable
-evaluated every tick (trajectories). A non-finite or out-of-range setpoint is rejected with a reason; the
+Setpoints come from `set_setpoint` (commander, navigator, GCS), or from a callable evaluated every tick
+(trajectories): `setpoint_source(t_us) -> Setpoint`, or the cheaper `setpoint_vector_source(t_us) -> vector`
+(layout S_*, e.g. FlightScenario.vector_at_us). Estimator, validation and control tick run in one compiled
+call (`_frame_tick`, composed of the same kernels as measurement_from_frame, validate_setpoint and
+Controller.update). A non-finite or out-of-range setpoint is rejected with a reason; the
 last accepted setpoint stays in force and `rejected_count` counts the rejections. A non-finite measurement
 is not given to the laws either: the previous command is held.
 """
