@@ -108,6 +108,7 @@ class FakeVehicle:
         }
         self.param_sets: list = []
         self.silent = False
+        self.drop: dict[str, int] = {}  # packets to lose: name -> how many times
         self.flipped = False
         self.stop_evt = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
@@ -266,6 +267,9 @@ class FakeVehicle:
         if t in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(m)
         elif t == "MISSION_COUNT":
+            if self.drop.get("MISSION_COUNT", 0) > 0:  # a lost packet: the ground station must resend
+                self.drop["MISSION_COUNT"] -= 1
+                return
             self.upload = [None] * m.count
             self.upload_count = m.count
             if m.count == 0:
@@ -289,6 +293,9 @@ class FakeVehicle:
         elif t == "MISSION_REQUEST_LIST":
             self.mav.mission_count_send(255, 190, len(self.mission), 0)
         elif t == "MISSION_REQUEST_INT":
+            if self.drop.get(f"MISSION_ITEM_{m.seq}", 0) > 0:
+                self.drop[f"MISSION_ITEM_{m.seq}"] -= 1
+                return
             it = self.mission[m.seq]
             self.mav.mission_item_int_send(255, 190, it.seq, it.frame, it.command, 0, it.autocontinue, it.param1,
                                            it.param2, it.param3, it.param4, it.x, it.y, it.z, 0)
@@ -297,6 +304,9 @@ class FakeVehicle:
             self.mav.mission_ack_send(255, 190, dialect.MAV_MISSION_ACCEPTED, 0)
         elif t == "PARAM_REQUEST_LIST":
             for i, name in enumerate(self.params):
+                if self.drop.get(f"PARAM_{i}", 0) > 0:
+                    self.drop[f"PARAM_{i}"] -= 1
+                    continue
                 self._param_value(name, i)
         elif t == "PARAM_REQUEST_READ":
             pid = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else m.param_id
@@ -651,6 +661,19 @@ def test_mission_upload_download_roundtrip(fake, capsys, tmp_path):
             assert a.params == pytest.approx(b.params, abs=1e-4, nan_ok=True)
     rc, _, _ = run(fake, "mission", "clear", capsys=capsys)
     assert rc == 0 and fake.mission == []
+
+
+def test_mission_and_params_survive_lost_packets(fake, capsys, tmp_path):
+    fake.drop.update({"MISSION_COUNT": 2, "MISSION_ITEM_2": 1, "PARAM_1": 1, "PARAM_3": 1})
+    rc, _, err = run(fake, "mission", "upload", str(CONTACT_PLAN), capsys=capsys)
+    assert rc == 0, err
+    assert "resending MISSION_COUNT" in err and len(fake.mission) == 5
+    rc, _, err = run(fake, "mission", "download", str(tmp_path / "m.plan"), capsys=capsys)
+    assert rc == 0, err
+    assert len(missionfiles.load(tmp_path / "m.plan").items) == 5
+    rc, obj, err = run_json(fake, "param", "list", capsys=capsys)
+    assert rc == 0 and obj["count"] == 4, err
+    assert "re-requesting" in err
 
 
 def test_mission_rejected_item(fake, capsys, tmp_path):
