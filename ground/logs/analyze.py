@@ -678,8 +678,8 @@ def timing_section(log: TlogData, cfg: AnalysisConfig):
         return None, "loop timing: no HIL_SENSOR/ODOMETRY/CONTROLLER_STATUS time_usec (sim link) in the log"
     raw = m["time_usec"].astype(np.int64)
     d_raw = np.diff(raw)
-    u = np.unique(raw)
-    d = np.diff(u)
+    u = raw if np.all(d_raw > 0) else np.unique(raw)
+    d = d_raw if u is raw else np.diff(u)
     step = int(cfg.step_us) if cfg.step_us else (int(np.median(d)) if d.size else 0)
     out: dict = {
         "clock": f"{name}.time_usec",
@@ -699,7 +699,13 @@ def timing_section(log: TlogData, cfg: AnalysisConfig):
         out["irregular_steps"] = int(np.count_nonzero((d != step) & ~gap_mask))
     hac = log.get("HIL_ACTUATOR_CONTROLS")
     if hac is not None and name == "HIL_SENSOR":
-        answered = np.isin(u, hac["time_usec"].astype(np.int64))
+        th = hac["time_usec"].astype(np.int64)
+        if th.size == u.size and np.array_equal(th, u):
+            answered = np.ones(u.size, dtype=bool)
+        else:
+            th = np.sort(th)
+            pos = np.clip(np.searchsorted(th, u), 0, max(th.size - 1, 0))
+            answered = th[pos] == u if th.size else np.zeros(u.size, dtype=bool)
         out["unanswered_steps"] = int(np.count_nonzero(~answered))
     # wall clock: how fast the run went, and the jitter of the logged step
     wall = m.t_log_us.astype(np.int64)

@@ -338,23 +338,24 @@ def read_tlog(
     start = np.empty(max_rows, dtype=np.int64)
     extra = np.empty(max_rows, dtype=np.int32)
     scratch = (np.zeros(_scan.N_IDS, dtype=np.int64), np.zeros(_scan.N_COUNTERS, dtype=np.int64))
-    parts: dict[int, dict[str, list[np.ndarray]]] = {}
+    parts: dict[int, _Growing] = {}
+    progress = [0, size]  # bytes read so far, file size: to size the column buffers
     total_counts: dict[int, int] = {}
 
-    carry = b""
+    # one reusable buffer: the bytes carried over from the last chunk (an incomplete record, at most
+    # MAX_RECORD + 8 bytes) go to its front, the next chunk is read in after them
+    space = np.empty(chunk_bytes + 2 * _scan.MAX_RECORD + 16, dtype=np.uint8)
+    mv = memoryview(space)
+    n_carry = 0
+    done = 0
     with open(p, "rb") as f:
         while True:
-            data = f.read(chunk_bytes)
-            final = len(data) < chunk_bytes
-            if not final:
-                # peek: a chunk that ends exactly at the end of the file is final too
-                nxt = f.read(1)
-                if not nxt:
-                    final = True
-                else:
-                    f.seek(-1, os.SEEK_CUR)
-            buf = np.frombuffer(carry + data, dtype=np.uint8)
-            n = buf.size
+            got = f.readinto(mv[n_carry : n_carry + chunk_bytes])
+            done += got
+            final = done >= size or got < chunk_bytes
+            n = n_carry + got
+            buf = space[:n]
+            progress[0] = done
             k, stop = _scan_chunk(
                 buf,
                 n,
@@ -387,10 +388,13 @@ def read_tlog(
                     plans,
                     parts,
                     total_counts,
+                    progress,
                 )
-            carry = bytes(buf[stop:]) if stop < n else b""
             if final:
                 break
+            n_carry = n - stop
+            if n_carry:
+                space[:n_carry] = space[stop:n].copy()
 
     stats.records = int(counters[_scan.C_KNOWN])
     stats.unknown_records = int(counters[_scan.C_UNKNOWN])
@@ -407,13 +411,9 @@ def read_tlog(
     stats.counts = {SCHEMAS[mid].name: c for mid, c in total_counts.items()}
 
     out: dict[str, MessageColumns] = {}
-    for mid, cols in parts.items():
+    for mid in list(parts):
         schema = SCHEMAS[mid]
-        merged = {}
-        for key in list(cols):
-            lst = cols.pop(key)
-            merged[key] = lst[0] if len(lst) == 1 else np.concatenate(lst)
-            del lst
+        merged = parts.pop(mid).finish()
         t_log = merged.pop("__t_log_us")
         sy = merged.pop("__sysid")
         co = merged.pop("__compid")
@@ -502,7 +502,44 @@ class _Plan:
         self.seg_len = np.array([g[2] for g in segs], dtype=np.int64)
 
 
-def _decode_chunk(buf, k, poff, plen, msgid, ts, sysid, compid, want_ids, columns, plans, parts, total_counts):
+class _Growing:
+    """Column buffers of one message type, sized from the first chunk's share of the file (so that a
+    uniform log is decoded straight into arrays of the right size) and grown by 1.5x when needed. Few
+    large arrays instead of many chunk-sized pieces: the memory is returned to the system when freed."""
+
+    def __init__(self, estimate: int):
+        self.cap = max(16, estimate)
+        self.n = 0
+        self.cols: dict[str, np.ndarray] = {}
+
+    def append(self, arrays: dict[str, np.ndarray]) -> None:
+        c = len(next(iter(arrays.values())))
+        if self.n + c > self.cap:
+            self.cap = max(self.n + c, int(self.cap * 1.5))
+            for k, v in self.cols.items():
+                grown = np.empty((self.cap, *v.shape[1:]), dtype=v.dtype)
+                grown[: self.n] = v[: self.n]
+                self.cols[k] = grown
+        for k, v in arrays.items():
+            dst = self.cols.get(k)
+            if dst is None:
+                dst = self.cols[k] = np.empty((self.cap, *v.shape[1:]), dtype=v.dtype)
+            dst[self.n : self.n + c] = v
+        self.n += c
+
+    def finish(self) -> dict[str, np.ndarray]:
+        out = {}
+        for k in list(self.cols):
+            v = self.cols.pop(k)
+            # trim: a copy only when much capacity is unused
+            out[k] = v[: self.n].copy() if self.n < 0.9 * self.cap else v[: self.n]
+            del v
+        return out
+
+
+def _decode_chunk(
+    buf, k, poff, plen, msgid, ts, sysid, compid, want_ids, columns, plans, parts, total_counts, progress
+):
     id_counts = np.zeros(_scan.N_IDS, dtype=np.int64)
     order = _scan.group_by_id(msgid, k, id_counts)
     uniq = np.nonzero(id_counts)[0]
@@ -523,12 +560,15 @@ def _decode_chunk(buf, k, poff, plen, msgid, ts, sysid, compid, want_ids, column
         else:
             _scan.gather_segments(buf, poff, plen, idx, plan.seg_src, plan.seg_dst, plan.seg_len, raw)
         rec = raw.view(plan.dtype).reshape(c)
-        dest = parts.setdefault(mid, {})
+        dest = parts.get(mid)
+        if dest is None:
+            done, size = progress
+            dest = parts[mid] = _Growing(int(c * size / max(done, 1) * 1.02) + 16)
+        arrays = {}
         for name, sl in plan.columns:
             col = rec[name]
-            if sl is not None:
-                col = col[:, sl]
-            dest.setdefault(name, []).append(np.ascontiguousarray(col))
-        dest.setdefault("__t_log_us", []).append(ts[idx].astype(np.int64))
-        dest.setdefault("__sysid", []).append(sysid[idx])
-        dest.setdefault("__compid", []).append(compid[idx])
+            arrays[name] = col[:, sl] if sl is not None else col
+        arrays["__t_log_us"] = ts[idx].view(np.int64)
+        arrays["__sysid"] = sysid[idx]
+        arrays["__compid"] = compid[idx]
+        dest.append(arrays)
