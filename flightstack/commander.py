@@ -36,6 +36,7 @@ from flightstack.control.types import ArmMode
 from flightstack.navigator import (
     SEV_CRITICAL,
     SEV_INFO,
+    SEV_WARNING,
     Arm,
     Idle,
     Land,
@@ -300,9 +301,14 @@ class Commander:
             alt_amsl_m = home_alt + self.params.get("MIS_TAKEOFF_ALT")
         if not math.isfinite(alt_amsl_m):
             return DENIED, "Takeoff denied: altitude not finite"
+        min_amsl = home_alt + self.params.get("MIS_TAKEOFF_ALT")
+        if alt_amsl_m < min_amsl:  # PX4: a takeoff altitude below home + MIS_TAKEOFF_ALT is raised to it
+            if alt_amsl_m < min_amsl - 0.1:
+                self.text(SEV_WARNING, f"Using minimum takeoff altitude: {self.params.get('MIS_TAKEOFF_ALT'):.2f} m")
+            alt_amsl_m = min_amsl
         z_goal = alt_amsl_m - self.nav.projection.alt0_m  # world z up
         if z_goal - self.nav.home_w()[2] < 0.5:
-            return DENIED, f"Takeoff denied: altitude {alt_amsl_m:.1f} m AMSL is less than 0.5 m above home"
+            return DENIED, "Takeoff denied: MIS_TAKEOFF_ALT is less than 0.5 m"
         if self.params.get("GF_MAX_VER_DIST") > 0 and z_goal - self.nav.home_w()[2] > self.params.get(
             "GF_MAX_VER_DIST"
         ):

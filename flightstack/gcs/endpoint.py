@@ -98,6 +98,7 @@ class LinkStats:
     tx_frames: int = 0
     tx_datagrams: int = 0
     tx_errors: int = 0
+    rx_errors: int = 0
 
 
 class _UdpTransport:
@@ -274,6 +275,7 @@ class GcsEndpoint:
             self.close()
             raise
         self.tlog = TlogWriter(tlog_path) if tlog_path else None
+        self._closed = False
         self._poller = select.poll()
         self._other_links = False
         for lk in self.links:
@@ -287,6 +289,8 @@ class GcsEndpoint:
     def poll(self, max_datagrams: int = MAX_DATAGRAMS_PER_POLL) -> list[tuple[object, GcsLink]]:
         """Read what has arrived (bounded), return [(message, link)] of valid frames, in arrival order."""
         out: list[tuple[object, GcsLink]] = []
+        if self._closed:
+            return out
         if self._poller is not None:
             ready = self._poller.poll(0)  # one system call tells which UDP links have data
             if not ready and not self._other_links:
@@ -301,7 +305,9 @@ class GcsEndpoint:
                 try:
                     got = link.transport.recv()
                 except OSError as exc:
-                    log.warning("GCS link %s: receive error %s", link.url, exc)
+                    link.stats.rx_errors += 1
+                    if link.stats.rx_errors == 1:
+                        log.warning("GCS link %s: receive error %s (counted, logged once)", link.url, exc)
                     break
                 if got is None:
                     break
@@ -341,6 +347,9 @@ class GcsEndpoint:
             self._tlog_buf.append(buf)
 
     def flush(self) -> None:
+        if self._closed:
+            self._tlog_buf = []
+            return
         for lk in self.links:
             lk.flush()
         if self._tlog_buf:
@@ -352,8 +361,11 @@ class GcsEndpoint:
         return any(lk.peers for lk in self.links)
 
     def close(self) -> None:
+        if getattr(self, "_closed", False):
+            return
         with contextlib.suppress(Exception):
             self.flush()
+        self._closed = True
         for lk in self.links:
             lk.close()
         if getattr(self, "tlog", None) is not None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 
+from flightstack import commander as cmdr
 from protocol import frames
 from protocol.mav import dialect
 
@@ -65,6 +66,7 @@ CONTROL_BITS = (
     | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 )
 
+GEOFENCE_REASONS = {cmdr.FailsafeReason.GEOFENCE_HORIZONTAL, cmdr.FailsafeReason.GEOFENCE_VERTICAL}
 BAT_CAPACITY_S = 1200.0  # simulated endurance at full drain, for BATTERY_STATUS only
 BAT_FULL_V, BAT_EMPTY_V, BAT_CELLS = 4.2, 3.5, 4
 
@@ -144,6 +146,13 @@ def sys_status(v):
         )
     if c.prearm_failures():
         health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
+    # geofence: present; enabled when a limit is set; healthy unless violated (MAVProxy's fence module reads it)
+    gf = M.MAV_SYS_STATUS_GEOFENCE
+    present |= gf
+    if v.params.get("GF_MAX_HOR_DIST") > 0 or v.params.get("GF_MAX_VER_DIST") > 0:
+        enabled |= gf
+    if not (c.failsafes & GEOFENCE_REASONS):
+        health |= gf
     volt, pct = v.battery()
     return M.MAVLink_sys_status_message(
         present & 0xFFFFFFFF,

@@ -121,7 +121,7 @@ class SimHarness:
     def stop(self) -> None:
         self._stop.set()
         if self._thread is not None:
-            self._thread.join(timeout=10)
+            self._thread.join(timeout=60)
         for c in self._clients:
             with contextlib.suppress(Exception):
                 c.close()
