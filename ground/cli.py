@@ -12,6 +12,7 @@ import json
 import logging
 import math
 import sys
+import textwrap
 import time
 
 from ground import commands, missionfiles, status
@@ -142,7 +143,17 @@ def _finite(s: str) -> float:
 
 
 class _Formatter(argparse.RawDescriptionHelpFormatter):
-    pass
+    """Wraps plain paragraphs of descriptions to the terminal; keeps indented blocks (exit codes) as written."""
+
+    def _fill_text(self, text, width, indent):
+        out = []
+        for para in text.split("\n\n"):
+            if any(ln.startswith(" ") for ln in para.splitlines()[1:]) or para.startswith("exit codes"):
+                out.append(para)
+            else:
+                out.append(textwrap.fill(" ".join(para.split()), width, initial_indent=indent,
+                                         subsequent_indent=indent))
+        return "\n\n".join(out)
 
 
 def build_parser() -> argparse.ArgumentParser:
