@@ -102,8 +102,9 @@ class Gcs:
         with self.cv:
             return len(self.msgs)
 
-    def wait(self, types, cond=None, timeout_s: float = 15.0, since: int | None = None):
-        """First message of `types` (str or list) from index `since` (default: from now) with cond(m)."""
+    def wait(self, types, cond=None, timeout_s: float = 15.0, since: int | None = None, with_index: bool = False):
+        """First message of `types` (str or list) from index `since` (default: from now) with cond(m);
+        with_index: (message, index after it) so that a caller can go on scanning from there."""
         if isinstance(types, str):
             types = (types,)
         i = self.mark() if since is None else since
@@ -114,10 +115,10 @@ class Gcs:
                     m = self.msgs[i][1]
                     i += 1
                     if m.get_type() in types and m.get_srcSystem() == self.sysid and (cond is None or cond(m)):
-                        return m
+                        return (m, i) if with_index else m
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    return None
+                    return (None, i) if with_index else None
                 self.cv.wait(min(left, 0.2))
 
     def since(self, types, start: int = 0) -> list[tuple[float, object]]:

@@ -1,6 +1,6 @@
 """A catalogue of bad input against the real processes over real UDP and TCP, each row with its expected answer.
 
-One SITL (start_sitl.sh, instance 61, --speed 0, no scenario) serves the whole table: the rows of GROUND run
+One SITL (start_sitl.sh, instance 73, --speed 0, no scenario) serves the whole table: the rows of GROUND run
 while it is disarmed on the ground, then the vehicle arms and takes off to 3 m and the rows of AIR run while it
 holds there; after every AIR row the vehicle must still be armed in HOLD within POS_TOL_M of where it held.
 Expected answers follow PX4 (and the MAVLink microservice specs where PX4 leaves a choice):
@@ -36,7 +36,7 @@ from tests.robustness.rig import NAN, Gcs, SitlRun, raw_v2
 from tests.system.procs import Procs, read_log, wait_exit
 
 M = dialect
-INST = 61
+INST = 73  # (61 is tests/gcs/test_gcs_e2e.py's)
 POS_TOL_M = 0.05
 LAT0, LON0 = 47.397742, 8.545594
 INF = math.inf
@@ -166,10 +166,11 @@ def upload(items, mtype=0, count=None):
         g.send(lambda mav: mav.mission_count_send(v.sysid, 1, len(items) if count is None else count, mtype))
         deadline = time.monotonic() + 15
         while time.monotonic() < deadline:
-            r = g.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], timeout_s=5, since=i)
+            r, j = g.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], timeout_s=5, since=i,
+                          with_index=True)
             if r is None or r.get_type() == "MISSION_ACK":
                 return i
-            i = g.mark()
+            i = j
             if r.seq >= len(items):
                 return i
             fr, c, p1, p2, p3, p4, x, y, z = items[r.seq]
@@ -453,7 +454,7 @@ def test_the_hover_held_through_the_whole_catalogue(airborne):
 
 
 # --- the sim link: a scripted simulator feeding the real flight stack -----------------------------------
-SIM_INST = 62
+SIM_INST = 74
 STEPS_PER_PHASE = 150
 
 

@@ -1,4 +1,4 @@
-"""Logs survive SIGKILL: both processes (and the launcher) are killed mid-flight with SIGKILL; every complete
+"""Logs survive SIGKILL: both processes are killed mid-flight with SIGKILL; every complete
 record of sim.tlog and gcs.tlog written before the kill is readable by pymavlink, to the end of the file, and
 at most a partial last record is lost.
 
@@ -11,15 +11,35 @@ from __future__ import annotations
 import os
 import pathlib
 import signal
+import subprocess
 import time
 
 import pytest
 
 from protocol.mav import mavutil
 from tests.robustness.rig import SitlRun, wait_for
-from tests.system.procs import Procs, group_alive
+from tests.system.procs import Procs
 
 INST = 64
+
+
+def child_pids(instance: int) -> list[int]:
+    """Pids of the simulator and the flight stack of one instance (exactly one each)."""
+    out = []
+    for mod in ("sitl", "flightstack"):
+        r = subprocess.run(["pgrep", "-f", "--", f"-m {mod} --instance {instance} "], capture_output=True, text=True)
+        pids = [int(x) for x in r.stdout.split()]
+        assert len(pids) == 1, (mod, pids)
+        out += pids
+    return out
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
 
 
 def scan_records(path: pathlib.Path) -> tuple[int, int]:
@@ -77,9 +97,12 @@ def test_sigkill_mid_flight_keeps_every_complete_record(tmp_path):
         assert wait_for(lambda: sim.exists() and sim.stat().st_size > 3_000_000 and gcs.exists()
                         and gcs.stat().st_size > 30_000, 120), run.text()[-3000:]
         assert run.proc.poll() is None, "the run ended before the kill"
-        os.killpg(run.proc.pid, signal.SIGKILL)  # launcher, simulator and flight stack at once
+        pids = child_pids(INST)
+        for pid in pids:  # simulator and flight stack, as close together as two system calls go
+            os.kill(pid, signal.SIGKILL)
         t_kill = time.time()
-        assert wait_for(lambda: not group_alive(run.proc.pid), 10)
+        assert wait_for(lambda: not any(alive(p) for p in pids), 10)
+        run.proc.wait(timeout=15)  # the launcher notices and exits
         run.close()
         for path in (sim, gcs):
             n, partial = scan_records(path)

@@ -84,7 +84,7 @@ def test_vehicle_signs_its_own_frames(signed_vehicle):
     run, g = signed_vehicle
     hb = g.wait("HEARTBEAT", timeout_s=10)
     assert hb is not None and hb.get_msgbuf()[2] & 0x01, "the vehicle's frames are not signed"
-    assert len(hb.get_msgbuf()) == 12 + len(hb.get_payload()) + 13
+    assert len(hb.get_msgbuf()) == 12 + hb.get_msgbuf()[1] + 13  # header, payload, signature
 
 
 def test_signed_commands_are_accepted(signed_vehicle):
