@@ -168,3 +168,10 @@ def test_helpers():
     q = np.array(synth.euler_to_quat(np.array([0.1]), np.array([-0.2]), np.array([3.0]))).T
     assert np.allclose(an.quat_to_euler(q), [[0.1, -0.2, 3.0]])
     assert an.px4_mode_name(an.ids.px4_custom_mode(an.ids.PX4_MAIN_AUTO, an.ids.PX4_AUTO_LAND)) == "AUTO.LAND"
+
+
+def test_metrics_without_series_are_the_same(clean):
+    _, _, log, res = clean
+    lean = an.analyze(log, keep_series=False)
+    assert lean.series == {} and set(res.series) >= {"tracking", "attitude", "observer_force", "contact"}
+    assert lean.to_dict() == res.to_dict()
