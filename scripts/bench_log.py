@@ -216,6 +216,7 @@ def _time_reader(path: str, repeat: int) -> tuple[list[float], int]:
         t0 = time.perf_counter()
         d = read_tlog(path)
         times.append(time.perf_counter() - t0)
+        print(f"reader run: {times[-1]:.1f} s, load {os.getloadavg()[0]:.1f}", file=sys.stderr)
         n = d.stats.records
         del d
     return times, n
@@ -243,7 +244,13 @@ def _time_analyze(path: str) -> dict:
     )
     wall = time.perf_counter() - t0
     ru = resource.getrusage(resource.RUSAGE_CHILDREN)
-    out = {"wall_s": wall, "peak_rss_mb": ru.ru_maxrss / 1024.0, "exit": p.returncode}
+    out = {
+        "wall_s": wall,
+        "cpu_s": ru.ru_utime + ru.ru_stime,
+        "peak_rss_mb": ru.ru_maxrss / 1024.0,
+        "exit": p.returncode,
+        "load_avg_1min": os.getloadavg()[0],
+    }
     if p.returncode == 0:
         j = json.loads(p.stdout)
         out["duration_s"] = j["summary"]["duration_s"]
@@ -336,8 +343,9 @@ def main(argv: list[str] | None = None) -> int:
         if "analyze" in res:
             a = res["analyze"]
             print(
-                f"log analyze: {a['wall_s']:.1f} s wall, peak RSS {a['peak_rss_mb']:.0f} MB, exit {a['exit']} "
-                f"(targets < 60 s, < 2048 MB)"
+                f"log analyze: {a['wall_s']:.1f} s wall ({a['cpu_s']:.1f} s CPU, load average "
+                f"{a['load_avg_1min']:.1f} on {os.cpu_count()} cores), peak RSS {a['peak_rss_mb']:.0f} MB, "
+                f"exit {a['exit']} (targets < 60 s, < 2048 MB)"
             )
         print("targets met" if ok else "TARGETS NOT MET")
     return 0 if ok else 1

@@ -721,7 +721,7 @@ def timing_section(log: TlogData, cfg: AnalysisConfig):
 
 
 def _own_bounds(log: TlogData) -> list[tuple[float, float]]:
-    return [b for m in log.messages.values() if (b := m.own_time_bounds_s()) is not None]
+    return [log.messages[n].own_time_bounds_s() for n in log.run_clock_messages()]
 
 
 def run_start(log: TlogData) -> float:

@@ -34,6 +34,7 @@ log = logging.getLogger(__name__)
 __all__ = ["TlogError", "TlogData", "MessageColumns", "ReadStats", "read_tlog", "SCHEMAS", "SCHEMA_BY_NAME"]
 
 DEFAULT_CHUNK_BYTES = 16 << 20
+EPOCH_LIKE_S = 1e8  # an own time beyond this (3 years) is Unix time, not simulated or boot time
 
 _NP_TYPES = {
     "float": "<f4",
@@ -235,8 +236,9 @@ class TlogData:
         place messages without their own time on the same clock."""
         if self._clock is None:
             t_log, t_own = [], []
+            keep = set(self.run_clock_messages())
             for m in self.messages.values():
-                if not m.has_own_time or not len(m):
+                if m.name not in keep:
                     continue
                 # sample at most ~2000 points per type: enough for a piecewise-linear map
                 step = max(1, len(m) // 2000)
@@ -254,6 +256,13 @@ class TlogData:
             to = np.maximum.accumulate(to)
             self._clock = (tl, to)
         return self._clock
+
+    def run_clock_messages(self) -> list[str]:
+        """Messages whose own time is the run's clock (simulated or boot time). A time_usec that holds Unix
+        time (allowed by some common messages, e.g. GPS_RAW_INT) is left out while boot-time clocks exist."""
+        timed = {n: m.own_time_bounds_s() for n, m in self.messages.items() if m.has_own_time and len(m)}
+        boot = [n for n, b in timed.items() if b[1] < EPOCH_LIKE_S]
+        return boot if boot else list(timed)
 
     def time_s(self, name: str) -> np.ndarray:
         """Analysis time of each record of `name` in seconds (see the module docstring)."""

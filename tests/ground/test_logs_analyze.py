@@ -175,3 +175,17 @@ def test_metrics_without_series_are_the_same(clean):
     lean = an.analyze(log, keep_series=False)
     assert lean.series == {} and set(res.series) >= {"tracking", "attitude", "observer_force", "contact"}
     assert lean.to_dict() == res.to_dict()
+
+
+def test_unix_time_usec_does_not_become_the_run_clock(tmp_path):
+    """GPS_RAW_INT.time_usec may hold Unix time; the run still starts at 0 and lasts what it lasted."""
+    p = tmp_path / "mixed.tlog"
+    synth.write_sim_tlog(p, synth.SynthSpec(duration_s=1.0, gcs_messages=False))
+    mav = synth.dialect.MAVLink(None, 1, 1)
+    msg = synth.dialect.MAVLink_gps_raw_int_message(synth.T0_UNIX_US, 3, 1, 2, 3, 100, 100, 0, 0, 10)
+    with open(p, "ab") as f:
+        f.write(synth._BE_Q.pack(synth.T0_UNIX_US + 500_000) + msg.pack(mav))
+    log = read_tlog(p)
+    assert "GPS_RAW_INT" not in log.run_clock_messages()
+    res = an.analyze(log)
+    assert res.summary["start_s"] == 0.0 and res.summary["duration_s"] == pytest.approx(1.0)
