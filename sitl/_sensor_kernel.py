@@ -2,8 +2,10 @@
 that `sitl.sensors` wraps.
 
 Inputs, all flat float64 arrays: the state x (layout `sitl.state`), the kernel's auxiliary outputs aux
-(layout `sitl.dynamics` A_*), the noise draws n (N_NOISE values, already scaled by their deviations; zeros
-when the run is noiseless) and the sensor parameters sp (layout S_* below, packed by `pack_sensor_params`).
+(layout `sitl.dynamics` A_*), the standard-normal draws z (N_NOISE values, scaled here by the deviations in
+sp, the same product numpy's `z * std` gives; zeros when the run is noiseless) and the sensor parameters sp
+(layout S_* below, packed by `pack_sensor_params`). `plant_frame_values` also evaluates aux first
+(`sitl.dynamics._eval`), so that the simulator's per-step path is one compiled call.
 Outputs are tuples of floats in the field order of `SensorSample` / `DisturbanceTruth` (spec frames, W = NWU,
 B = FLU) or of `protocol.simlink.SimSensorFrame` (NED / FRD through the compiled `protocol.frames`, every
 float rounded to float32 like `sitl.wire.round_f32`), so the Python side only calls the dataclass.
@@ -26,6 +28,7 @@ import numpy as np
 
 from protocol import frames
 from sitl import dynamics as dyn
+from sitl.dynamics import _eval
 from sitl.state import I_OMEGA, I_POS, I_Q, I_QD, I_QUAT, I_VEL
 from sitl.vec import jit, matTvec, matvec, quat_to_rot, refresh_stale_caches
 
@@ -55,7 +58,8 @@ S_I_NOM = 13  # design-model inertia diagonal (3), kg m^2
 S_KR_NOM = 16  # design-model rotational drag (3), N m s/rad
 S_F_EXT_NED = 19  # configured external force on the wire: NED, float32-rounded (3), N
 S_TAU_EXT_FRD = 22  # configured external torque on the wire: FRD, float32-rounded (3), N m
-N_SENSOR_PARAM = 25
+S_STD = 25  # noise standard deviations (N_NOISE), order NOISE_FIELDS
+N_SENSOR_PARAM = S_STD + N_NOISE
 
 # aux layout constants (plain ints: compile-time constants for numba)
 _A_ACC = dyn.A_ACC
@@ -75,8 +79,32 @@ flip_quat = jit(frames.flip_quat)
 quat_to_euler = jit(frames.quat_to_euler)
 
 
+def noise_std(cfg) -> np.ndarray:
+    """The N_NOISE standard deviations of the sensor noise, in the order of the draws (NOISE_FIELDS)."""
+    s = cfg.sensors
+    std = (
+        [s.accel_noise_m_s2] * 3
+        + [s.gyro_noise_rad_s] * 3
+        + [s.mag_noise_gauss] * 3
+        + [s.odom_pos_noise_m] * 3
+        + [s.odom_vel_noise_m_s] * 3
+        + [s.odom_att_noise_rad] * 3
+        + [s.odom_omega_noise_rad_s] * 3
+        + [s.encoder_noise_rad] * 2
+        + [s.encoder_rate_noise_rad_s] * 2
+        + [s.joint_torque_noise_nm] * 2
+        + [s.force_noise_n] * 3
+        + [s.baro_noise_m]
+        + [s.gps_pos_noise_m] * 3
+        + [s.gps_vel_noise_m_s] * 3
+    )
+    assert len(std) == N_NOISE
+    return np.array(std, dtype=np.float64)
+
+
 def pack_sensor_params(cfg) -> np.ndarray:
-    """The S_* vector of a SimConfig (world, design-model truth values, configured external wrench)."""
+    """The S_* vector of a SimConfig (world, design-model truth values, configured external wrench, noise
+    deviations)."""
     w, tr, d = cfg.world, cfg.truth, cfg.disturbance
     sp = np.empty(N_SENSOR_PARAM)
     sp[S_G] = w.gravity_m_s2
@@ -93,12 +121,24 @@ def pack_sensor_params(cfg) -> np.ndarray:
     # constant over a run: converted once, here, exactly as sitl.wire.sample_to_frame converts them
     sp[S_F_EXT_NED : S_F_EXT_NED + 3] = array("f", frames.flip_vec3(tuple(d.force_w_n))).tolist()
     sp[S_TAU_EXT_FRD : S_TAU_EXT_FRD + 3] = array("f", frames.flip_vec3(tuple(d.torque_b_nm))).tolist()
+    sp[S_STD : S_STD + N_NOISE] = noise_std(cfg)
     return sp
 
 
 @jit
 def _v3(a, i):
     return (float(a[i]), float(a[i + 1]), float(a[i + 2]))
+
+
+@jit
+def _n(z, sp, i):
+    """Noise i: draw times its deviation (numpy's z * std, element i)."""
+    return float(z[i]) * float(sp[S_STD + i])
+
+
+@jit
+def _n3(z, sp, i):
+    return (_n(z, sp, i), _n(z, sp, i + 1), _n(z, sp, i + 2))
 
 
 @jit
@@ -150,19 +190,19 @@ def euler_rates_and_accels(quat_w_b, omega_b, omegad_b):
 
 
 @jit
-def _gps(x, n, sp):
+def _gps(x, z, sp):
     """(lat deg, lon deg, alt AMSL m) of the GPS fix (home = origin of W)."""
-    north = float(x[I_POS]) + float(n[31])
-    east = -(float(x[I_POS + 1]) + float(n[32]))
-    up = float(x[I_POS + 2]) + float(n[33])
+    north = float(x[I_POS]) + _n(z, sp, 31)
+    east = -(float(x[I_POS + 1]) + _n(z, sp, 32))
+    up = float(x[I_POS + 2]) + _n(z, sp, 33)
     lat = float(sp[S_HOME_LAT]) + north / EARTH_RADIUS_M * _RAD2DEG
     lon = float(sp[S_HOME_LON]) + east / float(sp[S_LON_DEN]) * _RAD2DEG
     return lat, lon, float(sp[S_HOME_ALT]) + up
 
 
 @jit
-def _sensors(x, aux, n, sp, noisy):
-    """The SensorSample fields after t_us, in declaration order. n: N_NOISE draws (float64 array)."""
+def _sensors(x, aux, z, sp, noisy):
+    """The SensorSample fields after t_us, in declaration order. z: N_NOISE standard-normal draws."""
     q = (float(x[I_QUAT]), float(x[I_QUAT + 1]), float(x[I_QUAT + 2]), float(x[I_QUAT + 3]))
     R = quat_to_rot(q)
     pos = _v3(x, I_POS)
@@ -171,34 +211,34 @@ def _sensors(x, aux, n, sp, noisy):
     g = float(sp[S_G])
     acc_b = _v3(aux, _A_ACC)
     g_b = matTvec(R, (0.0, 0.0, -g))
-    na = _v3(n, 0)
+    na = _n3(z, sp, 0)
     spec = (acc_b[0] - g_b[0] + na[0], acc_b[1] - g_b[1] + na[1], acc_b[2] - g_b[2] + na[2])
-    gyro = _add3(om, n, 3)
-    mag = _add3(matTvec(R, _v3(sp, S_MAG_W)), n, 6)
-    pos_o = _add3(pos, n, 9)
-    vel_o = _add3(vel, n, 12)
+    gyro = _add3(om, z, sp, 3)
+    mag = _add3(matTvec(R, _v3(sp, S_MAG_W)), z, sp, 6)
+    pos_o = _add3(pos, z, sp, 9)
+    vel_o = _add3(vel, z, sp, 12)
     quat_o = q
-    dq = _v3(n, 15)
+    dq = _n3(z, sp, 15)
     if noisy and (dq[0] != 0.0 or dq[1] != 0.0 or dq[2] != 0.0):
         qn = quat_mul(q, (1.0, 0.5 * dq[0], 0.5 * dq[1], 0.5 * dq[2]))
         nn = math.sqrt(0.0 + qn[0] * qn[0] + qn[1] * qn[1] + qn[2] * qn[2] + qn[3] * qn[3])
         quat_o = (qn[0] / nn, qn[1] / nn, qn[2] / nn, qn[3] / nn)
-    om_o = _add3(om, n, 18)
-    qj = (float(x[I_Q]) + float(n[21]), float(x[I_Q + 1]) + float(n[22]))
-    qdj = (float(x[I_QD]) + float(n[23]), float(x[I_QD + 1]) + float(n[24]))
-    tau = (float(aux[_A_TAU_J]) + float(n[25]), float(aux[_A_TAU_J + 1]) + float(n[26]))
-    f_ee = _add3(_v3(aux, _A_F_ENV), n, 27)
+    om_o = _add3(om, z, sp, 18)
+    qj = (float(x[I_Q]) + _n(z, sp, 21), float(x[I_Q + 1]) + _n(z, sp, 22))
+    qdj = (float(x[I_QD]) + _n(z, sp, 23), float(x[I_QD + 1]) + _n(z, sp, 24))
+    tau = (float(aux[_A_TAU_J]) + _n(z, sp, 25), float(aux[_A_TAU_J + 1]) + _n(z, sp, 26))
+    f_ee = _add3(_v3(aux, _A_F_ENV), z, sp, 27)
     f_n = float(aux[_A_F_N])
     if noisy and f_n > 0.0:
-        f_n = f_n + float(n[29])  # the normal component shares the z-axis noise of a floor contact
+        f_n = f_n + _n(z, sp, 29)  # the normal component shares the z-axis noise of a floor contact
         if not f_n > 0.0:  # max(0.0, f_n + n): 0.0 unless strictly positive
             f_n = 0.0
     in_contact = float(aux[_A_IN_CONTACT]) > 0.5
-    baro_alt = float(sp[S_HOME_ALT]) + pos[2] + float(n[30])
+    baro_alt = float(sp[S_HOME_ALT]) + pos[2] + _n(z, sp, 30)
     press = P0_HPA * (1.0 - 2.25577e-5 * baro_alt) ** 5.25588
     temp = float(sp[S_TEMP]) - 0.0065 * pos[2]
-    lat, lon, alt_amsl = _gps(x, n, sp)
-    gvel = _add3(vel, n, 34)
+    lat, lon, alt_amsl = _gps(x, z, sp)
+    gvel = _add3(vel, z, sp, 34)
     return (
         spec, gyro, mag, pos_o, vel_o, quat_o, om_o, qj, qdj, tau, f_ee, f_n, in_contact,
         press, baro_alt, temp, lat, lon, alt_amsl, gvel,
@@ -237,15 +277,15 @@ def _truth(x, aux, sp):
 
 
 @jit
-def _add3(a, n, i):
-    return (a[0] + float(n[i]), a[1] + float(n[i + 1]), a[2] + float(n[i + 2]))
+def _add3(a, z, sp, i):
+    return (a[0] + _n(z, sp, i), a[1] + _n(z, sp, i + 1), a[2] + _n(z, sp, i + 2))
 
 
-# ---- entry points (called from sitl.sensors) ----------------------------------------------------------------
+# ---- entry points (called from sitl.sensors and sitl.plant) -------------------------------------------------
 @jit
-def sample_values(x, aux, n, sp, noisy):
+def sample_values(x, aux, z, sp, noisy):
     """SensorSample fields after t_us (spec frames)."""
-    return _sensors(x, aux, n, sp, noisy)
+    return _sensors(x, aux, z, sp, noisy)
 
 
 @jit
@@ -255,17 +295,17 @@ def truth_values(x, aux, sp):
 
 
 @jit
-def gps_values(x, n, sp):
+def gps_values(x, z, sp):
     """(lat deg, lon deg, alt AMSL m) of the GPS fix with these draws (only the gps_pos ones are read)."""
-    return _gps(x, n, sp)
+    return _gps(x, z, sp)
 
 
 @jit
-def frame_values(t_us, x, aux, n, sp, noisy, with_truth):
+def frame_values(t_us, x, aux, z, sp, noisy, with_truth):
     """The SimSensorFrame fields in declaration order: wire frames (NED / FRD), floats rounded to float32
     (the truth fields zero when not with_truth)."""
     (spec, gyro, mag, pos, vel, quat, om, qj, qdj, tau, f_ee, f_n, in_contact, press, baro_alt, temp,
-     _lat, _lon, _alt, _gvel) = _sensors(x, aux, n, sp, noisy)  # fmt: skip
+     _lat, _lon, _alt, _gvel) = _sensors(x, aux, z, sp, noisy)  # fmt: skip
     if with_truth:
         d_f, d_t, f_arm = _truth(x, aux, sp)
         lump_f = _f32v3(flip_vec3(d_f))
@@ -300,6 +340,15 @@ def frame_values(t_us, x, aux, n, sp, noisy, with_truth):
         ext_t,
         arm_f,
     )
+
+
+@jit
+def plant_frame_values(t_us, x, u, p, xdot, aux, eval_aux, z, sp, noisy, with_truth):
+    """`frame_values` of the plant's current step in one call: when eval_aux, first fill aux (and the scratch
+    xdot) with `sitl.dynamics._eval` at t = t_us * 1e-6 s, exactly as Plant.outputs() does."""
+    if eval_aux:
+        _eval(t_us * 1e-6, x, u, p, xdot, aux)
+    return frame_values(t_us, x, aux, z, sp, noisy, with_truth)
 
 
 refresh_stale_caches(globals(), "sensor_kernel", extra=(flip_vec3, flip_quat, quat_to_euler))

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sitl import _sensor_kernel as sensor_kernel
 from sitl import dynamics as dyn
 from sitl.integrator import euler_step, rk4_step
 from sitl.params import SimConfig
@@ -134,9 +135,16 @@ class Plant:
 
     def sensor_frame_values(self, with_truth: bool = True) -> tuple:
         """`sample()` and `truth()` as the fields of protocol.simlink.SimSensorFrame, in order (NED / FRD,
-        float32-rounded; truth fields zero when not `with_truth`): one noise draw like `sample()`, one kernel
-        call, no intermediate dataclasses. sitl.wire.sensor_frame wraps it."""
-        return self._sensors.frame_values(self._t_us, self._x, self._outputs(), with_truth)
+        float32-rounded; truth fields zero when not `with_truth`): one noise draw like `sample()`, one compiled
+        call (which also evaluates the auxiliary outputs when they are stale), no intermediate dataclasses.
+        sitl.wire.sensor_frame wraps it."""
+        s = self._sensors
+        vals = sensor_kernel.plant_frame_values(
+            self._t_us, self._x, self._u, self._p, self._xdot, self._aux, not self._aux_valid, s.draw(),
+            s.params, s.noisy, with_truth,
+        )  # fmt: skip
+        self._aux_valid = True
+        return vals
 
     def geodetic(self) -> tuple[float, float, float]:
         """(lat deg, lon deg, alt AMSL m) of a GPS fix now: what `sample()` would report, drawing the same

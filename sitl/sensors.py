@@ -87,58 +87,40 @@ class SensorModel:
     _N_NOISE = kern.N_NOISE
 
     def __init__(self, cfg: SimConfig, rng: np.random.Generator) -> None:
-        s = cfg.sensors
         self._rng = rng
-        self._cfg = cfg
-        std = (
-            [s.accel_noise_m_s2] * 3
-            + [s.gyro_noise_rad_s] * 3
-            + [s.mag_noise_gauss] * 3
-            + [s.odom_pos_noise_m] * 3
-            + [s.odom_vel_noise_m_s] * 3
-            + [s.odom_att_noise_rad] * 3
-            + [s.odom_omega_noise_rad_s] * 3
-            + [s.encoder_noise_rad] * 2
-            + [s.encoder_rate_noise_rad_s] * 2
-            + [s.joint_torque_noise_nm] * 2
-            + [s.force_noise_n] * 3
-            + [s.baro_noise_m]
-            + [s.gps_pos_noise_m] * 3
-            + [s.gps_vel_noise_m_s] * 3
-        )
-        assert len(std) == self._N_NOISE
-        self._std = np.array(std)
-        self._noisy = bool(np.any(self._std > 0.0))
-        self._zeros = np.zeros(self._N_NOISE)
-        self._sp = kern.pack_sensor_params(cfg)
+        self._std = kern.noise_std(cfg)
+        self.noisy = bool(np.any(self._std > 0.0))
+        self._z = np.zeros(self._N_NOISE)  # this sample's standard-normal draws (stay zero when noiseless)
+        self.params = kern.pack_sensor_params(cfg)  # the kernel's S_* vector (deviations included)
         d = cfg.disturbance
         self._ext = (tuple(d.force_w_n), tuple(d.torque_b_nm))
 
-    def _draw(self) -> np.ndarray:
-        """This sample's noise (one standard-normal vector times the deviations), zeros when noiseless."""
-        if self._noisy:
-            return self._rng.standard_normal(self._N_NOISE) * self._std
-        return self._zeros
+    def draw(self) -> np.ndarray:
+        """This sample's standard-normal draws (one vector from the generator; nothing drawn when noiseless,
+        zeros). The kernel scales them by the deviations. The buffer is reused: consume it at once."""
+        if self.noisy:
+            self._rng.standard_normal(out=self._z)
+        return self._z
 
     def sample(self, t_us: int, x: np.ndarray, aux: np.ndarray) -> SensorSample:
         """Sensor readings for state x and auxiliary outputs aux (see sitl.dynamics A_*)."""
-        return SensorSample(int(t_us), *kern.sample_values(x, aux, self._draw(), self._sp, self._noisy))
+        return SensorSample(int(t_us), *kern.sample_values(x, aux, self.draw(), self.params, self.noisy))
 
     def truth(self, t_us: int, x: np.ndarray, aux: np.ndarray) -> DisturbanceTruth:
         """The disturbance truth (no noise, draws nothing)."""
-        d_f, d_t, f_arm = kern.truth_values(x, aux, self._sp)
+        d_f, d_t, f_arm = kern.truth_values(x, aux, self.params)
         return DisturbanceTruth(int(t_us), d_f, d_t, self._ext[0], self._ext[1], f_arm)
 
     def frame_values(self, t_us: int, x: np.ndarray, aux: np.ndarray, with_truth: bool = True) -> tuple:
         """The fields of protocol.simlink.SimSensorFrame, in order, of the sample (same noise draw as `sample`)
         and the truth (zeros when not `with_truth`): NED / FRD, floats rounded to float32. Equal to
         `sitl.wire.sample_to_frame(sample(...), truth(...))` to the bit."""
-        return kern.frame_values(int(t_us), x, aux, self._draw(), self._sp, self._noisy, bool(with_truth))
+        return kern.frame_values(int(t_us), x, aux, self.draw(), self.params, self.noisy, bool(with_truth))
 
     def geodetic(self, x: np.ndarray) -> tuple[float, float, float]:
         """(lat deg, lon deg, alt AMSL m) of a fresh GPS fix: the (lat_deg, lon_deg, alt_amsl_m) of
         `sample()` at state x, with the same noise draw (the generator advances exactly as for a sample)."""
-        return kern.gps_values(x, self._draw(), self._sp)
+        return kern.gps_values(x, self.draw(), self.params)
 
 
 def disturbance_truth(cfg: SimConfig, t_us: int, x: np.ndarray, aux: np.ndarray) -> DisturbanceTruth:
