@@ -84,7 +84,8 @@ class Gcs:
 
     def conn_ready(self) -> bool:
         """udpin connections can send only once the vehicle has been heard."""
-        return not self.udpin or getattr(self.conn, "last_address", None) is not None
+        c = self.conn
+        return not self.udpin or bool(getattr(c, "clients", None)) or getattr(c, "last_address", None) is not None
 
     def send(self, fn) -> None:
         with self._send_lock:

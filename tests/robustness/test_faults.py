@@ -202,18 +202,29 @@ def test_full_log_filesystem_mid_run_the_loop_goes_on(procs, tmp_path, small_fs)
     assert n > 1000 and good == n and bad <= (1 if partial else 0), (n, good, bad, partial)
 
 
-def test_log_directory_that_cannot_be_created_flies_without_logs(procs, tmp_path):
+def test_log_directory_that_cannot_be_created(procs, tmp_path):
+    """start_sitl.sh refuses at once with a message naming the folder (a defined, clean exit); the two
+    processes started directly with such a --log-dir say so and fly the whole run without logs."""
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
+    bad = str(blocker / "logs")
     out = tmp_path / "nodir.out"
     p = procs.start_sitl_sh("--instance", "69", "--speed", "0", "--scenario", "paper-sim1", "--duration", "1",
-                            "--log-dir", str(blocker / "logs"), "--headless", log_path=out)
-    rc = p.wait(timeout=120)
+                            "--log-dir", bad, "--headless", log_path=out)
+    rc = p.wait(timeout=60)
     text = out.read_text(errors="replace")
-    assert "Traceback" not in text, text[-3000:]
-    assert "run ended at t = 1.000 s after 1000 steps: completed" in text, text[-3000:]
-    assert re.search(r"cannot (write|create)", text), text[-3000:]
-    assert rc == 0, f"exit {rc}: {text[-2000:]}"
+    assert rc != 0 and bad in text and "Traceback" not in text, (rc, text[-2000:])
+    s_out, f_out = tmp_path / "s.out", tmp_path / "f.out"
+    s = procs.sitl("--instance", "69", "--speed", "0", "--scenario", "paper-sim1", "--duration", "1",
+                   "--log-dir", bad, log_path=s_out)
+    f = procs.flightstack("--instance", "69", "--scenario", "paper-sim1", "--duration", "1", "--log-dir", bad,
+                          log_path=f_out)
+    assert s.wait(timeout=120) == 0, s_out.read_text()[-2000:]
+    assert f.wait(timeout=30) == 0, f_out.read_text()[-2000:]
+    st, ft = s_out.read_text(errors="replace"), f_out.read_text(errors="replace")
+    assert "run ended at t = 1.000 s after 1000 steps: completed" in st, st[-2000:]
+    assert "cannot write" in st and "Traceback" not in st, st[-2000:]
+    assert "cannot" in ft and "Traceback" not in ft, ft[-2000:]
 
 
 # --- delayed and reordered GCS traffic --------------------------------------------------------------------

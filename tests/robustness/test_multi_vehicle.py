@@ -19,7 +19,7 @@ from tests.robustness.rig import SitlRun, wait_for
 from tests.system.procs import PY, ROOT, Procs, env
 
 INSTANCES = (0, 1, 2)
-ALT = {0: 2.0, 1: 3.0, 2: 4.0}
+ALT = {0: 3.0, 1: 4.0, 2: 5.0}  # above MIS_TAKEOFF_ALT (2.5 m), which PX4 would raise a lower one to
 
 
 def ground(instance: int, *args: str, timeout: float = 150.0) -> subprocess.CompletedProcess:
