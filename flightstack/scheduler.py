@@ -56,7 +56,12 @@ def _frame_tick(g, x, lim, cand_sp, cur_sp, pos, quat, vel, om, q, qd, fn, armed
     sp = cand_sp if code == 0 else cur_sp
     if armed and finite:
         control_tick(g, x, m, sp, out)
-    return m, finite, code
+    else:
+        for i in range(L.NO):
+            out[i] = 0.0
+    c = out[L.O_CTRL : L.O_CTRL + 16]
+    controls = (c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11], c[12], c[13], c[14], c[15])
+    return m, finite, code, controls
 
 
 class Scheduler:
@@ -160,12 +165,12 @@ class Scheduler:
         out = np.empty(L.NO)
         f = frame
         try:
-            mvec, finite, code = _frame_tick(
+            mvec, finite, code, controls = _frame_tick(
                 g, x, self._lim_vec, cand, self._sp_vec, f.pos_ned_m, f.quat_ned_frd, f.vel_ned_m_s,
                 f.omega_frd_rad_s, f.q_rad, f.qd_rad_s, float(f.normal_force_n), self.armed, out,
             )  # fmt: skip
         except Exception:  # noqa: BLE001 - malformed frame: no control from it
-            mvec, finite, code = np.full(L.NM, np.nan), False, 0
+            mvec, finite, code, controls = np.full(L.NM, np.nan), False, 0, _ZERO_CONTROLS
         meas = Measurement(t_us, mvec, finite)
         self.last_measurement = meas
         rejected = False
@@ -186,9 +191,8 @@ class Scheduler:
             prev = self.last_output
             controls = _ZERO_CONTROLS if prev is None else self._controls(prev)
             return SimActuatorFrame(t_us, controls, mode, LOCKSTEP_FLAG)
-        res = ControllerOutput(t_us, out, dob_mask, rejected)
-        self.last_output = res
-        return SimActuatorFrame(t_us, tuple(out[L.O_CTRL : L.O_CTRL + N_CONTROLS].tolist()), mode, LOCKSTEP_FLAG)
+        self.last_output = ControllerOutput(t_us, out, dob_mask, rejected)
+        return SimActuatorFrame(t_us, controls, mode, LOCKSTEP_FLAG)
 
     @staticmethod
     def _controls(out: ControllerOutput) -> tuple[float, ...]:
