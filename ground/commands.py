@@ -17,6 +17,7 @@ import dataclasses
 import enum
 import fnmatch
 import math
+import re
 import struct
 import time
 from collections.abc import Callable
@@ -242,13 +243,20 @@ def _need_local(ctx: Context):
     return lp
 
 
+MIN_TAKEOFF_RE = re.compile(r"minimum takeoff altitude:?\s*([-+]?\d+(?:\.\d+)?)\s*m", re.IGNORECASE)
+
+
 def takeoff(ctx: Context, alt_m: float, tol_m: float = 0.2) -> Result:
-    """NAV_TAKEOFF to alt_m above home (param7 = home AMSL + alt_m, as PX4 reads it); wait to be there."""
+    """NAV_TAKEOFF to alt_m above home (param7 = home AMSL + alt_m, as PX4 reads it); wait to be there.
+
+    PX4 raises a takeoff altitude below MIS_TAKEOFF_ALT to it and says so ("Using minimum takeoff altitude:
+    X m"); the wait then follows the raised altitude, and the result says it was raised."""
     v = ctx.vehicle
     home = get_home(ctx)
     _need_local(ctx)
     target_amsl = home.alt_amsl_m + alt_m
     nan = math.nan
+    t_send = time.monotonic()
     send_command(ctx, dialect.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, nan, nan, nan, target_amsl), what="takeoff")
     if ctx.no_wait:
         return ok(f"takeoff to {alt_m:g} m accepted", target_alt_m=alt_m, target_amsl_m=target_amsl)
@@ -258,15 +266,21 @@ def takeoff(ctx: Context, alt_m: float, tol_m: float = 0.2) -> Result:
         return -(lp.z - home.local_ned_m[2]), lp.vz
 
     seen_armed = v.armed
+    goal = {"alt_m": alt_m, "raised": False}
 
     def check(_msgs):
         nonlocal seen_armed
         seen_armed = seen_armed or v.armed
+        for text in v.statustexts_since(t_send):
+            m = MIN_TAKEOFF_RE.search(text)
+            if m and float(m.group(1)) > goal["alt_m"] and not goal["raised"]:
+                goal.update(alt_m=float(m.group(1)), raised=True)
+                ctx.progress("raised by the vehicle", alt_m=goal["alt_m"], reason=text)
         alt, vz = alt_now()
         if seen_armed and not v.armed:
             texts = [t for (_w, _s, t) in v.statustexts[-3:]]
             raise CommandError(Outcome.FAILED, f"disarmed during takeoff at {alt:.2f} m: " + "; ".join(texts))
-        if abs(alt - alt_m) <= tol_m and abs(vz) < 0.3:
+        if abs(alt - goal["alt_m"]) <= tol_m and abs(vz) < 0.3:
             return alt
         return None
 
@@ -275,9 +289,12 @@ def takeoff(ctx: Context, alt_m: float, tol_m: float = 0.2) -> Result:
         check,
         ctx.wait_budget(60.0),
         f"climbing to {alt_m:g} m",
-        report=lambda: ctx.progress("climbing", alt_m=round(alt_now()[0], 2), target_m=alt_m),
+        report=lambda: ctx.progress("climbing", alt_m=round(alt_now()[0], 2), target_m=goal["alt_m"]),
     )
-    return ok(f"at {alt:.2f} m above home", alt_m=round(alt, 3), target_alt_m=alt_m)
+    note = f" (the vehicle raised {alt_m:g} m to its minimum takeoff altitude {goal['alt_m']:g} m)" \
+        if goal["raised"] else ""
+    return ok(f"at {alt:.2f} m above home{note}", alt_m=round(alt, 3), target_alt_m=alt_m,
+              effective_alt_m=goal["alt_m"])
 
 
 def land(ctx: Context) -> Result:

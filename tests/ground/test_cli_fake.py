@@ -357,7 +357,11 @@ class FakeVehicle:
                 self.text(dialect.MAV_SEVERITY_CRITICAL, "Takeoff denied: disarmed")
                 self._ack(c, dialect.MAV_RESULT_DENIED)
                 return
-            self.target[2] = -(m.param7 - HOME[2])
+            alt = m.param7 - HOME[2]
+            if alt < self.params["MIS_TAKEOFF_ALT"][0]:  # PX4 raises it to MIS_TAKEOFF_ALT
+                alt = self.params["MIS_TAKEOFF_ALT"][0]
+                self.text(dialect.MAV_SEVERITY_WARNING, f"Using minimum takeoff altitude: {alt:.2f} m")
+            self.target[2] = -alt
             self.custom_mode = auto(ids.PX4_AUTO_TAKEOFF)
         elif c == dialect.MAV_CMD_NAV_LAND:
             self.target[2] = 0.0
@@ -581,6 +585,14 @@ def test_long_reason_in_chunks_is_joined(fake, capsys):
     fake.deny[dialect.MAV_CMD_DO_SET_MODE] = reason
     rc, _, err = run(fake, "mode", "posctl", capsys=capsys)
     assert rc == 4 and reason in err.splitlines()[-1]
+
+
+def test_takeoff_below_the_minimum_follows_the_vehicle(fake, capsys):
+    run(fake, "arm", capsys=capsys)
+    rc, obj, err = run_json(fake, "takeoff", "1", capsys=capsys)
+    assert rc == 0, err
+    assert obj["target_alt_m"] == 1 and obj["effective_alt_m"] == 2.5
+    assert obj["alt_m"] == pytest.approx(2.5, abs=0.2) and "raised" in obj["message"]
 
 
 def test_takeoff_while_disarmed_is_denied(fake, capsys):

@@ -3,7 +3,7 @@
 1. A full contact mission from the CLI: arm, takeoff, go to the surface, `force 4`, slide 1 m, retract, land,
    disarm; every command exits 0, and `status --json` (from a second ground station on the GCS port) shows the
    force within 0.2 N of the target while sliding.
-2. The same mission from the shipped `.plan` file with `mission run`.
+2. The same mission from the shipped `.plan` file with `mission run --arm`, started on the ground.
 
 Instance 46 (API port 14586, GCS port 14596), 127.0.0.1 only; every process started here is stopped.
 GROUND_E2E_SPEED sets the simulator's --speed (default 2; the machine may run it slower).
@@ -138,7 +138,8 @@ def test_contact_mission_from_the_cli(sitl):
     ok(ground(s.api, "--json", "param", "set", "COM_DISARM_PRFLT", "60"), "param set")
     ok(ground(s.api, "--json", "arm"), "arm")
     r = ok(ground(s.api, "--json", "takeoff", "2"), "takeoff 2")
-    assert abs(r["alt_m"] - 2.0) <= 0.2
+    # PX4 raises a takeoff below MIS_TAKEOFF_ALT (default 2.5 m) to it, and the CLI follows
+    assert r["effective_alt_m"] >= 2.0 and abs(r["alt_m"] - r["effective_alt_m"]) <= 0.2
     r = ok(ground(s.api, "--json", "goto", "0", "0", "-0.7"), "goto above the surface")
     assert r["error_m"] <= 0.1
     r = ok(ground(s.api, "--json", "force", "4"), "force 4")
@@ -186,14 +187,13 @@ def test_contact_mission_from_the_cli(sitl):
 def test_contact_mission_from_a_plan_file(sitl):
     s = sitl
     ok(ground(s.api, "--json", "param", "set", "AM_ENGAGE_TOL", "0.1"), "param set")
-    # Started on the ground, the vehicle's commander keeps its landed state ON_GROUND while the mission's takeoff
-    # item lifts it, and its no-takeoff-after-arming disarm then drops it mid-air (a flight-stack bug, reported).
-    # Until that is fixed the mission starts in the air: its takeoff item (2 m) is then reached at once.
-    ok(ground(s.api, "--json", "arm"), "arm")
-    ok(ground(s.api, "--json", "takeoff", "2"), "takeoff 2")
-    r = ok(ground(s.api, "--json", "--wait-timeout", "300", "mission", "run", str(PLAN), timeout=330),
-           "mission run")
-    assert r["reached"][-1] == r["count"] - 1 == 4
+    # from the ground: `--arm` arms, MISSION_START starts it, the takeoff item lifts the vehicle
+    p = ground(s.api, "--json", "--wait-timeout", "300", "mission", "run", "--arm", str(PLAN), timeout=330)
+    r = ok(p, "mission run")
+    assert r["reached"] == [0, 1, 2, 3, 4] and r["count"] == 5
+    texts = [e["text"] for e in map(json.loads, p.stderr.splitlines()) if e.get("event") == "statustext"]
+    assert any(t.startswith("Contact: engaged") for t in texts), texts  # the contact item really ran
+    assert "Contact task done" in texts, texts
     wait_disarmed(s)
     ok(ground(s.api, "--json", "disarm"), "disarm")
     # the vehicle holds the mission: download it back and compare with the file
