@@ -181,7 +181,8 @@ def axis_stats(t: np.ndarray, e: np.ndarray, window: tuple[float, float], ss_fro
 
 
 def _windows(t: np.ndarray, t0: float, t_end: float, cfg: AnalysisConfig) -> tuple[tuple[float, float], float]:
-    return (t0 + cfg.window_s[0], t0 + cfg.window_s[1]), t_end - cfg.steady_state_s
+    """Metrics window and steady-state start (never before the run start)."""
+    return (t0 + cfg.window_s[0], t0 + cfg.window_s[1]), max(t0, t_end - cfg.steady_state_s)
 
 
 MAX_SERIES_POINTS = 400_000  # per series kept for plots (every k-th sample beyond that)
@@ -237,6 +238,7 @@ def px4_mode_name(custom_mode: int) -> str:
         8: "FOLLOW_TARGET",
         9: "PRECLAND",
         ids.PX4_AUTO_CONTACT: "CONTACT",
+        getattr(ids, "PX4_AUTO_TRAJECTORY", 21): "TRAJECTORY",
     }
     name = mains.get(main, f"MAIN{main}")
     if main == ids.PX4_MAIN_AUTO:
@@ -670,12 +672,12 @@ def saturation_section(log: TlogData, t0: float, series: dict):
 
 
 def timing_section(log: TlogData, cfg: AnalysisConfig):
-    for name in ("HIL_SENSOR", "ODOMETRY", "CONTROLLER_STATUS"):
+    for name in ("HIL_SENSOR", "ODOMETRY"):  # sim-link messages, one per physics step
         m = log.get(name)
         if m is not None and "time_usec" in m:
             break
     else:
-        return None, "loop timing: no HIL_SENSOR/ODOMETRY/CONTROLLER_STATUS time_usec (sim link) in the log"
+        return None, "loop timing: no HIL_SENSOR or ODOMETRY (sim link, every step) in the log"
     raw = m["time_usec"].astype(np.int64)
     d_raw = np.diff(raw)
     u = raw if np.all(d_raw > 0) else np.unique(raw)

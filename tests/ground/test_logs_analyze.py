@@ -189,3 +189,26 @@ def test_unix_time_usec_does_not_become_the_run_clock(tmp_path):
     assert "GPS_RAW_INT" not in log.run_clock_messages()
     res = an.analyze(log)
     assert res.summary["start_s"] == 0.0 and res.summary["duration_s"] == pytest.approx(1.0)
+
+
+def test_same_definitions_as_paper_metrics(clean):
+    """scripts/paper_metrics.py (the in-process runs' table) and this analysis agree on the same data."""
+    paper_metrics = pytest.importorskip("paper_metrics")
+    _, _, log, res = clean
+    tr = res.series["tracking"]
+    pm = paper_metrics.tracking_metrics(tr["t"], tr["e_nwu"])
+    ax = res.tracking["axes"]
+    assert ax["x"]["window"]["max_abs_m"] * 1e3 == pytest.approx(pm["ex_max_mm"], rel=1e-12)
+    assert ax["x"]["window"]["rms_m"] * 1e3 == pytest.approx(pm["ex_rms_mm"], rel=1e-12)
+    assert ax["y"]["window"]["max_abs_m"] * 1e3 == pytest.approx(pm["ey_max_mm"], rel=1e-12)
+    assert ax["y"]["window"]["rms_m"] * 1e3 == pytest.approx(pm["ey_rms_mm"], rel=1e-12)
+    assert ax["z"]["steady_state"]["mean_m"] * 1e3 == pytest.approx(pm["ez_ss_mm"], rel=1e-12)
+    assert ax["x"]["steady_state"]["rms_m"] * 1e3 == pytest.approx(pm["ex_rms_ss_mm"], rel=1e-12)
+    c = res.series["contact"]
+    fm = paper_metrics.force_metrics(c["t"], c["force"], c["target"], c["in_contact"])
+    w = res.contact["after_transient"]
+    assert w["rms_n"] == pytest.approx(fm["force_rms_err_n"], rel=1e-12)
+    assert w["max_abs_n"] == pytest.approx(fm["force_max_err_n"], rel=1e-12)
+    assert w["mean_force_n"] == pytest.approx(fm["force_mean_n"], rel=1e-12)
+    assert res.contact["t_contact_s"] == pytest.approx(fm["t_contact_s"])
+    assert res.contact["force_peak_n"] == pytest.approx(fm["force_peak_n"])

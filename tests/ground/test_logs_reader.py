@@ -225,3 +225,10 @@ def test_pure_python_kernels_agree(tmp_path):
     h = {k: [hashlib.md5(v.tobytes()).hexdigest() for v in m.fields.values()] for k, m in d.messages.items()}
     assert json.loads(out_py.stdout) == json.loads(json.dumps([d.stats.to_dict(), h]))
     assert d.stats.garbage_bytes == 9 and d.stats.truncated_bytes == 2
+
+
+@pytest.mark.skipif(not os.environ.get("AM_TLOG"), reason="set AM_TLOG=path[:path...] to cross-check real run logs")
+def test_real_logs_match_pymavlink():
+    for path in os.environ["AM_TLOG"].split(":"):
+        ours = read_tlog(path)
+        assert crosscheck.compare(ours, crosscheck.read_with_pymavlink(path)) == [], path
