@@ -374,7 +374,12 @@ def add_log_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m ground.logs", description="MAVLink .tlog analysis")
+    parser = argparse.ArgumentParser(
+        prog="python -m ground.logs",
+        description="MAVLink .tlog analysis: python -m ground.logs analyze FILE [--json] | plot FILE --out DIR "
+        "| report FILE --out DIR (the same as `ground log ...`).",
+        epilog="Exit codes: 0 done, 1 bad input, 2 usage, 3 truncated log (results still printed).",
+    )
     sub = parser.add_subparsers(dest="cmd", required=True)
     add_log_parser(sub)
     # also accept `python -m ground.logs analyze FILE` (without the `log` word)
