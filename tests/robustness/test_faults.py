@@ -202,26 +202,37 @@ def test_full_log_filesystem_mid_run_the_loop_goes_on(procs, tmp_path, small_fs)
     assert n > 1000 and good == n and bad <= (1 if partial else 0), (n, good, bad, partial)
 
 
-def test_log_directory_that_cannot_be_created(procs, tmp_path):
-    """start_sitl.sh refuses at once with a message naming the folder (a defined, clean exit); the two
-    processes started directly with such a --log-dir say so and fly the whole run without logs."""
+def _blocked_dir(tmp_path) -> str:
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
-    bad = str(blocker / "logs")
+    return str(blocker / "logs")
+
+
+def test_log_directory_that_cannot_be_created_is_refused_by_the_launcher(procs, tmp_path):
+    """start_sitl.sh refuses at once with a message naming the folder: a defined, clean exit."""
+    bad = _blocked_dir(tmp_path)
     out = tmp_path / "nodir.out"
     p = procs.start_sitl_sh("--instance", "69", "--speed", "0", "--scenario", "paper-sim1", "--duration", "1",
                             "--log-dir", bad, "--headless", log_path=out)
     rc = p.wait(timeout=60)
     text = out.read_text(errors="replace")
     assert rc != 0 and bad in text and "Traceback" not in text, (rc, text[-2000:])
+
+
+def test_log_directory_that_cannot_be_created_the_processes_fly_without_logs(procs, tmp_path):
+    """The two processes started directly with an impossible --log-dir: each says so and the run completes in
+    lockstep without logs (the simulator: "running without sim.tlog"; the flight stack: "(continuing)")."""
+    bad = _blocked_dir(tmp_path)
     s_out, f_out = tmp_path / "s.out", tmp_path / "f.out"
     s = procs.sitl("--instance", "69", "--speed", "0", "--scenario", "paper-sim1", "--duration", "1",
-                   "--log-dir", bad, log_path=s_out)
+                   "--log-dir", bad, "--start-timeout", "60", log_path=s_out)
     f = procs.flightstack("--instance", "69", "--scenario", "paper-sim1", "--duration", "1", "--log-dir", bad,
                           log_path=f_out)
-    assert s.wait(timeout=120) == 0, s_out.read_text()[-2000:]
-    assert f.wait(timeout=30) == 0, f_out.read_text()[-2000:]
-    st, ft = s_out.read_text(errors="replace"), f_out.read_text(errors="replace")
+    rc_f = f.wait(timeout=120)
+    ft = f_out.read_text(errors="replace")
+    assert rc_f == 0, f"flight stack exit {rc_f}: {ft[-1500:]}"
+    assert s.wait(timeout=30) == 0, s_out.read_text()[-2000:]
+    st = s_out.read_text(errors="replace")
     assert "run ended at t = 1.000 s after 1000 steps: completed" in st, st[-2000:]
     assert "cannot write" in st and "Traceback" not in st, st[-2000:]
     assert "cannot" in ft and "Traceback" not in ft, ft[-2000:]
