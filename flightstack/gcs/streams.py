@@ -359,11 +359,10 @@ def autopilot_version(v):
         | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
         | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
         | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-        | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
         | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
     )
-    # MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET: accepted and kept as an offboard signal, but it maps to a
-    # position hold (the NTSM cascade takes no attitude reference); stated in the STATUSTEXT it causes.
+    # not MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET: SET_ATTITUDE_TARGET keeps the offboard signal alive but
+    # maps to a position hold (the NTSM cascade takes no attitude reference); not FTP, fence, rally, terrain.
     flight_sw = (1 << 24) | (15 << 16) | (0 << 8) | 255  # reported as PX4 v1.15.0 (release), as SITL does
     return M.MAVLink_autopilot_version_message(
         caps,

@@ -2,7 +2,7 @@
 no sim sockets; the vehicle's GCS links are real UDP sockets on 127.0.0.1 (ports of `instance`).
 
     with SimHarness(instance=11) as h:        # starts the loop thread
-        gcs = h.gcs_client()                  # pymavlink client listening on the GCS port of the instance
+        gcs = h.gcs_client()                  # pymavlink client talking to the vehicle's GCS-side port
         ...
         h.run_until(lambda: h.vehicle.commander.armed, timeout_s=5)
 
@@ -155,13 +155,22 @@ class SimHarness:
         return False
 
     def gcs_client(self, port: int | None = None, source_system: int = 255, heartbeat: bool = True):
-        """A pymavlink client listening where the vehicle sends (GCS port of the instance by default)."""
-        port = ids.gcs_port(self.instance) if port is None else port
+        """A pymavlink client. Default: it talks first, from an ephemeral port, to the vehicle's GCS-side local
+        port (the vehicle answers whoever talks to it; no fixed port to collide with a parallel run). With
+        `port`: it listens there (udpin) for what the vehicle sends to its default remote (PX4's GCS/API ports).
+        """
+        if port is None:
+            url = f"udpout:127.0.0.1:{ids.gcs_local_port(self.instance)}"
+        else:
+            url = f"udpin:127.0.0.1:{port}"
         c = mavutil.mavlink_connection(
-            f"udpin:127.0.0.1:{port}", source_system=source_system, source_component=190, dialect="aerial_manipulator"
+            url, source_system=source_system, source_component=190, dialect="aerial_manipulator"
         )
         self._clients.append(c)
-        c.wait_heartbeat(timeout=30)
+        c.only_sysid = self.vehicle.sysid
+        if port is None or heartbeat:
+            c.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        assert c.wait_heartbeat(timeout=30) is not None, "no HEARTBEAT from the vehicle"
         if heartbeat:
             c.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         return c
@@ -193,6 +202,13 @@ def command(
     return wait_msg(c, "COMMAND_ACK", lambda m: m.command == cmd, timeout_s)
 
 
+def _ours(c, m) -> bool:
+    """Messages from the vehicle under test only: instance i's GCS port is instance i+10's API port
+    (14550+i == 14540+(i+10)), so another run may send to the same port."""
+    only = getattr(c, "only_sysid", None)
+    return only is None or m.get_srcSystem() == only
+
+
 def wait_msg(c, types, cond=None, timeout_s: float = 15.0):
     """First message of `types` (str or list) satisfying cond, within a wall timeout; None otherwise."""
     t_end = time.monotonic() + timeout_s
@@ -201,7 +217,7 @@ def wait_msg(c, types, cond=None, timeout_s: float = 15.0):
         if left <= 0:
             return None
         m = c.recv_match(type=types, blocking=True, timeout=min(left, 0.5))
-        if m is not None and (cond is None or cond(m)):
+        if m is not None and _ours(c, m) and (cond is None or cond(m)):
             return m
 
 
@@ -211,7 +227,7 @@ def collect(c, types, duration_s: float) -> list:
     t_end = time.monotonic() + duration_s
     while time.monotonic() < t_end:
         m = c.recv_match(type=types, blocking=True, timeout=max(0.01, min(0.2, t_end - time.monotonic())))
-        if m is not None:
+        if m is not None and _ours(c, m):
             out.append(m)
     return out
 

@@ -3,6 +3,8 @@ lockstep over TCP), with a pymavlink client on the GCS port."""
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from protocol import ids
@@ -11,7 +13,7 @@ from tests.system.procs import Procs
 
 from .harness import M, fly_issue_sequence, wait_msg
 
-INSTANCE = 61
+INSTANCE = 61  # not 51 / 71: instance i's GCS port is instance i+10's API port
 
 
 @pytest.fixture
@@ -28,16 +30,22 @@ def test_real_processes_issue_sequence(procs, tmp_path):
     p = procs.start_sitl_sh(
         "--instance", str(INSTANCE), "--speed", "0", "--log-dir", str(tmp_path / "logs"), "--headless", log_path=log
     )
+    # the client talks first to the vehicle's GCS-side port and is answered there (PX4's rule): a listener on
+    # 14550+i could also hear instance i+10's API link (14540+(i+10)) of a parallel run
     c = mavutil.mavlink_connection(
-        f"udpin:127.0.0.1:{ids.gcs_port(INSTANCE)}",
+        f"udpout:127.0.0.1:{ids.gcs_local_port(INSTANCE)}",
         source_system=255,
         source_component=190,
         dialect="aerial_manipulator",
     )
+    c.only_sysid = ids.vehicle_sysid(INSTANCE)
     try:
-        hb = c.wait_heartbeat(timeout=120)
+        hb = None
+        t_end = time.monotonic() + 120
+        while hb is None and time.monotonic() < t_end and p.poll() is None:
+            c.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            hb = c.wait_heartbeat(timeout=1)
         assert hb is not None, log.read_text()[-3000:]
-        c.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         out = fly_issue_sequence(c, ids.vehicle_sysid(INSTANCE), timeout_scale=2.0)
         assert out["param_count"] > 100
         assert p.poll() is None, "the SITL must still run"

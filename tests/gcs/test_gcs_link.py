@@ -108,7 +108,7 @@ def test_heartbeat_identity_streams_intervals_and_one_shots():
 def test_several_ground_stations_and_answering_whoever_talks():
     with SimHarness(instance=12) as h:
         v = h.vehicle
-        gcs = h.gcs_client()  # on the GCS port
+        gcs = h.gcs_client(port=ids.gcs_port(h.instance))  # listening on the GCS port
         api = h.gcs_client(port=ids.api_port(h.instance))  # on the API port
         # a third station that talks first, from an arbitrary port, to the vehicle's GCS-side local port
         third = mavutil.mavlink_connection(
