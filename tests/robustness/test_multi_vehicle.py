@@ -56,7 +56,7 @@ def test_three_vehicles_each_flown_by_its_own_ground_cli(tmp_path):
         for n in INSTANCES:
             sysid = ids.vehicle_sysid(n)
             runs[n] = SitlRun(procs, tmp_path, n, "--sim-link", f"zenoh:am/{sysid}/sim", "--param",
-                              "COM_DISARM_PRFLT=-1", speed=1.0, duration=400.0, name=f"v{n}")
+                              "COM_DISARM_PRFLT=-1", speed=0.0, name=f"v{n}")
         for n, r in runs.items():
             assert wait_for(lambda n=n: (s := status(n)) is not None and s.get("pos_ned_m") is not None, 120), \
                 r.text()[-3000:]
