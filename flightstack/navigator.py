@@ -179,11 +179,20 @@ class Move(Behaviour):
     def __init__(self, traj, t0_us: int, yaw: float, event: NavEvent | None = NavEvent.MOVE_DONE) -> None:
         self.traj, self.t0_us, self.yaw, self.event = traj, t0_us, yaw, event
         self.end = traj.sample(1e9)[0]
+        self._key = None
+        self._sp = None
 
     def update(self, nav, s):
+        if self.done:  # holding the end point: the same Setpoint object while the arm does not change
+            a = nav.arm
+            key = (id(a), a.mode, a.force, a.q, a.tip)
+            if key != self._key:
+                self._key = key
+                self._sp = make_setpoint(self.end, _Z, _Z, self.yaw, a)
+            return self._sp
         t = (s.t_us - self.t0_us) * 1e-6
         p, v, a = self.traj.sample(t)
-        if not self.done and t >= self.traj.duration_s:
+        if t >= self.traj.duration_s:
             self.done = True
             if self.event is not None:
                 nav.events.append(self.event)

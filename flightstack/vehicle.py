@@ -21,6 +21,7 @@ import time
 
 import flightstack.px4_params  # noqa: F401  (registers the PX4 names before a store is built)
 from flightstack.commander import Commander, FlightMode
+from flightstack.control import layout as _L  # noqa: N812
 from flightstack.gcs import commands as gcs_commands
 from flightstack.gcs import streams
 from flightstack.gcs.endpoint import GcsEndpoint, default_gcs_urls
@@ -39,6 +40,7 @@ log = logging.getLogger(__name__)
 M = dialect
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich), lat deg, lon deg, alt m AMSL
 MAX_MESSAGES_PER_TICK = 64
+POLL_EVERY_TICKS = 2
 
 
 class VehicleApp:
@@ -108,6 +110,8 @@ class VehicleApp:
         self.messages_deferred = 0
         self._pending: list = []
         self._last_sp_reject: str | None = None
+        self._cs_tick = -1
+        self._cs_fields: tuple | None = None
 
     # --- process-loop interface --------------------------------------------------------------------
     def on_sensor_frame(self, frame: SimSensorFrame) -> SimActuatorFrame:
@@ -162,34 +166,44 @@ class VehicleApp:
     # --- what the sim link carries back besides actuators -------------------------------------------
     def controller_status_fields(self) -> tuple:
         """CONTROLLER_STATUS fields (time_usec, pos_ref, vel_ref, att_ref, sliding, dob_force, dob_torque,
-        wrench, saturated, dob_enabled), all in wire frames (NED / FRD)."""
+        wrench, saturated, dob_enabled), all in wire frames (NED / FRD). Computed once per tick (the sim link
+        sends it every tick, the GCS stream reuses it); non-finite values are sent as 0."""
+        if self._cs_tick == self.ticks and self._cs_fields is not None:
+            return self._cs_fields
         sp = self.navigator.last_setpoint
         out = self.scheduler.last_output
         t = self.now_us
         if sp is not None:
-            pos = list(frames.nwu_to_ned(sp.pos_w_m))
-            vel = list(frames.nwu_to_ned(sp.vel_w_m_s))
+            p, u = sp.pos_w_m, sp.vel_w_m_s
+            pos = [p[0], -p[1], -p[2]]
+            vel = [u[0], -u[1], -u[2]]
         else:
             pos = [0.0, 0.0, 0.0]
             vel = [0.0, 0.0, 0.0]
         if out is None:
-            return (t, pos, vel, [0.0] * 3, [0.0] * 6, [0.0] * 3, [0.0] * 3, [0.0] * 4, 0, 0)
-        att = list(frames.flip_euler(out.attitude_ref_rad))
-        s = out.sliding_surfaces
-        sl = [s[0], -s[1], -s[2], s[3], -s[4], -s[5]]
-        w = out.wrench_applied
-        tq = frames.flu_to_frd(w[1:4])
-        vals = (
-            pos,
-            vel,
-            att,
-            sl,
-            list(frames.nwu_to_ned(out.dob_force_w_n)),
-            list(frames.flu_to_frd(out.dob_torque_b_nm)),
-            [w[0], tq[0], tq[1], tq[2]],
-        )
-        vals = tuple([x if math.isfinite(x) else 0.0 for x in v] for v in vals)
-        return (t, *vals, out.rotor_saturation_bits, out.dob_enabled_mask & 0x3F)
+            f = (t, pos, vel, [0.0] * 3, [0.0] * 6, [0.0] * 3, [0.0] * 3, [0.0] * 4, 0, 0)
+        else:
+            o = out.vec.tolist()  # one conversion; layout O_* of flightstack.control.layout
+            a = _L.O_ATT
+            s_ = _L.O_S
+            d = _L.O_DHAT
+            w = _L.O_WRENCH
+            vals = [
+                pos,
+                vel,
+                [o[a], -o[a + 1], frames.wrap_pi(-o[a + 2])],
+                [o[s_], -o[s_ + 1], -o[s_ + 2], o[s_ + 3], -o[s_ + 4], -o[s_ + 5]],
+                [o[d], -o[d + 1], -o[d + 2]],
+                [o[d + 3], -o[d + 4], -o[d + 5]],
+                [o[w], o[w + 1], -o[w + 2], -o[w + 3]],
+            ]
+            for k, v in enumerate(vals):
+                if not all(map(math.isfinite, v)):
+                    vals[k] = [x if math.isfinite(x) else 0.0 for x in v]
+            f = (t, *vals, int(o[_L.O_SAT]) & 0xF, out.dob_enabled_mask & 0x3F)
+        self._cs_tick = self.ticks
+        self._cs_fields = f
+        return f
 
     def controller_status_message(self):
         return M.MAVLink_controller_status_message(*self.controller_status_fields())
@@ -240,6 +254,10 @@ class VehicleApp:
 
     # --- input -------------------------------------------------------------------------------------------------
     def _handle_gcs_input(self) -> None:
+        # the sockets are polled every POLL_EVERY_TICKS ticks (2 ms of simulated time): a GCS cannot tell,
+        # and the tick saves a system call
+        if self.ticks % POLL_EVERY_TICKS and not self._pending:
+            return
         msgs = self._pending + self.endpoint.poll()
         self._pending = []
         if len(msgs) > MAX_MESSAGES_PER_TICK:
