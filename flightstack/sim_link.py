@@ -68,6 +68,7 @@ class SimLinkLoop:
         self.bad_frames = 0
         self.stop_requested = False
         self.prof_decode_s = self.prof_tick_s = self.prof_encode_s = self.prof_send_s = 0.0
+        self._force_sent: float | None = None
 
     def _heartbeat(self) -> bytes:
         return codec.pack_heartbeat(
@@ -131,6 +132,12 @@ class SimLinkLoop:
         act = self.app.on_sensor_frame(frame)
         t1 = time.perf_counter()
         data = codec.pack_controller_status(self.ss, *self.app.controller_status_fields())
+        force = self.app.scheduler.setpoint.force_target_n
+        if force != self._force_sent or t % 1_000_000 == 0:
+            # the contact-force target, whenever it changes and once a second, so that sim.tlog alone
+            # holds everything the force metrics need
+            data += codec.encode(self.ss, "FORCE_TARGET", t, 0, 0, force)
+            self._force_sent = force
         data += codec.encode_actuator_frame(act, self.ss)
         t2 = time.perf_counter()
         self.link.send(data)

@@ -130,6 +130,7 @@ HOT_MESSAGES: tuple[str, ...] = (
     "CONTACT_WRENCH",
     "CONTROLLER_STATUS",
     "DISTURBANCE_TRUTH",
+    "FORCE_TARGET",
 )
 
 _HEADER = struct.Struct("<BBBBBBBHB")

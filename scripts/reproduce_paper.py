@@ -2,11 +2,13 @@
 
 Runs each scenario in the in-process closed loop (scripts/closed_loop.py: the sitl plant and the flight
 stack exchanging sim-link frames), computes the metrics of scripts/paper_metrics.py and prints them beside
-the paper's table and the spec's reference implementation (section 11).
+the paper's table and the spec's reference implementation (section 11). With --sitl each run goes through
+the real processes (scripts/start_sitl.sh --speed 0) and the metrics come from its sim.tlog through the
+log analysis of `ground log analyze` (scripts/paper_sitl.py).
 
     .venv/bin/python scripts/reproduce_paper.py            # table
     .venv/bin/python scripts/reproduce_paper.py --json     # {"sim1": {"NTSM": {...}, "NTSM+DOB": {...}}, ...}
-    .venv/bin/python scripts/reproduce_paper.py --sitl     # through the real processes (not yet implemented)
+    .venv/bin/python scripts/reproduce_paper.py --sitl     # through the real processes, metrics from sim.tlog
 """
 
 from __future__ import annotations
@@ -134,15 +136,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds per run (spec: 30)")
     ap.add_argument("--jobs", type=int, default=1, help="parallel runs (processes)")
     ap.add_argument("--param", action="append", default=[], help="NAME=VALUE flight-stack parameter")
+    ap.add_argument("--log-dir", default=None, help="with --sitl: keep each run's logs in a folder here")
     args = ap.parse_args(argv)
-    if args.sitl:
-        print("--sitl: not yet implemented", file=sys.stderr)
-        return 2
     params = {}
     for kv in args.param:
         k, _, v = kv.partition("=")
         params[k] = float(v)
-    res = run_all(args.duration, args.jobs, params or None)
+    if args.sitl:
+        if params:
+            print("--param is not supported with --sitl (the scenarios' own parameters are used)", file=sys.stderr)
+            return 2
+        import paper_sitl
+
+        try:
+            res = paper_sitl.run_sitl_all(args.duration, args.log_dir)
+        except (RuntimeError, OSError) as exc:
+            print(f"--sitl: {exc}", file=sys.stderr)
+            return 1
+    else:
+        res = run_all(args.duration, args.jobs, params or None)
     if args.json:
         out = {
             s: {
