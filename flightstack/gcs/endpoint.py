@@ -316,6 +316,9 @@ class GcsEndpoint:
                 frames, bad = split_frames(data)
                 st.rx_bad_bytes += bad
                 for fr in frames:
+                    if fr[0] == 0xFD and fr[2] & 0xFE:  # an incompat flag we do not know: drop (MAVLink 2 spec)
+                        st.rx_bad_frames += 1
+                        continue
                     if self.signer is not None and not self.signer.check(fr):
                         st.rx_rejected_signing += 1
                         self._tlog_buf.append(fr)

@@ -119,3 +119,30 @@ def test_line_heading_east_moves_west_negative_y_in_nwu():
     line = tj.line_from_heading((0, 0, 0), math.pi / 2, 2.0, 0.5)  # NED heading east
     end = line.sample(1e3)[0]
     assert abs(end[0]) < 1e-9 and abs(end[1] + 2.0) < 1e-9  # east = -y in NWU
+
+
+def test_endpoint_drops_unknown_incompat_flags_and_counts_them():
+    from flightstack.gcs.endpoint import GcsEndpoint
+
+    ep = GcsEndpoint(["udpin:127.0.0.1:0"], sysid=1)
+    try:
+        import socket
+        import time
+
+        port = ep.links[0].transport.sock.getsockname()[1]
+        mav = M.MAVLink(None, 250, 190)
+        good = _packet(mav, M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+        bad = bytearray(_packet(mav, M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)))
+        bad[2] |= 0x04
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.sendto(bytes(bad) + good, ("127.0.0.1", port))
+        got = []
+        for _ in range(100):
+            got += ep.poll()
+            if got:
+                break
+            time.sleep(0.01)
+        assert [m.get_type() for m, _ in got] == ["HEARTBEAT"]
+        assert ep.links[0].stats.rx_bad_frames == 1
+    finally:
+        ep.close()
