@@ -322,6 +322,18 @@ class GcsEndpoint:
                     if self.signer is not None and not self.signer.check(fr):
                         st.rx_rejected_signing += 1
                         self._tlog_buf.append(fr)
+                        n = st.rx_rejected_signing
+                        if n & (n - 1) == 0:  # 1, 2, 4, 8, ...: a log line that cannot flood
+                            ss = self.signer.stats
+                            log.warning(
+                                "GCS link %s: %d frames rejected by signing (unsigned %d, bad signature %d, "
+                                "replayed %d)",
+                                link.url,
+                                n,
+                                ss.rejected_unsigned,
+                                ss.rejected_bad_signature,
+                                ss.rejected_replay,
+                            )
                         continue
                     try:
                         msg = link.decoder.decode(bytearray(fr))
@@ -363,9 +375,17 @@ class GcsEndpoint:
     def has_peers(self) -> bool:
         return any(lk.peers for lk in self.links)
 
+    def summary(self) -> str:
+        parts = [f"{lk.url}: {lk.stats}" for lk in self.links]
+        if self.signer is not None:
+            parts.append(f"signing: {self.signer.stats}")
+        return "; ".join(parts)
+
     def close(self) -> None:
         if getattr(self, "_closed", False):
             return
+        with contextlib.suppress(Exception):
+            log.info("GCS link counters at close: %s", self.summary())
         with contextlib.suppress(Exception):
             self.flush()
         self._closed = True
