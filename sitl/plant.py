@@ -44,6 +44,17 @@ class Plant:
         self._state_cache: PlantState | None = None
         self._t_us = 0
         self.reset(PlantState())
+        self._warm_sensor_kernels()
+
+    def _warm_sensor_kernels(self) -> None:
+        """Compile (or load from numba's cache) the per-step sensor kernels now, before any run: a first-time
+        compile takes seconds, longer than a lockstep peer waits. Scratch copies only; draws no noise."""
+        s = self._sensors
+        x, z = self._x.copy(), np.zeros(sensor_kernel.N_NOISE)
+        sensor_kernel.plant_frame_values(
+            0, x, self._u.copy(), self._p, np.empty(N_STATE), np.empty(dyn.N_AUX), True, z, s.params, s.noisy, True
+        )
+        sensor_kernel.gps_values(x, z, s.params)
 
     # ---- state -------------------------------------------------------------------------------------------
     def reset(self, state: PlantState, t_us: int = 0) -> None:
