@@ -1,8 +1,8 @@
 """A catalogue of bad input against the real processes over real UDP and TCP, each row with its expected answer.
 
-One SITL (start_sitl.sh, instance 73, --speed 0, no scenario) serves the whole table: the rows of GROUND run
-while it is disarmed on the ground, then the vehicle arms and takes off to 3 m and the rows of AIR run while it
-holds there; after every AIR row the vehicle must still be armed in HOLD within POS_TOL_M of where it held.
+One SITL (start_sitl.sh, instance 73 or $CATALOGUE_INSTANCE, --speed 0, no scenario) serves the whole table: the
+rows of GROUND run while it is disarmed on the ground, then the vehicle arms and takes off to 3 m and the rows of AIR
+run while it holds there; after every AIR row the vehicle must still be armed in HOLD within POS_TOL_M of where it held.
 Expected answers follow PX4 (and the MAVLink microservice specs where PX4 leaves a choice):
 
     ack(RESULT, text)   COMMAND_ACK with that MAV_RESULT (and a STATUSTEXT containing `text`, if given)
@@ -19,6 +19,7 @@ with the same actuator commands as in a clean run, and count what it dropped.
 from __future__ import annotations
 
 import math
+import os
 import random
 import re
 import socket
@@ -36,7 +37,7 @@ from tests.robustness.rig import NAN, Gcs, SitlRun, raw_v2
 from tests.system.procs import Procs, read_log, wait_exit
 
 M = dialect
-INST = 73  # (61 is tests/gcs/test_gcs_e2e.py's)
+INST = int(os.environ.get("CATALOGUE_INSTANCE", "73"))  # (61 is tests/gcs/test_gcs_e2e.py's)
 POS_TOL_M = 0.05
 LAT0, LON0 = 47.397742, 8.545594
 INF = math.inf
@@ -454,7 +455,7 @@ def test_the_hover_held_through_the_whole_catalogue(airborne):
 
 
 # --- the sim link: a scripted simulator feeding the real flight stack -----------------------------------
-SIM_INST = 74
+SIM_INST = int(os.environ.get("CATALOGUE_SIM_INSTANCE", "74"))
 STEPS_PER_PHASE = 150
 
 
@@ -476,12 +477,15 @@ def _sim_garbage(kind: str, rng: random.Random, t_us: int, ss: SeqState) -> byte
         return bytes(M.MAVLink_heartbeat_message(1, 0, 0, 0, 0, 3).pack(M.MAVLink(None, 1, 51), force_mavlink1=True))
     if kind == "stale-sensor":  # an older HIL_SENSOR (time going backwards): must not be a control tick
         return codec.encode(ss, "HIL_SENSOR", max(0, t_us - 5000), *([0.0] * 13), 0)
+    if kind == "unknown-incompat":  # a valid HIL_SENSOR of the right time with an unknown incompat flag
+        return raw_v2(M.MAVLINK_MSG_ID_HIL_SENSOR, bytes(64), sysid=1, compid=51, incompat=0x02)
     if kind == "huge-length":
         return b"\xfd\xff\x00\x00\x00\x01\x33\x00\x00\x00" + rng.randbytes(20)
     raise ValueError(kind)
 
 
-SIM_CASES = ["random-bytes", "unknown-id", "bad-crc", "truncated", "v1-frame", "stale-sensor", "huge-length"]
+SIM_CASES = ["random-bytes", "unknown-id", "bad-crc", "truncated", "v1-frame", "stale-sensor", "unknown-incompat",
+             "huge-length"]
 
 
 def _scripted_sim(port: int, kinds: list[str], seed: int) -> list[tuple]:
@@ -576,5 +580,6 @@ def test_sim_link_garbage_is_counted(sim_link_runs):
     assert c["ticks"] == STEPS_PER_PHASE * (len(SIM_CASES) + 1), c
     assert c["garbage_bytes"] > 0 and c["bad_crc"] > 0 and c["unknown_id"] > 0, c
     assert c["v1_frames"] >= STEPS_PER_PHASE, c
+    assert c["bad_header"] >= STEPS_PER_PHASE, c
     _, rc_clean, text_clean = sim_link_runs["clean"]
     assert _fs_counters(text_clean)["garbage_bytes"] == 0
