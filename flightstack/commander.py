@@ -355,9 +355,13 @@ class Commander:
         return ACCEPTED, None
 
     def start_scenario(self, scenario) -> None:
-        """Paper scenario at t = 0: armed in the air, reference from flightstack.scenarios."""
-        self.landed = LandedState.IN_AIR
-        self.took_off = True
+        """Scenario at t = 0: armed, reference from flightstack.scenarios. The paper's start in the air; "hover"
+        starts on the ground (sitl's hover start) and its climb is seen by the land detector."""
+        on_ground = getattr(scenario, "starts_on_ground", scenario.name == "hover")
+        self.landed = LandedState.ON_GROUND if on_ground else LandedState.IN_AIR
+        self.took_off = not on_ground
+        if self.s is not None:
+            self.ground_z = self.s.pos_w_m[2]
         self.armed = True
         self.sched.arm()
         self.armed_at_us = self.now_us

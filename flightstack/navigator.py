@@ -604,9 +604,21 @@ class Navigator:
         self.mission_id = 0
         self.force_target_n = 0.0
         self.cruise_speed = params.get("MPC_XY_CRUISE")
-        self.last_setpoint: Setpoint | None = None
+        self._last_sp: Setpoint | None = None
+        self.setpoint_provider = None  # a scenario: the setpoint in force comes from the scheduler
         self._yaw_hold: float | None = None
         self._last_contact: ContactTask | None = None
+
+    @property
+    def last_setpoint(self) -> Setpoint | None:
+        """The setpoint of the last tick (from the behaviour, or from the scheduler during a scenario)."""
+        if self.setpoint_provider is not None:
+            return self.setpoint_provider()
+        return self._last_sp
+
+    @last_setpoint.setter
+    def last_setpoint(self, sp: Setpoint | None) -> None:
+        self._last_sp = sp
 
     # --- helpers ------------------------------------------------------------------------------------
     def home_w(self) -> Vec3:
@@ -661,6 +673,9 @@ class Navigator:
     # --- behaviour switches (called by the commander) ------------------------------------------------
     def set_behaviour(self, b: Behaviour) -> None:
         self.contact_task()  # remember the task being replaced, for contact_state()
+        if self.setpoint_provider is not None:  # leaving a scenario: freeze its last setpoint as ours
+            self._last_sp = self.setpoint_provider()
+            self.setpoint_provider = None
         self.behaviour = b
 
     def hold(self, s: NavState) -> None:

@@ -28,7 +28,7 @@ from flightstack.gcs.endpoint import GcsEndpoint, default_gcs_urls
 from flightstack.gcs.missions_service import MissionService
 from flightstack.gcs.offboard import Offboard
 from flightstack.gcs.params_service import ParamService
-from flightstack.navigator import LocalProjection, Navigator, nav_state_from_frame
+from flightstack.navigator import LocalProjection, Navigator, Scenario, nav_state_from_frame
 from flightstack.params import ParamStore
 from flightstack.scheduler import Scheduler
 from protocol import frames, ids
@@ -135,13 +135,24 @@ class VehicleApp:
                     self.text(2, f"Mission file not started: {reason}")
         self._handle_gcs_input()
         self.commander.update(s)
-        sp = self.navigator.update(s)
-        if sp is not self.scheduler.setpoint:
-            reason = self.scheduler.set_setpoint(sp)
-            if reason is not None and reason != self._last_sp_reject:
-                self.text(4, f"Setpoint rejected: {reason}")
-            self._last_sp_reject = reason
-        out = self.scheduler.on_sensor_frame(frame)
+        nav = self.navigator
+        b = nav.behaviour
+        sched = self.scheduler
+        if isinstance(b, Scenario):
+            # a scenario's reference goes to the scheduler as its vector source, exactly as in the in-process
+            # closed loop (scripts/closed_loop.py), so that both fly the same bits
+            sched.setpoint_vector_source = b.scenario.vector_at_us
+            if nav.setpoint_provider is None:
+                nav.setpoint_provider = lambda: sched.setpoint
+        else:
+            sched.setpoint_vector_source = None
+            sp = nav.update(s)
+            if sp is not sched.setpoint:
+                reason = sched.set_setpoint(sp)
+                if reason is not None and reason != self._last_sp_reject:
+                    self.text(4, f"Setpoint rejected: {reason}")
+                self._last_sp_reject = reason
+        out = sched.on_sensor_frame(frame)
         self.missions.update()
         self._send_reports()
         self._send_streams()
@@ -170,16 +181,12 @@ class VehicleApp:
         sends it every tick, the GCS stream reuses it); non-finite values are sent as 0."""
         if self._cs_tick == self.ticks and self._cs_fields is not None:
             return self._cs_fields
-        sp = self.navigator.last_setpoint
+        spv = self.scheduler.setpoint_vector.tolist()  # the setpoint in force (layout S_*)
         out = self.scheduler.last_output
         t = self.now_us
-        if sp is not None:
-            p, u = sp.pos_w_m, sp.vel_w_m_s
-            pos = [p[0], -p[1], -p[2]]
-            vel = [u[0], -u[1], -u[2]]
-        else:
-            pos = [0.0, 0.0, 0.0]
-            vel = [0.0, 0.0, 0.0]
+        i, j = _L.S_POS, _L.S_VEL
+        pos = [spv[i], -spv[i + 1], -spv[i + 2]]
+        vel = [spv[j], -spv[j + 1], -spv[j + 2]]
         if out is None:
             f = (t, pos, vel, [0.0] * 3, [0.0] * 6, [0.0] * 3, [0.0] * 3, [0.0] * 4, 0, 0)
         else:
