@@ -146,3 +146,29 @@ def test_endpoint_drops_unknown_incompat_flags_and_counts_them():
         assert ep.links[0].stats.rx_bad_frames == 1
     finally:
         ep.close()
+
+
+@pytest.mark.parametrize("scenario", ["paper-sim1", "paper-sim3", "hover"])
+def test_vehicle_scenario_flies_the_closed_loop_bits(scenario):
+    """A scenario through VehicleApp (commander, navigator, GCS endpoint with no links) gives exactly the
+    actuator commands of the in-process closed loop (scripts/closed_loop.py)."""
+    import closed_loop as cl
+
+    from flightstack.params import ParamStore
+    from flightstack.vehicle import VehicleApp
+    from sitl import wire
+
+    loop = cl.build(scenario)
+    ref = [loop.step()[1].controls for _ in range(1500)]
+    plant = cl.build(scenario).plant
+    v = VehicleApp(ParamStore(), gcs_urls=[], scenario=scenario)
+    try:
+        got = []
+        for _ in range(1500):
+            act = v.on_sensor_frame(wire.sample_to_frame(plant.sample(), plant.truth()))
+            plant.step(wire.actuators_to_inputs(wire.round_actuator_frame(act))[0])
+            got.append(act.controls)
+        assert got == ref
+        assert v.commander.armed and v.commander.mode.name == "TRAJECTORY"
+    finally:
+        v.close()
