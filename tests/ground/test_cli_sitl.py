@@ -5,7 +5,8 @@
    force within 0.2 N of the target while sliding.
 2. The same mission from the shipped `.plan` file with `mission run --arm`, started on the ground.
 
-Instance 46 (API port 14586, GCS port 14596), 127.0.0.1 only; every process started here is stopped.
+Instance 97 (API port 14637, GCS port 14647; 93, 89 if its ports are taken), 127.0.0.1 only; every process
+started here is stopped.
 GROUND_E2E_SPEED sets the simulator's --speed (default 2; the machine may run it slower).
 """
 
@@ -31,6 +32,8 @@ PY = str(ROOT / ".venv" / "bin" / "python") if (ROOT / ".venv" / "bin" / "python
 START = ROOT / "scripts" / "start_sitl.sh"
 SPEED = float(os.environ.get("GROUND_E2E_SPEED", "2"))
 PLAN = ROOT / "ground" / "missions" / "contact_task.plan"
+# instance numbers whose five ports (4560, 14540, 14550, 14580, 18570 + N) no other test here uses
+INSTANCES = (97, 93, 89)
 
 
 def fast_env() -> dict:
@@ -89,12 +92,13 @@ def ok(p: subprocess.CompletedProcess, what: str) -> dict | None:
         return None
 
 
-def start(instance: int, tmp_path: pathlib.Path) -> Sitl:
-    """start_sitl.sh, then wait until `ground status` answers with a position. One retry if it dies while
-    starting (on a loaded 2-core machine the flight stack may give up connecting before the simulator is up)."""
+def start(instances: tuple[int, ...], tmp_path: pathlib.Path) -> Sitl:
+    """start_sitl.sh, then wait until `ground status` answers with a position. On a start that dies (a port of
+    the instance taken by another test, or, on a loaded 2-core machine, the flight stack giving up before the
+    simulator is up) the next instance number is tried."""
     logs = []
-    for attempt in range(2):
-        d = tmp_path / f"try{attempt}"
+    for attempt, instance in enumerate(instances):
+        d = tmp_path / f"try{attempt}-i{instance}"
         d.mkdir()
         s = Sitl(instance, d)
         deadline = time.monotonic() + 60
@@ -103,14 +107,14 @@ def start(instance: int, tmp_path: pathlib.Path) -> Sitl:
             if p.returncode == 0 and json.loads(p.stdout)["pos_ned_m"] is not None:
                 return s
         s.stop()
-        logs.append(f"attempt {attempt + 1}: exit {s.proc.returncode}\n{s.log()}")
-    pytest.fail(f"the SITL did not answer on udp port {ids.api_port(instance)}:\n" + "\n".join(logs))
+        logs.append(f"instance {instance}: exit {s.proc.returncode}\n{s.log()}")
+    pytest.fail("the SITL did not start:\n" + "\n".join(logs))
 
 
 @pytest.fixture(scope="module")
 def sitl(tmp_path_factory):
     """One SITL instance for both missions (they run in file order; each ends landed and disarmed)."""
-    s = start(46, tmp_path_factory.mktemp("sitl46"))
+    s = start(INSTANCES, tmp_path_factory.mktemp("sitl"))
     yield s
     s.stop()
 
