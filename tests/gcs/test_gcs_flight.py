@@ -165,6 +165,43 @@ def test_bad_input_gets_its_answer_and_leaves_the_hover_alone():
         assert v.navigator.last_setpoint.pos_w_m == hold
         assert v.endpoint.links[0].stats.rx_bad_bytes > 0
 
+        # and the good versions fly: on-board trajectories (circle, then a line east), RTL-free reposition, home
+        # phase = rate (T - 1 s of ramps): T = 2 pi + 1 s closes the circle
+        ack = command(c, sysid, M.MAV_CMD_AM_TRAJECTORY, M.AM_TRAJECTORY_CIRCLE, 0.5, 1.0, 0, 2 * math.pi + 1.0)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        hb = wait_msg(c, "HEARTBEAT", lambda m: ids.px4_mode_split(m.custom_mode)[1] == ids.PX4_AUTO_TRAJECTORY)
+        assert hb is not None
+        assert h.run_until(lambda: v.commander.mode.name == "HOLD", 60)
+        p = v.commander.s.pos_w_m
+        assert math.dist(p, hold) < 0.1, (p, hold)  # a full circle ends where it started
+        ack = command(c, sysid, M.MAV_CMD_AM_TRAJECTORY, M.AM_TRAJECTORY_LINE, 1.0, 0.5, math.pi / 2, 0)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        assert h.run_until(lambda: v.commander.mode.name == "TRAJECTORY", 10)
+        assert h.run_until(lambda: v.commander.mode.name == "HOLD", 60)
+        p = v.commander.s.pos_w_m
+        assert abs(p[1] - (hold[1] - 1.0)) < 0.1, p  # 1 m east = -1 m in NWU y
+        lat, lon, alt = v.projection.to_global((0.0, 0.0, -(hold[2] + 0.5)))
+        ack = command(
+            c,
+            sysid,
+            M.MAV_CMD_DO_REPOSITION,
+            -1,
+            0,
+            0,
+            NAN,
+            use_int=True,
+            frame=M.MAV_FRAME_GLOBAL_INT,
+            x=int(round(lat * 1e7)),
+            y=int(round(lon * 1e7)),
+            z=alt,
+        )
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        assert h.run_until(lambda: math.dist(v.commander.s.pos_w_m, (0.0, 0.0, hold[2] + 0.5)) < 0.1, 60)
+        ack = command(c, sysid, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, lat, lon, 500.0)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        home = wait_msg(c, "HOME_POSITION", lambda m: m.altitude == 500_000)
+        assert home is not None and abs(home.latitude - lat * 1e7) < 40  # COMMAND_LONG: float32 degrees
+
 
 def test_bad_mission_item_is_rejected_and_the_old_mission_kept():
     with SimHarness(instance=18) as h:
