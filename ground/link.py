@@ -109,7 +109,11 @@ def open_transport(url: str, timeout_s: float = 5.0):
             return open_link(url, role="fs", connect_timeout_s=timeout_s)
         except Exception as e:  # noqa: BLE001 - a bad URL or a port in use, reported as one line
             kind = "bad_url" if "bad link URL" in str(e) or "needs a" in str(e) else "no_connection"
-            raise LinkError(kind, f"cannot open {url}: {e}") from e
+            hint = ""
+            if "in use" in str(e) and url.startswith("udpin:"):
+                hint = ("; another ground station holds that port: a second one can listen on the GCS port "
+                        "(udpin:127.0.0.1:14550+N) or talk to the vehicle directly (udpout:127.0.0.1:14580+N)")
+            raise LinkError(kind, f"cannot open {url}: {e}{hint}") from e
     if url.startswith("zenoh:"):
         raise LinkError("bad_url", "zenoh URLs need protocol.links, which is not available in this checkout")
     return _MavutilTransport(url)
