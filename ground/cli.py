@@ -15,9 +15,10 @@ import sys
 import textwrap
 import time
 
-from ground import commands, missionfiles, status
+from ground import commands, status
 from ground.commands import CommandError, Context, Outcome, Result
 from ground.link import DEFAULT_URL, LinkError, Vehicle, load_signing_key, open_transport
+from protocol import missionfiles
 
 EXIT_CODES_HELP = """\
 exit codes:

@@ -22,9 +22,9 @@ import struct
 import time
 from collections.abc import Callable
 
-from ground import missionfiles, status
+from ground import status
 from ground.link import CommandResult, Vehicle, command_name
-from protocol import ids
+from protocol import ids, missionfiles
 from protocol.mav import dialect
 
 EARTH_RADIUS_M = 6371000.0  # PX4's CONSTANTS_RADIUS_OF_EARTH, for its azimuthal-equidistant local projection

@@ -24,8 +24,8 @@ import time
 
 import pytest
 
-from ground import cli, missionfiles
-from protocol import ids
+from ground import cli
+from protocol import ids, missionfiles
 from protocol.mav import dialect
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]

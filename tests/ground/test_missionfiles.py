@@ -8,7 +8,7 @@ import pathlib
 
 import pytest
 
-from ground import missionfiles as mf
+from protocol import missionfiles as mf
 from protocol.mav import dialect
 
 MISSIONS = pathlib.Path(__file__).resolve().parents[2] / "ground" / "missions"
