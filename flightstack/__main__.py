@@ -56,7 +56,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="wall seconds without a sensor frame before the simulator counts as stalled",
     )
     ap.add_argument(
-        "--connect-timeout", type=float, default=60.0, help="wall seconds to keep trying to reach the simulator"
+        "--connect-timeout", type=float, default=120.0, help="wall seconds to keep trying to reach the simulator"
     )
     ap.add_argument("--log-level", default="INFO")
     return ap.parse_args(argv)
