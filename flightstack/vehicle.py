@@ -40,6 +40,8 @@ log = logging.getLogger(__name__)
 M = dialect
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich), lat deg, lon deg, alt m AMSL
 MAX_MESSAGES_PER_TICK = 64
+_S_POS, _S_VEL = _L.S_POS, _L.S_VEL
+_O_ATT, _O_S, _O_DHAT, _O_WRENCH, _O_SAT = _L.O_ATT, _L.O_S, _L.O_DHAT, _L.O_WRENCH, _L.O_SAT
 POLL_EVERY_TICKS = 2
 
 
@@ -184,30 +186,25 @@ class VehicleApp:
         spv = self.scheduler.setpoint_vector.tolist()  # the setpoint in force (layout S_*)
         out = self.scheduler.last_output
         t = self.now_us
-        i, j = _L.S_POS, _L.S_VEL
-        pos = [spv[i], -spv[i + 1], -spv[i + 2]]
-        vel = [spv[j], -spv[j + 1], -spv[j + 2]]
+        pos = [spv[_S_POS], -spv[_S_POS + 1], -spv[_S_POS + 2]]
+        vel = [spv[_S_VEL], -spv[_S_VEL + 1], -spv[_S_VEL + 2]]
         if out is None:
             f = (t, pos, vel, [0.0] * 3, [0.0] * 6, [0.0] * 3, [0.0] * 3, [0.0] * 4, 0, 0)
         else:
             o = out.vec.tolist()  # one conversion; layout O_* of flightstack.control.layout
-            a = _L.O_ATT
-            s_ = _L.O_S
-            d = _L.O_DHAT
-            w = _L.O_WRENCH
-            vals = [
-                pos,
-                vel,
-                [o[a], -o[a + 1], frames.wrap_pi(-o[a + 2])],
-                [o[s_], -o[s_ + 1], -o[s_ + 2], o[s_ + 3], -o[s_ + 4], -o[s_ + 5]],
-                [o[d], -o[d + 1], -o[d + 2]],
-                [o[d + 3], -o[d + 4], -o[d + 5]],
-                [o[w], o[w + 1], -o[w + 2], -o[w + 3]],
-            ]
-            for k, v in enumerate(vals):
-                if not all(map(math.isfinite, v)):
-                    vals[k] = [x if math.isfinite(x) else 0.0 for x in v]
-            f = (t, *vals, int(o[_L.O_SAT]) & 0xF, out.dob_enabled_mask & 0x3F)
+            a, s_, d, w = _O_ATT, _O_S, _O_DHAT, _O_WRENCH
+            att = [o[a], -o[a + 1], -o[a + 2]]
+            sl = [o[s_], -o[s_ + 1], -o[s_ + 2], o[s_ + 3], -o[s_ + 4], -o[s_ + 5]]
+            dobf = [o[d], -o[d + 1], -o[d + 2]]
+            dobt = [o[d + 3], -o[d + 4], -o[d + 5]]
+            wr = [o[w], o[w + 1], -o[w + 2], -o[w + 3]]
+            vals = [pos, vel, att, sl, dobf, dobt, wr]
+            tot = sum(pos) + sum(vel) + sum(att) + sum(sl) + sum(dobf) + sum(dobt) + sum(wr)
+            if tot - tot != 0.0:  # some value is NaN or inf: send those as 0
+                vals = [[x if math.isfinite(x) else 0.0 for x in v] for v in vals]
+            att = vals[2]
+            att[2] = frames.wrap_pi(att[2])
+            f = (t, *vals, int(o[_O_SAT]) & 0xF, out.dob_enabled_mask & 0x3F)
         self._cs_tick = self.ticks
         self._cs_fields = f
         return f
