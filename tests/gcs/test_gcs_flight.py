@@ -319,3 +319,25 @@ def test_mission_file_is_armed_and_flown_from_t0():
         assert reached == [0, 1, 2, 3, 4], reached
         assert h.run_until(lambda: not v.commander.armed, 30)
         assert v.navigator.contact_state() == M.AM_CONTACT_STATE_DONE
+
+
+def test_mission_upload_retries_then_cancels_and_keeps_the_old_mission():
+    with SimHarness(instance=28) as h:
+        c = h.gcs_client()
+        v = h.vehicle
+        sysid = v.sysid
+        good = [(M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, 0, 0, 3.0)]
+        _upload(c, sysid, good)
+        drain(c)
+        c.mav.mission_count_send(sysid, 1, 2, 0)
+        first = wait_msg(c, "MISSION_REQUEST_INT")
+        assert first is not None and first.seq == 0
+        t0 = time.monotonic()
+        again = wait_msg(c, "MISSION_REQUEST_INT", lambda m: m.seq == 0, 5)  # lost: asked again
+        assert again is not None and time.monotonic() - t0 > 0.3
+        g = good[0]
+        c.mav.mission_item_int_send(sysid, 1, 0, g[0], g[1], 0, 1, *g[2:6], g[6], g[7], g[8], 0)
+        assert wait_msg(c, "MISSION_REQUEST_INT", lambda m: m.seq == 1) is not None
+        ack = wait_msg(c, "MISSION_ACK", timeout_s=15)  # item 1 never comes: retries, then cancelled
+        assert ack is not None and ack.type == M.MAV_MISSION_OPERATION_CANCELLED
+        assert [it.command for it in v.navigator.mission] == [M.MAV_CMD_NAV_TAKEOFF]
