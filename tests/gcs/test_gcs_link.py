@@ -276,3 +276,34 @@ def test_gcs_tlog_holds_both_directions(tmp_path):
     me = h.vehicle.sysid
     assert ("HEARTBEAT", me) in seen and ("AUTOPILOT_VERSION", me) in seen and ("COMMAND_ACK", me) in seen
     assert ("COMMAND_LONG", 255) in seen and ("HEARTBEAT", 255) in seen
+
+
+def test_gcs_link_over_zenoh():
+    """The same MAVLink frames over zenoh (design.md 1: am/<sysid>/mavlink/{in,out}, loopback endpoint)."""
+    from protocol import links
+    port = 17900 + 31
+    with SimHarness(instance=31, gcs_urls=[f"zenoh:am/32/mavlink?listen=tcp/127.0.0.1:{port}"]) as h:
+        v = h.vehicle
+        cl = links.open_link(f"zenoh:am/32/mavlink?role=fs&connect=tcp/127.0.0.1:{port}")
+        try:
+            enc = M.MAVLink(None, 255, 190)
+            dec = M.MAVLink(None)
+            dec.robust_parsing = True
+            got: dict = {}
+            sent = False
+            t_end = time.monotonic() + 30
+            while time.monotonic() < t_end and not ("AUTOPILOT_VERSION" in got and "COMMAND_ACK" in got):
+                data = cl.recv(0.2)
+                for m in (dec.parse_buffer(data) or []) if data else []:
+                    got[m.get_type()] = m
+                if "HEARTBEAT" in got and not sent:
+                    msg = M.MAVLink_command_long_message(
+                        v.sysid, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0
+                    )
+                    cl.send(msg.pack(enc))
+                    sent = True
+            assert got["HEARTBEAT"].autopilot == M.MAV_AUTOPILOT_PX4
+            assert got["COMMAND_ACK"].result == M.MAV_RESULT_ACCEPTED
+            assert "AUTOPILOT_VERSION" in got
+        finally:
+            cl.close()
