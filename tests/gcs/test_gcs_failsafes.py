@@ -63,6 +63,15 @@ def test_offboard_entry_rule_setpoints_and_loss_failsafe():
         assert txt is not None
         assert h.run_until(lambda: v.commander.mode.name == "HOLD", 5)
         assert v.commander.landed.name == "IN_AIR"
+        # return to launch: climb to RTL_RETURN_ALT above home, fly home, land, disarm
+        h.speed = 0.0
+        ack = command(c, sysid, M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        assert h.run_until(lambda: v.commander.landed.name == "LANDING", 120)
+        assert h.run_until(lambda: not v.commander.armed, 120)
+        p = v.commander.s.pos_w_m
+        hw = v.navigator.home_w()
+        assert abs(p[0] - hw[0]) < 0.2 and abs(p[1] - hw[1]) < 0.2, (p, hw)
 
 
 def test_force_limit_geofence_and_gcs_link_loss():
