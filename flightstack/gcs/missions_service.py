@@ -327,8 +327,20 @@ def _item_from_floats(seq, frame, command, p, autocontinue) -> MissionItem:
         sx = 1e7
     else:
         sx = 1.0
-    return MissionItem(int(seq), int(frame), int(command), 0, int(autocontinue), float(p[0]), float(p[1]),
-                       float(p[2]), float(p[3]), _to_i32(p[4] * sx), _to_i32(p[5] * sx), float(p[6]))
+    return MissionItem(
+        int(seq),
+        int(frame),
+        int(command),
+        0,
+        int(autocontinue),
+        float(p[0]),
+        float(p[1]),
+        float(p[2]),
+        float(p[3]),
+        _to_i32(p[4] * sx),
+        _to_i32(p[5] * sx),
+        float(p[6]),
+    )
 
 
 def _num(x) -> float:
@@ -351,8 +363,10 @@ def load_mission_file(path: str, params) -> list[MissionItem]:
             items.append(_item_from_floats(len(items), frame, cmd, [float(x) for x in f[4:11]], int(float(f[11]))))
         # WPL's line 0 is home, not a mission item (PX4 and QGC skip it)
         if items and len(rows) > 1:
-            items = [MissionItem(k, *(getattr(it, fl) for fl in MissionItem.__dataclass_fields__ if fl != "seq"))
-                     for k, it in enumerate(items[1:])]
+            items = [
+                MissionItem(k, *(getattr(it, fl) for fl in MissionItem.__dataclass_fields__ if fl != "seq"))
+                for k, it in enumerate(items[1:])
+            ]
     else:
         try:
             plan = json.loads(text)
@@ -363,8 +377,9 @@ def load_mission_file(path: str, params) -> list[MissionItem]:
             if it.get("type") != "SimpleItem":
                 raise ValueError(f"{path}: item {k}: only SimpleItem is supported, got {it.get('type')!r}")
             p = [_num(x) for x in (it.get("params") or [])] + [math.nan] * 7
-            items.append(_item_from_floats(len(items), it.get("frame", 3), it["command"], p[:7],
-                                           it.get("autoContinue", True)))
+            items.append(
+                _item_from_floats(len(items), it.get("frame", 3), it["command"], p[:7], it.get("autoContinue", True))
+            )
     if not items:
         raise ValueError(f"{path}: no mission items")
     if len(items) > MAX_ITEMS:
