@@ -29,9 +29,10 @@ with garbage interleaved into real frames by tests/robustness/test_bad_input_cat
 simulator), which is where that is meaningful.
 
 Figures printed (and with --json as one object): packets sent (per kind), crashes (processes that died: must
-be 0), the longest HEARTBEAT gap seen by the listening GCS in wall time and in simulated time (must be < 1.5 s;
-the wall gap is judged against the measured real-time factor, since at --speed 1 a loaded machine runs the
-lockstep slower than real time and the 1 Hz heartbeat is simulated-time), the hover position error (max
+be 0), the longest HEARTBEAT gap seen by the listening GCS in simulated time (must be < 1.5 s) and in wall time (must
+be < 1.5 s when the SITL kept real time before the fuzzing, or always with --strict-wall; on a machine that runs
+the lockstep slower than real time even undisturbed the wall clock measures the machine), the real-time factor
+before and during the fuzzing, the hover position error (max
 |pos - target| from LOCAL_POSITION_NED during the fuzzing, must be < 5 cm), and whether the vehicle still
 answers a PARAM_REQUEST_READ after the storm. Exit status 0 when every criterion holds, 1 otherwise,
 2 when the SITL did not start.
@@ -335,12 +336,19 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
         if ok is None:
             res["error"] = "the hover did not settle: " + sitl.text()[-2000:]
             return res
+        first = gcs.since("LOCAL_POSITION_NED", 0)[0]
+        rtf_before = (ok.time_boot_ms - first[1].time_boot_ms) * 1e-3 / max(1e-6, time.monotonic() - first[0])
         names = param_names(gcs)
         gen = PacketGenerator(seed, sitl.sysid, names)
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         targets = [("127.0.0.1", ids.gcs_local_port(instance)), ("127.0.0.1", ids.api_local_port(instance))]
         start = gcs.mark()
-        t_sim0 = ok.time_boot_ms
+
+        def sim_now_ms() -> int:
+            pos = gcs.since("LOCAL_POSITION_NED", max(0, gcs.mark() - 2000))
+            return pos[-1][1].time_boot_ms if pos else ok.time_boot_ms
+
+        t_sim0 = sim_now_ms()
         say(f"fuzzing: {packets} packets at {rate:g}/s to {targets}, {len(names)} parameter names")
         t0 = time.monotonic()
         per_kind: dict[str, int] = {}
@@ -366,15 +374,14 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
             if ahead > 0:
                 time.sleep(ahead)
         fuzz_s = time.monotonic() - t0
+        rtf = (sim_now_ms() - t_sim0) * 1e-3 / max(fuzz_s, 1e-6)
         tx.close()
         time.sleep(1.5)  # let the last packets drain and one more heartbeat arrive
-        last = gcs.since("LOCAL_POSITION_NED", start)
-        t_sim1 = last[-1][1].time_boot_ms if last else t_sim0
         wall_gap, sim_gap = heartbeat_gaps(gcs, start)
         err, n_pos = hover_error_m(gcs, start)
         still = gcs.param_get(names[0] if names else "MPC_XY_VEL_MAX", timeout_s=10) is not None
-        rtf = (t_sim1 - t_sim0) * 1e-3 / (time.monotonic() - t0) if time.monotonic() > t0 else 0.0
         alive = sitl.proc.poll() is None
+        res.update(rtf_before=round(rtf_before, 3))
         res.update(packets=sent, per_kind=per_kind, fuzz_wall_s=round(fuzz_s, 2), sim_link_intrusions=intr,
                    heartbeats=len(gcs.since("HEARTBEAT", start)), heartbeat_gap_wall_s=round(wall_gap, 3),
                    heartbeat_gap_sim_s=round(sim_gap, 3), rtf=round(rtf, 3), hover_err_m=round(err, 6),
@@ -392,8 +399,13 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
         procs.stop_all()
 
 
-def verdict(res: dict) -> list[str]:
-    """The failed criteria (empty: all hold)."""
+def verdict(res: dict, strict_wall: bool = False) -> list[str]:
+    """The failed criteria (empty: all hold).
+
+    The HEARTBEAT gap is judged in simulated time (the vehicle's 1 Hz is simulated time, design.md 2). The
+    wall-clock gap is judged too when the lockstep kept real time before the fuzzing (RTF >= 0.95 at --speed 1)
+    or with --strict-wall: on a machine that cannot run the SITL at real time even undisturbed, the wall clock
+    measures the machine, not the vehicle; the figures are printed either way."""
     fails = []
     if "error" in res:
         return [res["error"]]
@@ -401,10 +413,9 @@ def verdict(res: dict) -> list[str]:
         fails.append(f"{res['crashes']} process(es) died")
     if res["heartbeat_gap_sim_s"] >= MAX_GAP_S:
         fails.append(f"HEARTBEAT gap {res['heartbeat_gap_sim_s']} s of simulated time >= {MAX_GAP_S}")
-    rtf = res["rtf"] if res["speed"] > 0 else 1.0
-    allowed_wall = MAX_GAP_S / min(1.0, max(rtf / max(res["speed"], 1e-9), 0.2)) if res["speed"] > 0 else math.inf
-    if res["heartbeat_gap_wall_s"] >= allowed_wall:
-        fails.append(f"HEARTBEAT gap {res['heartbeat_gap_wall_s']} s wall >= {allowed_wall:.2f} (RTF {rtf})")
+    keeps_real_time = res["speed"] == 1.0 and res.get("rtf_before", 0.0) >= 0.95
+    if (strict_wall or keeps_real_time) and res["heartbeat_gap_wall_s"] >= MAX_GAP_S:
+        fails.append(f"HEARTBEAT gap {res['heartbeat_gap_wall_s']} s of wall time >= {MAX_GAP_S}")
     if res["heartbeats"] < 2:
         fails.append("fewer than two heartbeats during the fuzzing")
     if res["position_samples"] == 0:
@@ -427,6 +438,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speed", type=float, default=1.0, help="SITL speed (default 1: wall-time heartbeat gaps)")
     ap.add_argument("--log-dir", default=None, help="keep the SITL logs here (default: a temporary folder)")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    ap.add_argument("--strict-wall", action="store_true",
+                    help="fail on a wall-clock HEARTBEAT gap >= 1.5 s even when the machine cannot keep real time")
     args = ap.parse_args(argv)
     if args.packets < 1 or args.rate <= 0 or not 0 <= args.instance <= 200:
         ap.error("--packets >= 1, --rate > 0, --instance in 0..200")
@@ -434,7 +447,7 @@ def main(argv: list[str] | None = None) -> int:
         log_dir = pathlib.Path(args.log_dir) if args.log_dir else pathlib.Path(tmp)
         os.makedirs(log_dir, exist_ok=True)
         res = run(args.packets, args.seed, args.instance, args.rate, args.speed, log_dir, quiet=args.json)
-    fails = verdict(res)
+    fails = verdict(res, args.strict_wall)
     res["failed"] = fails
     if args.json:
         print(json.dumps(res))
@@ -446,7 +459,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"crashes             : {res['crashes']}  (tracebacks in output: {res['tracebacks']}, "
               f"handler exceptions logged: {res['exceptions_logged']})")
         print(f"HEARTBEAT gap       : {res['heartbeat_gap_wall_s']} s wall, {res['heartbeat_gap_sim_s']} s simulated"
-              f"  ({res['heartbeats']} heartbeats; speed {res['speed']:g}, measured RTF {res['rtf']})")
+              f"  ({res['heartbeats']} heartbeats; speed {res['speed']:g}; real-time factor "
+              f"{res['rtf_before']} before, {res['rtf']} during the fuzzing)")
         print(f"hover position error: {res['hover_err_m'] * 1000:.2f} mm max over {res['position_samples']} samples")
         print(f"sim-link intruders  : {res['sim_link_intrusions']}")
         print(f"answers afterwards  : {res['answers_after']}")

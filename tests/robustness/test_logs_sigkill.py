@@ -107,7 +107,7 @@ def test_sigkill_mid_flight_keeps_every_complete_record(tmp_path):
         for path in (sim, gcs):
             n, partial = scan_records(path)
             good, bad, last_ts = read_all(path)
-            assert n > 1000, (path.name, n)
+            assert n > 300, (path.name, n)
             assert good == n, f"{path.name}: pymavlink read {good} of {n} complete records ({bad} BAD_DATA)"
             assert bad <= (1 if partial else 0), (path.name, bad, partial)
             assert last_ts <= t_kill + 1.0

@@ -1,10 +1,11 @@
 """MAVLink 2 signing against the real processes (start_sitl.sh --signing-key FILE, instance 63).
 
 - 100 % of unsigned, wrongly signed and replayed commands are rejected: no COMMAND_ACK for any of them, and
-  the vehicle counts each one. The only place the vehicle reports the count is SYS_STATUS.errors_comm
-  (bad frames + signing rejections, summed; flightstack/vehicle.py endpoint_drop_count): the test asserts it
-  grows by exactly the number of rejected frames. The per-kind SigningStats of flightstack/gcs/signing.py
-  are not reported anywhere (no log line, no STATUSTEXT).
+  the vehicle counts each one: live in SYS_STATUS.errors_comm (bad frames + signing rejections, summed;
+  flightstack/vehicle.py endpoint_drop_count), which must grow by exactly the number of rejected frames, and by
+  kind in the flight stack's log ("frames rejected by signing (unsigned N, bad signature N, replayed N)" at
+  1, 2, 4, 8... rejections, and "GCS link counters at close: ... signing: SigningStats(...)"), which must hold
+  the exact totals of this file when the run is stopped.
 - Signed commands are accepted.
 - The key never appears in any log file or in the processes' output (raw bytes, hex either case, base64).
 """
@@ -12,6 +13,7 @@
 from __future__ import annotations
 
 import base64
+import re
 import socket
 import time
 
@@ -54,7 +56,7 @@ def signed_vehicle(tmp_path_factory):
     g = run.gcs()
     try:
         assert g.wait("HEARTBEAT", timeout_s=90) is not None, run.text()[-3000:]
-        yield run, g
+        yield run, g, procs
     finally:
         run.close()
         procs.stop_all()
@@ -81,14 +83,14 @@ def _acks(g, since: int) -> int:
 
 
 def test_vehicle_signs_its_own_frames(signed_vehicle):
-    run, g = signed_vehicle
+    run, g, _ = signed_vehicle
     hb = g.wait("HEARTBEAT", timeout_s=10)
     assert hb is not None and hb.get_msgbuf()[2] & 0x01, "the vehicle's frames are not signed"
     assert len(hb.get_msgbuf()) == 12 + hb.get_msgbuf()[1] + 13  # header, payload, signature
 
 
 def test_signed_commands_are_accepted(signed_vehicle):
-    run, g = signed_vehicle
+    run, g, _ = signed_vehicle
     mav = signer(KEY)
     i = g.mark()
     frames = []
@@ -103,7 +105,7 @@ def test_signed_commands_are_accepted(signed_vehicle):
 
 @pytest.mark.parametrize("kind", ["unsigned", "wrong-key", "replayed", "forged-timestamp-lockout"])
 def test_bad_signatures_are_all_rejected_and_counted(signed_vehicle, kind):
-    run, g = signed_vehicle
+    run, g, _ = signed_vehicle
     before = _errors_comm(g)
     if kind == "unsigned":
         mav = M.MAVLink(None, 245, 190)
@@ -146,8 +148,25 @@ def wait_errors(g, target: int, timeout_s: float = 10.0) -> int:
     return v
 
 
+def test_rejections_are_counted_by_kind_in_the_log(signed_vehicle):
+    """Last but one: stops the run, then reads the flight stack's closing counters."""
+    run, g, procs = signed_vehicle
+    procs.stop_all()
+    text = run.text()
+    m = re.search(r"SigningStats\(accepted=(\d+), rejected_unsigned=(\d+), rejected_bad_signature=(\d+), "
+                  r"rejected_replay=(\d+)\)", text)
+    assert m, "no signing counters in the flight stack's log: " + text[-2000:]
+    accepted, unsigned, bad, replay = map(int, m.groups())
+    assert unsigned == N, unsigned  # 'unsigned'; GCS heartbeats are not sent by this test's listener
+    assert bad == 2 * N, bad  # 'wrong-key' + 'forged-timestamp-lockout'
+    assert replay == N, replay  # 'replayed'
+    assert accepted == 5 + 1 + 1, accepted  # 5 signed, the replay's original, the genuine sender after the forgery
+    assert re.search(r"frames rejected by signing \(unsigned \d+, bad signature \d+, replayed \d+\)", text)
+
+
 def test_the_key_is_never_logged(signed_vehicle):
-    run, g = signed_vehicle
+    run, g, procs = signed_vehicle
+    procs.stop_all()
     needles = [KEY, KEY.hex().encode(), KEY.hex().upper().encode(), base64.b64encode(KEY),
                KEY[:16].hex().encode(), KEY[8:24]]
     files = [p for p in run.log_dir.rglob("*") if p.is_file()] + [run.out]
