@@ -9,15 +9,17 @@ payloads, header bytes, and CRCs computed by a compiled kernel (full-length MAVL
 
 Then prints:
 - decode throughput (messages/s) of ground.logs.reader (whole file, every field of every message; median
-  of --repeat runs) and of pymavlink's `mavutil.mavlink_connection(file)` recv_match loop on the first
-  --pymavlink-messages messages (median of --repeat runs, extrapolated rate), and their ratio;
-- that both decoded the same values on that prefix (every field);
+  of --repeat runs) and of pymavlink's `mavutil.mavlink_connection(file)` + recv_match loop on a file of
+  the first --pymavlink-messages messages (median of --repeat runs, rate extrapolated; the whole file is
+  out of reach: pymavlink's mmap log reader indexes the file when it opens it, ~50 us per message
+  here), and their ratio;
+- that both decoded the same values on that prefix file (every field of every message);
 - wall time and peak RSS of `python -m ground.logs analyze FILE --json` on the full file (a child process,
   measured with resource.getrusage(RUSAGE_CHILDREN)).
 
 Targets: ratio >= 20; analyze of one hour < 60 s and < 2 GB.
 
-    python scripts/bench_log.py [--duration 3600] [--file FILE] [--repeat 3] [--pymavlink-messages 100000] [--json]
+    python scripts/bench_log.py [--duration 3600] [--file FILE] [--repeat 3] [--pymavlink-messages 50000] [--json]
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from ground.logs import _scan, crosscheck  # noqa: E402
+from ground.logs import _scan, crosscheck, reader  # noqa: E402
 from ground.logs.reader import SCHEMA_BY_NAME, read_tlog  # noqa: E402
 
 T0_UNIX_US = 1_760_000_000_000_000
@@ -222,12 +224,41 @@ def _time_reader(path: str, repeat: int) -> tuple[list[float], int]:
     return times, n
 
 
-def _time_pymavlink(path: str, n_msgs: int, repeat: int) -> tuple[list[float], crosscheck.PymavlinkRead]:
+def write_prefix(path: str, n_msgs: int, out: str) -> int:
+    """Copy the first n_msgs records of a clean .tlog to `out` (cut at a record boundary); returns the count."""
+    with open(path, "rb") as f:
+        data = np.frombuffer(f.read(n_msgs * _scan.MAX_RECORD), dtype=np.uint8)
+    rows = data.size // _scan.MIN_RECORD + 1
+    arrs = [
+        np.empty(rows, dtype=t)
+        for t in (np.int64, np.int32, np.int32, np.uint64, np.uint8, np.uint8, np.int64, np.int32)
+    ]
+    state = np.array([1, 0, 0], dtype=np.uint64)
+    k, stop, _, n_unknown = _scan.frame_records(
+        data,
+        data.size,
+        False,
+        reader._CRC_EXTRA,
+        state,
+        np.zeros(_scan.N_COUNTERS, dtype=np.int64),
+        np.zeros(_scan.N_IDS, dtype=np.int64),
+        *arrs,
+    )
+    k = min(k, n_msgs)
+    end = int(arrs[0][k - 1] + arrs[1][k - 1] + 2)  # payload offset + length + CRC (unsigned packets)
+    with open(out, "wb") as f:
+        f.write(data[:end].tobytes())
+    return k
+
+
+def _time_pymavlink(path: str, repeat: int) -> tuple[list[float], crosscheck.PymavlinkRead]:
+    """pymavlink's whole loop on `path`: mavlink_connection(file) (for a .tlog it builds an index over the
+    file when it opens) and recv_match until the end."""
     times = []
     ref = None
     for _ in range(repeat):
         t0 = time.perf_counter()
-        ref = crosscheck.read_with_pymavlink(path, limit=n_msgs)
+        ref = crosscheck.read_with_pymavlink(path)
         times.append(time.perf_counter() - t0)
     return times, ref
 
@@ -297,25 +328,32 @@ def main(argv: list[str] | None = None) -> int:
         res["analyze"] = _time_analyze(path)
         print(f"log analyze: {res['analyze']}", file=sys.stderr)
 
+    prefix = path + f".prefix{args.pymavlink_messages}.tlog"
+    n_prefix = write_prefix(path, args.pymavlink_messages, prefix)
+    read_tlog(prefix)  # warm-up: load the compiled kernels from numba's cache before timing
     times, n_ours = _time_reader(path, args.repeat)
     res["reader_s"] = statistics.median(times)
     res["reader_runs_s"] = times
     res["messages"] = n_ours
     res["reader_msgs_per_s"] = n_ours / res["reader_s"]
 
-    ptimes, ref = _time_pymavlink(path, args.pymavlink_messages, args.repeat)
+    ptimes, ref = _time_pymavlink(prefix, args.repeat)
+    res["pymavlink_file"] = prefix
     res["pymavlink_messages"] = ref.n
     res["pymavlink_s"] = statistics.median(ptimes)
     res["pymavlink_msgs_per_s"] = ref.n / res["pymavlink_s"]
     res["ratio"] = res["reader_msgs_per_s"] / res["pymavlink_msgs_per_s"]
     res["pymavlink_full_file_estimate_s"] = n_ours / res["pymavlink_msgs_per_s"]
 
-    # identical values on the prefix pymavlink decoded (our reader on the whole file, cut per type)
-    ours = read_tlog(path)
-    problems = crosscheck.compare(ours, ref, prefix=True)
+    # identical values: our reader and pymavlink on the same prefix file, every field of every message
+    ours = read_tlog(prefix)
+    problems = crosscheck.compare(ours, ref)
+    if ours.stats.records != n_prefix:
+        problems.append(f"prefix: {ours.stats.records} records, expected {n_prefix}")
     res["identical_on_prefix"] = not problems
     res["mismatches"] = problems[:20]
     del ours
+    os.remove(prefix)
     res["bench_peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
     ok = res["ratio"] >= 20 and res["identical_on_prefix"]
@@ -332,8 +370,9 @@ def main(argv: list[str] | None = None) -> int:
             f"(median of {len(times)}: {res['reader_s']:.2f} s for the whole file)"
         )
         print(
-            f"pymavlink recv_match: {res['pymavlink_msgs_per_s'] / 1e3:.1f} k msg/s (median of {len(ptimes)} runs "
-            f"on the first {ref.n} messages; whole file would take ~{res['pymavlink_full_file_estimate_s']:.0f} s)"
+            f"pymavlink mavlink_connection + recv_match: {res['pymavlink_msgs_per_s'] / 1e3:.1f} k msg/s "
+            f"(median of {len(ptimes)} runs on a file of the first {ref.n} messages; pymavlink indexes a .tlog "
+            f"when it opens it; the whole file would take ~{res['pymavlink_full_file_estimate_s']:.0f} s)"
         )
         print(f"ratio: {res['ratio']:.0f}x (target >= 20x)")
         print(
