@@ -11,7 +11,8 @@
   and test_sitl_link_faults.py; they are not repeated here.)
 - A log directory on a 1 MiB tmpfs that fills up mid-run: the control loop goes on to the end of the run in
   lockstep and the failure is reported; what was written reads back. A log directory that cannot be created:
-  the processes say so and fly without logs.
+  start_sitl.sh refuses at once naming it; the two processes started directly say so and fly without logs.
+- The launcher itself SIGKILLed: the simulator and the flight stack must not run on as orphans.
 - Delayed and reordered GCS traffic (a UDP relay between a pymavlink GCS and the vehicle, 50-400 ms random
   delay each way, so datagrams overtake each other): commands, parameters and a mission upload still work.
 """
