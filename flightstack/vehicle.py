@@ -93,9 +93,9 @@ class VehicleApp:
                     raise ValueError(f"scenario {scenario}: {reason}")
         self._start_mission = False
         if mission_file is not None:
-            from flightstack.gcs.missions_service import load_mission_file  # noqa: PLC0415
+            from flightstack.mission_file import load_mission_items  # noqa: PLC0415
 
-            self.navigator.mission = load_mission_file(mission_file, self.params)  # ValueError: bad file
+            self.navigator.mission = load_mission_items(mission_file, self.params)  # ValueError: bad file
             self._start_mission = True
         urls = default_gcs_urls(instance) if gcs_urls is None else list(gcs_urls)
         tlog = os.path.join(log_dir, "gcs.tlog") if log_dir else None
@@ -113,6 +113,7 @@ class VehicleApp:
         self._pending: list = []
         self._last_sp_reject: str | None = None
         self._cs_tick = -1
+        self.faults: dict[str, int] = {}
         self._cs_fields: tuple | None = None
 
     # --- process-loop interface --------------------------------------------------------------------
@@ -135,11 +136,35 @@ class VehicleApp:
                     result, reason = self.commander.set_mode(FlightMode.MISSION, "mission file")
                 if result != 0:
                     self.text(2, f"Mission file not started: {reason}")
-        self._handle_gcs_input()
+        try:
+            self._handle_gcs_input()
+        except Exception:  # noqa: BLE001 - a fault in a service must never stop the control tick
+            self._fault("GCS input")
+        sched = self.scheduler
+        try:
+            self._guidance(s, sched)
+        except Exception:  # noqa: BLE001 - the last accepted setpoint stays in force
+            self._fault("commander/navigator")
+        out = sched.on_sensor_frame(frame)
+        try:
+            self.missions.update()
+            self._send_reports()
+            self._send_streams()
+            self.endpoint.flush()
+        except Exception:  # noqa: BLE001
+            self._fault("GCS output")
+        return out
+
+    def _fault(self, where: str) -> None:
+        """Log a fault outside the control path (first time with its traceback, then every 1000th)."""
+        self.faults[where] = n = self.faults.get(where, 0) + 1
+        if n == 1 or n % 1000 == 0:
+            log.exception("fault in %s at t = %d us (%d so far); the control tick goes on", where, self.now_us, n)
+
+    def _guidance(self, s, sched) -> None:
         self.commander.update(s)
         nav = self.navigator
         b = nav.behaviour
-        sched = self.scheduler
         if isinstance(b, Scenario):
             # a scenario's reference goes to the scheduler as its vector source, exactly as in the in-process
             # closed loop (scripts/closed_loop.py), so that both fly the same bits
@@ -154,12 +179,6 @@ class VehicleApp:
                 if reason is not None and reason != self._last_sp_reject:
                     self.text(4, f"Setpoint rejected: {reason}")
                 self._last_sp_reject = reason
-        out = sched.on_sensor_frame(frame)
-        self.missions.update()
-        self._send_reports()
-        self._send_streams()
-        self.endpoint.flush()
-        return out
 
     def on_sim_link_lost(self, reason: str) -> None:
         """The process loop lost the simulator: tell the ground stations; the vehicle cannot fly on."""

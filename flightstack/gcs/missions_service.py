@@ -20,10 +20,8 @@ MAV_FRAME_LOCAL_NED; z metres (AMSL, relative to home, or local NED down as the 
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-import pathlib
 import time
 
 from flightstack import navigator as navmod
@@ -316,76 +314,3 @@ class MissionService:
             return
         u["retries"] += 1
         self._request()
-
-
-# --- mission files (--mission FILE): QGroundControl .plan JSON and QGC WPL 110 ------------------------------
-def _item_from_floats(seq, frame, command, p, autocontinue) -> MissionItem:
-    """p = params 1..7 as floats (lat/lon in degrees for global frames, metres for local ones)."""
-    if frame in navmod.LOCAL_FRAMES:
-        sx = 1e4
-    elif frame in navmod.POSITION_FRAMES:
-        sx = 1e7
-    else:
-        sx = 1.0
-    return MissionItem(
-        int(seq),
-        int(frame),
-        int(command),
-        0,
-        int(autocontinue),
-        float(p[0]),
-        float(p[1]),
-        float(p[2]),
-        float(p[3]),
-        _to_i32(p[4] * sx),
-        _to_i32(p[5] * sx),
-        float(p[6]),
-    )
-
-
-def _num(x) -> float:
-    return math.nan if x is None else float(x)
-
-
-def load_mission_file(path: str, params) -> list[MissionItem]:
-    """Items of a .plan (SimpleItems only) or QGC WPL 110 file, validated as an upload would be.
-
-    Raises ValueError naming the file, the item and the reason."""
-    text = pathlib.Path(path).read_text()
-    items: list[MissionItem] = []
-    if text.lstrip().startswith("QGC WPL"):
-        rows = [ln for ln in text.splitlines()[1:] if ln.strip()]
-        for n, ln in enumerate(rows):
-            f = ln.split("\t") if "\t" in ln else ln.split()
-            if len(f) < 12:
-                raise ValueError(f"{path}: line {n + 2}: expected 12 fields, got {len(f)}")
-            seq, _cur, frame, cmd = (int(float(x)) for x in f[:4])
-            items.append(_item_from_floats(len(items), frame, cmd, [float(x) for x in f[4:11]], int(float(f[11]))))
-        # WPL's line 0 is home, not a mission item (PX4 and QGC skip it)
-        if items and len(rows) > 1:
-            items = [
-                MissionItem(k, *(getattr(it, fl) for fl in MissionItem.__dataclass_fields__ if fl != "seq"))
-                for k, it in enumerate(items[1:])
-            ]
-    else:
-        try:
-            plan = json.loads(text)
-            raw = plan["mission"]["items"]
-        except (ValueError, KeyError, TypeError) as exc:
-            raise ValueError(f"{path}: not a QGC .plan file ({exc})") from None
-        for k, it in enumerate(raw):
-            if it.get("type") != "SimpleItem":
-                raise ValueError(f"{path}: item {k}: only SimpleItem is supported, got {it.get('type')!r}")
-            p = [_num(x) for x in (it.get("params") or [])] + [math.nan] * 7
-            items.append(
-                _item_from_floats(len(items), it.get("frame", 3), it["command"], p[:7], it.get("autoContinue", True))
-            )
-    if not items:
-        raise ValueError(f"{path}: no mission items")
-    if len(items) > MAX_ITEMS:
-        raise ValueError(f"{path}: {len(items)} items, at most {MAX_ITEMS}")
-    for it in items:
-        result, reason = validate_item(it, params)
-        if result != M.MAV_MISSION_ACCEPTED:
-            raise ValueError(f"{path}: item {it.seq}: {reason}")
-    return items

@@ -118,6 +118,12 @@ class SimHarness:
         self._thread.start()
         return self
 
+    def check(self) -> None:
+        """Raise if the loop thread died or the vehicle logged a fault outside its control path."""
+        if self.error is not None:
+            raise RuntimeError("sim harness loop failed") from self.error
+        assert not self.vehicle.faults, f"vehicle faults: {self.vehicle.faults}"
+
     def stop(self) -> None:
         self._stop.set()
         if self._thread is not None:
@@ -132,6 +138,8 @@ class SimHarness:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+        if exc[0] is None:
+            self.check()
 
     # --- helpers -------------------------------------------------------------------------------------------
     @property
