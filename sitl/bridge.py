@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import logging
 import math
-import struct
 import time
 from collections import deque
 
@@ -23,20 +22,6 @@ from sitl import wire
 
 log = logging.getLogger(__name__)
 
-_V2_HDR = struct.Struct("<BBBBBBBHB")
-_CRC = struct.Struct("<H")
-
-
-def raw_frame(parsed) -> bytes:
-    """Re-assemble the bytes of an unsigned MAVLink 2 frame from a FrameParser tuple (for the tlog).
-
-    The parser has checked the CRC, so the frame rebuilt from (msgid, sysid, compid, seq, payload as on
-    the wire) is byte-identical to what arrived (signatures, never used on the sim link, are dropped)."""
-    msgid, sysid, compid, seq, payload = parsed
-    hdr = _V2_HDR.pack(codec.MAGIC_V2, len(payload), 0, 0, seq, sysid, compid, msgid & 0xFFFF, msgid >> 16)
-    crc = codec.x25crc(payload, codec.x25crc(hdr[1:]))
-    crc = codec.x25crc(bytes((codec.CRC_EXTRA[msgid],)), crc)
-    return hdr + payload + _CRC.pack(crc)
 
 
 class SimBridge:
@@ -51,7 +36,7 @@ class SimBridge:
         self.link = link
         self.tlog = tlog
         self.ss = SeqState(sysid, compid)
-        self.parser = FrameParser()
+        self.parser = FrameParser(keep_raw=True)  # the exact bytes of each frame go to sim.tlog
         self._queue: deque = deque()
         self._last_sent: tuple[int, bytes] | None = None
         self.stale_actuators = 0
@@ -139,8 +124,8 @@ class SimBridge:
         deadline = time.monotonic() + timeout_s
         while True:
             while self._queue:
-                parsed = self._queue.popleft()
-                act = self._handle(parsed, t_us)
+                parsed, raw = self._queue.popleft()
+                act = self._handle(parsed, raw, t_us)
                 if act is not None:
                     self.flush_tlog()
                     return act
@@ -150,12 +135,12 @@ class SimBridge:
             data = self.link.recv(remaining)
             if data:
                 t0 = time.perf_counter()
-                self._queue.extend(self.parser.feed(data))
+                self._queue.extend(zip(self.parser.feed(data), self.parser.raw, strict=True))
                 self.decode_s += time.perf_counter() - t0
 
-    def _handle(self, parsed, t_us: int) -> SimActuatorFrame | None:
+    def _handle(self, parsed, raw: bytes, t_us: int) -> SimActuatorFrame | None:
         if self.tlog is not None:
-            self._tlog_buf.append(raw_frame(parsed))
+            self._tlog_buf.append(raw)
         msgid = parsed[0]
         if msgid == codec.MSG_HIL_ACTUATOR_CONTROLS:
             try:

@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import math
 
-import pytest
-
 import paper_sitl
+import pytest
 import reproduce_paper
 
 

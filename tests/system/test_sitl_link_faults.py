@@ -116,6 +116,16 @@ def test_malformed_unknown_and_stale_input_is_counted_and_dropped(procs, tmp_pat
     assert c["bad_controls"] == 4 * 30  # NaN, inf, below 0 and above 1: four bad channels every 10th step
 
 
+def _wait_text(path, text: str, timeout_s: float) -> float:
+    """Wall seconds until `text` appears in the log file (inf if it does not within timeout_s)."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        if text in read_log(path):
+            return time.monotonic() - t0
+        time.sleep(0.01)
+    return math.inf
+
+
 def test_stalled_peer_is_noticed_within_two_seconds(procs, tmp_path):
     inst = 42
     port = ids.sim_port(inst)
@@ -126,13 +136,11 @@ def test_stalled_peer_is_noticed_within_two_seconds(procs, tmp_path):
     for _ in range(50):
         frame = fs.next_frame()
         fs.answer(frame.time_usec)
-    t0 = time.monotonic()
-    rc = wait_exit(p, 10)  # the peer stays connected but never answers again
-    waited = time.monotonic() - t0
+    # the peer stays connected but never answers again: the stall timeout is 2 s of wall time
+    noticed = _wait_text(log, "flight stack stalled", 10)
+    assert 2.0 <= noticed < 3.0, (noticed, read_log(log)[-2000:])
+    assert wait_exit(p, 10) == 1
     fs.close()
-    assert rc == 1, read_log(log)[-2000:]
-    assert 1.5 < waited < 4.0
-    assert "stalled" in read_log(log)
 
 
 def test_vanished_peer_ends_the_run_with_a_reason(procs, tmp_path):
@@ -146,11 +154,9 @@ def test_vanished_peer_ends_the_run_with_a_reason(procs, tmp_path):
         frame = fs.next_frame()
         fs.answer(frame.time_usec)
     fs.close()
-    t0 = time.monotonic()
-    rc = wait_exit(p, 10)
-    assert rc == 1
-    assert time.monotonic() - t0 < 2.0
-    assert "closed" in read_log(log)
+    noticed = _wait_text(log, "sim link closed by the flight stack", 10)
+    assert noticed < 1.0, read_log(log)[-2000:]
+    assert wait_exit(p, 10) == 1
 
 
 def test_a_probe_before_the_flight_stack_does_not_end_the_run(procs, tmp_path):
