@@ -281,6 +281,7 @@ def test_gcs_tlog_holds_both_directions(tmp_path):
 def test_gcs_link_over_zenoh():
     """The same MAVLink frames over zenoh (design.md 1: am/<sysid>/mavlink/{in,out}, loopback endpoint)."""
     from protocol import links
+
     port = 17900 + 31
     with SimHarness(instance=31, gcs_urls=[f"zenoh:am/32/mavlink?listen=tcp/127.0.0.1:{port}"]) as h:
         v = h.vehicle
