@@ -170,6 +170,7 @@ def main(argv: list[str] | None = None) -> int:
             gcs_urls,
             instance=n,
             scenario=args.scenario,
+            mission_file=args.mission,
             log_dir=args.log_dir,
             signing_key=key,
         )
