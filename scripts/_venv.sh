@@ -10,11 +10,14 @@ if [ ! -x "$VENV/bin/python" ]; then
   "$PY" -m venv "$VENV"
 fi
 stamp="$VENV/.install-stamp"
-want=$(sha256sum "$ROOT/pyproject.toml" | cut -d' ' -f1)
+want=$(cat "$ROOT/pyproject.toml" "$ROOT/scripts/_venv.sh" | sha256sum | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   echo "[setup] installing the project and its dependencies into $VENV" >&2
   "$VENV/bin/python" -m pip install -q --upgrade pip >&2
   "$VENV/bin/python" -m pip install -q -e "$ROOT[dev]" >&2
+  # MAVProxy for the compatibility tests, without its GUI stack (wxPython, opencv): headless it needs only
+  # pymavlink and pyserial.
+  "$VENV/bin/python" -m pip install -q --no-deps mavproxy pyserial >&2
   echo "$want" > "$stamp"
 fi
 export PATH="$VENV/bin:$PATH"
