@@ -49,8 +49,10 @@ import argparse
 import contextlib
 import json
 import math
+import multiprocessing
 import os
 import pathlib
+import queue
 import random
 import socket
 import struct
@@ -305,6 +307,39 @@ def sim_link_intruder(port: int, rng: random.Random, budget_s: float) -> dict:
     return out
 
 
+def _send_all(q, packets: int, seed: int, sysid: int, names: list[str], rate: float, targets: list, sim_port: int):
+    """The sending loop (run in a child process): --packets datagrams at --rate, alternating between the
+    targets, and a second connection to the simulator's port once a second. Puts (sent, per kind, intruders)."""
+    gen = PacketGenerator(seed, sysid, names)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    t0 = time.monotonic()
+    per_kind: dict[str, int] = {}
+    intr = {"connections": 0, "bytes": 0, "closed_by_peer": 0, "refused": 0}
+    rng = random.Random(seed + 1)
+    next_intrusion = t0 + 1.0
+    wall_cap = t0 + 2.0 * packets / rate + 60.0
+    batch = max(1, int(rate / 200))
+    sent = 0
+    try:
+        while sent < packets and time.monotonic() < wall_cap:
+            for _ in range(min(batch, packets - sent)):
+                kind, data = gen.next()
+                with contextlib.suppress(OSError):
+                    tx.sendto(data, targets[sent % 2])
+                per_kind[kind] = per_kind.get(kind, 0) + 1
+                sent += 1
+            if time.monotonic() >= next_intrusion:
+                r = sim_link_intruder(sim_port, rng, 0.05)
+                for k, v in r.items():
+                    intr[k] += v
+                next_intrusion = time.monotonic() + 1.0
+            ahead = t0 + sent / rate - time.monotonic()
+            if ahead > 0:
+                time.sleep(ahead)
+    finally:
+        q.put((sent, per_kind, intr))
+
+
 def param_names(gcs: Gcs, timeout_s: float = 8.0) -> list[str]:
     """The vehicle's parameter names (for PARAM_SET with hostile values), from PARAM_REQUEST_LIST."""
     i = gcs.mark()
@@ -339,8 +374,6 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
         first = gcs.since("LOCAL_POSITION_NED", 0)[0]
         rtf_before = (ok.time_boot_ms - first[1].time_boot_ms) * 1e-3 / max(1e-6, time.monotonic() - first[0])
         names = param_names(gcs)
-        gen = PacketGenerator(seed, sitl.sysid, names)
-        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         targets = [("127.0.0.1", ids.gcs_local_port(instance)), ("127.0.0.1", ids.api_local_port(instance))]
         start = gcs.mark()
 
@@ -350,32 +383,28 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
 
         t_sim0 = sim_now_ms()
         say(f"fuzzing: {packets} packets at {rate:g}/s to {targets}, {len(names)} parameter names")
+        # the sender runs in its own process: in this one it would starve the listening GCS of the GIL, and the
+        # wall-clock stamps of the heartbeats would measure the fuzzer instead of the vehicle
+        q: multiprocessing.Queue = multiprocessing.get_context("fork").Queue()
+        sender = multiprocessing.get_context("fork").Process(
+            target=_send_all, args=(q, packets, seed, sitl.sysid, names, rate, targets, ids.sim_port(instance)),
+            daemon=True)
         t0 = time.monotonic()
-        per_kind: dict[str, int] = {}
-        intr = {"connections": 0, "bytes": 0, "closed_by_peer": 0, "refused": 0}
-        rng = random.Random(seed + 1)
-        next_intrusion = t0 + 1.0
-        wall_cap = t0 + 2.0 * fuzz_wall_s + 60.0
-        batch = max(1, int(rate / 200))
-        sent = 0
-        while sent < packets and time.monotonic() < wall_cap:
-            for _ in range(min(batch, packets - sent)):
-                kind, data = gen.next()
-                with contextlib.suppress(OSError):
-                    tx.sendto(data, targets[sent % 2])
-                per_kind[kind] = per_kind.get(kind, 0) + 1
-                sent += 1
-            if time.monotonic() >= next_intrusion:
-                r = sim_link_intruder(ids.sim_port(instance), rng, 0.05)
-                for k, v in r.items():
-                    intr[k] += v
-                next_intrusion = time.monotonic() + 1.0
-            ahead = t0 + sent / rate - time.monotonic()
-            if ahead > 0:
-                time.sleep(ahead)
+        sender.start()
+        out = None
+        deadline = t0 + 2.0 * fuzz_wall_s + 90.0
+        while out is None and time.monotonic() < deadline:
+            with contextlib.suppress(queue.Empty):
+                out = q.get(timeout=0.5)
+        sender.join(timeout=5)
+        if sender.is_alive():
+            sender.kill()
+        if out is None:
+            res["error"] = "the sender process gave no result"
+            return res
+        sent, per_kind, intr = out
         fuzz_s = time.monotonic() - t0
         rtf = (sim_now_ms() - t_sim0) * 1e-3 / max(fuzz_s, 1e-6)
-        tx.close()
         time.sleep(1.5)  # let the last packets drain and one more heartbeat arrive
         wall_gap, sim_gap = heartbeat_gaps(gcs, start)
         err, n_pos = hover_error_m(gcs, start)

@@ -28,7 +28,9 @@ from tests.system.procs import Procs, read_log
 M = dialect
 NAN = float("nan")
 HOVER_TARGET_NED = (0.0, 0.0, -2.0)  # flightstack/scenarios.py: climb to 2 m over 5 s, then hold
-HOVER_SETTLED_MS = 7000  # simulated time after which the hover scenario holds its target
+HOVER_SETTLED_MS = 7000
+MAX_KEPT = 400_000  # messages a Gcs keeps (the oldest DROP go when it has more)
+DROP = 100_000  # simulated time after which the hover scenario holds its target
 
 
 class Gcs:
@@ -44,6 +46,7 @@ class Gcs:
         self.udpin = url.startswith("udpin")
         self.mav = self.conn.mav
         self.msgs: list[tuple[float, object]] = []
+        self.base = 0  # absolute index of msgs[0] (the oldest are dropped past MAX_KEPT)
         self.cv = threading.Condition()
         self._stop = threading.Event()
         self._send_lock = threading.Lock()
@@ -71,8 +74,9 @@ class Gcs:
                 continue
             with self.cv:
                 self.msgs.append((time.monotonic(), m))
-                if len(self.msgs) > 400_000:
-                    del self.msgs[:100_000]
+                if len(self.msgs) > MAX_KEPT:
+                    del self.msgs[:DROP]
+                    self.base += DROP
                 self.cv.notify_all()
 
     def _beat(self) -> None:
@@ -101,7 +105,7 @@ class Gcs:
     # --- queries ---------------------------------------------------------------------------------------
     def mark(self) -> int:
         with self.cv:
-            return len(self.msgs)
+            return self.base + len(self.msgs)
 
     def wait(self, types, cond=None, timeout_s: float = 15.0, since: int | None = None, with_index: bool = False):
         """First message of `types` (str or list) from index `since` (default: from now) with cond(m);
@@ -112,8 +116,9 @@ class Gcs:
         deadline = time.monotonic() + timeout_s
         with self.cv:
             while True:
-                while i < len(self.msgs):
-                    m = self.msgs[i][1]
+                i = max(i, self.base)
+                while i < self.base + len(self.msgs):
+                    m = self.msgs[i - self.base][1]
                     i += 1
                     if m.get_type() in types and m.get_srcSystem() == self.sysid and (cond is None or cond(m)):
                         return (m, i) if with_index else m
@@ -126,7 +131,7 @@ class Gcs:
         if isinstance(types, str):
             types = (types,)
         with self.cv:
-            return [(t, m) for t, m in self.msgs[start:]
+            return [(t, m) for t, m in self.msgs[max(0, start - self.base):]
                     if m.get_type() in types and m.get_srcSystem() == self.sysid]
 
     def texts(self, start: int = 0) -> list[str]:
@@ -174,7 +179,7 @@ def heartbeat_gaps(gcs: Gcs, start: int = 0) -> tuple[float, float]:
     last_wall = last_sim = None
     cur_ms = None
     with gcs.cv:
-        msgs = list(gcs.msgs[start:])
+        msgs = list(gcs.msgs[max(0, start - gcs.base):])
     for t, m in msgs:
         if m.get_srcSystem() != gcs.sysid:
             continue
