@@ -21,6 +21,7 @@ import threading
 import time
 
 from protocol import ids
+from protocol.keyfile import load_signing_key
 
 log = logging.getLogger("flightstack")
 
@@ -60,21 +61,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     ap.add_argument("--log-level", default="INFO")
     return ap.parse_args(argv)
-
-
-def read_signing_key(path: str) -> bytes:
-    """The 32-byte secret key from a file of 32 raw bytes or 64 hex characters (ValueError otherwise)."""
-    with open(path, "rb") as f:
-        raw = f.read()
-    text = raw.strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text.decode("ascii"))
-        except (UnicodeDecodeError, ValueError):
-            pass
-    if len(raw) == 32:
-        return raw
-    raise ValueError(f"signing key file {path} must hold 32 raw bytes or 64 hex characters")
 
 
 def load_param_file(path: str) -> list[tuple[str, str, int]]:
@@ -144,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
             reason = params.set(name, v)
             if reason:
                 raise ValueError(f"{where}{reason}")
-        key = read_signing_key(args.signing_key) if args.signing_key else None
+        key = load_signing_key(args.signing_key) if args.signing_key else None
     except (OSError, ValueError, KeyError) as exc:
         log.error("%s", exc)
         return 2

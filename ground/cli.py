@@ -17,8 +17,9 @@ import time
 
 from ground import commands, status
 from ground.commands import CommandError, Context, Outcome, Result
-from ground.link import DEFAULT_URL, LinkError, Vehicle, load_signing_key, open_transport
+from ground.link import DEFAULT_URL, LinkError, Vehicle, open_transport
 from protocol import missionfiles
+from protocol.keyfile import load_signing_key
 
 EXIT_CODES_HELP = """\
 exit codes:

@@ -40,21 +40,6 @@ class LinkError(Exception):
         self.kind = kind
 
 
-def load_signing_key(path: str) -> bytes:
-    """A MAVLink 2 secret key file: 32 raw bytes or 64 hex characters (design.md section 6)."""
-    with open(path, "rb") as f:
-        data = f.read()
-    if len(data) == 32:
-        return data
-    text = data.strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text.decode("ascii"))
-        except (ValueError, UnicodeDecodeError):
-            pass
-    raise ValueError(f"{path}: a signing key is 32 raw bytes or 64 hex characters, got {len(data)} bytes")
-
-
 # --- transports ---------------------------------------------------------------------------------------------
 class _MavutilTransport:
     """Bytes in and out of a pymavlink connection (udp/tcp URLs): the fallback without protocol.links."""

@@ -23,10 +23,11 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import pathlib
 import struct
 import time
 from dataclasses import dataclass
+
+from protocol.keyfile import load_signing_key
 
 log = logging.getLogger(__name__)
 
@@ -37,20 +38,7 @@ NEW_STREAM_SLACK = 6_000_000  # one minute in 10 us units
 _TS = struct.Struct("<IH")
 
 
-def load_key(path: str | pathlib.Path) -> bytes:
-    """Read a 32-byte secret key: 32 raw bytes, or 64 hex characters (whitespace ignored).
-
-    Raises ValueError without quoting the file's content."""
-    data = pathlib.Path(path).read_bytes()
-    if len(data) == 32:
-        return data
-    text = data.strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text.decode("ascii"))
-        except (UnicodeDecodeError, ValueError):
-            pass
-    raise ValueError(f"signing key file {path}: expected 32 raw bytes or 64 hex characters, got {len(data)} bytes")
+load_key = load_signing_key  # the key file format is the wire contract's (protocol.keyfile)
 
 
 def now_timestamp() -> int:
