@@ -340,6 +340,20 @@ def _send_all(q, packets: int, seed: int, sysid: int, names: list[str], rate: fl
         q.put((sent, per_kind, intr))
 
 
+def udp_drops(port: int) -> int | None:
+    """Datagrams the kernel dropped on the 127.0.0.1:port UDP socket(s) (receive buffer full), /proc/net/udp."""
+    try:
+        lines = pathlib.Path("/proc/net/udp").read_text().splitlines()[1:]
+    except OSError:
+        return None
+    total = None
+    for ln in lines:
+        f = ln.split()
+        if len(f) > 12 and f[1].upper() == f"0100007F:{port:04X}":
+            total = (total or 0) + int(f[-1])
+    return total
+
+
 def param_names(gcs: Gcs, timeout_s: float = 8.0) -> list[str]:
     """The vehicle's parameter names (for PARAM_SET with hostile values), from PARAM_REQUEST_LIST."""
     i = gcs.mark()
@@ -382,6 +396,7 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
             return pos[-1][1].time_boot_ms if pos else ok.time_boot_ms
 
         t_sim0 = sim_now_ms()
+        drops0 = udp_drops(ids.gcs_port(instance))
         say(f"fuzzing: {packets} packets at {rate:g}/s to {targets}, {len(names)} parameter names")
         # the sender runs in its own process: in this one it would starve the listening GCS of the GIL, and the
         # wall-clock stamps of the heartbeats would measure the fuzzer instead of the vehicle
@@ -410,7 +425,9 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
         err, n_pos = hover_error_m(gcs, start)
         still = gcs.param_get(names[0] if names else "MPC_XY_VEL_MAX", timeout_s=10) is not None
         alive = sitl.proc.poll() is None
-        res.update(rtf_before=round(rtf_before, 3))
+        drops1 = udp_drops(ids.gcs_port(instance))
+        res.update(rtf_before=round(rtf_before, 3),
+                   listener_kernel_drops=None if drops0 is None or drops1 is None else drops1 - drops0)
         res.update(packets=sent, per_kind=per_kind, fuzz_wall_s=round(fuzz_s, 2), sim_link_intrusions=intr,
                    heartbeats=len(gcs.since("HEARTBEAT", start)), heartbeat_gap_wall_s=round(wall_gap, 3),
                    heartbeat_gap_sim_s=round(sim_gap, 3), rtf=round(rtf, 3), hover_err_m=round(err, 6),
@@ -490,6 +507,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"HEARTBEAT gap       : {res['heartbeat_gap_wall_s']} s wall, {res['heartbeat_gap_sim_s']} s simulated"
               f"  ({res['heartbeats']} heartbeats; speed {res['speed']:g}; real-time factor "
               f"{res['rtf_before']} before, {res['rtf']} during the fuzzing)")
+        print(f"listening GCS       : {res.get('listener_kernel_drops')} datagrams dropped by its kernel "
+              "receive buffer during the fuzzing (the vehicle's answers to the fuzzer reach every peer)")
         print(f"hover position error: {res['hover_err_m'] * 1000:.2f} mm max over {res['position_samples']} samples")
         print(f"sim-link intruders  : {res['sim_link_intrusions']}")
         print(f"answers afterwards  : {res['answers_after']}")
