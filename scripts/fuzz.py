@@ -65,7 +65,7 @@ sys.path.insert(0, str(ROOT))
 
 from protocol import codec, ids  # noqa: E402
 from protocol.mav import dialect  # noqa: E402
-from tests.robustness.rig import Gcs, SitlRun, heartbeat_gaps, hover_error_m, raw_v2  # noqa: E402
+from tests.robustness.rig import Gcs, SitlRun, Tracker, raw_v2  # noqa: E402
 from tests.system.procs import Procs  # noqa: E402
 
 M = dialect
@@ -389,13 +389,14 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
         rtf_before = (ok.time_boot_ms - first[1].time_boot_ms) * 1e-3 / max(1e-6, time.monotonic() - first[0])
         names = param_names(gcs)
         targets = [("127.0.0.1", ids.gcs_local_port(instance)), ("127.0.0.1", ids.api_local_port(instance))]
-        start = gcs.mark()
 
         def sim_now_ms() -> int:
             pos = gcs.since("LOCAL_POSITION_NED", max(0, gcs.mark() - 2000))
             return pos[-1][1].time_boot_ms if pos else ok.time_boot_ms
 
         t_sim0 = sim_now_ms()
+        tracker = Tracker()
+        gcs.tracker = tracker
         drops0 = udp_drops(ids.gcs_port(instance))
         say(f"fuzzing: {packets} packets at {rate:g}/s to {targets}, {len(names)} parameter names")
         # the sender runs in its own process: in this one it would starve the listening GCS of the GIL, and the
@@ -421,15 +422,16 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
         fuzz_s = time.monotonic() - t0
         rtf = (sim_now_ms() - t_sim0) * 1e-3 / max(fuzz_s, 1e-6)
         time.sleep(1.5)  # let the last packets drain and one more heartbeat arrive
-        wall_gap, sim_gap = heartbeat_gaps(gcs, start)
-        err, n_pos = hover_error_m(gcs, start)
+        gcs.tracker = None
+        wall_gap, sim_gap = tracker.gap_wall_s, tracker.gap_sim_s
+        err, n_pos = tracker.err_m, tracker.positions
         still = gcs.param_get(names[0] if names else "MPC_XY_VEL_MAX", timeout_s=10) is not None
         alive = sitl.proc.poll() is None
         drops1 = udp_drops(ids.gcs_port(instance))
         res.update(rtf_before=round(rtf_before, 3),
                    listener_kernel_drops=None if drops0 is None or drops1 is None else drops1 - drops0)
         res.update(packets=sent, per_kind=per_kind, fuzz_wall_s=round(fuzz_s, 2), sim_link_intrusions=intr,
-                   heartbeats=len(gcs.since("HEARTBEAT", start)), heartbeat_gap_wall_s=round(wall_gap, 3),
+                   heartbeats=tracker.heartbeats, heartbeat_gap_wall_s=round(wall_gap, 3),
                    heartbeat_gap_sim_s=round(sim_gap, 3), rtf=round(rtf, 3), hover_err_m=round(err, 6),
                    position_samples=n_pos, answers_after=still, crashes=0 if alive else 1,
                    gcs_bad_frames_seen=gcs.bad)

@@ -33,6 +33,37 @@ MAX_KEPT = 400_000  # messages a Gcs keeps (the oldest DROP go when it has more)
 DROP = 100_000  # simulated time after which the hover scenario holds its target
 
 
+class Tracker:
+    """Online figures of one vehicle's stream, updated by the reader thread as messages arrive: HEARTBEAT
+    count and longest gaps (wall, and simulated by the latest time_boot_ms), hover error after `after_ms`."""
+
+    def __init__(self, after_ms: int = HOVER_SETTLED_MS, target=HOVER_TARGET_NED) -> None:
+        self.after_ms, self.target = after_ms, target
+        self.heartbeats = 0
+        self.gap_wall_s = self.gap_sim_s = 0.0
+        self.err_m = 0.0
+        self.positions = 0
+        self.sim_ms: int | None = None
+        self._last_wall: float | None = None
+        self._last_sim: int | None = None
+
+    def add(self, t: float, m) -> None:
+        tb = getattr(m, "time_boot_ms", None)
+        if tb is not None:
+            self.sim_ms = tb
+        typ = m.get_type()
+        if typ == "HEARTBEAT":
+            self.heartbeats += 1
+            if self._last_wall is not None:
+                self.gap_wall_s = max(self.gap_wall_s, t - self._last_wall)
+            if self._last_sim is not None and self.sim_ms is not None:
+                self.gap_sim_s = max(self.gap_sim_s, (self.sim_ms - self._last_sim) * 1e-3)
+            self._last_wall, self._last_sim = t, self.sim_ms
+        elif typ == "LOCAL_POSITION_NED" and m.time_boot_ms >= self.after_ms:
+            self.err_m = max(self.err_m, math.dist((m.x, m.y, m.z), self.target))
+            self.positions += 1
+
+
 class Gcs:
     """A pymavlink ground station: `udpin` on a port where the vehicle sends (default: the GCS port of the
     instance), or `udpout` toward one of the vehicle's own ports. A reader thread stores every message with
@@ -47,6 +78,7 @@ class Gcs:
         self.mav = self.conn.mav
         self.msgs: list[tuple[float, object]] = []
         self.base = 0  # absolute index of msgs[0] (the oldest are dropped past MAX_KEPT)
+        self.tracker: Tracker | None = None  # online figures, for runs longer than the kept messages
         self.cv = threading.Condition()
         self._stop = threading.Event()
         self._send_lock = threading.Lock()
@@ -72,8 +104,11 @@ class Gcs:
             if m.get_type() == "BAD_DATA":
                 self.bad += 1
                 continue
+            now = time.monotonic()
+            if self.tracker is not None and m.get_srcSystem() == self.sysid:
+                self.tracker.add(now, m)
             with self.cv:
-                self.msgs.append((time.monotonic(), m))
+                self.msgs.append((now, m))
                 if len(self.msgs) > MAX_KEPT:
                     del self.msgs[:DROP]
                     self.base += DROP
