@@ -99,8 +99,13 @@ class VehicleApp:
             self._start_mission = True
         urls = default_gcs_urls(instance) if gcs_urls is None else list(gcs_urls)
         tlog = os.path.join(log_dir, "gcs.tlog") if log_dir else None
-        if log_dir:
-            os.makedirs(log_dir, exist_ok=True)
+        if tlog is not None:
+            try:
+                os.makedirs(log_dir, exist_ok=True)
+                open(tlog, "ab").close()  # noqa: SIM115 - only checks that gcs.tlog can be written
+            except OSError as exc:
+                log.error("cannot write %s: %s; flying without gcs.tlog", tlog, exc)
+                tlog = None
         self.endpoint = GcsEndpoint(urls, self.sysid, self.compid, signing_key, tlog)
         self.streams = {id(lk): streams.StreamSet() for lk in self.endpoint.links}
         self.param_service = ParamService(self)

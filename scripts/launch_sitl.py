@@ -89,6 +89,19 @@ def versions() -> dict:
     return out
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: ask Linux to send SIGTERM when the launcher dies, even by SIGKILL, so that
+    no simulator or flight stack is left running as an orphan (prctl PR_SET_PDEATHSIG)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        pr_set_pdeathsig = 1
+        libc.prctl(pr_set_pdeathsig, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: the normal shutdown paths still apply
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     n = args.instance
@@ -160,8 +173,8 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     # Each child in its own process group, so that a Ctrl-C on the terminal reaches only us and we stop
     # them in order; start_new_session also keeps them from being orphaned silently.
-    procs["sitl"] = subprocess.Popen(sitl_cmd, env=env, start_new_session=True)
-    procs["flightstack"] = subprocess.Popen(fs_cmd, env=env, start_new_session=True)
+    procs["sitl"] = subprocess.Popen(sitl_cmd, env=env, start_new_session=True, preexec_fn=_die_with_parent)
+    procs["flightstack"] = subprocess.Popen(fs_cmd, env=env, start_new_session=True, preexec_fn=_die_with_parent)
     sysid = ids.vehicle_sysid(n)
     print(f"[start_sitl] instance {n}, system id {sysid}, speed {args.speed:g}, seed {args.seed}, "
           f"scenario {args.scenario or '-'}", flush=True)

@@ -220,9 +220,6 @@ def test_log_directory_that_cannot_be_created_is_refused_by_the_launcher(procs, 
     assert rc != 0 and bad in text and "Traceback" not in text, (rc, text[-2000:])
 
 
-@pytest.mark.xfail(strict=True, reason="flightstack/vehicle.py VehicleApp.__init__ (os.makedirs(log_dir)) and "
-                   "GcsEndpoint's TlogWriter raise OSError: the flight stack logs '(continuing)' and then exits 3 "
-                   "'cannot start the vehicle' instead of flying without gcs.tlog as the simulator does")
 def test_log_directory_that_cannot_be_created_the_processes_fly_without_logs(procs, tmp_path):
     """The two processes started directly with an impossible --log-dir: each says so and the run completes in
     lockstep without logs (the simulator: "running without sim.tlog"; the flight stack: "(continuing)")."""
@@ -340,8 +337,6 @@ def test_delayed_and_reordered_gcs_traffic(procs, tmp_path):
     assert "Traceback" not in run.text()
 
 
-@pytest.mark.xfail(strict=True, reason="scripts/launch_sitl.py starts sitl and flightstack with start_new_session=True "
-                   "and nothing ends them when the launcher itself is SIGKILLed: both run on as orphans")
 def test_sigkill_of_the_launcher_leaves_no_orphans(procs, tmp_path):
     """start_sitl.sh's launcher killed with SIGKILL (it cannot forward anything): the simulator and the flight
     stack must not run on as orphans; the flight stack's sim link or a parent-death signal should end them
