@@ -10,7 +10,8 @@ if [ ! -x "$VENV/bin/python" ]; then
   "$PY" -m venv "$VENV"
 fi
 stamp="$VENV/.install-stamp"
-want=$(cat "$ROOT/pyproject.toml" "$ROOT/scripts/_venv.sh" | sha256sum | cut -d' ' -f1)
+want=$(cat "$ROOT/pyproject.toml" "$ROOT/scripts/_venv.sh" "$ROOT/protocol/generated/aerial_manipulator.py" \
+  | sha256sum | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   echo "[setup] installing the project and its dependencies into $VENV" >&2
   "$VENV/bin/python" -m pip install -q --upgrade pip >&2
@@ -18,6 +19,9 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   # MAVProxy for the compatibility tests, without its GUI stack (wxPython, opencv): headless it needs only
   # pymavlink and pyserial.
   "$VENV/bin/python" -m pip install -q --no-deps mavproxy pyserial >&2
+  # Our dialect where pymavlink's tools look for dialects by name (MAVProxy --dialect aerial_manipulator,
+  # mavlogdump.py --dialect aerial_manipulator): the committed generated module and its XML.
+  "$VENV/bin/python" "$ROOT/scripts/gen_dialect.py" --install-only >&2
   echo "$want" > "$stamp"
 fi
 export PATH="$VENV/bin:$PATH"

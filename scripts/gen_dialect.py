@@ -75,7 +75,13 @@ def main() -> int:
     ap.add_argument("--out", type=pathlib.Path, default=OUT, help="output module path")
     ap.add_argument("--install", nargs="?", const="", default=None, metavar="DIR",
                     help="also install into pymavlink's dialects/v20 folder (or DIR) for mavlogdump/MAVProxy")
+    ap.add_argument("--install-only", action="store_true",
+                    help="install the committed module into pymavlink's dialects/v20 folder, no generation")
     args = ap.parse_args()
+    if args.install_only:
+        for path in install(OUT):
+            print(f"installed {path}")
+        return 0
     generate(args.out)
     print(f"wrote {args.out}")
     if args.install is not None:

@@ -116,8 +116,11 @@ def run_scenario(tmp: pathlib.Path, instance: int, scenario: str, duration_s: fl
     try:
         run = SitlRun(procs, tmp, instance, speed=0.0, scenario=scenario, duration=duration_s, name=name)
         if loaded:
-            stations = [run.gcs(heartbeat_hz=1.0), run.gcs(port=ids.api_port(instance), heartbeat_hz=1.0),
-                        run.gcs_to(ids.gcs_local_port(instance), heartbeat_hz=1.0)]
+            stations = [run.gcs(heartbeat_hz=1.0), run.gcs(port=ids.api_port(instance), heartbeat_hz=1.0)]
+            # the third station talks first: only once the vehicle's GCS socket exists (its first heartbeat
+            # reached the first station), or its hello is lost and the short run may end before the next one
+            stations[0].wait("HEARTBEAT", timeout_s=120)
+            stations.append(run.gcs_to(ids.gcs_local_port(instance), heartbeat_hz=1.0))
             stations[2].send(lambda mav: mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
             flood = Flood(ids.gcs_local_port(instance), run.sysid, rate)
             flood.start()
