@@ -7,4 +7,6 @@ source "$ROOT/scripts/_venv.sh"
 cd "$ROOT"
 echo "[test] ruff check" >&2
 ruff check --quiet .
-exec python -m pytest -q "$@"
+# Tests marked flaky (known intermittent failures, each with its reason) are left out of the default run;
+# `scripts/test.sh -m flaky` runs just them, `scripts/test.sh -m ""` runs everything.
+exec python -m pytest -q -m "not flaky" "$@"
