@@ -117,8 +117,12 @@ def bench(n_ticks: int, loop_s: float) -> dict:
     res["plant_sample_us"] = median_us(fresh(p.sample), n)
     res["plant_truth_us"] = median_us(fresh(p.truth), n)
     res["wire_sample_to_frame_us"] = median_us(lambda: wire.sample_to_frame(smp, tr), n)
+    # the stepping measurements each start from the same state (n open-loop steps drift the vehicle away)
+    st0, t0_us = p.state, p.t_us
     res["plant_step_us"] = median_us(lambda: p.step(inputs), n)
     res["wire_actuators_us"] = median_us(lambda: wire.actuators_to_inputs(wire.round_actuator_frame(act)), n)
+    p.reset(st0, t0_us)
+    res["step_with_actuators_us"] = median_us(lambda: wire.step_with_actuators(p, act), n)
     return res
 
 
@@ -156,7 +160,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"    {'scheduler tick (flight-stack side)':44s}{r['scheduler_us']:8.2f}")
     print(f"    {'actuator frame -> plant inputs':44s}{r['wire_actuators_us']:8.2f}")
     print(f"    {'plant RK4 step':44s}{r['plant_step_us']:8.2f}")
-    parts = r["sensor_frame_us"] + r["scheduler_us"] + r["wire_actuators_us"] + r["plant_step_us"]
+    print(f"    {'both in one (wire.step_with_actuators)':44s}{r['step_with_actuators_us']:8.2f}   (the loop's path)")
+    parts = r["sensor_frame_us"] + r["scheduler_us"] + r["step_with_actuators_us"]
     print(f"    {'sum of the parts':44s}{parts:8.2f}   (= {1e6 / parts / 1e3:.1f}x real time if nothing else ran)")
     la = os.getloadavg()
     print(

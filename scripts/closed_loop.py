@@ -3,7 +3,7 @@
 Each step exchanges exactly what the two processes exchange over the sim link:
     plant -> sitl.wire.sensor_frame (SensorSample + DisturbanceTruth in NED/FRD, float32; the bridge's path)
           -> Scheduler.on_sensor_frame (one control tick) -> SimActuatorFrame -> float32 controls
-          -> sitl.wire.actuators_to_inputs (omega = c 1100 rad/s, qdd = c 300 rad/s^2) -> plant.step
+          -> sitl.wire.step_with_actuators (omega = c 1100 rad/s, qdd = c 300 rad/s^2) -> plant.step
 so a run here and a run through the real processes see the same bits.
 
     loop = build("paper-sim1", variant="NTSM+DOB")
@@ -91,8 +91,7 @@ class ClosedLoop:
         p = self.plant
         frame = wire.sensor_frame(p, self.with_truth)  # = sample_to_frame(p.sample(), p.truth()), same bits
         act = self.scheduler.on_sensor_frame(frame)
-        inputs, _bad = wire.actuators_to_inputs(wire.round_actuator_frame(act))
-        p.step(inputs)
+        wire.step_with_actuators(p, act)  # = p.step(actuators_to_inputs(round_actuator_frame(act))), same bits
         return frame, act
 
     def run(self, duration_s: float, record: bool = True) -> RunLog | None:

@@ -168,16 +168,16 @@ class SimBridge:
             self._tlog_buf = []
             self.tlog_s += time.perf_counter() - t0
 
-    def plant_inputs(self, act: SimActuatorFrame):
-        """Plant inputs from an actuator frame: rotor speed = c * 1100 rad/s (c clipped to 0..1), joint
-        acceleration = c * 300 rad/s^2 (c clipped to -1..1); a NaN or inf channel commands 0 and counts."""
-        inputs, bad = wire.actuators_to_inputs(act)
+    def step_plant(self, plant, act: SimActuatorFrame) -> None:
+        """Advance `plant` one step with the inputs of an actuator frame: rotor speed = c * 1100 rad/s (c
+        clipped to 0..1), joint acceleration = c * 300 rad/s^2 (c clipped to -1..1); a NaN or inf channel
+        commands 0 and counts (sitl.wire.step_with_actuators)."""
+        bad = wire.step_with_actuators(plant, act)
         if bad:
             self.bad_controls += bad
             if self.bad_controls <= 5:
                 log.warning("actuator frame at t = %d us had %d non-finite or out-of-range channels",
                             act.time_usec, bad)
-        return inputs
 
     def counters(self) -> dict[str, int]:
         return {

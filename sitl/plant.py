@@ -92,6 +92,13 @@ class Plant:
         return self._x.copy()
 
     @property
+    def input_vector(self) -> np.ndarray:
+        """The held input vector itself (layout sitl.dynamics U_*), not a copy: a caller that writes it must
+        call `step()` next (sitl.wire.step_with_actuators does both)."""
+        self._aux_valid = False
+        return self._u
+
+    @property
     def params_vector(self) -> np.ndarray:
         return self._p.copy()
 

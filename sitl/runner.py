@@ -126,7 +126,7 @@ class LockstepRunner:
                           "(ESC timeout) and ending the run", t_us, exc)
                 return EndReason.PEER_LOST
             t2 = time.perf_counter()
-            self.plant.step(self.bridge.plant_inputs(act))
+            self.bridge.step_plant(self.plant, act)
             t3 = time.perf_counter()
             if started and self.steps > 0:
                 prof.sense_encode += t1 - t0

@@ -10,6 +10,9 @@
 - `actuators_to_inputs(act)`: SimActuatorFrame controls (float32) to PlantInputs: rotor speed = c * 1100 rad/s
   (c clipped to 0..1), joint acceleration = c * 300 rad/s^2 (c clipped to -1..1); a NaN/inf channel commands
   0 and is counted.
+- `step_with_actuators(plant, act)`: the same mapping, after the same float32 rounding as the wire, written
+  by one compiled call straight into the plant's held inputs, then one plant step (the per-step path of the
+  bridge and the in-process loop: ~0.6 us instead of ~4 us for round + PlantInputs + set_inputs).
 """
 
 from __future__ import annotations
@@ -17,10 +20,13 @@ from __future__ import annotations
 import math
 from array import array
 
+import numpy as np
+
 from protocol import frames
 from protocol.ids import JOINT_QDD_MAX_RAD_S2, ROTOR_OMEGA_MAX_RAD_S
 from protocol.simlink import SimActuatorFrame, SimSensorFrame
-from sitl.dynamics import PlantInputs
+from sitl.dynamics import N_INPUT, U_QDD, U_ROTOR, U_TAU, PlantInputs
+from sitl.vec import jit, refresh_stale_caches
 
 _flip = frames.flip_vec3
 _ZERO15 = (0.0,) * 15
@@ -116,6 +122,52 @@ def actuators_to_inputs(act: SimActuatorFrame) -> tuple[PlantInputs, int]:
     return PlantInputs((w[0], w[1], w[2], w[3]), (j[0], j[1])), bad
 
 
+@jit
+def _controls_into_inputs(c, u):
+    """Channels 0..5 of the 16-tuple `c`, each rounded to float32 as the wire does, mapped into the input
+    vector `u` (layout sitl.dynamics U_*; joint torques 0) with the rules of `actuators_to_inputs`.
+    Returns the number of non-finite or out-of-range channels."""
+    bad = 0
+    w = (c[0], c[1], c[2], c[3])
+    for i in range(4):
+        x = float(np.float32(w[i]))
+        if not math.isfinite(x):
+            x = 0.0
+            bad += 1
+        elif x < 0.0 or x > 1.0:
+            x = min(max(x, 0.0), 1.0)
+            bad += 1
+        u[U_ROTOR + i] = x * _W_MAX
+    j = (c[4], c[5])
+    for i in range(2):
+        x = float(np.float32(j[i]))
+        if not math.isfinite(x):
+            x = 0.0
+            bad += 1
+        elif x < -1.0 or x > 1.0:
+            x = min(max(x, -1.0), 1.0)
+            bad += 1
+        u[U_QDD + i] = x * _QDD_MAX
+    u[U_TAU] = 0.0
+    u[U_TAU + 1] = 0.0
+    return bad
+
+
+def step_with_actuators(plant, act: SimActuatorFrame) -> int:
+    """Hold the inputs of `act` (as `actuators_to_inputs(round_actuator_frame(act))` gives them, same bits)
+    and advance the plant one step. Returns the number of non-finite or out-of-range channels."""
+    c = act.controls
+    if len(c) != 16:
+        raise ValueError(f"controls must have 16 values, got {len(c)}")
+    try:
+        bad = _controls_into_inputs(c, plant.input_vector)
+    except TypeError:  # not a tuple of 16 floats (ints, a list): the object path gives the same result
+        inputs, bad = actuators_to_inputs(round_actuator_frame(act))
+        plant.set_inputs(inputs)
+    plant.step()
+    return bad
+
+
 def sensor_frame(plant, with_truth: bool = True) -> SimSensorFrame:
     """The frame the simulator sends for the plant's current step (sensors + disturbance truth).
 
@@ -128,3 +180,7 @@ def geodetic(plant) -> tuple[float, float, float]:
     """(lat deg, lon deg, alt AMSL m) of the vehicle's GPS fix at the current step: the values of a fresh
     `plant.sample()` (which, when noise is configured, draws a new noise vector), without building it."""
     return plant.geodetic()
+
+
+assert N_INPUT == 8
+refresh_stale_caches(globals(), "wire")

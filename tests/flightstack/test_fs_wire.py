@@ -49,3 +49,35 @@ def test_actuator_rounding_and_inputs():
     assert bad == 5
     assert inp.rotor_omega_cmd_rad_s == (0.0, 1100.0, 0.0, 550.0)
     assert inp.joint_qdd_cmd_rad_s2 == (0.0, -300.0)
+
+
+def _plant_pair():
+    cfg = load_sim_config(None, [])
+    a, b = Plant(cfg, np.random.default_rng(1)), Plant(cfg, np.random.default_rng(1))
+    return a, b
+
+
+def test_step_with_actuators_equals_the_object_path_bit_for_bit():
+    """The compiled per-step path (round to float32, map, hold, step) gives the same state bits and the same
+    bad-channel count as actuators_to_inputs(round_actuator_frame(act)) + plant.step, for ordinary values,
+    values that float32 rounds, every clip and NaN / inf / beyond-float32 values."""
+    rng = np.random.default_rng(7)
+    specials = [math.nan, math.inf, -math.inf, 1e39, -1e39, 1.0000001, -1.0000001, 0.0, -0.0, 1.0, -1.0, 5e-46]
+    cases = [tuple(rng.uniform(-0.2, 1.2, 6)) for _ in range(40)]
+    cases += [tuple(rng.choice(specials, 6)) for _ in range(40)]
+    a, b = _plant_pair()
+    for k, six in enumerate(cases):
+        act = SimActuatorFrame(a.t_us, tuple(float(v) for v in six) + (float(k),) * 10)
+        inputs, bad_ref = wire.actuators_to_inputs(wire.round_actuator_frame(act))
+        a.step(inputs)
+        bad = wire.step_with_actuators(b, act)
+        assert bad == bad_ref, six
+        assert a.state_vector.tobytes() == b.state_vector.tobytes(), six
+    # not floats: the same result through the object path, no crash
+    act = SimActuatorFrame(a.t_us, (1, 0, 1, 0, 1, -1) + (0,) * 10)
+    inputs, bad_ref = wire.actuators_to_inputs(wire.round_actuator_frame(act))
+    a.step(inputs)
+    assert wire.step_with_actuators(b, act) == bad_ref
+    assert a.state_vector.tobytes() == b.state_vector.tobytes()
+    with pytest.raises(ValueError, match="16 values"):
+        wire.step_with_actuators(b, SimActuatorFrame(0, (0.5,) * 6))
