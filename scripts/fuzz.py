@@ -67,6 +67,7 @@ from protocol import codec, ids  # noqa: E402
 from protocol.mav import dialect  # noqa: E402
 from tests.robustness.rig import Gcs, SitlRun, Tracker, raw_v2  # noqa: E402
 from tests.system.procs import Procs  # noqa: E402
+from tests.udp import udp_drops  # noqa: E402
 
 M = dialect
 MAX_GAP_S = 1.5
@@ -340,18 +341,47 @@ def _send_all(q, packets: int, seed: int, sysid: int, names: list[str], rate: fl
         q.put((sent, per_kind, intr))
 
 
-def udp_drops(port: int) -> int | None:
-    """Datagrams the kernel dropped on the 127.0.0.1:port UDP socket(s) (receive buffer full), /proc/net/udp."""
+def vehicle_heartbeat_gaps(tlog: pathlib.Path, sysid: int, after_ms: int | None) -> dict:
+    """The longest gap between the HEARTBEATs the vehicle itself sent during the fuzzing, from its gcs.tlog
+    (what it wrote is what it sent): in simulated time (time_boot_ms of its latest message before each
+    HEARTBEAT) and in wall time (the tlog stamps). Tells a vehicle that went quiet from a listener whose kernel
+    dropped datagrams. Empty when the log cannot be read."""
+    from protocol.mav import mavutil  # noqa: PLC0415
+
     try:
-        lines = pathlib.Path("/proc/net/udp").read_text().splitlines()[1:]
+        conn = mavutil.mavlink_connection(str(tlog), dialect="aerial_manipulator")
     except OSError:
-        return None
-    total = None
-    for ln in lines:
-        f = ln.split()
-        if len(f) > 12 and f[1].upper() == f"0100007F:{port:04X}":
-            total = (total or 0) + int(f[-1])
-    return total
+        return {}
+
+    def records():
+        while True:
+            m = conn.recv_match()
+            if m is None:
+                return
+            if m.get_type() != "BAD_DATA":
+                yield m._timestamp, m
+
+    recs = records()
+    last_ms = None
+    prev = None  # (sim ms, wall s) of the previous heartbeat
+    gap_sim = gap_wall = 0.0
+    n = 0
+    for t_wall_s, m in recs:
+        if m.get_srcSystem() != sysid:
+            continue
+        ms = getattr(m, "time_boot_ms", None)
+        if ms is not None:
+            last_ms = ms
+        if m.get_type() != "HEARTBEAT" or last_ms is None or (after_ms is not None and last_ms < after_ms):
+            continue
+        if prev is not None and last_ms != prev[0]:  # the same beat sent on both links counts once
+            gap_sim = max(gap_sim, (last_ms - prev[0]) * 1e-3)
+            gap_wall = max(gap_wall, t_wall_s - prev[1])
+            n += 1
+        if prev is None or last_ms != prev[0]:
+            prev = (last_ms, t_wall_s)
+    return {"vehicle_heartbeats": n, "vehicle_heartbeat_gap_sim_s": round(gap_sim, 3),
+            "vehicle_heartbeat_gap_wall_s": round(gap_wall, 3)}
 
 
 def param_names(gcs: Gcs, timeout_s: float = 8.0) -> list[str]:
@@ -428,7 +458,7 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
         still = gcs.param_get(names[0] if names else "MPC_XY_VEL_MAX", timeout_s=10) is not None
         alive = sitl.proc.poll() is None
         drops1 = udp_drops(ids.gcs_port(instance))
-        res.update(rtf_before=round(rtf_before, 3),
+        res.update(rtf_before=round(rtf_before, 3), listener_rcvbuf_bytes=gcs.rcvbuf_bytes,
                    listener_kernel_drops=None if drops0 is None or drops1 is None else drops1 - drops0)
         res.update(packets=sent, per_kind=per_kind, fuzz_wall_s=round(fuzz_s, 2), sim_link_intrusions=intr,
                    heartbeats=tracker.heartbeats, heartbeat_gap_wall_s=round(wall_gap, 3),
@@ -436,6 +466,7 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
                    position_samples=n_pos, answers_after=still, crashes=0 if alive else 1,
                    gcs_bad_frames_seen=gcs.bad)
         procs.stop_all()
+        res.update(vehicle_heartbeat_gaps(sitl.log_dir / "gcs.tlog", sitl.sysid, t_sim0))
         text = sitl.text()
         res["tracebacks"] = text.count("Traceback")
         res["sitl_refused_logged"] = text.count("refused")
@@ -509,8 +540,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"HEARTBEAT gap       : {res['heartbeat_gap_wall_s']} s wall, {res['heartbeat_gap_sim_s']} s simulated"
               f"  ({res['heartbeats']} heartbeats; speed {res['speed']:g}; real-time factor "
               f"{res['rtf_before']} before, {res['rtf']} during the fuzzing)")
+        print(f"as the vehicle sent : longest gap {res.get('vehicle_heartbeat_gap_wall_s')} s wall, "
+              f"{res.get('vehicle_heartbeat_gap_sim_s')} s simulated between its own HEARTBEATs "
+              f"({res.get('vehicle_heartbeats')}, from its gcs.tlog)")
         print(f"listening GCS       : {res.get('listener_kernel_drops')} datagrams dropped by its kernel "
-              "receive buffer during the fuzzing (the vehicle's answers to the fuzzer reach every peer)")
+              f"receive buffer ({res.get('listener_rcvbuf_bytes')} bytes) during the fuzzing")
         print(f"hover position error: {res['hover_err_m'] * 1000:.2f} mm max over {res['position_samples']} samples")
         print(f"sim-link intruders  : {res['sim_link_intrusions']}")
         print(f"answers afterwards  : {res['answers_after']}")

@@ -3,7 +3,11 @@
 PX4's conventions: the vehicle sends to `127.0.0.1:14550+i` (GCS) from local port `18570+i` and to
 `127.0.0.1:14540+i` (API) from `14580+i`, and answers whoever talks to it. Every address that sends a valid
 MAVLink frame becomes a peer of that link (at most MAX_PEERS, least recently heard dropped first), so several
-ground stations can share one port; everything the link sends goes to its default remote and to its peers.
+ground stations can share one port. Broadcast messages (no target_system, or 0: telemetry, STATUSTEXT,
+PARAM_VALUE) go to the link's default remote and to all its peers; a message addressed to a system
+(COMMAND_ACK, the mission protocol, PING) goes only to the peers that system was heard from, as MAVLink's
+routing rules ask, so one station's replies do not flood the others (nor a fuzzer's replies a ground
+station); when that system was never heard on the link, it goes to all, as before.
 
 Each link has its own pymavlink encoder (its own sequence numbers, as PX4 keeps them per link) and its own
 signing link id. Frames produced during one tick are packed into as few datagrams as fit in MTU_BYTES (PX4
@@ -181,6 +185,7 @@ class GcsLink:
         self.index = index
         self.stats = LinkStats()
         self.peers: OrderedDict[object, float] = OrderedDict()
+        self.peer_sysids: dict[object, set[int]] = {}  # peer address -> source system ids heard from it
         scheme, _, rest = url.partition(":")
         if scheme == "udpout":
             target, _, query = rest.partition("?")
@@ -204,24 +209,32 @@ class GcsLink:
             signer.setup_encoder(self.encoder)
             self.encoder.signing.link_id = index
         self._tx: list[bytes] = []
+        self._tx_target: list[int] = []  # target_system of each queued frame (0: broadcast)
         self._tx_len = 0
         self.fd = self.transport.sock.fileno() if isinstance(self.transport, _UdpTransport) else None
 
     # --- receive -------------------------------------------------------------------------------------
-    def _note_peer(self, addr) -> None:
+    def _note_peer(self, addr, sysid: int) -> None:
         if addr is None:
             return
         if addr in self.peers:
             self.peers.move_to_end(addr)
         self.peers[addr] = time.monotonic()
+        ids_ = self.peer_sysids.get(addr)
+        if ids_ is None:
+            ids_ = self.peer_sysids[addr] = set()
+        if len(ids_) < 16:  # a peer that cycles source ids (a fuzzer) is bounded; 16 are plenty for a GCS
+            ids_.add(sysid)
         while len(self.peers) > MAX_PEERS:
-            self.peers.popitem(last=False)
+            old, _ = self.peers.popitem(last=False)
+            self.peer_sysids.pop(old, None)
 
     # --- send ----------------------------------------------------------------------------------------
     def queue(self, msg) -> bytes:
         buf = msg.pack(self.encoder)
         self.encoder.seq = (self.encoder.seq + 1) & 0xFF
         self._tx.append(buf)
+        self._tx_target.append(getattr(msg, "target_system", 0) or 0)
         self._tx_len += len(buf)
         self.stats.tx_frames += 1
         if self._tx_len >= MTU_BYTES:
@@ -240,10 +253,20 @@ class GcsLink:
     def flush(self) -> None:
         if not self._tx:
             return
-        data = b"".join(self._tx)
-        self._tx.clear()
+        tx, targets = self._tx, self._tx_target
+        self._tx, self._tx_target = [], []
         self._tx_len = 0
-        for addr in self.destinations():
+        dests = self.destinations()
+        data = b"".join(tx)
+        heard = self.peer_sysids
+        # systems addressed in this batch that some peer of this link was heard from (else: broadcast)
+        known = {t for t in targets if t and any(t in heard.get(a, ()) for a in dests)}
+        for addr in dests:
+            if known:
+                mine = heard.get(addr, ())
+                data = b"".join(b for b, t in zip(tx, targets, strict=True) if t not in known or t in mine)
+                if not data:
+                    continue
             if self.transport.sendto(data, addr):
                 self.stats.tx_datagrams += 1
             else:
@@ -347,7 +370,7 @@ class GcsEndpoint:
                     self._tlog_buf.append(fr)
                     if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
                         continue  # our own echo (a loop in the network); never a peer
-                    link._note_peer(addr)
+                    link._note_peer(addr, msg.get_srcSystem())
                     out.append((msg, link))
         return out
 

@@ -26,6 +26,7 @@ from sitl import scenarios as sitl_scenarios
 from sitl import wire
 from sitl.params import load_sim_config
 from sitl.plant import Plant
+from tests.udp import big_receive_buffer
 
 M = dialect
 
@@ -175,6 +176,7 @@ class SimHarness:
             url, source_system=source_system, source_component=190, dialect="aerial_manipulator"
         )
         self._clients.append(c)
+        big_receive_buffer(c)  # the loop outruns a Python reader at speed 0: no kernel drops (tests/udp.py)
         c.only_sysid = self.vehicle.sysid
         if port is None or heartbeat:
             c.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)

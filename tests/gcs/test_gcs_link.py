@@ -126,6 +126,49 @@ def test_several_ground_stations_and_answering_whoever_talks():
         assert h.run_until(lambda: not v.commander.armed, 10)
 
 
+def test_replies_go_to_the_requester_broadcasts_to_all():
+    """MAVLink routing on one UDP port shared by two stations: a COMMAND_ACK and the mission protocol go only to
+    the station whose system id they address; HEARTBEAT, STATUSTEXT and the PARAM_VALUE after a set go to both."""
+    with SimHarness(instance=14) as h:
+        v = h.vehicle
+        a = h.gcs_client(port=ids.gcs_port(h.instance), source_system=255)  # on the GCS port (default remote)
+        b = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{ids.gcs_local_port(h.instance)}", source_system=201, dialect="aerial_manipulator"
+        )
+        h._clients.append(b)
+        b.only_sysid = v.sysid
+        b.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        assert b.wait_heartbeat(timeout=30) is not None
+        drain(a)
+        # b asks: only b gets the ACK (addressed to 201)
+        ack = command(b, v.sysid, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        assert ack is not None and ack.target_system == 201
+        acks_a = [m for m in collect(a, "COMMAND_ACK", 1.0) if m.target_system == 201]
+        assert acks_a == [], "a COMMAND_ACK for station 201 reached station 255"
+        # a asks: a gets its own ACK
+        ack = command(a, v.sysid, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        assert ack is not None and ack.target_system == 255
+        # mission download by b: MISSION_COUNT only to b
+        drain(a)
+        b.mav.mission_request_list_send(v.sysid, 1, M.MAV_MISSION_TYPE_MISSION)
+        cnt = wait_msg(b, "MISSION_COUNT")
+        assert cnt is not None and cnt.target_system == 201
+        assert [m for m in collect(a, "MISSION_COUNT", 0.5)] == []
+        # a PARAM_SET from b: the PARAM_VALUE is a broadcast, both see it
+        drain(a)
+        b.mav.param_set_send(v.sysid, 1, b"MPC_XY_VEL_MAX", 7.5, M.MAV_PARAM_TYPE_REAL32)
+        for c in (a, b):
+            pv = wait_msg(c, "PARAM_VALUE", lambda m: m.param_id == "MPC_XY_VEL_MAX", timeout_s=5)
+            assert pv is not None and pv.param_value == 7.5
+        # a STATUSTEXT caused by b (a denied command) is a broadcast too
+        drain(a)
+        ack = command(b, v.sysid, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
+        assert ack.result == M.MAV_RESULT_DENIED
+        assert wait_msg(a, "STATUSTEXT", lambda m: "disarmed" in m.text.lower(), timeout_s=5) is not None
+        link = v.endpoint.links[0]
+        assert {255, 201} <= set().union(*link.peer_sysids.values())
+
+
 def test_parameter_protocol():
     with SimHarness(instance=13) as h:
         c = h.gcs_client()

@@ -24,6 +24,7 @@ import time
 from protocol import ids
 from protocol.mav import dialect, mavutil
 from tests.system.procs import Procs, read_log
+from tests.udp import big_receive_buffer
 
 M = dialect
 NAN = float("nan")
@@ -73,6 +74,7 @@ class Gcs:
                  heartbeat_hz: float = 0.0) -> None:
         self.conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component,
                                                dialect="aerial_manipulator")
+        self.rcvbuf_bytes = big_receive_buffer(self.conn)  # a reader in Python beside floods: see tests/udp.py
         self.sysid = sysid
         self.udpin = url.startswith("udpin")
         self.mav = self.conn.mav

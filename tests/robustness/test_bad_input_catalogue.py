@@ -218,7 +218,8 @@ def signed_with_foreign_key(v: Vehicle) -> None:
     mav.signing.link_id = 3
     msg = M.MAVLink_command_long_message(v.sysid, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
                                          0, 0, 0, 0, 0, 0)
-    raw(lambda _v: bytes(msg.pack(mav)))(v)
+    # from the listening station's own socket: the ACK is addressed to system 250 and goes where 250 was heard
+    v.gcs.send(lambda _mav: v.gcs.conn.port.sendto(bytes(msg.pack(mav)), ("127.0.0.1", ids.gcs_local_port(INST))))
 
 
 signed_with_foreign_key.command = M.MAV_CMD_REQUEST_MESSAGE  # type: ignore[attr-defined]

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import base64
 import re
-import socket
 import time
 
 import pytest
@@ -68,14 +67,13 @@ def _errors_comm(g) -> int:
     return m.errors_comm
 
 
-def _send(frames: list[bytes]) -> None:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        for f in frames:
-            s.sendto(f, ("127.0.0.1", ids.gcs_local_port(INST)))
-            time.sleep(0.002)
-    finally:
-        s.close()
+def _send(g, frames: list[bytes]) -> None:
+    """Raw frames from the listening station's own socket: a COMMAND_ACK is addressed to the sender's system
+    (245) and goes back where that system was heard (MAVLink routing), i.e. to this station."""
+    sock = g.conn.port
+    for f in frames:
+        g.send(lambda _mav, f=f: sock.sendto(f, ("127.0.0.1", ids.gcs_local_port(INST))))
+        time.sleep(0.002)
 
 
 def _acks(g, since: int) -> int:
@@ -96,7 +94,7 @@ def test_signed_commands_are_accepted(signed_vehicle):
     frames = []
     for _ in range(5):
         frames.append(bytes(request_version(run.sysid).pack(mav)))
-    _send(frames)
+    _send(g, frames)
     assert g.wait("COMMAND_ACK", lambda m: m.result == M.MAV_RESULT_ACCEPTED, timeout_s=10, since=i) is not None
     time.sleep(1.0)
     assert _acks(g, i) == 5
@@ -117,7 +115,7 @@ def test_bad_signatures_are_all_rejected_and_counted(signed_vehicle, kind):
         mav = signer(KEY, link_id=4)
         good = bytes(request_version(run.sysid).pack(mav))
         i = g.mark()
-        _send([good])
+        _send(g, [good])
         assert g.wait("COMMAND_ACK", timeout_s=10, since=i) is not None, "the original was not accepted"
         time.sleep(0.5)
         before = _errors_comm(g)
@@ -128,7 +126,7 @@ def test_bad_signatures_are_all_rejected_and_counted(signed_vehicle, kind):
         mav.signing.timestamp += 10**12
         frames = [bytes(request_version(run.sysid).pack(mav)) for _ in range(N)]
     i = g.mark()
-    _send(frames)
+    _send(g, frames)
     time.sleep(1.5)
     assert _acks(g, i) == 0, f"{kind}: {_acks(g, i)} of {N} were answered"
     after = wait_errors(g, before + N)
@@ -136,7 +134,7 @@ def test_bad_signatures_are_all_rejected_and_counted(signed_vehicle, kind):
     if kind == "forged-timestamp-lockout":
         mav = signer(KEY, link_id=5)
         i = g.mark()
-        _send([bytes(request_version(run.sysid).pack(mav))])
+        _send(g, [bytes(request_version(run.sysid).pack(mav))])
         assert g.wait("COMMAND_ACK", timeout_s=10, since=i) is not None, "the genuine sender was locked out"
 
 
