@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass, field
 
 from flightstack import trajectories as tj
+from flightstack.control.ik import ik_solve
 from flightstack.control.types import ArmMode, Setpoint
 from flightstack.params import ParamStore
 from protocol import frames
@@ -305,7 +306,14 @@ class ContactTask(Behaviour):
         self.contact_z = None
         self.move: Move | None = None
         self.retract_goal = None
-        nav.arm = Arm(ArmMode.CONTACT, tip=(p.get("IK_P_X"), p.get("IK_P_Y")), force=0.0)
+        # approach with the arm position-held at the IK pose of the nominal tip target; the admittance starts
+        # (from a zero offset: the controller resets it outside CONTACT) only once the surface is touched, so no
+        # state of an earlier task carries over into where the tip meets the surface
+        self.tip = (p.get("IK_P_X"), p.get("IK_P_Y"))
+        q1, q2, _, _, _, _, _ = ik_solve(
+            self.tip[0], self.tip[1], 0.0, 0.0, p.get("IK_L1"), p.get("IK_L2"), p.get("IK_REACH"), p.get("IK_ELBOW")
+        )
+        nav.arm = Arm(ArmMode.HOLD, q=(q1, q2), tip=self.tip, force=0.0)
 
     # where the tip is, roughly: mount 0.05 m below the CoM, the tip target IK_P_X further down (level flight)
     def _tip_z(self, nav, s) -> float:
@@ -362,6 +370,7 @@ class ContactTask(Behaviour):
                 self.z = s.pos_w_m[2]
                 self.vz = 0.0
                 vel = _Z
+                nav.arm = Arm(ArmMode.CONTACT, tip=self.tip, force=0.0)
                 self._goto_state(nav, CS.AM_CONTACT_STATE_ENGAGE, s)
                 nav.outbox.text(SEV_INFO, f"Contact: surface touched at z={self.contact_z:.2f} m")
             elif self.start_pos[2] - self.z > p.get("AM_APPR_MAX"):
@@ -401,6 +410,8 @@ class ContactTask(Behaviour):
                     self._goto_state(nav, CS.AM_CONTACT_STATE_DONE, s)
                     nav.events.append(NavEvent.CONTACT_DONE)
                     nav.outbox.text(SEV_INFO, "Contact task done (holding contact)")
+        elif st == CS.AM_CONTACT_STATE_DONE and nav.arm.mode == ArmMode.CONTACT:
+            nav.arm.force = self.force_n  # holding contact: a new force target (`force N`) applies at once
         elif st == CS.AM_CONTACT_STATE_RETRACT:
             sp = self.move.update(nav, s)
             self.x, self.y, self.z = sp.pos_w_m
@@ -717,6 +728,11 @@ class Navigator:
         if b is None:
             self.hold(s)
             b = self.behaviour
+        if self.arm.mode == ArmMode.CONTACT and self.contact_task() is None:
+            # no contact task owns the arm any more (another behaviour replaced it, e.g. a reposition away from
+            # the surface while holding contact): stop pushing and stow, as a retract ends; otherwise the
+            # admittance would stretch the arm to its reach after the force target in free air
+            self.arm = Arm(ArmMode.STOW)
         sp = b.update(self, s)
         self.last_setpoint = sp
         return sp
