@@ -29,8 +29,8 @@ def big_receive_buffer(conn) -> int:
 
 
 def udp_drops(port: int) -> int | None:
-    """Datagrams the kernel dropped on the 127.0.0.1:port UDP socket(s) (receive buffer full), from
-    /proc/net/udp; None where that file cannot be read."""
+    """Datagrams the kernel dropped on the UDP socket(s) bound to 127.0.0.1:port or 0.0.0.0:port (receive
+    buffer full), from /proc/net/udp; None where that file cannot be read or no such socket exists."""
     try:
         lines = pathlib.Path("/proc/net/udp").read_text().splitlines()[1:]
     except OSError:
@@ -38,7 +38,7 @@ def udp_drops(port: int) -> int | None:
     total = None
     for ln in lines:
         f = ln.split()
-        if len(f) > 12 and f[1].upper() == f"0100007F:{port:04X}":
+        if len(f) > 12 and f[1].upper() in (f"0100007F:{port:04X}", f"00000000:{port:04X}"):
             total = (total or 0) + int(f[-1])
     return total
 

@@ -26,7 +26,7 @@ from sitl import scenarios as sitl_scenarios
 from sitl import wire
 from sitl.params import load_sim_config
 from sitl.plant import Plant
-from tests.udp import big_receive_buffer
+from tests.udp import big_receive_buffer, local_port, udp_drops
 
 M = dialect
 
@@ -203,13 +203,22 @@ def command(
     y: int = 0,
     z: float = 0.0,
 ):
-    """Send COMMAND_LONG (or COMMAND_INT) and return its COMMAND_ACK (None on timeout)."""
+    """Send COMMAND_LONG (or COMMAND_INT) and return its COMMAND_ACK; AssertionError on timeout, saying how
+    many datagrams the client's kernel dropped (a lost ACK there is the client's loss, tests/udp.py)."""
     p = list(params) + [0.0] * (7 - len(params))
+    port = local_port(c)
+    drops0 = udp_drops(port) if port else None
     if use_int:
         c.mav.command_int_send(sysid, compid, frame, cmd, 0, 0, p[0], p[1], p[2], p[3], x, y, z)
     else:
         c.mav.command_long_send(sysid, compid, cmd, 0, *p)
-    return wait_msg(c, "COMMAND_ACK", lambda m: m.command == cmd, timeout_s)
+    ack = wait_msg(c, "COMMAND_ACK", lambda m: m.command == cmd, timeout_s)
+    if ack is None:
+        drops1 = udp_drops(port) if port else None
+        lost = None if drops0 is None or drops1 is None else drops1 - drops0
+        raise AssertionError(f"no COMMAND_ACK for command {cmd} within {timeout_s} s; the client's kernel dropped "
+                             f"{lost} datagrams meanwhile")
+    return ack
 
 
 def _ours(c, m) -> bool:

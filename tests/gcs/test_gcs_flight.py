@@ -6,8 +6,6 @@ from __future__ import annotations
 import math
 import time
 
-import pytest
-
 from protocol import ids
 
 from .harness import NAN, M, SimHarness, command, drain, fly_issue_sequence, takeoff_to, wait_msg
@@ -61,7 +59,6 @@ def test_arm_takeoff_mission_contact_land_disarm():
         assert not h.vehicle.commander.armed
 
 
-@pytest.mark.flaky(reason="failed 1 in 3 fresh runs on an idle machine; cause not yet found")
 def test_bad_input_gets_its_answer_and_leaves_the_hover_alone():
     with SimHarness(instance=17) as h:
         c = h.gcs_client()
@@ -170,6 +167,7 @@ def test_bad_input_gets_its_answer_and_leaves_the_hover_alone():
 
         # and the good versions fly: on-board trajectories (circle, then a line east), RTL-free reposition, home
         # phase = rate (T - 1 s of ramps): T = 2 pi + 1 s closes the circle
+        drain(c)  # the telemetry of the unread second above (at speed 0: tens of simulated seconds)
         ack = command(c, sysid, M.MAV_CMD_AM_TRAJECTORY, M.AM_TRAJECTORY_CIRCLE, 0.5, 1.0, 0, 2 * math.pi + 1.0)
         assert ack.result == M.MAV_RESULT_ACCEPTED
         hb = wait_msg(c, "HEARTBEAT", lambda m: ids.px4_mode_split(m.custom_mode)[1] == ids.PX4_AUTO_TRAJECTORY)

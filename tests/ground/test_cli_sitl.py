@@ -35,9 +35,6 @@ PLAN = ROOT / "ground" / "missions" / "contact_task.plan"
 # instance numbers whose five ports (4560, 14540, 14550, 14580, 18570 + N) no other test here uses
 INSTANCES = (97, 93, 89)
 
-CONTACT_FLAKY = ("the contact task sometimes fails (force not held within 10 s) when the CLI's wall-clock pacing puts "
-                 "the touch-down at another simulated time; seen 1 in 3 fresh runs")
-
 
 def fast_env() -> dict:
     """The environment for the subprocesses started here, with a byte-code cache outside the tree: the
@@ -114,9 +111,9 @@ def start(instances: tuple[int, ...], tmp_path: pathlib.Path) -> Sitl:
     pytest.fail("the SITL did not start:\n" + "\n".join(logs))
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def sitl(tmp_path_factory):
-    """One SITL instance for both missions (they run in file order; each ends landed and disarmed)."""
+    """A fresh SITL for each mission: a failure in one leaves nothing behind for the other."""
     s = start(INSTANCES, tmp_path_factory.mktemp("sitl"))
     yield s
     s.stop()
@@ -135,7 +132,6 @@ def wait_disarmed(s: Sitl, timeout_s: float = 60.0) -> dict:
     pytest.fail(f"still armed/in the air after {timeout_s} s: {snap}")
 
 
-@pytest.mark.flaky(reason=CONTACT_FLAKY)
 def test_contact_mission_from_the_cli(sitl):
     s = sitl
     # the vehicle starts sliding once the force is within AM_ENGAGE_TOL for AM_ENGAGE_T; hold it to 0.1 N
@@ -192,7 +188,6 @@ def test_contact_mission_from_the_cli(sitl):
     assert snap["armed"] is False and snap["landed_state"] == "ON_GROUND"
 
 
-@pytest.mark.flaky(reason=CONTACT_FLAKY)
 def test_contact_mission_from_a_plan_file(sitl):
     s = sitl
     ok(ground(s.api, "--json", "param", "set", "AM_ENGAGE_TOL", "0.1"), "param set")
