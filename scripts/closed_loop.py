@@ -98,13 +98,20 @@ class ClosedLoop:
         n = int(round(duration_s * 1e6 / self.plant.dt_us))
         frames_, outs, sps = [], [], []
         sched = self.scheduler
+        p, with_truth = self.plant, self.with_truth
+        # step() inlined, with the calls bound once (the loop's own overhead is a few us of a ~20 us step)
+        sensor_frame, on_frame, step_plant = wire.sensor_frame, sched.on_sensor_frame, wire.step_with_actuators
         t0 = time.perf_counter()
-        for _ in range(n):
-            frame, _act = self.step()
-            if record:
+        if record:
+            for _ in range(n):
+                frame = sensor_frame(p, with_truth)
+                step_plant(p, on_frame(frame))
                 frames_.append(frame)
                 outs.append(sched.last_output)
                 sps.append(sched.setpoint_vector)
+        else:
+            for _ in range(n):
+                step_plant(p, on_frame(sensor_frame(p, with_truth)))
         wall = time.perf_counter() - t0
         if not record:
             return None
