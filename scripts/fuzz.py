@@ -370,9 +370,14 @@ def vehicle_heartbeat_gaps(tlog: pathlib.Path, sysid: int, after_ms: int | None)
         if m.get_srcSystem() != sysid:
             continue
         ms = getattr(m, "time_boot_ms", None)
-        if ms is not None:
+        # gcs.tlog also holds what the fuzzer sent, some of it forged with the vehicle's system id: a time
+        # counts only where it continues the vehicle's clock (not backwards, at most 5 s ahead)
+        if ms is not None and (
+            (last_ms is None and after_ms is not None and after_ms <= ms <= after_ms + 60_000)
+            or (last_ms is not None and last_ms <= ms <= last_ms + 5_000)
+        ):
             last_ms = ms
-        if m.get_type() != "HEARTBEAT" or last_ms is None or (after_ms is not None and last_ms < after_ms):
+        if m.get_type() != "HEARTBEAT" or last_ms is None or m.type != dialect.MAV_TYPE_QUADROTOR:
             continue
         if prev is not None and last_ms != prev[0]:  # the same beat sent on both links counts once
             gap_sim = max(gap_sim, (last_ms - prev[0]) * 1e-3)
