@@ -12,6 +12,7 @@ SIGINT/SIGTERM.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import os
@@ -201,6 +202,11 @@ def main(argv: list[str] | None = None) -> int:
         connect_timeout_s=args.connect_timeout,
     )
     loop_ref["loop"] = loop
+    # everything built so far lives until exit: keep it out of the garbage collector's scans, whose full
+    # pass over the start-up heap (the MAVLink dialect, numba, ~130k objects) takes ~70 ms, a visible stall
+    # of the 1 kHz lockstep
+    gc.collect()
+    gc.freeze()
     t0 = time.monotonic()
     try:
         reason = loop.run()

@@ -26,6 +26,8 @@ from protocol.simlink import SimSensorFrame
 
 log = logging.getLogger(__name__)
 
+SLOW_TICK_S = 0.05  # a vehicle tick this long (wall) is logged: at --speed 1 it delays the 1 kHz loop visibly
+
 
 class SimEndReason(enum.Enum):
     COMPLETED = "completed"
@@ -68,6 +70,9 @@ class SimLinkLoop:
         self.bad_frames = 0
         self.stop_requested = False
         self.prof_decode_s = self.prof_tick_s = self.prof_encode_s = self.prof_send_s = 0.0
+        self.longest_tick_s = 0.0  # wall time of the slowest vehicle tick, and its simulated time
+        self.longest_tick_t_us = 0
+        self.slow_ticks = 0  # ticks longer than SLOW_TICK_S (each logged, the first few)
         self._force_sent: float | None = None
 
     def _heartbeat(self) -> bytes:
@@ -143,6 +148,12 @@ class SimLinkLoop:
         self.link.send(data)
         t3 = time.perf_counter()
         self.prof_tick_s += t1 - t0
+        if t1 - t0 > self.longest_tick_s:
+            self.longest_tick_s, self.longest_tick_t_us = t1 - t0, t
+        if t1 - t0 > SLOW_TICK_S:
+            self.slow_ticks += 1
+            if self.slow_ticks <= 10:
+                log.warning("slow tick: %.0f ms of wall time at t = %d us", 1e3 * (t1 - t0), t)
         self.prof_encode_s += t2 - t1
         self.prof_send_s += t3 - t2
         self.last_t_us = t
@@ -161,6 +172,9 @@ class SimLinkLoop:
             "tick_us": 1e6 * self.prof_tick_s / n,
             "encode_us": 1e6 * self.prof_encode_s / n,
             "send_us": 1e6 * self.prof_send_s / n,
+            "longest_tick_ms": 1e3 * self.longest_tick_s,
+            "longest_tick_t_us": self.longest_tick_t_us,
+            "slow_ticks": self.slow_ticks,
         }
 
     def counters(self) -> dict[str, int]:

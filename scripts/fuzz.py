@@ -432,6 +432,9 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
         t_sim0 = sim_now_ms()
         tracker = Tracker()
         gcs.tracker = tracker
+        # the figures are tracked online: keep few messages, so that the listener's own heap (and its garbage
+        # collector's pauses, which would stamp late heartbeats) stays small over a long run
+        gcs.max_kept = 20_000
         drops0 = udp_drops(ids.gcs_port(instance))
         say(f"fuzzing: {packets} packets at {rate:g}/s to {targets}, {len(names)} parameter names")
         # the sender runs in its own process: in this one it would starve the listening GCS of the GIL, and the

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import json
 import logging
 import os
@@ -137,6 +138,11 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    # everything built so far lives until exit: keep it out of the garbage collector's scans, whose full
+    # pass over the start-up heap (the MAVLink dialect, numba, ~130k objects) takes ~70 ms, a visible stall
+    # of the 1 kHz lockstep
+    gc.collect()
+    gc.freeze()
     try:
         reason = runner.run()
     finally:

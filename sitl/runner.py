@@ -26,6 +26,8 @@ from sitl.bridge import SimBridge
 
 log = logging.getLogger(__name__)
 
+SLOW_STEP_S = 0.05  # a step whose own work takes this long (wall) is logged
+
 
 class EndReason(enum.Enum):
     COMPLETED = "completed"
@@ -66,13 +68,18 @@ class StepProfile:
     tlog: float = 0.0
     wall: float = 0.0
     steps: int = 0
+    longest_wait: float = 0.0  # the longest wait for an answer (s) and its step's simulated time
+    longest_wait_t_us: int = 0
+    slow_steps: int = 0  # steps whose own work (all but the wait) took more than SLOW_STEP_S
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         n = max(1, self.steps)
         return {"steps": self.steps, "wall_s": self.wall,
                 **{f"{k}_us": 1e6 * getattr(self, k) / n
-                   for k in ("sense_encode", "sense", "encode", "wait", "decode", "tlog", "physics", "pace")}}
+                   for k in ("sense_encode", "sense", "encode", "wait", "decode", "tlog", "physics", "pace")},
+                "longest_wait_ms": 1e3 * self.longest_wait, "longest_wait_t_us": self.longest_wait_t_us,
+                "slow_steps": self.slow_steps}
 
 
 class LockstepRunner:
@@ -133,6 +140,13 @@ class LockstepRunner:
                 prof.wait += t2 - t1
                 prof.physics += t3 - t2
                 prof.steps += 1
+                if t2 - t1 > prof.longest_wait:
+                    prof.longest_wait, prof.longest_wait_t_us = t2 - t1, t_us
+                if t3 - t0 - (t2 - t1) > SLOW_STEP_S:
+                    prof.slow_steps += 1
+                    if prof.slow_steps <= 10:
+                        log.warning("slow step: %.0f ms of wall time in the simulator at t = %d us",
+                                    1e3 * (t3 - t0 - (t2 - t1)), t_us)
             self.steps += 1
             if not self._finite():
                 log.error("plant state is not finite at t = %d us", self.plant.t_us)

@@ -29,9 +29,8 @@ from tests.udp import big_receive_buffer
 M = dialect
 NAN = float("nan")
 HOVER_TARGET_NED = (0.0, 0.0, -2.0)  # flightstack/scenarios.py: climb to 2 m over 5 s, then hold
-HOVER_SETTLED_MS = 7000
-MAX_KEPT = 400_000  # messages a Gcs keeps (the oldest DROP go when it has more)
-DROP = 100_000  # simulated time after which the hover scenario holds its target
+HOVER_SETTLED_MS = 7000  # simulated time after which the hover scenario holds its target
+MAX_KEPT = 400_000  # messages a Gcs keeps by default (the oldest quarter goes when it has more)
 
 
 class Tracker:
@@ -74,6 +73,7 @@ class Gcs:
                  heartbeat_hz: float = 0.0) -> None:
         self.conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component,
                                                dialect="aerial_manipulator")
+        self.max_kept = MAX_KEPT  # messages kept for `wait`/`since`; the oldest quarter goes when full
         self.rcvbuf_bytes = big_receive_buffer(self.conn)  # a reader in Python beside floods: see tests/udp.py
         self.sysid = sysid
         self.udpin = url.startswith("udpin")
@@ -111,9 +111,10 @@ class Gcs:
                 self.tracker.add(now, m)
             with self.cv:
                 self.msgs.append((now, m))
-                if len(self.msgs) > MAX_KEPT:
-                    del self.msgs[:DROP]
-                    self.base += DROP
+                if len(self.msgs) > self.max_kept:
+                    drop = self.max_kept // 4
+                    del self.msgs[:drop]
+                    self.base += drop
                 self.cv.notify_all()
 
     def _beat(self) -> None:
