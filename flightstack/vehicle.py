@@ -43,6 +43,10 @@ MAX_MESSAGES_PER_TICK = 64
 _S_POS, _S_VEL = _L.S_POS, _L.S_VEL
 _O_ATT, _O_S, _O_DHAT, _O_WRENCH, _O_SAT = _L.O_ATT, _L.O_S, _L.O_DHAT, _L.O_WRENCH, _L.O_SAT
 POLL_EVERY_TICKS = 2
+# Wall time one poll may spend reading and handling GCS input (ArduPilot bounds GCS_MAVLINK::update_receive the
+# same way): a flood costs the 1 kHz loop at most this per poll; what is left waits in the kernel's buffer,
+# which drops the excess as a congested radio would. Messages already decoded wait in `_pending`.
+GCS_INPUT_BUDGET_S = 150e-6
 
 
 class VehicleApp:
@@ -286,15 +290,18 @@ class VehicleApp:
         # and the tick saves a system call
         if self.ticks % POLL_EVERY_TICKS and not self._pending:
             return
-        msgs = self._pending + self.endpoint.poll()
+        deadline = time.perf_counter() + GCS_INPUT_BUDGET_S
+        msgs = self._pending
+        if self.ticks % POLL_EVERY_TICKS == 0:
+            msgs = msgs + self.endpoint.poll(deadline=deadline)
         self._pending = []
         if len(msgs) > MAX_MESSAGES_PER_TICK:
             self._pending = msgs[MAX_MESSAGES_PER_TICK:]
             msgs = msgs[:MAX_MESSAGES_PER_TICK]
-            self.messages_deferred += len(self._pending)
-            if len(self._pending) > 4 * MAX_MESSAGES_PER_TICK:  # a flood: drop the oldest rest
-                self._pending = self._pending[-4 * MAX_MESSAGES_PER_TICK :]
-        for msg, link in msgs:
+        for k, (msg, link) in enumerate(msgs):
+            if k and time.perf_counter() > deadline:  # the budget is spent: the rest waits for the next tick
+                self._pending = msgs[k:] + self._pending
+                break
             self.messages_in += 1
             try:
                 self._dispatch(msg, link)
@@ -305,6 +312,10 @@ class VehicleApp:
                     msg.get_srcSystem(),
                     msg.get_srcComponent(),
                 )
+        if self._pending:
+            self.messages_deferred += len(self._pending)
+            if len(self._pending) > 4 * MAX_MESSAGES_PER_TICK:  # a flood: drop the oldest rest
+                self._pending = self._pending[-4 * MAX_MESSAGES_PER_TICK :]
 
     def _for_us(self, msg) -> bool:
         ts = getattr(msg, "target_system", 0)

@@ -309,8 +309,12 @@ class GcsEndpoint:
         self._tlog_buf: list[bytes] = []
         self.decode_errors = 0
 
-    def poll(self, max_datagrams: int = MAX_DATAGRAMS_PER_POLL) -> list[tuple[object, GcsLink]]:
-        """Read what has arrived (bounded), return [(message, link)] of valid frames, in arrival order."""
+    def poll(
+        self, max_datagrams: int = MAX_DATAGRAMS_PER_POLL, deadline: float | None = None
+    ) -> list[tuple[object, GcsLink]]:
+        """Read what has arrived (bounded: at most max_datagrams per link, and no datagram is started after the
+        time.perf_counter() `deadline`; each link reads at least one), return [(message, link)] of valid frames,
+        in arrival order."""
         out: list[tuple[object, GcsLink]] = []
         if self._closed:
             return out
@@ -324,7 +328,9 @@ class GcsEndpoint:
             links = self.links
         for link in links:
             st = link.stats
-            for _ in range(max_datagrams):
+            for k in range(max_datagrams):
+                if k and deadline is not None and time.perf_counter() > deadline:
+                    break
                 try:
                     got = link.transport.recv()
                 except OSError as exc:
