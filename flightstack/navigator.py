@@ -383,7 +383,7 @@ class ContactTask(Behaviour):
                     self.ok_since_us = s.t_us
                 if (s.t_us - self.ok_since_us) * 1e-6 >= p.get("AM_ENGAGE_T"):
                     disp = (self.slide[0], self.slide[1], 0.0)
-                    traj = tj.line_toward((self.x, self.y, self.z), disp, self.speed)
+                    traj = tj.line_toward((self.x, self.y, self.z), disp, self.speed, p.get("AM_SLIDE_RAMP"))
                     self.move = Move(traj, s.t_us, self.yaw, None)
                     self._goto_state(nav, CS.AM_CONTACT_STATE_SLIDE, s)
                     nav.outbox.text(SEV_INFO, f"Contact: engaged at {s.force_n:.2f} N, sliding")

@@ -156,9 +156,9 @@ def line_from_heading(start_w_m: Vec3, heading_ned_rad: float, length_m: float, 
     return Line(tuple(start_w_m), (math.cos(heading_ned_rad), -math.sin(heading_ned_rad), 0.0), length_m, speed_m_s)
 
 
-def line_toward(start_w_m: Vec3, disp_w_m: Vec3, speed_m_s: float) -> Line:
-    """A line from start over displacement disp_w_m (NWU) at speed_m_s."""
+def line_toward(start_w_m: Vec3, disp_w_m: Vec3, speed_m_s: float, ramp_s: float = 1.0) -> Line:
+    """A line from start over displacement disp_w_m (NWU) at speed_m_s, reaching it over ramp_s seconds."""
     n = math.sqrt(sum(x * x for x in disp_w_m))
     if n < 1e-9:
-        return Line(tuple(start_w_m), (1.0, 0.0, 0.0), 0.0, max(speed_m_s, 1e-3))
-    return Line(tuple(start_w_m), tuple(x / n for x in disp_w_m), n, speed_m_s)
+        return Line(tuple(start_w_m), (1.0, 0.0, 0.0), 0.0, max(speed_m_s, 1e-3), ramp_s)
+    return Line(tuple(start_w_m), tuple(x / n for x in disp_w_m), n, speed_m_s, ramp_s)
