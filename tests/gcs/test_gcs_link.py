@@ -12,6 +12,7 @@ import time
 from flightstack.gcs.params_service import decode_int
 from protocol import ids
 from protocol.mav import mavutil
+from tests.udp import big_receive_buffer
 
 from .harness import NAN, M, SimHarness, collect, command, drain, wait_msg
 
@@ -136,6 +137,7 @@ def test_replies_go_to_the_requester_broadcasts_to_all():
             f"udpout:127.0.0.1:{ids.gcs_local_port(h.instance)}", source_system=201, dialect="aerial_manipulator"
         )
         h._clients.append(b)
+        big_receive_buffer(b)
         b.only_sysid = v.sysid
         b.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         assert b.wait_heartbeat(timeout=30) is not None
@@ -150,6 +152,7 @@ def test_replies_go_to_the_requester_broadcasts_to_all():
         assert ack is not None and ack.target_system == 255
         # mission download by b: MISSION_COUNT only to b
         drain(a)
+        drain(b)  # b was not read for a while (the loop runs at many times real time)
         b.mav.mission_request_list_send(v.sysid, 1, M.MAV_MISSION_TYPE_MISSION)
         cnt = wait_msg(b, "MISSION_COUNT")
         assert cnt is not None and cnt.target_system == 201
