@@ -18,6 +18,7 @@ import logging
 import math
 import time
 
+from flightstack.control.layout import S_FD
 from protocol import codec
 from protocol.codec import FrameParser, SensorFrameAssembler, SeqState
 from protocol.links import LinkClosed
@@ -137,7 +138,7 @@ class SimLinkLoop:
         act = self.app.on_sensor_frame(frame)
         t1 = time.perf_counter()
         data = codec.pack_controller_status(self.ss, *self.app.controller_status_fields())
-        force = self.app.scheduler.setpoint.force_target_n
+        force = float(self.app.scheduler.setpoint_vector[S_FD])  # (not .setpoint: an object built per tick)
         if force != self._force_sent or t % 1_000_000 == 0:
             # the contact-force target, whenever it changes and once a second, so that sim.tlog alone
             # holds everything the force metrics need
