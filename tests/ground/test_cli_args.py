@@ -4,33 +4,14 @@ and an unreachable vehicle (a clear error within --timeout). Runs the real entry
 from __future__ import annotations
 
 import json
-import os
-import pathlib
 import socket
 import subprocess
-import sys
-import tempfile
 import time
 
 import pytest
 
 from ground import cli
-
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-PY = str(ROOT / ".venv" / "bin" / "python") if (ROOT / ".venv" / "bin" / "python").exists() else sys.executable
-
-
-def fast_env() -> dict:
-    """The environment for the subprocesses started here, with a byte-code cache outside the tree: the
-    generated dialect module is 1.8 MB of source, and compiling it on every start (PYTHONDONTWRITEBYTECODE)
-    costs 1-2 s per CLI call."""
-    env = dict(os.environ)
-    env.pop("PYTHONDONTWRITEBYTECODE", None)
-    env.setdefault("PYTHONPYCACHEPREFIX", os.path.join(tempfile.gettempdir(), "ground-tests-pycache"))
-    return env
-
-
-ENV = fast_env()
+from tests.ground.cli_env import ENV, PY, ROOT
 
 
 def ground(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:

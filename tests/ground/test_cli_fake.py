@@ -12,13 +12,9 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import os
-import pathlib
 import socket
 import struct
 import subprocess
-import sys
-import tempfile
 import threading
 import time
 
@@ -27,25 +23,11 @@ import pytest
 from ground import cli
 from protocol import ids, missionfiles
 from protocol.mav import dialect
+from tests.ground.cli_env import ENV, PY, ROOT
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-PY = str(ROOT / ".venv" / "bin" / "python") if (ROOT / ".venv" / "bin" / "python").exists() else sys.executable
 HOME = (47.397742, 8.545594, 488.0)  # lat deg, lon deg, alt m AMSL
 SYSID = 21  # as instance 20
 R_EARTH = 6371000.0
-
-
-def fast_env() -> dict:
-    """The environment for the subprocesses started here, with a byte-code cache outside the tree: the
-    generated dialect module is 1.8 MB of source, and compiling it on every start (PYTHONDONTWRITEBYTECODE)
-    costs 1-2 s per CLI call."""
-    env = dict(os.environ)
-    env.pop("PYTHONDONTWRITEBYTECODE", None)
-    env.setdefault("PYTHONPYCACHEPREFIX", os.path.join(tempfile.gettempdir(), "ground-tests-pycache"))
-    return env
-
-
-ENV = fast_env()
 
 
 def local_from_global(lat: float, lon: float) -> tuple[float, float]:

@@ -18,35 +18,19 @@ import os
 import pathlib
 import signal
 import subprocess
-import sys
-import tempfile
 import threading
 import time
 
 import pytest
 
 from protocol import ids
+from tests.ground.cli_env import ENV, PY, ROOT
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-PY = str(ROOT / ".venv" / "bin" / "python") if (ROOT / ".venv" / "bin" / "python").exists() else sys.executable
 START = ROOT / "scripts" / "start_sitl.sh"
 SPEED = float(os.environ.get("GROUND_E2E_SPEED", "2"))
 PLAN = ROOT / "ground" / "missions" / "contact_task.plan"
 # instance numbers whose five ports (4560, 14540, 14550, 14580, 18570 + N) no other test here uses
 INSTANCES = (97, 93, 89)
-
-
-def fast_env() -> dict:
-    """The environment for the subprocesses started here, with a byte-code cache outside the tree: the
-    generated dialect module is 1.8 MB of source, and compiling it on every start (PYTHONDONTWRITEBYTECODE)
-    costs 1-2 s per CLI call."""
-    env = dict(os.environ)
-    env.pop("PYTHONDONTWRITEBYTECODE", None)
-    env.setdefault("PYTHONPYCACHEPREFIX", os.path.join(tempfile.gettempdir(), "ground-tests-pycache"))
-    return env
-
-
-ENV = fast_env()
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(not START.exists(), reason="scripts/start_sitl.sh missing")]
 
