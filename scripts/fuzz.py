@@ -341,52 +341,24 @@ def _send_all(q, packets: int, seed: int, sysid: int, names: list[str], rate: fl
         q.put((sent, per_kind, intr))
 
 
-def vehicle_heartbeat_gaps(tlog: pathlib.Path, sysid: int, after_ms: int | None) -> dict:
-    """The longest gap between the HEARTBEATs the vehicle itself sent during the fuzzing, from its gcs.tlog
-    (what it wrote is what it sent): in simulated time (time_boot_ms of its latest message before each
-    HEARTBEAT) and in wall time (the tlog stamps). Tells a vehicle that went quiet from a listener whose kernel
-    dropped datagrams. Empty when the log cannot be read."""
+def vehicle_heartbeat_gaps(tlog: pathlib.Path, sysid: int, after_unix_s: float) -> dict:
+    """The longest wall-time gap between the HEARTBEATs the vehicle itself sent after `after_unix_s`, from the
+    tlog stamps of its gcs.tlog (what it wrote is what it sent; the same beat on both links counts once). Tells
+    a vehicle that went quiet from a listener that lost datagrams. Empty when the log cannot be read."""
     from protocol.mav import mavutil  # noqa: PLC0415
 
     try:
         conn = mavutil.mavlink_connection(str(tlog), dialect="aerial_manipulator")
     except OSError:
         return {}
-
-    def records():
-        while True:
-            m = conn.recv_match()
-            if m is None:
-                return
-            if m.get_type() != "BAD_DATA":
-                yield m._timestamp, m
-
-    recs = records()
-    last_ms = None
-    prev = None  # (sim ms, wall s) of the previous heartbeat
-    gap_sim = gap_wall = 0.0
-    n = 0
-    for t_wall_s, m in recs:
-        if m.get_srcSystem() != sysid:
-            continue
-        ms = getattr(m, "time_boot_ms", None)
-        # gcs.tlog also holds what the fuzzer sent, some of it forged with the vehicle's system id: a time
-        # counts only where it continues the vehicle's clock (not backwards, at most 5 s ahead)
-        if ms is not None and (
-            (last_ms is None and after_ms is not None and after_ms <= ms <= after_ms + 60_000)
-            or (last_ms is not None and last_ms <= ms <= last_ms + 5_000)
-        ):
-            last_ms = ms
-        if m.get_type() != "HEARTBEAT" or last_ms is None or m.type != dialect.MAV_TYPE_QUADROTOR:
-            continue
-        if prev is not None and last_ms != prev[0]:  # the same beat sent on both links counts once
-            gap_sim = max(gap_sim, (last_ms - prev[0]) * 1e-3)
-            gap_wall = max(gap_wall, t_wall_s - prev[1])
-            n += 1
-        if prev is None or last_ms != prev[0]:
-            prev = (last_ms, t_wall_s)
-    return {"vehicle_heartbeats": n, "vehicle_heartbeat_gap_sim_s": round(gap_sim, 3),
-            "vehicle_heartbeat_gap_wall_s": round(gap_wall, 3)}
+    stamps: list[float] = []
+    while (m := conn.recv_match(type="HEARTBEAT")) is not None:
+        # gcs.tlog also holds what the fuzzer sent: only a quadrotor's beat from the vehicle's ids is ours
+        ours = (m.get_srcSystem(), m.get_srcComponent(), m.type) == (sysid, 1, dialect.MAV_TYPE_QUADROTOR)
+        if ours and m._timestamp >= after_unix_s and (not stamps or m._timestamp - stamps[-1] > 0.2):
+            stamps.append(m._timestamp)
+    gap = max((b - a for a, b in zip(stamps[:-1], stamps[1:], strict=True)), default=0.0)
+    return {"vehicle_heartbeats": len(stamps), "vehicle_heartbeat_gap_wall_s": round(gap, 3)}
 
 
 def param_names(gcs: Gcs, timeout_s: float = 8.0) -> list[str]:
@@ -443,7 +415,7 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
         sender = multiprocessing.get_context("fork").Process(
             target=_send_all, args=(q, packets, seed, sitl.sysid, names, rate, targets, ids.sim_port(instance)),
             daemon=True)
-        t0 = time.monotonic()
+        t0, t_unix0 = time.monotonic(), time.time()  # tlog stamps are Unix time
         sender.start()
         out = None
         deadline = t0 + 2.0 * fuzz_wall_s + 90.0
@@ -474,7 +446,7 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
                    position_samples=n_pos, answers_after=still, crashes=0 if alive else 1,
                    gcs_bad_frames_seen=gcs.bad)
         procs.stop_all()
-        res.update(vehicle_heartbeat_gaps(sitl.log_dir / "gcs.tlog", sitl.sysid, t_sim0))
+        res.update(vehicle_heartbeat_gaps(sitl.log_dir / "gcs.tlog", sitl.sysid, t_unix0))
         text = sitl.text()
         res["tracebacks"] = text.count("Traceback")
         res["sitl_refused_logged"] = text.count("refused")
@@ -548,9 +520,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"HEARTBEAT gap       : {res['heartbeat_gap_wall_s']} s wall, {res['heartbeat_gap_sim_s']} s simulated"
               f"  ({res['heartbeats']} heartbeats; speed {res['speed']:g}; real-time factor "
               f"{res['rtf_before']} before, {res['rtf']} during the fuzzing)")
-        print(f"as the vehicle sent : longest gap {res.get('vehicle_heartbeat_gap_wall_s')} s wall, "
-              f"{res.get('vehicle_heartbeat_gap_sim_s')} s simulated between its own HEARTBEATs "
-              f"({res.get('vehicle_heartbeats')}, from its gcs.tlog)")
+        print(f"as the vehicle sent : longest gap {res.get('vehicle_heartbeat_gap_wall_s')} s wall between its own "
+              f"HEARTBEATs ({res.get('vehicle_heartbeats')}, from its gcs.tlog)")
         print(f"listening GCS       : {res.get('listener_kernel_drops')} datagrams dropped by its kernel "
               f"receive buffer ({res.get('listener_rcvbuf_bytes')} bytes) during the fuzzing")
         print(f"hover position error: {res['hover_err_m'] * 1000:.2f} mm max over {res['position_samples']} samples")
