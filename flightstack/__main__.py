@@ -87,11 +87,13 @@ def _warm_up() -> None:
     scheduler, so that no tick of the run waits on the compiler."""
     from flightstack.params import ParamStore
     from flightstack.scheduler import Scheduler
+    from protocol import fastcodec
     from protocol.simlink import SimSensorFrame
 
     s = Scheduler(ParamStore())
     s.arm()
     s.on_sensor_frame(SimSensorFrame(0))
+    fastcodec.warm_up()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -18,12 +18,14 @@ import logging
 import math
 import time
 
+import numpy as np
+
 from flightstack.control.layout import S_FD
-from protocol import codec
+from protocol import codec, fastcodec
 from protocol.codec import FrameParser, SensorFrameAssembler, SeqState
 from protocol.links import LinkClosed
 from protocol.mav import dialect
-from protocol.simlink import SimSensorFrame
+from protocol.simlink import N_CONTROLS, SimSensorFrame
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +64,10 @@ class SimLinkLoop:
         self.ss = SeqState(sysid, compid)
         self.parser = FrameParser()
         self.asm = SensorFrameAssembler()
+        self._fast = fastcodec.SensorFrameParser()  # the usual chunk: exactly one sensor frame, one call
+        self._answer = np.zeros(fastcodec.ANSWER_ENCODER.src_len)
+        self._cs_where = fastcodec.ANSWER_FIELDS["CONTROLLER_STATUS"]  # index or slice of each field
+        self._act_where = fastcodec.ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"]
         self.duration_us = duration_us
         self.stall_timeout_s = stall_timeout_s
         self.connect_timeout_s = connect_timeout_s
@@ -108,6 +114,14 @@ class SimLinkLoop:
                 continue
             last_rx = now
             t0 = time.perf_counter()
+            if not self.parser.pending and self.asm.idle:
+                frame = self._fast.sensor_frame(data)
+                if frame is not None:
+                    self.parser.frames += self._fast.frames
+                    self.prof_decode_s += time.perf_counter() - t0
+                    if self._tick(frame):
+                        return SimEndReason.COMPLETED
+                    continue
             parsed_all = self.parser.feed(data)
             self.prof_decode_s += time.perf_counter() - t0
             for parsed in parsed_all:
@@ -137,14 +151,14 @@ class SimLinkLoop:
         t0 = time.perf_counter()
         act = self.app.on_sensor_frame(frame)
         t1 = time.perf_counter()
-        data = codec.pack_controller_status(self.ss, *self.app.controller_status_fields())
+        data = b""
         force = float(self.app.scheduler.setpoint_vector[S_FD])  # (not .setpoint: an object built per tick)
         if force != self._force_sent or t % 1_000_000 == 0:
             # the contact-force target, whenever it changes and once a second, so that sim.tlog alone
             # holds everything the force metrics need
-            data += codec.encode(self.ss, "FORCE_TARGET", t, 0, 0, force)
+            data = codec.encode(self.ss, "FORCE_TARGET", t, 0, 0, force)
             self._force_sent = force
-        data += codec.encode_actuator_frame(act, self.ss)
+        data += self._encode_answer(act)
         t2 = time.perf_counter()
         self.link.send(data)
         t3 = time.perf_counter()
@@ -162,6 +176,18 @@ class SimLinkLoop:
         if self.ticks == 1:
             log.info("first sensor frame at t = %d us: in lockstep", t)
         return self.duration_us is not None and t + 1000 >= self.duration_us
+
+    def _encode_answer(self, act) -> bytes:
+        """CONTROLLER_STATUS + HIL_ACTUATOR_CONTROLS in one compiled call (protocol.fastcodec)."""
+        v = self._answer
+        for where, value in zip(self._cs_where, self.app.controller_status_fields(), strict=True):
+            v[where] = value
+        c = act.controls
+        if len(c) != N_CONTROLS:
+            raise codec.CodecError(f"controls must have {N_CONTROLS} values, got {len(c)}")
+        for where, value in zip(self._act_where, (act.time_usec, c, act.mode, act.flags), strict=True):
+            v[where] = value
+        return fastcodec.ANSWER_ENCODER.encode(v, self.ss)
 
     def profile(self) -> dict[str, float]:
         """Mean wall time per tick (us) of decoding, the vehicle tick (control, commander, GCS), encoding

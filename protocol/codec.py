@@ -805,6 +805,11 @@ class SensorFrameAssembler:
         self.mismatched = 0
         self.incomplete = 0
 
+    @property
+    def idle(self) -> bool:
+        """No step half assembled."""
+        return not self._parts
+
     def add(self, frame: ParsedFrame) -> SimSensorFrame | None:
         msgid = frame[0]
         if msgid not in _SENSOR_SET:

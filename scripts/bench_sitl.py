@@ -14,10 +14,11 @@ ratio, and where a lockstep step's wall time goes, from both processes' own prof
     decode      MAVLink parsing, both sides
     transport   the rest of the round trip (socket calls, scheduling, the other process waking up)
 
-`--cpu K` pins both processes to CPU K (a shared core hands over in a few us; two cores wake each other
-in tens of us). `--repeat N` runs N times and prints medians.
+The processes are placed as scripts/start_sitl.sh places them (`--cpu auto`: both on one CPU, where they
+hand over in a few us instead of waking each other across cores in tens of us), and, for comparison in
+the same run, unpinned (`--cpu none`). `--repeat N` runs N times and prints medians.
 
-    python scripts/bench_sitl.py [--scenario paper-sim1] [--duration 10] [--repeat 3] [--cpu 0]
+    python scripts/bench_sitl.py [--scenario paper-sim1] [--duration 10] [--repeat 3] [--cpu auto|none|K]
 """
 
 from __future__ import annotations
@@ -125,38 +126,54 @@ def run_in_process(scenario: str, duration: float) -> float:
 
 
 def main() -> int:
+    import launch_sitl
+
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="paper-sim1", choices=sorted(ids.SCENARIO_DURATION_S))
     ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--instance", type=int, default=90)
-    ap.add_argument("--cpu", type=int, default=None, help="pin both processes to this CPU")
+    ap.add_argument("--cpu", default="auto", metavar="auto|none|K",
+                    help="placement of the two processes, as start_sitl.sh --cpu (default auto, its default)")
+    ap.add_argument("--no-compare", action="store_true",
+                    help="do not also run them unpinned (--cpu none) for comparison")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    cpu = launch_sitl.pick_cpu(args.cpu, args.instance)
+    placements = {"start_sitl default" if args.cpu == "auto" else f"--cpu {args.cpu}": cpu}
+    if cpu is not None and not args.no_compare:
+        placements["not pinned (--cpu none)"] = None
     run_in_process(args.scenario, 0.2)  # compile / load the kernels
-    procs, inproc = [], []
-    for _ in range(args.repeat):
-        procs.append(run_processes(args.scenario, args.duration, args.instance, args.cpu))
+    procs: dict[str, list] = {k: [] for k in placements}
+    inproc = []
+    for _ in range(args.repeat):  # interleaved, so that both placements see the same machine load
+        for name, c in placements.items():
+            procs[name].append(run_processes(args.scenario, args.duration, args.instance, c))
         inproc.append(run_in_process(args.scenario, args.duration))
-    med = {k: statistics.median(r[k] for r in procs) for k in procs[0]}
     rtf_in = statistics.median(inproc)
-    wire = med["encode_us"] + med["decode_us"] + med["transport_us"]
-    result = {"scenario": args.scenario, "duration_s": args.duration, "repeat": args.repeat, "cpu": args.cpu,
-              "processes": med, "in_process_rtf": rtf_in, "ratio_in_process_over_processes": rtf_in / med["rtf"],
-              "wire_share": wire / med["step_us"]}
+    results = {}
+    for name, runs in procs.items():
+        med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+        wire = med["encode_us"] + med["decode_us"] + med["transport_us"]
+        results[name] = {"cpu": placements[name], "processes": med,
+                         "ratio_in_process_over_processes": rtf_in / med["rtf"], "wire_share": wire / med["step_us"]}
     if args.json:
-        print(json.dumps(result, indent=1))
+        print(json.dumps({"scenario": args.scenario, "duration_s": args.duration, "repeat": args.repeat,
+                          "in_process_rtf": rtf_in, "placements": results}, indent=1))
         return 0
-    print(f"scenario {args.scenario}, {args.duration:g} s simulated, median of {args.repeat}"
-          f"{'' if args.cpu is None else f', both processes on CPU {args.cpu}'}")
-    print(f"  through the processes (TCP, GCS streaming): {med['rtf']:6.1f} x real time "
-          f"({med['step_us']:.0f} us per step, {med['gcs_messages']:.0f} GCS messages received)")
-    print(f"  in one process (closed loop)              : {rtf_in:6.1f} x real time")
-    print(f"  ratio in-process / processes              : {rtf_in / med['rtf']:6.2f}")
-    print("  per step (us):")
-    for k in ("physics", "sense", "control", "log", "encode", "decode", "transport"):
-        print(f"    {k:10s} {med[k + '_us']:8.1f}   {100 * med[k + '_us'] / med['step_us']:5.1f} %")
-    print(f"  on the wire (encode + decode + transport): {100 * wire / med['step_us']:.1f} % of a step")
+    print(f"scenario {args.scenario}, {args.duration:g} s simulated, median of {args.repeat}")
+    print(f"  in one process (closed loop): {rtf_in:6.1f} x real time")
+    for name, r in results.items():
+        med = r["processes"]
+        where = "not pinned" if r["cpu"] is None else f"both on CPU {r['cpu']}"
+        print(f"  through the processes, {name} ({where}; TCP, GCS streaming):")
+        print(f"    {med['rtf']:6.1f} x real time ({med['step_us']:.0f} us per step, "
+              f"{med['gcs_messages']:.0f} GCS messages received); in-process / processes "
+              f"{r['ratio_in_process_over_processes']:.2f}")
+        print("    per step (us):")
+        for k in ("physics", "sense", "control", "log", "encode", "decode", "transport"):
+            print(f"      {k:10s} {med[k + '_us']:8.1f}   {100 * med[k + '_us'] / med['step_us']:5.1f} %")
+        print(f"    on the wire (encode + decode + transport): {100 * r['wire_share']:.1f} % of a step")
     return 0
 
 

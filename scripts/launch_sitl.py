@@ -59,7 +59,16 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument("--params", metavar="FILE", default=None, help="flight-stack parameter file (NAME VALUE)")
     ap.add_argument("--param", metavar="NAME=VALUE", action="append", default=[],
                     help="one flight-stack parameter, e.g. DOB_EN=0 (repeatable)")
+    ap.add_argument("--cpu", default="auto", metavar="auto|none|K",
+                    help="run both processes on one CPU: K, or auto (CPU number instance mod the CPUs this "
+                         "process may use; nothing on a single-CPU machine), or none (let the kernel place "
+                         "them). Lockstep alternates strictly, so one core loses no parallelism and hands "
+                         "over in a few us instead of a cross-core wake-up of tens of us (default auto)")
     args = ap.parse_args(argv)
+    try:
+        args.cpu = pick_cpu(args.cpu, args.instance)
+    except ValueError as exc:
+        ap.error(str(exc))
     if args.instance < 0 or args.instance > 200:
         ap.error("--instance must be in 0..200")
     if not (args.speed >= 0.0) or args.speed == float("inf"):
@@ -70,6 +79,25 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         if f is not None and not os.path.isfile(f):
             ap.error(f"no such file: {f}")
     return args
+
+
+def pick_cpu(spec: str, instance: int) -> int | None:
+    """The CPU both processes of an instance run on (None: not pinned) for a --cpu value (see --help)."""
+    try:
+        allowed = sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # no affinity API (not Linux): nothing to pin
+        allowed = []
+    if spec == "none":
+        return None
+    if spec == "auto":
+        return allowed[instance % len(allowed)] if len(allowed) > 1 else None
+    try:
+        k = int(spec)
+    except ValueError:
+        raise ValueError(f"--cpu must be auto, none or a CPU number, not {spec!r}") from None
+    if k not in allowed:
+        raise ValueError(f"--cpu {k}: this process may run on CPUs {allowed} only")
+    return k
 
 
 def versions() -> dict:
@@ -87,6 +115,18 @@ def versions() -> dict:
         except Exception:  # noqa: BLE001 - a missing package is just not listed
             out[mod] = None
     return out
+
+
+def _child_setup(cpu: int | None):
+    """preexec_fn of both children: pinned to `cpu` (when not None) and killed with the launcher."""
+
+    def setup() -> None:
+        if cpu is not None:
+            with contextlib.suppress(OSError):  # the CPU went offline: run unpinned
+                os.sched_setaffinity(0, {cpu})
+        _die_with_parent()
+
+    return setup
 
 
 def _die_with_parent() -> None:
@@ -156,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         "params_file": args.params,
         "param_set": args.param,
         "signing": bool(args.signing_key),
+        "cpu": args.cpu,
         "versions": versions(),
         "started_unix_s": time.time(),
     }
@@ -173,11 +214,13 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     # Each child in its own process group, so that a Ctrl-C on the terminal reaches only us and we stop
     # them in order; start_new_session also keeps them from being orphaned silently.
-    procs["sitl"] = subprocess.Popen(sitl_cmd, env=env, start_new_session=True, preexec_fn=_die_with_parent)
-    procs["flightstack"] = subprocess.Popen(fs_cmd, env=env, start_new_session=True, preexec_fn=_die_with_parent)
+    setup = _child_setup(args.cpu)
+    procs["sitl"] = subprocess.Popen(sitl_cmd, env=env, start_new_session=True, preexec_fn=setup)
+    procs["flightstack"] = subprocess.Popen(fs_cmd, env=env, start_new_session=True, preexec_fn=setup)
     sysid = ids.vehicle_sysid(n)
     print(f"[start_sitl] instance {n}, system id {sysid}, speed {args.speed:g}, seed {args.seed}, "
-          f"scenario {args.scenario or '-'}", flush=True)
+          f"scenario {args.scenario or '-'}, {f'CPU {args.cpu}' if args.cpu is not None else 'not pinned'}",
+          flush=True)
     print(f"[start_sitl] sim link      : {sim_link}", flush=True)
     print(f"[start_sitl] GCS (QGC, MAVProxy): udpin:0.0.0.0:{ids.gcs_port(n)}   "
           f"e.g. mavproxy.py --master=udpin:127.0.0.1:{ids.gcs_port(n)}", flush=True)

@@ -71,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     # Heavy imports after argument checks so that --help and bad arguments answer at once.
     import numpy as np
 
+    from protocol import fastcodec
     from protocol.links import LinkError, open_link
     from protocol.simlink import SimActuatorFrame
     from protocol.tlog import TlogWriter
@@ -97,6 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     warm = Plant(cfg, np.random.default_rng(0))
     warm.reset(state0)
     wire.sensor_frame(warm)
+    fastcodec.warm_up()
     warm.step(wire.actuators_to_inputs(SimActuatorFrame(0))[0])
 
     rngs = np.random.SeedSequence(args.seed).spawn(1)

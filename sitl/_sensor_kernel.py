@@ -351,4 +351,46 @@ def plant_frame_values(t_us, x, u, p, xdot, aux, eval_aux, z, sp, noisy, with_tr
     return frame_values(t_us, x, aux, z, sp, noisy, with_truth)
 
 
+N_FRAME_VECTOR = 52  # plant_frame_vector's length (protocol.fastcodec.SENSOR_VECTOR_LEN, checked by a test)
+
+
+@jit
+def _put(out, i, v):
+    for k in range(len(v)):
+        out[i + k] = v[k]
+    return i + len(v)
+
+
+@jit
+def plant_frame_vector(t_us, x, u, p, xdot, aux, eval_aux, z, sp, noisy, with_truth, out):
+    """`plant_frame_values` flattened into out (float64, protocol.fastcodec.SENSOR_VECTOR_LEN values: the
+    SimSensorFrame fields in declaration order, tuples flattened): the simulator's per-step path."""
+    (t, acc, gyro, mag, press, alt, temp, pos, quat, vel, om, qj, qdj, tau, f_ee, f_n, contact, lump_f, lump_t,
+     ext_f, ext_t, arm_f) = plant_frame_values(
+        t_us, x, u, p, xdot, aux, eval_aux, z, sp, noisy, with_truth)  # fmt: skip
+    out[0] = t
+    i = _put(out, 1, acc)
+    i = _put(out, i, gyro)
+    i = _put(out, i, mag)
+    out[i] = press
+    out[i + 1] = alt
+    out[i + 2] = temp
+    i = _put(out, i + 3, pos)
+    i = _put(out, i, quat)
+    i = _put(out, i, vel)
+    i = _put(out, i, om)
+    i = _put(out, i, qj)
+    i = _put(out, i, qdj)
+    i = _put(out, i, tau)
+    i = _put(out, i, f_ee)
+    out[i] = f_n
+    out[i + 1] = contact
+    i = _put(out, i + 2, lump_f)
+    i = _put(out, i, lump_t)
+    i = _put(out, i, ext_f)
+    i = _put(out, i, ext_t)
+    i = _put(out, i, arm_f)
+    return i
+
+
 refresh_stale_caches(globals(), "sensor_kernel", extra=(flip_vec3, flip_quat, quat_to_euler))

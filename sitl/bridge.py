@@ -14,7 +14,9 @@ import math
 import time
 from collections import deque
 
-from protocol import codec, ids
+import numpy as np
+
+from protocol import codec, fastcodec, ids
 from protocol.codec import FrameParser, SeqState
 from protocol.simlink import SimActuatorFrame
 from protocol.tlog import TlogWriter
@@ -22,6 +24,7 @@ from sitl import wire
 
 log = logging.getLogger(__name__)
 
+_NO_ANSWER = object()  # a chunk handled on the fast path that held no answer for this step
 
 
 class SimBridge:
@@ -37,6 +40,8 @@ class SimBridge:
         self.tlog = tlog
         self.ss = SeqState(sysid, compid)
         self.parser = FrameParser(keep_raw=True)  # the exact bytes of each frame go to sim.tlog
+        self._fast = fastcodec.AnswerParser()  # the usual chunk (whole frames, actuators last) in one call
+        self._vec = np.zeros(fastcodec.SENSOR_VECTOR_LEN)
         self._queue: deque = deque()
         self._last_sent: tuple[int, bytes] | None = None
         self.stale_actuators = 0
@@ -57,16 +62,18 @@ class SimBridge:
             data = self._last_sent[1]
         else:
             t0 = time.perf_counter()
-            frame = wire.sensor_frame(plant)
+            vec = self._vec
+            wire.sensor_frame_vector(plant, vec)
             t1 = time.perf_counter()
-            data = codec.encode_sensor_frame(frame, self.ss)
-            extra = []
-            if t_us % ids.HIL_STATE_PERIOD_US == 0:
-                extra.append(self._hil_state_quaternion(plant, frame))
-            if t_us % ids.HIL_GPS_PERIOD_US == 0:
-                extra.append(self._hil_gps(plant, frame))
-            if extra:
-                data = data + b"".join(extra)
+            data = fastcodec.SENSOR_ENCODER.encode(vec, self.ss)
+            state_due = t_us % ids.HIL_STATE_PERIOD_US == 0
+            gps_due = t_us % ids.HIL_GPS_PERIOD_US == 0
+            if state_due or gps_due:
+                frame = fastcodec.sensor_frame_from_vector(vec)
+                if state_due:
+                    data += self._hil_state_quaternion(plant, frame)
+                if gps_due:
+                    data += self._hil_gps(plant, frame)
             self._last_sent = (t_us, data)
             self.sense_s += t1 - t0
             self.encode_s += time.perf_counter() - t1
@@ -135,8 +142,39 @@ class SimBridge:
             data = self.link.recv(remaining)
             if data:
                 t0 = time.perf_counter()
+                if not self._queue and not self.parser.pending:
+                    act = self._fast_path(data, t_us)
+                    if act is not None:
+                        self.decode_s += time.perf_counter() - t0
+                        if act is not _NO_ANSWER:
+                            self.flush_tlog()
+                            return act
+                        continue
                 self._queue.extend(zip(self.parser.feed(data), self.parser.raw, strict=True))
                 self.decode_s += time.perf_counter() - t0
+
+    def _fast_path(self, data: bytes, t_us: int):
+        """The usual chunk: whole, valid frames of the hot messages ending with its only HIL_ACTUATOR_CONTROLS,
+        checked and unpacked in one compiled call (protocol.fastcodec), handled exactly as the general
+        parser's frames would be. Returns the actuator frame for t_us, _NO_ANSWER when the chunk was handled
+        but holds none for t_us, or None when it is not such a chunk (the general parser takes it)."""
+        fast = self._fast
+        k = fast.parse(data)
+        if k < 1:
+            return None
+        rows = fast.hdr[:k].tolist()
+        act_id = fast.msgid
+        if rows[-1][0] != act_id or any(r[0] == act_id for r in rows[:-1]):
+            return None
+        self.parser.frames += k
+        for mid, sysid, compid, seq, start, length in rows[:-1]:
+            raw = data[start : start + length]
+            self._handle((mid, sysid, compid, seq, raw[10:-2]), raw, t_us)
+        start, length = rows[-1][4], rows[-1][5]
+        if self.tlog is not None:
+            self._tlog_buf.append(data[start : start + length])
+        act = self._check_actuators(fast.actuator_frame(), t_us)
+        return _NO_ANSWER if act is None else act
 
     def _handle(self, parsed, raw: bytes, t_us: int) -> SimActuatorFrame | None:
         if self.tlog is not None:
@@ -148,17 +186,21 @@ class SimBridge:
             except Exception:  # noqa: BLE001 - a malformed payload is counted, never fatal
                 self.stale_actuators += 1
                 return None
-            if act.time_usec != t_us:
-                self.stale_actuators += 1
-                if self.stale_actuators <= 5 or self.stale_actuators % 1000 == 0:
-                    log.warning("dropped HIL_ACTUATOR_CONTROLS for t = %d us while at t = %d us (%d so far)",
-                                act.time_usec, t_us, self.stale_actuators)
-                return None
-            return act
+            return self._check_actuators(act, t_us)
         if msgid == codec.MSG_HEARTBEAT:
             self.peer_heartbeat = True
         self.other_messages += 1
         return None
+
+    def _check_actuators(self, act: SimActuatorFrame, t_us: int) -> SimActuatorFrame | None:
+        """act when it answers step t_us, else None (counted and logged as stale)."""
+        if act.time_usec != t_us:
+            self.stale_actuators += 1
+            if self.stale_actuators <= 5 or self.stale_actuators % 1000 == 0:
+                log.warning("dropped HIL_ACTUATOR_CONTROLS for t = %d us while at t = %d us (%d so far)",
+                            act.time_usec, t_us, self.stale_actuators)
+            return None
+        return act
 
     def flush_tlog(self) -> None:
         """Hand this step's packets (sent and received) to sim.tlog in one system call."""

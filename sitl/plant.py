@@ -55,6 +55,10 @@ class Plant:
             0, x, self._u.copy(), self._p, np.empty(N_STATE), np.empty(dyn.N_AUX), True, z, s.params, s.noisy, True
         )
         sensor_kernel.gps_values(x, z, s.params)
+        sensor_kernel.plant_frame_vector(
+            0, x, self._u.copy(), self._p, np.empty(N_STATE), np.empty(dyn.N_AUX), True, z, s.params, s.noisy, True,
+            np.empty(sensor_kernel.N_FRAME_VECTOR),
+        )  # fmt: skip
 
     # ---- state -------------------------------------------------------------------------------------------
     def reset(self, state: PlantState, t_us: int = 0) -> None:
@@ -163,6 +167,16 @@ class Plant:
         )  # fmt: skip
         self._aux_valid = True
         return vals
+
+    def sensor_frame_vector(self, out, with_truth: bool = True) -> None:
+        """`sensor_frame_values` flattened into `out` (float64, protocol.fastcodec.SENSOR_VECTOR_LEN values;
+        same draw, same bits): what the simulator encodes each step."""
+        s = self._sensors
+        sensor_kernel.plant_frame_vector(
+            self._t_us, self._x, self._u, self._p, self._xdot, self._aux, not self._aux_valid, s.draw(),
+            s.params, s.noisy, with_truth, out,
+        )  # fmt: skip
+        self._aux_valid = True
 
     def geodetic(self) -> tuple[float, float, float]:
         """(lat deg, lon deg, alt AMSL m) of a GPS fix now: what `sample()` would report, drawing the same

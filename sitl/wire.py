@@ -176,6 +176,13 @@ def sensor_frame(plant, with_truth: bool = True) -> SimSensorFrame:
     return SimSensorFrame(*plant.sensor_frame_values(with_truth))
 
 
+def sensor_frame_vector(plant, out: np.ndarray, with_truth: bool = True) -> None:
+    """The same frame as `sensor_frame`, flattened into `out` (protocol.fastcodec's sensor vector: the
+    SimSensorFrame fields in order, tuples flattened; `fastcodec.sensor_frame_from_vector` gives the object):
+    the bridge's per-step path, which encodes it without building the object."""
+    plant.sensor_frame_vector(out, with_truth)
+
+
 def geodetic(plant) -> tuple[float, float, float]:
     """(lat deg, lon deg, alt AMSL m) of the vehicle's GPS fix at the current step: the values of a fresh
     `plant.sample()` (which, when noise is configured, draws a new noise vector), without building it."""
