@@ -43,7 +43,7 @@ class SimEndReason(enum.Enum):
 class SimLinkLoop:
     """Runs `app.on_sensor_frame(frame) -> SimActuatorFrame` once per sensor frame, in lockstep.
 
-    `app` also provides `controller_status_fields()` (the CONTROLLER_STATUS of the tick, wire frames, sent
+    `app` also provides `controller_status_vector()` (the CONTROLLER_STATUS of the tick, wire frames, sent
     back with every answer so that sim.tlog holds the reference and the observer estimates) and
     `on_sim_link_lost(reason: str)`.
     Counters: `duplicates` (frames not after the last tick), `bad_frames` (undecodable parts) and the
@@ -66,7 +66,7 @@ class SimLinkLoop:
         self.asm = SensorFrameAssembler()
         self._fast = fastcodec.SensorFrameParser()  # the usual chunk: exactly one sensor frame, one call
         self._answer = np.zeros(fastcodec.ANSWER_ENCODER.src_len)
-        self._cs_where = fastcodec.ANSWER_FIELDS["CONTROLLER_STATUS"]  # index or slice of each field
+        self._n_status = fastcodec.ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"][0]  # CONTROLLER_STATUS comes first
         self._act_where = fastcodec.ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"]
         self.duration_us = duration_us
         self.stall_timeout_s = stall_timeout_s
@@ -180,8 +180,7 @@ class SimLinkLoop:
     def _encode_answer(self, act) -> bytes:
         """CONTROLLER_STATUS + HIL_ACTUATOR_CONTROLS in one compiled call (protocol.fastcodec)."""
         v = self._answer
-        for where, value in zip(self._cs_where, self.app.controller_status_fields(), strict=True):
-            v[where] = value
+        v[: self._n_status] = self.app.controller_status_vector()
         c = act.controls
         if len(c) != N_CONTROLS:
             raise codec.CodecError(f"controls must have {N_CONTROLS} values, got {len(c)}")

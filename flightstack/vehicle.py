@@ -19,6 +19,8 @@ import math
 import os
 import time
 
+import numpy as np
+
 import flightstack.px4_params  # noqa: F401  (registers the PX4 names before a store is built)
 from flightstack.commander import Commander, FlightMode
 from flightstack.control import layout as _L  # noqa: N812
@@ -31,6 +33,7 @@ from flightstack.gcs.params_service import ParamService
 from flightstack.navigator import LocalProjection, Navigator, Scenario, nav_state_from_frame
 from flightstack.params import ParamStore
 from flightstack.scheduler import Scheduler
+from flightstack.status import N_STATUS, YAW_INDEX, status_into
 from protocol import frames, ids
 from protocol.mav import dialect
 from protocol.simlink import SimActuatorFrame, SimSensorFrame
@@ -40,8 +43,6 @@ log = logging.getLogger(__name__)
 M = dialect
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich), lat deg, lon deg, alt m AMSL
 MAX_MESSAGES_PER_TICK = 64
-_S_POS, _S_VEL = _L.S_POS, _L.S_VEL
-_O_ATT, _O_S, _O_DHAT, _O_WRENCH, _O_SAT = _L.O_ATT, _L.O_S, _L.O_DHAT, _L.O_WRENCH, _L.O_SAT
 POLL_EVERY_TICKS = 2
 # Wall time one poll may spend reading and handling GCS input (ArduPilot bounds GCS_MAVLINK::update_receive the
 # same way): a flood costs the 1 kHz loop at most this per poll; what is left waits in the kernel's buffer,
@@ -122,8 +123,9 @@ class VehicleApp:
         self._pending: list = []
         self._last_sp_reject: str | None = None
         self._cs_tick = -1
+        self._cs_vec = np.zeros(N_STATUS)
+        self._no_out = np.zeros(_L.NO)
         self.faults: dict[str, int] = {}
-        self._cs_fields: tuple | None = None
 
     # --- process-loop interface --------------------------------------------------------------------
     def on_sensor_frame(self, frame: SimSensorFrame) -> SimActuatorFrame:
@@ -205,37 +207,26 @@ class VehicleApp:
         self.endpoint.close()
 
     # --- what the sim link carries back besides actuators -------------------------------------------
+    def controller_status_vector(self) -> np.ndarray:
+        """The tick's CONTROLLER_STATUS values (flightstack.status: XML field order, arrays flattened, wire
+        frames, non-finite values as 0), computed once per tick; the sim link sends them with every answer.
+        Read-only by convention: the next tick overwrites the array."""
+        if self._cs_tick != self.ticks:
+            out = self.scheduler.last_output
+            if out is None:
+                status_into(self.now_us, self.scheduler.setpoint_vector, self._no_out, False, 0, self._cs_vec)
+            else:
+                status_into(self.now_us, self.scheduler.setpoint_vector, out.vec, True, out.dob_enabled_mask,
+                            self._cs_vec)  # fmt: skip
+                self._cs_vec[YAW_INDEX] = frames.wrap_pi(self._cs_vec[YAW_INDEX])
+            self._cs_tick = self.ticks
+        return self._cs_vec
+
     def controller_status_fields(self) -> tuple:
         """CONTROLLER_STATUS fields (time_usec, pos_ref, vel_ref, att_ref, sliding, dob_force, dob_torque,
-        wrench, saturated, dob_enabled), all in wire frames (NED / FRD). Computed once per tick (the sim link
-        sends it every tick, the GCS stream reuses it); non-finite values are sent as 0."""
-        if self._cs_tick == self.ticks and self._cs_fields is not None:
-            return self._cs_fields
-        spv = self.scheduler.setpoint_vector.tolist()  # the setpoint in force (layout S_*)
-        out = self.scheduler.last_output
-        t = self.now_us
-        pos = [spv[_S_POS], -spv[_S_POS + 1], -spv[_S_POS + 2]]
-        vel = [spv[_S_VEL], -spv[_S_VEL + 1], -spv[_S_VEL + 2]]
-        if out is None:
-            f = (t, pos, vel, [0.0] * 3, [0.0] * 6, [0.0] * 3, [0.0] * 3, [0.0] * 4, 0, 0)
-        else:
-            o = out.vec.tolist()  # one conversion; layout O_* of flightstack.control.layout
-            a, s_, d, w = _O_ATT, _O_S, _O_DHAT, _O_WRENCH
-            att = [o[a], -o[a + 1], -o[a + 2]]
-            sl = [o[s_], -o[s_ + 1], -o[s_ + 2], o[s_ + 3], -o[s_ + 4], -o[s_ + 5]]
-            dobf = [o[d], -o[d + 1], -o[d + 2]]
-            dobt = [o[d + 3], -o[d + 4], -o[d + 5]]
-            wr = [o[w], o[w + 1], -o[w + 2], -o[w + 3]]
-            vals = [pos, vel, att, sl, dobf, dobt, wr]
-            tot = sum(pos) + sum(vel) + sum(att) + sum(sl) + sum(dobf) + sum(dobt) + sum(wr)
-            if tot - tot != 0.0:  # some value is NaN or inf: send those as 0
-                vals = [[x if math.isfinite(x) else 0.0 for x in v] for v in vals]
-            att = vals[2]
-            att[2] = frames.wrap_pi(att[2])
-            f = (t, *vals, int(o[_O_SAT]) & 0xF, out.dob_enabled_mask & 0x3F)
-        self._cs_tick = self.ticks
-        self._cs_fields = f
-        return f
+        wrench, saturated, dob_enabled) of controller_status_vector, as the message constructor takes them."""
+        v = self.controller_status_vector().tolist()
+        return (int(v[0]), v[1:4], v[4:7], v[7:10], v[10:16], v[16:19], v[19:22], v[22:26], int(v[26]), int(v[27]))
 
     def controller_status_message(self):
         return M.MAVLink_controller_status_message(*self.controller_status_fields())

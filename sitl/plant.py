@@ -21,6 +21,7 @@ from sitl.integrator import euler_step, rk4_step
 from sitl.params import SimConfig
 from sitl.sensors import DisturbanceTruth, SensorModel, SensorSample
 from sitl.state import N_STATE, PlantState
+from sitl.vec import all_finite
 
 PlantInputs = dyn.PlantInputs
 
@@ -55,6 +56,7 @@ class Plant:
             0, x, self._u.copy(), self._p, np.empty(N_STATE), np.empty(dyn.N_AUX), True, z, s.params, s.noisy, True
         )
         sensor_kernel.gps_values(x, z, s.params)
+        all_finite(x)
         sensor_kernel.plant_frame_vector(
             0, x, self._u.copy(), self._p, np.empty(N_STATE), np.empty(dyn.N_AUX), True, z, s.params, s.noisy, True,
             np.empty(sensor_kernel.N_FRAME_VECTOR),
@@ -94,6 +96,10 @@ class Plant:
     def state_vector(self) -> np.ndarray:
         """A copy of the flat state vector (layout of sitl.state)."""
         return self._x.copy()
+
+    def state_is_finite(self) -> bool:
+        """Whether every state element is finite (one compiled pass, no copy)."""
+        return all_finite(self._x)
 
     @property
     def input_vector(self) -> np.ndarray:

@@ -19,8 +19,6 @@ import logging
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from protocol.links import LinkClosed
 from sitl.bridge import SimBridge
 
@@ -177,4 +175,4 @@ class LockstepRunner:
         return None
 
     def _finite(self) -> bool:
-        return bool(np.isfinite(self.plant.state_vector).all())
+        return self.plant.state_is_finite()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
 import os
 import pathlib
 
@@ -68,6 +69,15 @@ def refresh_stale_caches(namespace: dict, tag: str, extra: tuple = ()) -> None:
 
 # The rotation of a unit quaternion, compiled from the one implementation in protocol/frames.py.
 quat_to_rot = jit(frames.quat_to_rot)
+
+
+@jit
+def all_finite(x) -> bool:
+    """Whether every element of the 1-D array x is finite (no NaN, no inf)."""
+    for i in range(x.shape[0]):  # noqa: SIM110 - numba compiles this loop, not all() over a generator
+        if not math.isfinite(x[i]):
+            return False
+    return True
 
 
 @jit

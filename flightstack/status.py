@@ -1,0 +1,61 @@
+"""CONTROLLER_STATUS of a tick, in wire frames, from the scheduler's vectors in one compiled call.
+
+The sim link sends it with every answer (so that sim.tlog holds the reference and the observer estimates)
+and the GCS stream reuses it. Values in the message's XML field order, arrays flattened (N_STATUS):
+    time_usec, pos_ref (3, local NED m), vel_ref (3, NED m/s), att_ref (3: roll, pitch, yaw NED rad; the
+    caller wraps the yaw, YAW_INDEX, with protocol.frames.wrap_pi: numba has no math.fmod), sliding (6: x, y, z NED, roll, pitch, yaw FRD), dob_force (3, NED N),
+    dob_torque (3, FRD N m), wrench (4: thrust N, torques FRD N m), saturated (bits), dob_enabled (bits).
+A non-finite value of the controller's output is sent as 0. Frame flips through protocol.frames.
+"""
+
+from __future__ import annotations
+
+import math
+
+from flightstack.control import layout as L  # noqa: N812
+from flightstack.control._jit import njit, refresh_stale_caches
+from protocol import frames
+
+N_STATUS = 28
+YAW_INDEX = 9
+_flip = njit(frames.flip_vec3)
+
+
+@njit
+def _put3(dst, i, v):
+    dst[i] = v[0]
+    dst[i + 1] = v[1]
+    dst[i + 2] = v[2]
+
+
+@njit
+def status_into(t_us, sp, out, has_out, dob_mask, dst):
+    """Write the N_STATUS values into dst: sp is the setpoint vector in force (layout S_*), out the tick's
+    controller output vector (layout O_*; ignored, and its fields sent as 0, when not has_out). The yaw
+    reference dst[YAW_INDEX] is left unwrapped."""
+    dst[0] = t_us
+    _put3(dst, 1, _flip((sp[L.S_POS], sp[L.S_POS + 1], sp[L.S_POS + 2])))
+    _put3(dst, 4, _flip((sp[L.S_VEL], sp[L.S_VEL + 1], sp[L.S_VEL + 2])))
+    if not has_out:
+        for i in range(7, N_STATUS):
+            dst[i] = 0.0
+        return
+    a, s, d, w = L.O_ATT, L.O_S, L.O_DHAT, L.O_WRENCH
+    _put3(dst, 7, (out[a], -out[a + 1], -out[a + 2]))  # Euler (roll, pitch, yaw) NWU/FLU -> NED/FRD
+    _put3(dst, 10, _flip((out[s], out[s + 1], out[s + 2])))
+    _put3(dst, 13, _flip((out[s + 3], out[s + 4], out[s + 5])))
+    _put3(dst, 16, _flip((out[d], out[d + 1], out[d + 2])))
+    _put3(dst, 19, _flip((out[d + 3], out[d + 4], out[d + 5])))
+    dst[22] = out[w]
+    dst[23] = out[w + 1]
+    dst[24] = -out[w + 2]
+    dst[25] = -out[w + 3]
+    for i in range(1, 26):
+        if not math.isfinite(dst[i]):
+            dst[i] = 0.0
+    sat = out[L.O_SAT]
+    dst[26] = float(int(sat) & 0xF) if math.isfinite(sat) else 0.0
+    dst[27] = float(dob_mask & 0x3F)
+
+
+refresh_stale_caches(globals(), "status", extra=(_flip,))
