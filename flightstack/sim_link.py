@@ -80,6 +80,7 @@ class SimLinkLoop:
         self.longest_tick_s = 0.0  # wall time of the slowest vehicle tick, and its simulated time
         self.longest_tick_t_us = 0
         self.slow_ticks = 0  # ticks longer than SLOW_TICK_S (each logged, the first few)
+        self.fast_frames = 0  # sensor frames decoded on the fast path (profiling)
         self._force_sent: float | None = None
 
     def _heartbeat(self) -> bytes:
@@ -118,6 +119,7 @@ class SimLinkLoop:
                 frame = self._fast.sensor_frame(data)
                 if frame is not None:
                     self.parser.frames += self._fast.frames
+                    self.fast_frames += 1
                     self.prof_decode_s += time.perf_counter() - t0
                     if self._tick(frame):
                         return SimEndReason.COMPLETED
@@ -146,7 +148,8 @@ class SimLinkLoop:
         if self.last_t_us is not None and t <= self.last_t_us:
             self.duplicates += 1
             return False
-        if not all(math.isfinite(x) for x in frame.pos_ned_m):
+        p = frame.pos_ned_m
+        if (p[0] + p[1] + p[2]) * 0.0 != 0.0 and not all(math.isfinite(x) for x in p):  # (the sum: one test)
             log.warning("sensor frame at t = %d us has a non-finite position", t)
         t0 = time.perf_counter()
         act = self.app.on_sensor_frame(frame)
@@ -201,6 +204,7 @@ class SimLinkLoop:
             "longest_tick_ms": 1e3 * self.longest_tick_s,
             "longest_tick_t_us": self.longest_tick_t_us,
             "slow_ticks": self.slow_ticks,
+            "fast_frames": self.fast_frames,
         }
 
     def counters(self) -> dict[str, int]:

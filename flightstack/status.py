@@ -2,10 +2,11 @@
 
 The sim link sends it with every answer (so that sim.tlog holds the reference and the observer estimates)
 and the GCS stream reuses it. Values in the message's XML field order, arrays flattened (N_STATUS):
-    time_usec, pos_ref (3, local NED m), vel_ref (3, NED m/s), att_ref (3: roll, pitch, yaw NED rad; the
-    caller wraps the yaw, YAW_INDEX, with protocol.frames.wrap_pi: numba has no math.fmod), sliding (6: x, y, z NED, roll, pitch, yaw FRD), dob_force (3, NED N),
-    dob_torque (3, FRD N m), wrench (4: thrust N, torques FRD N m), saturated (bits), dob_enabled (bits).
-A non-finite value of the controller's output is sent as 0. Frame flips through protocol.frames.
+    time_usec, pos_ref (3, local NED m), vel_ref (3, NED m/s), att_ref (3: roll, pitch, yaw NED rad),
+    sliding (6: x, y, z NED, roll, pitch, yaw FRD), dob_force (3, NED N), dob_torque (3, FRD N m),
+    wrench (4: thrust N, torques FRD N m), saturated (bits), dob_enabled (bits).
+A non-finite value of the controller's output is sent as 0. Frame flips through protocol.frames; the
+caller wraps the yaw reference (YAW_INDEX) with protocol.frames.wrap_pi (numba has no math.fmod).
 """
 
 from __future__ import annotations

@@ -157,6 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     runner.profile.sense = bridge.sense_s
     runner.profile.encode = bridge.encode_s
     runner.profile.tlog = bridge.tlog_s
+    runner.profile.extra["fast_chunks"] = bridge.fast_chunks
     log.info("run ended at t = %.3f s after %d steps: %s; link counters %s",
              plant.t_us * 1e-6, runner.steps, reason.value, counters)
     log.info("step profile %s", json.dumps(runner.profile.as_dict()))

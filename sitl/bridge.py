@@ -42,6 +42,7 @@ class SimBridge:
         self.parser = FrameParser(keep_raw=True)  # the exact bytes of each frame go to sim.tlog
         self._fast = fastcodec.AnswerParser()  # the usual chunk (whole frames, actuators last) in one call
         self._vec = np.zeros(fastcodec.SENSOR_VECTOR_LEN)
+        self.fast_chunks = 0  # received chunks handled on the fast path (profiling; not a link counter)
         self._queue: deque = deque()
         self._last_sent: tuple[int, bytes] | None = None
         self.stale_actuators = 0
@@ -167,6 +168,7 @@ class SimBridge:
         if rows[-1][0] != act_id or any(r[0] == act_id for r in rows[:-1]):
             return None
         self.parser.frames += k
+        self.fast_chunks += 1
         for mid, sysid, compid, seq, start, length in rows[:-1]:
             raw = data[start : start + length]
             self._handle((mid, sysid, compid, seq, raw[10:-2]), raw, t_us)

@@ -77,7 +77,7 @@ class StepProfile:
                 **{f"{k}_us": 1e6 * getattr(self, k) / n
                    for k in ("sense_encode", "sense", "encode", "wait", "decode", "tlog", "physics", "pace")},
                 "longest_wait_ms": 1e3 * self.longest_wait, "longest_wait_t_us": self.longest_wait_t_us,
-                "slow_steps": self.slow_steps}
+                "slow_steps": self.slow_steps, **self.extra}
 
 
 class LockstepRunner:
