@@ -216,3 +216,46 @@ def test_two_instances_side_by_side(procs, tmp_path):
     b = odometry_ned(tmp_path / "58" / "sim.tlog")
     assert a.shape == b.shape == (1000, 11)
     assert np.array_equal(a, b)  # same seed, same scenario: the same flight
+
+
+def _children(instance: int) -> list[int]:
+    """Pids of the simulator and the flight stack of one instance."""
+    out = []
+    for mod in ("sitl", "flightstack"):
+        r = subprocess.run(["pgrep", "-f", "--", f"-m {mod} --instance {instance} "], capture_output=True, text=True)
+        out += [int(x) for x in r.stdout.split()]
+    return out
+
+
+@pytest.mark.parametrize("cpu", ["auto", "none", "0"])
+def test_cpu_placement(procs, tmp_path, cpu):
+    """--cpu puts both processes on one CPU (auto: instance mod the CPUs; none: where the kernel likes)."""
+    inst = 135
+    allowed = sorted(os.sched_getaffinity(0))
+    want = {"auto": {allowed[inst % len(allowed)]} if len(allowed) > 1 else set(allowed),
+            "none": set(allowed), "0": {0}}[cpu]  # fmt: skip
+    if cpu == "0" and 0 not in allowed:
+        pytest.skip("CPU 0 is not available to this process")
+    out = tmp_path / "out.txt"
+    p = procs.start_sitl_sh("--instance", str(inst), "--speed", "1", "--scenario", "hover", "--duration", "4",
+                            "--cpu", cpu, "--log-dir", str(tmp_path / "run"), log_path=out)  # fmt: skip
+    deadline = time.monotonic() + 60
+    pids: list[int] = []
+    while time.monotonic() < deadline and len(pids) < 2 and p.poll() is None:
+        pids = _children(inst)
+        time.sleep(0.1)
+    assert len(pids) == 2, read_log(out)
+    assert [os.sched_getaffinity(pid) for pid in pids] == [want, want]
+    assert wait_exit(p, 120) == 0, read_log(out)[-2000:]
+    run = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert run["cpu"] == (None if cpu == "none" or (cpu == "auto" and len(allowed) == 1) else min(want))
+
+
+def test_cpu_that_cannot_be_used_is_a_clear_error(procs, tmp_path):
+    out = tmp_path / "out.txt"
+    p = procs.start_sitl_sh("--instance", "136", "--cpu", "4096", "--log-dir", str(tmp_path / "run"), log_path=out)
+    assert wait_exit(p, 60) == 2
+    assert "--cpu 4096: this process may run on CPUs" in read_log(out)
+    p = procs.start_sitl_sh("--instance", "136", "--cpu", "fast", "--log-dir", str(tmp_path / "run"), log_path=out)
+    assert wait_exit(p, 60) == 2
+    assert "--cpu must be auto, none or a CPU number, not 'fast'" in read_log(out)
