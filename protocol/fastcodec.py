@@ -131,14 +131,14 @@ class FastEncoder:
         self.crc_extra = np.array([_CODECS_BY_NAME[m].crc_extra for m in messages], np.int64)
         self.src_len = max([i + 1 for i in gather if i >= 0], default=0)
         self._buf = np.zeros(sum(_frame_bytes(m) for m in messages), np.uint8)
+        self._tab = wk.pack_tables(self.gather, self.types, self.nvals, self.msgids, self.crc_extra)
 
     def encode(self, src: np.ndarray, ss: SeqState) -> bytes:
         """The frames, concatenated (uses len(messages) sequence numbers of ss). CodecError when a value
         cannot be carried (a finite float beyond float32, a non-integer or out-of-range integer)."""
         if src.dtype != np.float64 or src.ndim != 1 or src.shape[0] < self.src_len:
             raise CodecError(f"source vector must be float64 with {self.src_len} values")
-        n, seq = wk.encode(src, self.gather, self.consts, self.types, self.nvals, self.msgids, self.crc_extra,
-                           ss.seq, ss.sysid, ss.compid, self._buf)  # fmt: skip
+        n, seq = wk.encode_packed(src, self._tab, self.consts, ss.seq, ss.sysid, ss.compid, self._buf)
         if n < 0:
             v = -1 - n
             g = self.gather[v]
@@ -210,11 +210,13 @@ class FastParser:
         self.slot = dict(zip(unpack, sstart, strict=True))
         self.hdr = np.zeros((self.MAX_FRAMES, 6), np.int64)
         self.vals = np.zeros(len(types), np.float64)
+        self._sections = (self.known_ids, self.known_ce, self.unpack_ids, self.types, self.nvals, self.type_start,
+                          self.slot_start)  # fmt: skip
+        self._tab = wk.pack_tables(*self._sections)
 
     def parse(self, data: bytes) -> int:
         buf = np.frombuffer(data, np.uint8)
-        return wk.parse(buf, buf.shape[0], self.known_ids, self.known_ce, self.unpack_ids, self.types, self.nvals,
-                        self.type_start, self.slot_start, self.hdr, self.vals)  # fmt: skip
+        return wk.parse_packed(buf, buf.shape[0], self._tab, self.hdr, self.vals)
 
     def wire_slot(self, msg: str, field: str) -> int:
         """Index in `vals` of the first value of msg.field."""
@@ -240,25 +242,19 @@ class SensorFrameParser(FastParser):
                     idx[o + j] = self.wire_slot(msg, f)
         self.frame_index = np.array(idx, np.int64)
         self.time_slots = [self.wire_slot(m, "time_usec") for m in SENSOR_FRAME_MESSAGES]
-        self._ids = [_CODECS_BY_NAME[m].msgid for m in SENSOR_FRAME_MESSAGES]
-        self._optional = {_CODECS_BY_NAME[m].msgid for m in ("HIL_STATE_QUATERNION", "HIL_GPS")}
+        ids = [_CODECS_BY_NAME[m].msgid for m in SENSOR_FRAME_MESSAGES]
+        optional = [_CODECS_BY_NAME[m].msgid for m in ("HIL_STATE_QUATERNION", "HIL_GPS")]
+        self._sensor_tab = wk.pack_tables(*self._sections, ids, optional, self.time_slots, self.frame_index)
+        self._fvec = np.zeros(SENSOR_VECTOR_LEN)
         self.frames = 0  # frames checked by the last successful sensor_frame() call
 
     def sensor_frame(self, data: bytes) -> SimSensorFrame | None:
-        k = self.parse(data)
-        if k < 5:
+        buf = np.frombuffer(data, np.uint8)
+        k = wk.parse_sensor_packed(buf, buf.shape[0], self._sensor_tab, self.hdr, self.vals, self._fvec)
+        if k < 0:
             return None
-        ids = self.hdr[:k, 0].tolist()
-        sensor = [i for i in ids if i not in self._optional]
-        if sensor != self._ids:
-            return None
-        v = self.vals
-        t = v[self.time_slots[0]]
-        for s in self.time_slots[1:]:
-            if v[s] != t:
-                return None
         self.frames = k
-        return sensor_frame_from_vector(v[self.frame_index])
+        return sensor_frame_from_vector(self._fvec)
 
 
 class AnswerParser(FastParser):
@@ -287,4 +283,5 @@ def warm_up() -> None:
     ss = SeqState(1, 1)
     data = SENSOR_ENCODER.encode(np.zeros(SENSOR_VECTOR_LEN), ss)
     SensorFrameParser().sensor_frame(data)
+    FastParser(("HIL_SENSOR",)).parse(data)
     AnswerParser().parse(ANSWER_ENCODER.encode(np.zeros(ANSWER_ENCODER.src_len), ss))

@@ -268,3 +268,69 @@ def parse(buf, n, known_ids, known_ce, unpack_ids, types, nvals, type_start, slo
         k += 1
         i = end + 2
     return k
+
+
+# --- entry points with packed tables ------------------------------------------------------------------------
+# A numba call costs about 0.1 us per array argument to unbox; the callers' int tables therefore travel as
+# one int64 array: tab[0..k] are the offsets of k sections, section i = tab[tab[i]:tab[i + 1]].
+
+
+def pack_tables(*sections) -> np.ndarray:
+    """One int64 array holding the sections (sequences of ints) behind a header of k + 1 offsets."""
+    k = len(sections)
+    offsets = [k + 1]
+    for s in sections:
+        offsets.append(offsets[-1] + len(s))
+    return np.array(offsets + [int(x) for s in sections for x in s], np.int64)
+
+
+@njit
+def _sec(tab, i):
+    return tab[tab[i] : tab[i + 1]]
+
+
+@njit
+def encode_packed(src, tab, consts, seq, sysid, compid, buf):
+    """`encode` with tab = pack_tables(gather, types, nvals, msgids, crc_extra)."""
+    return encode(src, _sec(tab, 0), consts, _sec(tab, 1), _sec(tab, 2), _sec(tab, 3), _sec(tab, 4), seq, sysid,
+                  compid, buf)  # fmt: skip
+
+
+@njit
+def parse_packed(buf, n, tab, hdr, vals):
+    """`parse` with tab = pack_tables(known_ids, known_ce, unpack_ids, types, nvals, type_start, slot_start)."""
+    return parse(buf, n, _sec(tab, 0), _sec(tab, 1), _sec(tab, 2), _sec(tab, 3), _sec(tab, 4), _sec(tab, 5),
+                 _sec(tab, 6), hdr, vals)  # fmt: skip
+
+
+@njit
+def parse_sensor_packed(buf, n, tab, hdr, vals, fvec):
+    """`parse_packed` (sections 0-6 of tab), then the check that the chunk is exactly one sensor frame:
+    the ids of section 7 once each and in that order, any others from section 8 only, the value slots of
+    section 9 (the parts' time_usec) all equal; then fvec[i] = vals[section 10[i]]. Returns the frame count,
+    or NOT_SIMPLE (fvec then unspecified)."""
+    k = parse_packed(buf, n, tab, hdr, vals)
+    if k < 0:
+        return NOT_SIMPLE
+    want, extra, times, index = _sec(tab, 7), _sec(tab, 8), _sec(tab, 9), _sec(tab, 10)
+    j = 0
+    for i in range(k):
+        mid = hdr[i, 0]
+        if j < want.shape[0] and mid == want[j]:
+            j += 1
+            continue
+        ok = False
+        for e in range(extra.shape[0]):
+            if mid == extra[e]:
+                ok = True
+        if not ok:
+            return NOT_SIMPLE
+    if j != want.shape[0]:
+        return NOT_SIMPLE
+    t = vals[times[0]]
+    for i in range(1, times.shape[0]):
+        if vals[times[i]] != t:
+            return NOT_SIMPLE
+    for i in range(index.shape[0]):
+        fvec[i] = vals[index[i]]
+    return k
