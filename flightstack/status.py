@@ -5,8 +5,9 @@ and the GCS stream reuses it. Values in the message's XML field order, arrays fl
     time_usec, pos_ref (3, local NED m), vel_ref (3, NED m/s), att_ref (3: roll, pitch, yaw NED rad),
     sliding (6: x, y, z NED, roll, pitch, yaw FRD), dob_force (3, NED N), dob_torque (3, FRD N m),
     wrench (4: thrust N, torques FRD N m), saturated (bits), dob_enabled (bits).
-A non-finite value of the controller's output is sent as 0. Frame flips through protocol.frames; the
-caller wraps the yaw reference (YAW_INDEX) with protocol.frames.wrap_pi (numba has no math.fmod).
+A value of the controller's output that float32 cannot carry (NaN, inf, beyond +-3.4e38) is sent as 0.
+Frame flips through protocol.frames; the caller wraps the yaw reference (YAW_INDEX) with
+protocol.frames.wrap_pi (numba has no math.fmod).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from flightstack.control._jit import njit, refresh_stale_caches
 from protocol import frames
 
 N_STATUS = 28
+_F32_MAX = 3.4028234663852886e38
 YAW_INDEX = 9
 _flip = njit(frames.flip_vec3)
 
@@ -52,7 +54,7 @@ def status_into(t_us, sp, out, has_out, dob_mask, dst):
     dst[24] = -out[w + 2]
     dst[25] = -out[w + 3]
     for i in range(1, 26):
-        if not math.isfinite(dst[i]):
+        if not (abs(dst[i]) <= _F32_MAX):  # NaN, inf, or beyond float32 (the wire's type): sent as 0
             dst[i] = 0.0
     sat = out[L.O_SAT]
     dst[26] = float(int(sat) & 0xF) if math.isfinite(sat) else 0.0

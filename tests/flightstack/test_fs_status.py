@@ -1,6 +1,7 @@
 """flightstack.status: the compiled CONTROLLER_STATUS values equal the field-by-field Python rules they
 replaced (frame flips, non-finite values as 0, yaw wrapped), for ordinary, signed-zero and non-finite
-controller outputs, and the vehicle's fields and the sim link's bytes come from them."""
+controller outputs; values beyond float32 are sent as 0 too (the rules before let them raise in the
+packer, which would have ended the flight stack); every case packs into the sim link's answer."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import numpy as np
 from flightstack.control import layout as L  # noqa: N812
 from flightstack.status import N_STATUS, YAW_INDEX, status_into
 from protocol import fastcodec, frames
+from protocol.codec import SeqState
 
 
 def _reference(t, spv, o, mask):
@@ -27,7 +29,8 @@ def _reference(t, spv, o, mask):
     dobf = [o[d], -o[d + 1], -o[d + 2]]
     dobt = [o[d + 3], -o[d + 4], -o[d + 5]]
     wr = [o[w], o[w + 1], -o[w + 2], -o[w + 3]]
-    vals = [[x if math.isfinite(x) else 0.0 for x in v] for v in (pos, vel, att, sl, dobf, dobt, wr)]
+    f32_max = 3.4028234663852886e38
+    vals = [[x if abs(x) <= f32_max else 0.0 for x in v] for v in (pos, vel, att, sl, dobf, dobt, wr)]
     vals[2][2] = frames.wrap_pi(vals[2][2])
     return [t, *sum(vals, [])] + [int(o[L.O_SAT]) & 0xF, mask & 0x3F]
 
@@ -39,7 +42,7 @@ def _bits(values) -> list[bytes]:
 def test_status_kernel_equals_the_python_rules():
     rng = random.Random(2)
     dst = np.zeros(N_STATUS)
-    special = [math.nan, math.inf, -math.inf, -0.0, 0.0, 7.0, -4.0, 1e300]
+    special = [math.nan, math.inf, -math.inf, -0.0, 0.0, 7.0, -4.0, 1e300, -3.5e38, 3.4e38]
     for k in range(400):
         spv = np.array([rng.uniform(-20, 20) for _ in range(L.NS)])
         o = np.array([rng.uniform(-10, 10) for _ in range(L.NO)])
@@ -55,11 +58,13 @@ def test_status_kernel_equals_the_python_rules():
             dst[YAW_INDEX] = frames.wrap_pi(dst[YAW_INDEX])
         want = _reference(t, spv.tolist(), o.tolist() if has_out else None, mask)
         assert _bits(dst) == _bits(want), k
+        ans = np.zeros(fastcodec.ANSWER_ENCODER.src_len)
+        ans[:N_STATUS] = dst
+        fastcodec.ANSWER_ENCODER.encode(ans, SeqState(1, 1))  # never a CodecError
 
 
 def test_answer_bytes_carry_the_status_values():
     """What the sim link packs from the vector is what pymavlink reads back as CONTROLLER_STATUS."""
-    from protocol.codec import SeqState
     from protocol.mav import dialect
 
     spv = np.zeros(L.NS)
