@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
-"""Benchmark protocol.codec against pymavlink on the sim link's two frames.
+"""Benchmark protocol.codec and the compiled path (protocol.fastcodec) against pymavlink on the sim link's frames.
 
 Prints the median time (us) to pack and to parse a full sensor frame (HIL_SENSOR, ODOMETRY, JOINT_STATE,
 CONTACT_WRENCH, DISTURBANCE_TRUTH) and an actuator frame (HIL_ACTUATOR_CONTROLS), with our codec and with
-pymavlink, and the ratio. "parse" means bytes in, field values out: our FrameParser + decode into a
-SimSensorFrame / SimActuatorFrame; pymavlink's parse_buffer into message objects.
+pymavlink, and the ratio; then the same through the compiled path that the two processes use each step
+(the sensor frame from its vector; the answer: CONTROLLER_STATUS + HIL_ACTUATOR_CONTROLS). "parse" means
+bytes in, field values out: our FrameParser + decode into a SimSensorFrame / SimActuatorFrame (compiled:
+one checked chunk); pymavlink's parse_buffer into message objects.
 
     python scripts/bench_codec.py [--batches 40] [--per-batch 200] [--timer wall|cpu] [--json]
 """
@@ -20,7 +22,9 @@ import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
-from protocol import codec  # noqa: E402
+import numpy as np  # noqa: E402
+
+from protocol import codec, fastcodec  # noqa: E402
 from protocol.mav import dialect  # noqa: E402
 from protocol.simlink import SimActuatorFrame, SimSensorFrame  # noqa: E402
 
@@ -121,6 +125,32 @@ def run(batches: int, per_batch: int, timer: str = "wall") -> dict:
     def our_parse_actuator():
         return codec.decode_actuator_frame(parser.feed(act_bytes))
 
+    fastcodec.warm_up()
+    vec = fastcodec.sensor_vector(sf)
+    assert fastcodec.SENSOR_ENCODER.encode(vec, codec.SeqState(1, 51, 7)) == codec.encode_sensor_frame(
+        sf, codec.SeqState(1, 51, 7)), "compiled path and codec disagree"  # fmt: skip
+    sp, ap = fastcodec.SensorFrameParser(), fastcodec.AnswerParser()
+    assert sp.sensor_frame(sensor_bytes) == sf
+    cs_fields = (af.time_usec, (1.5, -0.25, -2.0), (0.1, 0.2, -0.05), (0.01, -0.02, 0.5),
+                 (0.1, 0.2, 0.3, 0.01, 0.02, 0.03), (0.5, -0.2, 0.1), (0.01, 0.02, 0.0), (23.5, 0.1, 0.2, 0.0),
+                 0, 0x3F)  # fmt: skip
+    ans = np.zeros(fastcodec.ANSWER_ENCODER.src_len)
+    for where, value in zip(fastcodec.ANSWER_FIELDS["CONTROLLER_STATUS"], cs_fields, strict=True):
+        ans[where] = value
+    for where, value in zip(fastcodec.ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"],
+                            (af.time_usec, af.controls, af.mode, af.flags), strict=True):  # fmt: skip
+        ans[where] = value
+    answer_bytes = fastcodec.ANSWER_ENCODER.encode(ans, codec.SeqState(1, 1))
+
+    def pymav_pack_answer():
+        out = mav.controller_status_encode(*cs_fields).pack(mav)
+        mav.seq = (mav.seq + 1) % 256
+        return out + _pymav_pack_actuator(mav, af)
+
+    def compiled_parse_answer():
+        ap.parse(answer_bytes)
+        return ap.actuator_frame()
+
     results = {}
     cases = {
         "sensor frame pack": (lambda: codec.encode_sensor_frame(sf, ss), lambda: _pymav_pack_sensor(mav, sf)),
@@ -130,6 +160,13 @@ def run(batches: int, per_batch: int, timer: str = "wall") -> dict:
             lambda: _pymav_pack_actuator(mav, af),
         ),
         "actuator frame parse": (our_parse_actuator, lambda: rx.parse_buffer(act_bytes)),
+        "compiled: sensor pack": (
+            lambda: fastcodec.SENSOR_ENCODER.encode(vec, ss),
+            lambda: _pymav_pack_sensor(mav, sf),
+        ),
+        "compiled: sensor parse": (lambda: sp.sensor_frame(sensor_bytes), lambda: rx.parse_buffer(sensor_bytes)),
+        "compiled: answer pack": (lambda: fastcodec.ANSWER_ENCODER.encode(ans, ss), pymav_pack_answer),
+        "compiled: answer parse": (compiled_parse_answer, lambda: rx.parse_buffer(answer_bytes)),
     }
     for name, (ours, theirs) in cases.items():
         o = _median_us(ours, batches, per_batch, _TIMERS[timer])
@@ -145,8 +182,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--batches", type=int, default=40)
     ap.add_argument("--per-batch", type=int, default=200)
-    ap.add_argument("--timer", choices=sorted(_TIMERS), default="wall",
-                    help="wall clock (default) or this process's CPU time (steadier on a busy machine)")
+    ap.add_argument(
+        "--timer",
+        choices=sorted(_TIMERS),
+        default="wall",
+        help="wall clock (default) or this process's CPU time (steadier on a busy machine)",
+    )
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = ap.parse_args()
     res = run(args.batches, args.per_batch, args.timer)
@@ -154,11 +195,11 @@ def main() -> int:
         print(json.dumps(res, indent=2))
         return 0
     print(f"median over {args.batches} batches of {args.per_batch} calls, {args.timer} time")
-    print(f"{'':22s} {'codec us':>9s} {'pymavlink us':>13s} {'ratio':>7s}")
+    print(f"{'':24s} {'ours us':>9s} {'pymavlink us':>13s} {'ratio':>7s}")
     for name, r in res.items():
         if name.startswith("_"):
             continue
-        print(f"{name:22s} {r['codec_us']:9.2f} {r['pymavlink_us']:13.2f} {r['speedup']:6.1f}x")
+        print(f"{name:24s} {r['codec_us']:9.2f} {r['pymavlink_us']:13.2f} {r['speedup']:6.1f}x")
     b = res["_bytes"]
     print(f"(sensor frame {b['sensor_frame']} bytes in 5 messages, actuator frame {b['actuator_frame']} bytes; "
           f"CRC: {'fastcrc C extension' if res['_fastcrc'] else 'pure Python table'})")  # fmt: skip
