@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import pathlib
 import re
@@ -34,6 +35,8 @@ import sys
 import tempfile
 import threading
 import time
+
+import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(ROOT), str(ROOT / "scripts")]
@@ -125,6 +128,130 @@ def run_in_process(scenario: str, duration: float) -> float:
     return duration / (time.perf_counter() - t0)
 
 
+class _NoSocketLink:
+    """The sim link without sockets or a second process, for `run_without_sockets`: what the simulator sends
+    goes straight to the flight stack's loop, which ticks (its fast path and `_tick`, as its run() does) and
+    whose answer is what the simulator's next receive returns."""
+
+    def __init__(self) -> None:
+        self.fs_loop = None
+        self._to_fs = b""
+        self._to_sim = b""
+
+    def send(self, data: bytes) -> None:  # the simulator's side
+        self._to_fs = data
+
+    def recv(self, timeout_s: float) -> bytes:
+        data, self._to_fs = self._to_fs, b""
+        if data:
+            loop = self.fs_loop
+            frame = loop._fast.sensor_frame(data)
+            if frame is None:
+                raise RuntimeError("the flight stack's fast path refused a sensor frame")
+            loop.parser.frames += loop._fast.frames
+            loop._tick(frame)
+        out, self._to_sim = self._to_sim, b""
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+class _FlightStackSide:
+    def __init__(self, link: _NoSocketLink) -> None:
+        self._link = link
+
+    def send(self, data: bytes) -> None:
+        self._link._to_sim += data
+
+
+def run_without_sockets(scenario: str, duration: float, instance: int) -> dict:
+    """The same run with the processes' own code (LockstepRunner, SimBridge and sim.tlog; SimLinkLoop's
+    tick, VehicleApp with its GCS links and a streaming ground station, gcs.tlog) in one process, the sim
+    link replaced by a hand-over in memory: the per-step work without the process boundary."""
+    from flightstack.params import ParamStore
+    from flightstack.sim_link import SimLinkLoop
+    from flightstack.vehicle import VehicleApp
+    from protocol import fastcodec
+    from protocol.tlog import TlogWriter
+    from sitl import scenarios
+    from sitl.bridge import SimBridge
+    from sitl.params import load_sim_config
+    from sitl.plant import Plant
+    from sitl.runner import EndReason, LockstepRunner, RunnerConfig
+
+    fastcodec.warm_up()
+    cfg, state = scenarios.setup(scenario, load_sim_config(None, []))
+    plant = Plant(cfg, np.random.default_rng(np.random.SeedSequence(0).spawn(1)[0]))
+    plant.reset(state)
+    with tempfile.TemporaryDirectory() as tmp:
+        link = _NoSocketLink()
+        app = VehicleApp(ParamStore(), instance=instance, scenario=scenario, log_dir=tmp)
+        link.fs_loop = SimLinkLoop(_FlightStackSide(link), app, ids.vehicle_sysid(instance), ids.VEHICLE_COMPID,
+                                   duration_us=int(duration * 1e6))  # fmt: skip
+        tlog = TlogWriter(os.path.join(tmp, "sim.tlog"))
+        bridge = SimBridge(link, tlog, sysid=ids.vehicle_sysid(instance))
+        runner = LockstepRunner(plant, bridge, RunnerConfig(speed=0.0, duration_us=int(duration * 1e6)))
+        # the ground station in a process of its own (a thread here would take the GIL from the loop)
+        ctx = multiprocessing.get_context("fork")
+        stop = ctx.Event()
+        gcs = ctx.Process(target=_gcs_client, args=(instance, stop, {}), daemon=True)
+        gcs.start()
+        try:
+            reason = runner.run()
+        finally:
+            stop.set()
+            gcs.join(timeout=5)
+            if gcs.is_alive():
+                gcs.kill()
+            tlog.close()
+            app.close()
+    if reason is not EndReason.COMPLETED:
+        raise SystemExit(f"run without sockets ended: {reason.value}")
+    wall = runner.profile.wall
+    return {"rtf": duration / wall, "step_us": 1e6 * wall / runner.profile.steps}
+
+
+def tcp_round_trip_us(cpu: int | None, n: int = 20000) -> float:
+    """Median-free mean wall time (us) of one lockstep-sized TCP round trip (475 bytes one way, 190 back)
+    between two Python processes on `cpu` (None: unpinned): the floor of `transport`."""
+    import socket
+
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+    pid = os.fork()
+    if pid == 0:  # the answering process
+        try:
+            if cpu is not None:
+                os.sched_setaffinity(0, {cpu})
+            c, _ = listener.accept()
+            c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            answer = b"a" * 190
+            for _ in range(n):
+                c.recv(4096)
+                c.send(answer)
+        finally:
+            os._exit(0)
+    listener.close()
+    old = os.sched_getaffinity(0)
+    try:
+        if cpu is not None:
+            os.sched_setaffinity(0, {cpu})
+        c = socket.create_connection(("127.0.0.1", port))
+        c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        frame = b"s" * 475
+        t0 = time.perf_counter()
+        for _ in range(n):
+            c.send(frame)
+            c.recv(4096)
+        dt = time.perf_counter() - t0
+        c.close()
+    finally:
+        os.sched_setaffinity(0, old)
+        os.waitpid(pid, 0)
+    return 1e6 * dt / n
+
+
 def main() -> int:
     import launch_sitl
 
@@ -145,24 +272,30 @@ def main() -> int:
         placements["not pinned (--cpu none)"] = None
     run_in_process(args.scenario, 0.2)  # compile / load the kernels
     procs: dict[str, list] = {k: [] for k in placements}
-    inproc = []
-    for _ in range(args.repeat):  # interleaved, so that both placements see the same machine load
+    inproc, nosock, rtt = [], [], {k: [] for k in placements}
+    for _ in range(args.repeat):  # interleaved, so that every variant sees the same machine load
         for name, c in placements.items():
             procs[name].append(run_processes(args.scenario, args.duration, args.instance, c))
+            rtt[name].append(tcp_round_trip_us(c))
         inproc.append(run_in_process(args.scenario, args.duration))
+        nosock.append(run_without_sockets(args.scenario, args.duration, args.instance))
     rtf_in = statistics.median(inproc)
+    ns = {k: statistics.median(r[k] for r in nosock) for k in nosock[0]}
     results = {}
     for name, runs in procs.items():
         med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
         wire = med["encode_us"] + med["decode_us"] + med["transport_us"]
         results[name] = {"cpu": placements[name], "processes": med,
-                         "ratio_in_process_over_processes": rtf_in / med["rtf"], "wire_share": wire / med["step_us"]}
+                         "ratio_in_process_over_processes": rtf_in / med["rtf"], "wire_share": wire / med["step_us"],
+                         "tcp_round_trip_us": statistics.median(rtt[name])}
     if args.json:
         print(json.dumps({"scenario": args.scenario, "duration_s": args.duration, "repeat": args.repeat,
-                          "in_process_rtf": rtf_in, "placements": results}, indent=1))
+                          "in_process_rtf": rtf_in, "without_sockets": ns, "placements": results}, indent=1))
         return 0
     print(f"scenario {args.scenario}, {args.duration:g} s simulated, median of {args.repeat}")
     print(f"  in one process (closed loop): {rtf_in:6.1f} x real time")
+    print(f"  the processes' code in one process, no sockets (runner, bridge, sim.tlog, vehicle tick, GCS, "
+          f"gcs.tlog): {ns['rtf']:6.1f} x real time ({ns['step_us']:.0f} us per step)")
     for name, r in results.items():
         med = r["processes"]
         where = "not pinned" if r["cpu"] is None else f"both on CPU {r['cpu']}"
@@ -174,6 +307,8 @@ def main() -> int:
         for k in ("physics", "sense", "control", "log", "encode", "decode", "transport"):
             print(f"      {k:10s} {med[k + '_us']:8.1f}   {100 * med[k + '_us'] / med['step_us']:5.1f} %")
         print(f"    on the wire (encode + decode + transport): {100 * r['wire_share']:.1f} % of a step")
+        print(f"    a bare TCP round trip between two Python processes placed so: {r['tcp_round_trip_us']:.1f} us; "
+              f"the process boundary costs {med['step_us'] - ns['step_us']:.0f} us per step")
     return 0
 
 

@@ -259,3 +259,21 @@ def test_cpu_that_cannot_be_used_is_a_clear_error(procs, tmp_path):
     p = procs.start_sitl_sh("--instance", "136", "--cpu", "fast", "--log-dir", str(tmp_path / "run"), log_path=out)
     assert wait_exit(p, 60) == 2
     assert "--cpu must be auto, none or a CPU number, not 'fast'" in read_log(out)
+
+
+def test_bench_sitl_runs(tmp_path):
+    """scripts/bench_sitl.py runs end to end (short) and reports every figure it promises."""
+    import sys
+
+    r = subprocess.run([sys.executable, "scripts/bench_sitl.py", "--duration", "1", "--repeat", "1", "--instance",
+                        "137", "--json"], cwd=pathlib.Path(__file__).resolve().parents[2], capture_output=True,
+                       text=True, timeout=300)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads(r.stdout)
+    assert res["in_process_rtf"] > 0 and res["without_sockets"]["rtf"] > 0
+    assert res["placements"], res
+    for p in res["placements"].values():
+        m = p["processes"]
+        assert m["rtf"] > 0 and m["gcs_messages"] > 0  # the ground station was connected and streaming
+        assert all(m[k] > 0 for k in ("physics_us", "sense_us", "control_us", "encode_us", "decode_us"))
+        assert 0 < p["wire_share"] < 1 and p["tcp_round_trip_us"] > 0
