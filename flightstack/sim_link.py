@@ -181,7 +181,11 @@ class SimLinkLoop:
         return self.duration_us is not None and t + 1000 >= self.duration_us
 
     def _encode_answer(self, act) -> bytes:
-        """CONTROLLER_STATUS + HIL_ACTUATOR_CONTROLS in one compiled call (protocol.fastcodec)."""
+        """CONTROLLER_STATUS + HIL_ACTUATOR_CONTROLS in one compiled call (protocol.fastcodec); by the struct
+        codec for a time_usec of 2**53 or more, which the compiled path's float64 would not carry exactly."""
+        if act.time_usec >= 2**53:
+            return codec.pack_controller_status(self.ss, *self.app.controller_status_fields()) + \
+                codec.encode_actuator_frame(act, self.ss)
         v = self._answer
         v[: self._n_status] = self.app.controller_status_vector()
         c = act.controls

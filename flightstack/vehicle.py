@@ -226,7 +226,7 @@ class VehicleApp:
         """CONTROLLER_STATUS fields (time_usec, pos_ref, vel_ref, att_ref, sliding, dob_force, dob_torque,
         wrench, saturated, dob_enabled) of controller_status_vector, as the message constructor takes them."""
         v = self.controller_status_vector().tolist()
-        return (int(v[0]), v[1:4], v[4:7], v[7:10], v[10:16], v[16:19], v[19:22], v[22:26], int(v[26]), int(v[27]))
+        return (self.now_us, v[1:4], v[4:7], v[7:10], v[10:16], v[16:19], v[19:22], v[22:26], int(v[26]), int(v[27]))
 
     def controller_status_message(self):
         return M.MAVLink_controller_status_message(*self.controller_status_fields())

@@ -269,9 +269,12 @@ class AnswerParser(FastParser):
         self._flags = self.wire_slot("HIL_ACTUATOR_CONTROLS", "flags")
         self.msgid = c.msgid
 
-    def actuator_frame(self) -> SimActuatorFrame:
-        """The HIL_ACTUATOR_CONTROLS of the last parse (one per chunk: the last one counts)."""
+    def actuator_frame(self) -> SimActuatorFrame | None:
+        """The HIL_ACTUATOR_CONTROLS of the last parse (one per chunk: the last one counts); None when its
+        time_usec is 2**53 or more, which float64 may not hold exactly (the general parser decides)."""
         v = self.vals.tolist()
+        if v[self._t] >= 2**53:
+            return None
         c = self._c
         return SimActuatorFrame(int(v[self._t]), tuple(v[c : c + N_CONTROLS]), int(v[self._mode]),
                                 int(v[self._flags]))  # fmt: skip

@@ -36,6 +36,7 @@ STRUCT_TYPE = {
     "d": T_F64,
 }
 _F32_MAX = 3.4028234663852886e38
+_EXACT_INT_MAX = 9007199254740992.0  # 2**53: integers below are exact in float64
 
 # parse() results other than a frame count
 NOT_SIMPLE = -1  # something the fast path does not handle (MAVLink 1, signed, partial, unknown id, bad CRC)
@@ -307,8 +308,8 @@ def parse_packed(buf, n, tab, hdr, vals):
 def parse_sensor_packed(buf, n, tab, hdr, vals, fvec):
     """`parse_packed` (sections 0-6 of tab), then the check that the chunk is exactly one sensor frame:
     the ids of section 7 once each and in that order, any others from section 8 only, the value slots of
-    section 9 (the parts' time_usec) all equal; then fvec[i] = vals[section 10[i]]. Returns the frame count,
-    or NOT_SIMPLE (fvec then unspecified)."""
+    section 9 (the parts' time_usec) all equal and below 2**53; then fvec[i] = vals[section 10[i]].
+    Returns the frame count, or NOT_SIMPLE (fvec then unspecified)."""
     k = parse_packed(buf, n, tab, hdr, vals)
     if k < 0:
         return NOT_SIMPLE
@@ -328,6 +329,8 @@ def parse_sensor_packed(buf, n, tab, hdr, vals, fvec):
     if j != want.shape[0]:
         return NOT_SIMPLE
     t = vals[times[0]]
+    if t >= _EXACT_INT_MAX:  # maybe not exact (2**53 + 1 reads as 2**53): the general parser decides
+        return NOT_SIMPLE
     for i in range(1, times.shape[0]):
         if vals[times[i]] != t:
             return NOT_SIMPLE

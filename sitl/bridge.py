@@ -167,6 +167,9 @@ class SimBridge:
         act_id = fast.msgid
         if rows[-1][0] != act_id or any(r[0] == act_id for r in rows[:-1]):
             return None
+        act = fast.actuator_frame()
+        if act is None:
+            return None
         self.parser.frames += k
         self.fast_chunks += 1
         for mid, sysid, compid, seq, start, length in rows[:-1]:
@@ -175,7 +178,7 @@ class SimBridge:
         start, length = rows[-1][4], rows[-1][5]
         if self.tlog is not None:
             self._tlog_buf.append(data[start : start + length])
-        act = self._check_actuators(fast.actuator_frame(), t_us)
+        act = self._check_actuators(act, t_us)
         return _NO_ANSWER if act is None else act
 
     def _handle(self, parsed, raw: bytes, t_us: int) -> SimActuatorFrame | None:

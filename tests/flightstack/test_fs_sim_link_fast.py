@@ -112,3 +112,29 @@ def test_fast_path_gives_what_the_general_parser_gives():
     assert a_counters["assembler_incomplete"] > 5
     assert len(a_answers) == len(b_answers) >= 2 * STEPS
     assert a_answers == b_answers
+
+
+def test_a_time_float64_cannot_hold_is_answered_exactly():
+    """time_usec >= 2**53 (a hostile or broken simulator) takes the struct codec: the answer echoes it exactly."""
+    from protocol.simlink import SimSensorFrame
+
+    class _Capture:
+        def __init__(self) -> None:
+            self.sent = b""
+
+        def send(self, data: bytes) -> None:
+            self.sent += data
+
+    app = VehicleApp(ParamStore(), gcs_urls=[], instance=INST)
+    link = _Capture()
+    loop = SimLinkLoop(link, app, sysid=ids.vehicle_sysid(INST), compid=1)
+    try:
+        for t in (1000, 2**53 + 1):
+            link.sent = b""
+            loop._tick(SimSensorFrame(t, quat_ned_frd=(1.0, 0.0, 0.0, 0.0)))
+            frames = codec.FrameParser().feed(link.sent)
+            assert codec.decode_actuator_frame(frames).time_usec == t
+            cs = [f for f in frames if f[0] == codec.codec_for("CONTROLLER_STATUS").msgid]
+            assert codec.decode(cs[0][0], cs[0][4])[0] == t
+    finally:
+        app.close()

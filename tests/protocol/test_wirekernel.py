@@ -151,6 +151,7 @@ def test_sensor_fast_path_takes_only_one_clean_frame():
         "two frames": data + codec.encode_sensor_frame(later, ss),
         "parts of two steps": mixed,
         "split across reads": data[:100],
+        "a time_usec float64 cannot hold": codec.encode_sensor_frame(dataclass_replace(f, time_usec=2**53 + 1), ss),
         "garbage after": data + b"\x00",
         "garbage before": b"\x55" + data,
         "bad CRC": data[:-1] + bytes([data[-1] ^ 1]),
@@ -212,6 +213,11 @@ def test_answer_encoder_writes_controller_status_then_actuators():
         assert ap.parse(ref) == 2
         got = ap.actuator_frame()
         assert got == codec.decode_actuator_frame(ref)
+    # a time_usec beyond 2**53 is left to the general parser, which reads it exactly
+    far = codec.encode_actuator_frame(SimActuatorFrame(2**60 + 1, (0.0,) * 16), codec.SeqState(3, 1))
+    ap = fastcodec.AnswerParser()
+    assert ap.parse(far) == 1 and ap.actuator_frame() is None
+    assert codec.decode_actuator_frame(far).time_usec == 2**60 + 1
 
 
 def test_values_the_wire_cannot_carry_are_a_codec_error_naming_the_field():
