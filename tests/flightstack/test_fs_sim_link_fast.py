@@ -56,6 +56,11 @@ def _bogus_hil_sensor(raw: bytes) -> list:
 
 
 def _fly(fast: bool):
+    # the kernels first, as the flightstack process does before it connects: on a fresh checkout their
+    # first compile takes longer than the simulator side below waits
+    from flightstack.__main__ import _warm_up
+
+    _warm_up()
     port = ids.sim_port(INST)
     listener = socket.create_server(("127.0.0.1", port), reuse_port=False)
     cfg, state = scenarios.setup("paper-sim1", load_sim_config(None, []))
@@ -70,7 +75,7 @@ def _fly(fast: bool):
     th = threading.Thread(target=lambda: result.setdefault("reason", loop.run()), daemon=True)
     th.start()
     conn, _ = listener.accept()
-    conn.settimeout(5.0)
+    conn.settimeout(60.0)
     rng = random.Random(9)
     ss = codec.SeqState(ids.vehicle_sysid(INST), 51)
     answers = []

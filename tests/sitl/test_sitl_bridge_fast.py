@@ -63,6 +63,7 @@ def _answer_chunks(rng: random.Random, t: int, ss: codec.SeqState) -> list[bytes
 
 def _fly(tmp_path, name: str, fast: bool, steps: int = 120):
     """Run `steps` lockstep steps through a SimBridge on a real TCP link, answering from a plain socket."""
+    fastcodec.warm_up()  # as the simulator process does before its link opens
     cfg, state = scenarios.setup("hover", load_sim_config(None, []))
     plant = Plant(cfg, np.random.default_rng(0))
     plant.reset(state)
