@@ -85,14 +85,19 @@ def load_param_file(path: str) -> list[tuple[str, str, int]]:
 def _warm_up() -> None:
     """Compile (or load from numba's cache) the control kernels before the sim link opens, on a throwaway
     scheduler, so that no tick of the run waits on the compiler."""
+    import numpy as np
+
+    from flightstack.control import layout
     from flightstack.params import ParamStore
     from flightstack.scheduler import Scheduler
+    from flightstack.status import N_STATUS, status_into
     from protocol import fastcodec
     from protocol.simlink import SimSensorFrame
 
     s = Scheduler(ParamStore())
     s.arm()
     s.on_sensor_frame(SimSensorFrame(0))
+    status_into(0, s.setpoint_vector, np.zeros(layout.NO), True, 0, np.zeros(N_STATUS))
     fastcodec.warm_up()
 
 

@@ -68,7 +68,9 @@ def _fly(fast: bool):
     plant.reset(state)
     app = VehicleApp(ParamStore(), gcs_urls=[], instance=INST, scenario="paper-sim1")
     link = open_link(f"tcp:127.0.0.1:{port}", connect_timeout_s=5.0)
-    loop = SimLinkLoop(link, app, sysid=ids.vehicle_sysid(INST), compid=1, duration_us=STEPS * 1000)
+    # stall timeout: this test's simulator side compiles its own kernels on first use (a fresh checkout)
+    loop = SimLinkLoop(link, app, sysid=ids.vehicle_sysid(INST), compid=1, duration_us=STEPS * 1000,
+                       stall_timeout_s=60.0)  # fmt: skip
     if not fast:
         loop._fast.sensor_frame = lambda data: None  # the general parser and assembler only
     result = {}
