@@ -25,7 +25,7 @@ from protocol import codec, fastcodec
 from protocol.codec import FrameParser, SensorFrameAssembler, SeqState
 from protocol.links import LinkClosed
 from protocol.mav import dialect
-from protocol.simlink import N_CONTROLS, SimSensorFrame
+from protocol.simlink import SimSensorFrame
 
 log = logging.getLogger(__name__)
 
@@ -66,8 +66,6 @@ class SimLinkLoop:
         self.asm = SensorFrameAssembler()
         self._fast = fastcodec.SensorFrameParser()  # the usual chunk: exactly one sensor frame, one call
         self._answer = np.zeros(fastcodec.ANSWER_ENCODER.src_len)
-        self._n_status = fastcodec.ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"][0]  # CONTROLLER_STATUS comes first
-        self._act_where = fastcodec.ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"]
         self.duration_us = duration_us
         self.stall_timeout_s = stall_timeout_s
         self.connect_timeout_s = connect_timeout_s
@@ -187,12 +185,8 @@ class SimLinkLoop:
             return codec.pack_controller_status(self.ss, *self.app.controller_status_fields()) + \
                 codec.encode_actuator_frame(act, self.ss)
         v = self._answer
-        v[: self._n_status] = self.app.controller_status_vector()
-        c = act.controls
-        if len(c) != N_CONTROLS:
-            raise codec.CodecError(f"controls must have {N_CONTROLS} values, got {len(c)}")
-        for where, value in zip(self._act_where, (act.time_usec, c, act.mode, act.flags), strict=True):
-            v[where] = value
+        v[: fastcodec.ANSWER_STATUS_LEN] = self.app.controller_status_vector()
+        fastcodec.put_actuator_frame(v, act)
         return fastcodec.ANSWER_ENCODER.encode(v, self.ss)
 
     def profile(self) -> dict[str, float]:

@@ -184,6 +184,23 @@ _answer_src, ANSWER_FIELDS = _xml_source(_ANSWER)
 ANSWER_ENCODER = FastEncoder(_ANSWER, _answer_src, {})
 """CONTROLLER_STATUS then HIL_ACTUATOR_CONTROLS from one vector: each message's fields in XML order, arrays
 flattened; ANSWER_FIELDS[message][i] is the index or slice of its i-th field (XML order)."""
+ANSWER_STATUS_LEN = ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"][0]  # CONTROLLER_STATUS fills the vector up to here
+
+
+def put_status_fields(v: np.ndarray, fields) -> None:
+    """Write CONTROLLER_STATUS fields (XML order, as the message constructor takes them) into answer vector v."""
+    for where, value in zip(ANSWER_FIELDS["CONTROLLER_STATUS"], fields, strict=True):
+        v[where] = value
+
+
+def put_actuator_frame(v: np.ndarray, act: SimActuatorFrame) -> None:
+    """Write an actuator frame into answer vector v (CodecError when it has not N_CONTROLS controls)."""
+    c = act.controls
+    if len(c) != N_CONTROLS:
+        raise CodecError(f"controls must have {N_CONTROLS} values, got {len(c)}")
+    for where, value in zip(ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"], (act.time_usec, c, act.mode, act.flags),
+                            strict=True):  # fmt: skip
+        v[where] = value
 
 
 # --- parsing ------------------------------------------------------------------------------------------------
@@ -198,20 +215,17 @@ class FastParser:
         self.known_ids = np.array([_CODECS_BY_NAME[m].msgid for m in HOT_MESSAGES], np.int64)
         self.known_ce = np.array([_CODECS_BY_NAME[m].crc_extra for m in HOT_MESSAGES], np.int64)
         self.unpack_ids = np.array([_CODECS_BY_NAME[m].msgid for m in unpack], np.int64)
-        types, tstart, sstart = [], [], []
+        types, start = [], []  # message m's wire types, and its values in `vals`, both from start[m]
         for m in unpack:
-            tstart.append(len(types))
-            sstart.append(len(types))
+            start.append(len(types))
             types += _wire_types(m)
         self.types = np.array(types, np.int64)
         self.nvals = np.array([len(_wire_types(m)) for m in unpack], np.int64)
-        self.type_start = np.array(tstart, np.int64)
-        self.slot_start = np.array(sstart, np.int64)
-        self.slot = dict(zip(unpack, sstart, strict=True))
+        self.start = np.array(start, np.int64)
+        self.slot = dict(zip(unpack, start, strict=True))
         self.hdr = np.zeros((self.MAX_FRAMES, 6), np.int64)
         self.vals = np.zeros(len(types), np.float64)
-        self._sections = (self.known_ids, self.known_ce, self.unpack_ids, self.types, self.nvals, self.type_start,
-                          self.slot_start)  # fmt: skip
+        self._sections = (self.known_ids, self.known_ce, self.unpack_ids, self.types, self.nvals, self.start)
         self._tab = wk.pack_tables(*self._sections)
 
     def parse(self, data: bytes) -> int:

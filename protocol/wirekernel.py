@@ -22,7 +22,6 @@ import numpy as np
 from numba import njit as _numba_njit
 
 T_U8, T_I8, T_U16, T_I16, T_U32, T_I32, T_U64, T_I64, T_F32, T_F64 = range(10)
-TYPE_SIZE = (1, 1, 2, 2, 4, 4, 8, 8, 4, 8)
 STRUCT_TYPE = {
     "B": T_U8,
     "b": T_I8,
@@ -195,14 +194,14 @@ def _get_int(pay, o, t):
 
 
 @njit
-def parse(buf, n, known_ids, known_ce, unpack_ids, types, nvals, type_start, slot_start, hdr, vals):
+def parse(buf, n, known_ids, known_ce, unpack_ids, types, nvals, start, hdr, vals):
     """Check and unpack buf[:n] when it is a run of complete, unsigned MAVLink 2 frames of known ids
     (known_ids / known_ce) with good CRCs and nothing else; else NOT_SIMPLE (the caller's general parser
     then handles it, counting what is wrong).
 
     Frame i: hdr[i] = (msgid, sysid, compid, seq, start, length) (hdr has room for hdr.shape[0] frames,
     more is NOT_SIMPLE). A frame whose id is unpack_ids[j] is unpacked (truncated payloads zero-padded) into
-    vals[slot_start[j]:], its types from types[type_start[j]:] (nvals[j] values). Returns the frame count."""
+    vals[start[j]:], its types from types[start[j]:] (nvals[j] values). Returns the frame count."""
     u4 = np.empty(1, np.uint32)
     f4 = u4.view(np.float32)
     f8 = np.empty(1, np.float64)
@@ -241,10 +240,9 @@ def parse(buf, n, known_ids, known_ce, unpack_ids, types, nvals, type_start, slo
                 for q in range(plen, 256 + 8):
                     pay[q] = 0
                 o = 0
-                t0 = type_start[j]
-                s0 = slot_start[j]
+                s0 = start[j]
                 for q in range(nvals[j]):
-                    t = types[t0 + q]
+                    t = types[s0 + q]
                     if t == T_F32:
                         u4[0] = (
                             np.uint32(pay[o])
@@ -299,21 +297,21 @@ def encode_packed(src, tab, consts, seq, sysid, compid, buf):
 
 @njit
 def parse_packed(buf, n, tab, hdr, vals):
-    """`parse` with tab = pack_tables(known_ids, known_ce, unpack_ids, types, nvals, type_start, slot_start)."""
-    return parse(buf, n, _sec(tab, 0), _sec(tab, 1), _sec(tab, 2), _sec(tab, 3), _sec(tab, 4), _sec(tab, 5),
-                 _sec(tab, 6), hdr, vals)  # fmt: skip
+    """`parse` with tab = pack_tables(known_ids, known_ce, unpack_ids, types, nvals, start)."""
+    return parse(buf, n, _sec(tab, 0), _sec(tab, 1), _sec(tab, 2), _sec(tab, 3), _sec(tab, 4), _sec(tab, 5), hdr,
+                 vals)  # fmt: skip
 
 
 @njit
 def parse_sensor_packed(buf, n, tab, hdr, vals, fvec):
-    """`parse_packed` (sections 0-6 of tab), then the check that the chunk is exactly one sensor frame:
-    the ids of section 7 once each and in that order, any others from section 8 only, the value slots of
-    section 9 (the parts' time_usec) all equal and below 2**53; then fvec[i] = vals[section 10[i]].
+    """`parse_packed` (sections 0-5 of tab), then the check that the chunk is exactly one sensor frame:
+    the ids of section 6 once each and in that order, any others from section 7 only, the value slots of
+    section 8 (the parts' time_usec) all equal and below 2**53; then fvec[i] = vals[section 9[i]].
     Returns the frame count, or NOT_SIMPLE (fvec then unspecified)."""
     k = parse_packed(buf, n, tab, hdr, vals)
     if k < 0:
         return NOT_SIMPLE
-    want, extra, times, index = _sec(tab, 7), _sec(tab, 8), _sec(tab, 9), _sec(tab, 10)
+    want, extra, times, index = _sec(tab, 6), _sec(tab, 7), _sec(tab, 8), _sec(tab, 9)
     j = 0
     for i in range(k):
         mid = hdr[i, 0]

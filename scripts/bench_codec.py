@@ -135,11 +135,8 @@ def run(batches: int, per_batch: int, timer: str = "wall") -> dict:
                  (0.1, 0.2, 0.3, 0.01, 0.02, 0.03), (0.5, -0.2, 0.1), (0.01, 0.02, 0.0), (23.5, 0.1, 0.2, 0.0),
                  0, 0x3F)  # fmt: skip
     ans = np.zeros(fastcodec.ANSWER_ENCODER.src_len)
-    for where, value in zip(fastcodec.ANSWER_FIELDS["CONTROLLER_STATUS"], cs_fields, strict=True):
-        ans[where] = value
-    for where, value in zip(fastcodec.ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"],
-                            (af.time_usec, af.controls, af.mode, af.flags), strict=True):  # fmt: skip
-        ans[where] = value
+    fastcodec.put_status_fields(ans, cs_fields)
+    fastcodec.put_actuator_frame(ans, af)
     answer_bytes = fastcodec.ANSWER_ENCODER.encode(ans, codec.SeqState(1, 1))
 
     def pymav_pack_answer():

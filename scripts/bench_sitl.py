@@ -213,7 +213,7 @@ def run_without_sockets(scenario: str, duration: float, instance: int) -> dict:
 
 
 def tcp_round_trip_us(cpu: int | None, n: int = 20000) -> float:
-    """Median-free mean wall time (us) of one lockstep-sized TCP round trip (475 bytes one way, 190 back)
+    """Mean wall time (us) of one lockstep-sized TCP round trip (475 bytes one way, 190 back)
     between two Python processes on `cpu` (None: unpinned): the floor of `transport`."""
     import socket
 

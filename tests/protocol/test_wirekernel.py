@@ -4,6 +4,7 @@ hands everything it does not handle to the general parser."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 
@@ -142,7 +143,7 @@ def test_sensor_fast_path_takes_only_one_clean_frame():
     hsq = codec.pack_hil_state_quaternion(ss, f.time_usec, (1.0, 0, 0, 0), 0, 0, 0, 1, 2, 3, 0, 0, 0, 0, 0, 0, 0, 0)
     assert sp.sensor_frame(data + hsq) is not None  # the lower-rate extras may come along
     assert sp.sensor_frame(hsq + data) is not None
-    later = dataclass_replace(f, time_usec=f.time_usec + 1000)
+    later = dataclasses.replace(f, time_usec=f.time_usec + 1000)
     mixed = raw[0] + codec.encode_sensor_frame(later, ss)[len(raw[0]) :]
     bad = {
         "empty": b"",
@@ -151,7 +152,7 @@ def test_sensor_fast_path_takes_only_one_clean_frame():
         "two frames": data + codec.encode_sensor_frame(later, ss),
         "parts of two steps": mixed,
         "split across reads": data[:100],
-        "a time_usec float64 cannot hold": codec.encode_sensor_frame(dataclass_replace(f, time_usec=2**53 + 1), ss),
+        "a time_usec float64 cannot hold": codec.encode_sensor_frame(dataclasses.replace(f, time_usec=2**53 + 1), ss),
         "garbage after": data + b"\x00",
         "garbage before": b"\x55" + data,
         "bad CRC": data[:-1] + bytes([data[-1] ^ 1]),
@@ -166,12 +167,6 @@ def test_sensor_fast_path_takes_only_one_clean_frame():
         assert sp.sensor_frame(chunk) is None, why
     # and the general parser still reads what the fast path refused
     assert codec.decode_sensor_frame(hsq + data) == codec.decode_sensor_frame(data)
-
-
-def dataclass_replace(f, **kw):
-    import dataclasses
-
-    return dataclasses.replace(f, **kw)
 
 
 def _signed_heartbeat() -> bytes:
@@ -202,11 +197,8 @@ def test_answer_encoder_writes_controller_status_then_actuators():
         except (codec.CodecError, OverflowError, Exception):  # noqa: BLE001 - values the wire cannot carry
             continue
         v = np.zeros(fastcodec.ANSWER_ENCODER.src_len)
-        for where, value in zip(fastcodec.ANSWER_FIELDS["CONTROLLER_STATUS"], fields, strict=True):
-            v[where] = value
-        for where, value in zip(fastcodec.ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"],
-                                (act.time_usec, act.controls, act.mode, act.flags), strict=True):  # fmt: skip
-            v[where] = value
+        fastcodec.put_status_fields(v, fields)
+        fastcodec.put_actuator_frame(v, act)
         assert fastcodec.ANSWER_ENCODER.encode(v, ss_fast) == ref
         assert ss_fast.seq == ss_ref.seq == 252
         ap = fastcodec.AnswerParser()

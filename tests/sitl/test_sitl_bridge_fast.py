@@ -31,10 +31,8 @@ def _answer_chunks(rng: random.Random, t: int, ss: codec.SeqState) -> list[bytes
     if rng.random() < 0.1:
         controls = (math.nan, math.inf, -3.0, 2.0) + controls[4:]
     v = np.zeros(fastcodec.ANSWER_ENCODER.src_len)
-    v[0] = t
-    v[fastcodec.ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"][0]] = t
-    v[fastcodec.ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"][1]] = controls
-    v[fastcodec.ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"][3]] = 1
+    v[0] = t  # CONTROLLER_STATUS.time_usec
+    fastcodec.put_actuator_frame(v, SimActuatorFrame(t, controls, 0, 1))
     kind = rng.randrange(8)
     stale = codec.encode_actuator_frame(SimActuatorFrame(t + 7000, (0.5,) * 16), ss)
     if kind == 0:  # a stale answer in a chunk of its own first
