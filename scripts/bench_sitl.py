@@ -18,6 +18,11 @@ The processes are placed as scripts/start_sitl.sh places them (`--cpu auto`: bot
 hand over in a few us instead of waking each other across cores in tens of us), and, for comparison in
 the same run, unpinned (`--cpu none`). `--repeat N` runs N times and prints medians.
 
+It also times each process alone, against a stand-in for the other that replays the other's side of the
+first run's sim.tlog (scripts/recorded_peers.py) and costs a few us per step: the `sitl` against recorded
+answers (it flies the recorded flight), the `flightstack` (with the ground station) against recorded
+sensor frames. Each figure is a ceiling for the pair, whatever the other process and the transport cost.
+
     python scripts/bench_sitl.py [--scenario paper-sim1] [--duration 10] [--repeat 3] [--cpu auto|none|K]
 """
 
@@ -29,6 +34,7 @@ import multiprocessing
 import os
 import pathlib
 import re
+import shutil
 import statistics
 import subprocess
 import sys
@@ -74,15 +80,13 @@ def _profile(text: str, tag: str) -> dict:
     return json.loads(m[-1]) if m else {}
 
 
-def run_processes(scenario: str, duration: float, instance: int, cpu: int | None) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    pre = (lambda: os.sched_setaffinity(0, {cpu})) if cpu is not None else None
+def run_processes(scenario: str, duration: float, instance: int, cpu: int | None,
+                  keep_tlog: str | None = None) -> dict:
+    """One run through both processes; `keep_tlog`: copy its sim.tlog there (for the recorded peers)."""
     with tempfile.TemporaryDirectory() as tmp:
         common = ["--instance", str(instance), "--scenario", scenario, "--duration", str(duration)]
-        sitl = subprocess.Popen([sys.executable, "-m", "sitl", *common, "--speed", "0", "--log-dir", tmp],
-                                env=env, stderr=subprocess.PIPE, text=True, preexec_fn=pre)
-        fs = subprocess.Popen([sys.executable, "-m", "flightstack", *common, "--log-dir", tmp],
-                              env=env, stderr=subprocess.PIPE, text=True, preexec_fn=pre)
+        sitl = _popen("sitl", [*common, "--speed", "0", "--log-dir", tmp], cpu)
+        fs = _popen("flightstack", [*common, "--log-dir", tmp], cpu)
         stop = threading.Event()
         counts: dict = {}
         gcs = threading.Thread(target=_gcs_client, args=(instance, stop, counts), daemon=True)
@@ -97,6 +101,8 @@ def run_processes(scenario: str, duration: float, instance: int, cpu: int | None
                     p.kill()
                     p.wait()
         gcs.join(timeout=5)
+        if keep_tlog is not None and sitl.returncode == 0:
+            shutil.copyfile(os.path.join(tmp, "sim.tlog"), keep_tlog)
     if sitl.returncode != 0 or fs.returncode != 0:
         raise SystemExit(f"run failed: sitl {sitl.returncode}, flightstack {fs.returncode}\n{sitl_err[-2000:]}"
                          f"\n{fs_err[-2000:]}")
@@ -117,6 +123,90 @@ def run_processes(scenario: str, duration: float, instance: int, cpu: int | None
         "transport_us": transport,
         "gcs_messages": sum(counts.values()),
     }
+
+
+def _popen(module: str, args: list[str], cpu: int | None) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    pre = (lambda: os.sched_setaffinity(0, {cpu})) if cpu is not None else None
+    return subprocess.Popen([sys.executable, "-m", module, *args], env=env, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=pre)  # fmt: skip
+
+
+def _finish(p: subprocess.Popen, what: str, timeout_s: float = 120.0) -> str:
+    try:
+        _, err = p.communicate(timeout=timeout_s)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    if p.returncode != 0:
+        raise SystemExit(f"{what} alone failed ({p.returncode}):\n{err[-2000:]}")
+    return err
+
+
+def run_sitl_alone(scenario: str, duration: float, instance: int, cpu: int | None, answers: dict) -> dict:
+    """`sitl` against a stand-in flight stack that replays a recorded run's answers (scripts/recorded_peers):
+    the simulator's own cost per step, plus a near-free peer and the hand-over."""
+    import recorded_peers
+
+    log_dir = tempfile.mkdtemp()
+    try:
+        sitl = _popen("sitl", ["--instance", str(instance), "--scenario", scenario, "--duration", str(duration),
+                               "--speed", "0", "--log-dir", log_dir], cpu)  # fmt: skip
+        old = os.sched_getaffinity(0)
+        try:
+            if cpu is not None:
+                os.sched_setaffinity(0, {cpu})
+            recorded_peers.play_flightstack(ids.sim_port(instance), answers)
+        finally:
+            os.sched_setaffinity(0, old)
+        sp = _profile(_finish(sitl, "sitl"), "step")
+    finally:
+        shutil.rmtree(log_dir, ignore_errors=True)
+    return {"rtf": duration / sp["wall_s"], "step_us": 1e6 * sp["wall_s"] / sp["steps"]}
+
+
+def _play_simulator(port: int, chunks: list, cpu: int | None, conn) -> None:
+    import recorded_peers
+
+    try:
+        if cpu is not None:
+            os.sched_setaffinity(0, {cpu})
+        conn.send(recorded_peers.play_simulator(port, chunks))
+    except Exception as exc:  # noqa: BLE001 - reported to the parent
+        conn.send({"error": repr(exc)})
+    finally:
+        conn.close()
+
+
+def run_flightstack_alone(scenario: str, duration: float, instance: int, cpu: int | None, chunks: list) -> dict:
+    """`flightstack`, with a ground station streaming as in run_processes, against a stand-in simulator that
+    replays a recorded run's sensor frames (scripts/recorded_peers), in a process of its own."""
+    ctx = multiprocessing.get_context("fork")
+    parent, child = ctx.Pipe(duplex=False)
+    player = ctx.Process(target=_play_simulator, args=(ids.sim_port(instance), chunks, cpu, child), daemon=True)
+    player.start()
+    child.close()
+    log_dir = tempfile.mkdtemp()
+    stop = threading.Event()
+    gcs = threading.Thread(target=_gcs_client, args=(instance, stop, {}), daemon=True)
+    try:
+        fs = _popen("flightstack", ["--instance", str(instance), "--scenario", scenario, "--duration",
+                                    str(duration), "--log-dir", log_dir], cpu)  # fmt: skip
+        gcs.start()
+        _finish(fs, "flightstack")
+        r = parent.recv() if parent.poll(30) else {"error": "no result from the stand-in simulator"}
+    finally:
+        stop.set()
+        player.join(timeout=5)
+        if player.is_alive():
+            player.kill()
+        if gcs.is_alive():
+            gcs.join(timeout=5)
+        shutil.rmtree(log_dir, ignore_errors=True)
+    if "error" in r:
+        raise SystemExit(f"stand-in simulator failed: {r['error']}")
+    return {"rtf": 1e-3 * r["steps"] / r["wall_s"], "step_us": 1e6 * r["wall_s"] / r["steps"]}
 
 
 def run_in_process(scenario: str, duration: float) -> float:
@@ -273,14 +363,26 @@ def main() -> int:
     run_in_process(args.scenario, 0.2)  # compile / load the kernels
     procs: dict[str, list] = {k: [] for k in placements}
     inproc, nosock, rtt = [], [], {k: [] for k in placements}
-    for _ in range(args.repeat):  # interleaved, so that every variant sees the same machine load
-        for name, c in placements.items():
-            procs[name].append(run_processes(args.scenario, args.duration, args.instance, c))
-            rtt[name].append(tcp_round_trip_us(c))
-        inproc.append(run_in_process(args.scenario, args.duration))
-        nosock.append(run_without_sockets(args.scenario, args.duration, args.instance))
+    alone: dict[str, list] = {"sitl": [], "flightstack": []}
+    with tempfile.TemporaryDirectory() as keep:
+        recorded = os.path.join(keep, "sim.tlog")
+        for k in range(args.repeat):  # interleaved, so that every variant sees the same machine load
+            for name, c in placements.items():
+                keep_tlog = recorded if k == 0 and c == cpu else None
+                procs[name].append(run_processes(args.scenario, args.duration, args.instance, c, keep_tlog))
+                rtt[name].append(tcp_round_trip_us(c))
+            if k == 0:
+                import recorded_peers
+
+                chunks, answers = recorded_peers.read_steps(recorded)
+            alone["sitl"].append(run_sitl_alone(args.scenario, args.duration, args.instance, cpu, answers))
+            alone["flightstack"].append(run_flightstack_alone(args.scenario, args.duration, args.instance, cpu,
+                                                              chunks))  # fmt: skip
+            inproc.append(run_in_process(args.scenario, args.duration))
+            nosock.append(run_without_sockets(args.scenario, args.duration, args.instance))
     rtf_in = statistics.median(inproc)
     ns = {k: statistics.median(r[k] for r in nosock) for k in nosock[0]}
+    solo = {who: {k: statistics.median(r[k] for r in runs) for k in runs[0]} for who, runs in alone.items()}
     results = {}
     for name, runs in procs.items():
         med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
@@ -290,7 +392,8 @@ def main() -> int:
                          "tcp_round_trip_us": statistics.median(rtt[name])}
     if args.json:
         print(json.dumps({"scenario": args.scenario, "duration_s": args.duration, "repeat": args.repeat,
-                          "in_process_rtf": rtf_in, "without_sockets": ns, "placements": results}, indent=1))
+                          "in_process_rtf": rtf_in, "without_sockets": ns, "placements": results,
+                          "alone_against_recorded_peer": solo}, indent=1))
         return 0
     print(f"scenario {args.scenario}, {args.duration:g} s simulated, median of {args.repeat}")
     print(f"  in one process (closed loop): {rtf_in:6.1f} x real time")
@@ -309,6 +412,14 @@ def main() -> int:
         print(f"    on the wire (encode + decode + transport): {100 * r['wire_share']:.1f} % of a step")
         print(f"    a bare TCP round trip between two Python processes placed so: {r['tcp_round_trip_us']:.1f} us; "
               f"the process boundary costs {med['step_us'] - ns['step_us']:.0f} us per step")
+    where = "not pinned" if cpu is None else f"both on CPU {cpu}"
+    print(f"  each process alone, against a stand-in that replays the other's side of a recorded run "
+          f"(scripts/recorded_peers.py; {where}):")
+    print(f"    sitl alone:                          {solo['sitl']['rtf']:6.1f} x real time "
+          f"({solo['sitl']['step_us']:.0f} us per step)")
+    print(f"    flightstack alone (GCS streaming):   {solo['flightstack']['rtf']:6.1f} x real time "
+          f"({solo['flightstack']['step_us']:.0f} us per step)")
+    print("    (each is a ceiling for the pair: with the other process costing nothing, lockstep cannot be faster)")
     return 0
 
 

@@ -277,3 +277,5 @@ def test_bench_sitl_runs(tmp_path):
         assert m["rtf"] > 0 and m["gcs_messages"] > 0  # the ground station was connected and streaming
         assert all(m[k] > 0 for k in ("physics_us", "sense_us", "control_us", "encode_us", "decode_us"))
         assert 0 < p["wire_share"] < 1 and p["tcp_round_trip_us"] > 0
+    alone = res["alone_against_recorded_peer"]  # each process against a stand-in replaying the other side
+    assert alone["sitl"]["rtf"] > 0 and alone["flightstack"]["rtf"] > 0
