@@ -1,13 +1,18 @@
-"""scripts/recorded_peers.py: reading a sim.tlog into steps, splitting frames, and both players over real
-TCP sockets on loopback against each other (the benchmark runs them against the real processes)."""
+"""scripts/recorded_peers.py: reading a sim.tlog into steps, splitting frames, and both players over real TCP
+sockets on loopback against each other (the benchmark runs them against the real processes); and
+scripts/bench_handover.py runs."""
 
 from __future__ import annotations
 
+import os
+import pathlib
+import subprocess
+import sys
 import threading
 
 import pytest
-
 import recorded_peers as rp
+
 from protocol import codec, ids
 from protocol.simlink import SimActuatorFrame
 from protocol.tlog import TlogWriter
@@ -22,8 +27,8 @@ def _recording(tmp_path, steps: int = 3):
     chunks, answers = [], {}
     for k in range(steps):
         t = 1000 * k
-        chunk = codec.encode(sim, "HIL_SENSOR", t, *([0.0] * 13), 0, 0) + \
-            codec.encode(sim, "JOINT_STATE", t, [0.1, 0.2], [0.0, 0.0], [0.0, 0.0])
+        chunk = codec.encode(sim, "HIL_SENSOR", t, *([0.0] * 13), 0, 0)
+        chunk += codec.encode(sim, "JOINT_STATE", t, [0.1, 0.2], [0.0, 0.0], [0.0, 0.0])
         w.write_many(rp.split_frames(chunk)[0])
         if k == 1:
             w.write(codec.encode(fs, "HEARTBEAT", 2, 12, 0, 0, 0, 3))  # not part of an answer
@@ -75,3 +80,14 @@ def test_players_replay_a_recording_to_each_other(tmp_path):
     assert not sim.is_alive()
     assert out["sim"]["steps"] == 49 and out["fs"]["steps"] == 49  # counted from the first answer
     assert out["sim"]["wall_s"] > 0 and out["fs"]["wall_s"] > 0
+
+
+def test_bench_handover_runs():
+    """scripts/bench_handover.py runs (short) and prints a row per placement it can try."""
+    r = subprocess.run([sys.executable, "scripts/bench_handover.py", "--work", "50", "--trips", "200", "--repeat",
+                        "1"], cwd=pathlib.Path(__file__).resolve().parents[2], capture_output=True, text=True,
+                       timeout=120)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "one CPU, blocking" in r.stdout
+    if len(os.sched_getaffinity(0)) > 1:
+        assert "two CPUs, busy-polling" in r.stdout and "two CPUs, blocking" in r.stdout

@@ -1,0 +1,125 @@
+#!/usr/bin/env python3
+"""How two Python processes in lockstep best hand over on this machine: blocking or busy-polling, one CPU or two.
+
+Each round trip: process A sends a 475-byte frame over TCP on 127.0.0.1, B receives it, does `--work`
+iterations of a Python loop, answers 190 bytes; A receives and does the same work. That is the shape of a
+SITL step (simulator work, flight-stack work, two hand-overs). Placements:
+
+    one CPU, blocking       both processes pinned to the same CPU, blocking recv (what start_sitl.sh does)
+    two CPUs, blocking      one process per CPU, blocking recv (the peer sleeps and must be woken)
+    two CPUs, busy-polling  one process per CPU, non-blocking recv in a loop (the peer never sleeps)
+
+Prints the median round trip (us) without work and with work, and the work's own time in one process.
+Needs two CPUs for the two-CPU rows.
+
+    python scripts/bench_handover.py [--work 1000] [--trips 5000] [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import statistics
+import sys
+import time
+
+
+def _work(n: int) -> int:
+    s = 0
+    for i in range(n):
+        s += i
+    return s
+
+
+def _recv(sock: socket.socket, spin: bool, deadline: float) -> bytes:
+    if not spin:
+        return sock.recv(4096)
+    while True:
+        try:
+            return sock.recv(4096)
+        except BlockingIOError:
+            if time.monotonic() > deadline:
+                raise TimeoutError("peer silent") from None
+
+
+def round_trip_us(cpu_a: int, cpu_b: int, spin: bool, work: int, trips: int) -> float:
+    """Mean wall time of one round trip (us), both sides doing `work` per trip."""
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+    deadline = time.monotonic() + 60.0
+    pid = os.fork()
+    if pid == 0:  # B: answers
+        try:
+            os.sched_setaffinity(0, {cpu_b})
+            listener.settimeout(10.0)
+            c, _ = listener.accept()
+            c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            c.settimeout(None if spin else 10.0)
+            c.setblocking(not spin)
+            answer = b"a" * 190
+            for _ in range(trips):
+                if not _recv(c, spin, deadline):
+                    break
+                _work(work)
+                c.send(answer)
+        finally:
+            os._exit(0)
+    listener.close()
+    old = os.sched_getaffinity(0)
+    try:
+        os.sched_setaffinity(0, {cpu_a})
+        c = socket.create_connection(("127.0.0.1", port), timeout=10.0)
+        c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        c.setblocking(not spin)
+        if not spin:
+            c.settimeout(10.0)
+        frame = b"s" * 475
+        t0 = time.perf_counter()
+        for _ in range(trips):
+            c.send(frame)
+            _recv(c, spin, deadline)
+            _work(work)
+        dt = time.perf_counter() - t0
+        c.close()
+    finally:
+        os.sched_setaffinity(0, old)
+        os.waitpid(pid, 0)
+    return 1e6 * dt / trips
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--work", type=int, default=1000, help="loop iterations of work per side per trip")
+    ap.add_argument("--trips", type=int, default=5000)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    cpus = sorted(os.sched_getaffinity(0))
+    rows = [("one CPU, blocking", cpus[0], cpus[0], False)]
+    if len(cpus) > 1:
+        rows += [("two CPUs, blocking", cpus[0], cpus[1], False), ("two CPUs, busy-polling", cpus[0], cpus[1], True)]
+    else:
+        print("one CPU available: the two-CPU rows are skipped", file=sys.stderr)
+    res: dict[str, dict[int, list[float]]] = {r[0]: {0: [], args.work: []} for r in rows}
+    work_us = []
+    for _ in range(args.repeat):  # interleaved, so that every row sees the same machine load
+        for _ in range(200):  # warm up
+            _work(args.work)
+        t0 = time.perf_counter()
+        for _ in range(args.trips):
+            _work(args.work)
+        work_us.append(1e6 * (time.perf_counter() - t0) / args.trips)
+        for name, a, b, spin in rows:
+            for w in (0, args.work):
+                res[name][w].append(round_trip_us(a, b, spin, w, args.trips))
+    w_us = statistics.median(work_us)
+    print(f"work: {args.work} loop iterations = {w_us:.1f} us in one process; median of {args.repeat}")
+    print(f"  {'placement':26s} {'round trip, no work':>20s} {'with work on both sides':>24s} {'minus 2 x work':>15s}")
+    for name, by_work in res.items():
+        rt0, rtw = statistics.median(by_work[0]), statistics.median(by_work[args.work])
+        print(f"  {name:26s} {rt0:17.1f} us {rtw:21.1f} us {rtw - 2 * w_us:12.1f} us")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
