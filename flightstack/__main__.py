@@ -1,7 +1,7 @@
 """The flight-stack process: `am-flightstack` or `python -m flightstack`.
 
 Connects to the simulator's sim link (TCP 4560+instance, retrying, or zenoh), runs one control tick per
-sensor frame in lockstep, and serves ground stations on the GCS link (UDP: to 14550+N from 18570+N, to
+sensor frame in lockstep, and serves ground stations on the GCS link (UDP: to 14550 from 18570+N, to
 14540+N from 14580+N; answers whoever talks to it). Writes gcs.tlog and params.json into --log-dir.
 
 Exit status: 0 when the run completed (--duration or the scenario's end), 1 when the simulator was lost,
@@ -44,7 +44,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         action="append",
         default=None,
         metavar="URL",
-        help="GCS link URLs (default udpout to 127.0.0.1:14550+N from 18570+N and to 14540+N "
+        help="GCS link URLs (default udpout to 127.0.0.1:14550 from 18570+N and to 14540+N "
         "from 14580+N); repeatable, zenoh:<prefix> allowed",
     )
     ap.add_argument("--params", default=None, help="parameter file, NAME VALUE per line (MAVProxy/QGC)")

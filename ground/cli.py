@@ -55,7 +55,7 @@ def _common_options(p: argparse.ArgumentParser, suppress: bool) -> None:
         default=d(DEFAULT_URL),
         help="MAVLink link to the vehicle: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
         "tcpin:HOST:PORT or zenoh:PREFIX (default %(default)s, the API port of instance 0; "
-        "instance N: port 14540+N; the GCS port is 14550+N)"
+        "instance N: port 14540+N; the GCS port is 14550 for every instance)"
         if not suppress
         else argparse.SUPPRESS,
     )

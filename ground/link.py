@@ -97,7 +97,7 @@ def open_transport(url: str, timeout_s: float = 5.0):
             hint = ""
             if "in use" in str(e) and url.startswith("udpin:"):
                 hint = ("; another ground station holds that port: a second one can listen on the GCS port "
-                        "(udpin:127.0.0.1:14550+N) or talk to the vehicle directly (udpout:127.0.0.1:14580+N)")
+                        "(udpin:127.0.0.1:14550) or talk to the vehicle directly (udpout:127.0.0.1:14580+N)")
             raise LinkError(kind, f"cannot open {url}: {e}{hint}") from e
     if url.startswith("zenoh:"):
         raise LinkError("bad_url", "zenoh URLs need protocol.links, which is not available in this checkout")

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-# --- ports (design.md section 1); every port is offset by the instance number -----------------------
+# --- ports (design.md section 1); every port but the GCS port is offset by the instance number ----------
 SIM_PORT_BASE = 4560  # sitl TCP server
-GCS_PORT_BASE = 14550  # ground stations (QGroundControl, MAVProxy) listen here
+GCS_PORT = 14550  # ground stations (QGroundControl, MAVProxy) listen here, for every instance (PX4)
 API_PORT_BASE = 14540  # MAVSDK / offboard apps listen here
 GCS_LOCAL_PORT_BASE = 18570  # flightstack's local port toward the GCS port
 API_LOCAL_PORT_BASE = 14580  # flightstack's local port toward the API port
@@ -13,10 +13,6 @@ ZENOH_PORT = 7447  # loopback rendezvous of zenoh links without named endpoints 
 
 def sim_port(instance: int) -> int:
     return SIM_PORT_BASE + instance
-
-
-def gcs_port(instance: int) -> int:
-    return GCS_PORT_BASE + instance
 
 
 def api_port(instance: int) -> int:

@@ -4,8 +4,8 @@
 Starts `scripts/start_sitl.sh --scenario hover` (instance --instance, --speed, default 1), waits until the
 vehicle holds its 2 m hover target, then sends --packets hostile datagrams at --rate per second, alternating
 between the vehicle's GCS-link socket (127.0.0.1:18570+N) and its API-link socket (127.0.0.1:14580+N): those are
-the sockets the flight stack reads (14550+N / 14540+N are where ground stations listen). Meanwhile a ground
-station listens on the GCS port 14550+N, heartbeats at 1 Hz, and records HEARTBEAT and LOCAL_POSITION_NED.
+the sockets the flight stack reads (14550 / 14540+N are where ground stations listen). Meanwhile a ground
+station listens on the GCS port 14550, heartbeats at 1 Hz, and records HEARTBEAT and LOCAL_POSITION_NED.
 
 Packet kinds (weighted, from one seeded generator):
   random      random bytes, 1..300 long
@@ -407,7 +407,7 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
         # the figures are tracked online: keep few messages, so that the listener's own heap (and its garbage
         # collector's pauses, which would stamp late heartbeats) stays small over a long run
         gcs.max_kept = 20_000
-        drops0 = udp_drops(ids.gcs_port(instance))
+        drops0 = udp_drops(ids.GCS_PORT)
         say(f"fuzzing: {packets} packets at {rate:g}/s to {targets}, {len(names)} parameter names")
         # the sender runs in its own process: in this one it would starve the listening GCS of the GIL, and the
         # wall-clock stamps of the heartbeats would measure the fuzzer instead of the vehicle
@@ -437,7 +437,7 @@ def run(packets: int, seed: int, instance: int, rate: float, speed: float, log_d
         err, n_pos = tracker.err_m, tracker.positions
         still = gcs.param_get(names[0] if names else "MPC_XY_VEL_MAX", timeout_s=10) is not None
         alive = sitl.proc.poll() is None
-        drops1 = udp_drops(ids.gcs_port(instance))
+        drops1 = udp_drops(ids.GCS_PORT)
         res.update(rtf_before=round(rtf_before, 3), listener_rcvbuf_bytes=gcs.rcvbuf_bytes,
                    listener_kernel_drops=None if drops0 is None or drops1 is None else drops1 - drops0)
         res.update(packets=sent, per_kind=per_kind, fuzz_wall_s=round(fuzz_s, 2), sim_link_intrusions=intr,

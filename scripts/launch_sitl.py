@@ -33,10 +33,11 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         prog="start_sitl.sh",
         description="Run the aerial-manipulator SITL: the simulator and the flight stack in lockstep at 1 kHz.",
-        epilog="Ground stations: QGroundControl / MAVProxy listen on UDP 14550+N, MAVSDK on 14540+N. "
+        epilog="Ground stations: QGroundControl / MAVProxy listen on UDP 14550 (every instance), MAVSDK on 14540+N. "
         "Exit status: 0 completed, 1 a process failed, 2 bad arguments, 130 interrupted.",
     )
-    ap.add_argument("--instance", type=int, default=0, help="instance N: ports +N, system id N+1 (default 0)")
+    ap.add_argument("--instance", type=int, default=0,
+                    help="instance N: ports +N (the GCS port stays 14550), system id N+1 (default 0)")
     ap.add_argument("--speed", type=float, default=1.0,
                     help="simulated seconds per wall second; 0 = as fast as possible (default 1)")
     ap.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
@@ -222,8 +223,8 @@ def main(argv: list[str] | None = None) -> int:
           f"scenario {args.scenario or '-'}, {f'CPU {args.cpu}' if args.cpu is not None else 'not pinned'}",
           flush=True)
     print(f"[start_sitl] sim link      : {sim_link}", flush=True)
-    print(f"[start_sitl] GCS (QGC, MAVProxy): udpin:0.0.0.0:{ids.gcs_port(n)}   "
-          f"e.g. mavproxy.py --master=udpin:127.0.0.1:{ids.gcs_port(n)}", flush=True)
+    print(f"[start_sitl] GCS (QGC, MAVProxy): udpin:0.0.0.0:{ids.GCS_PORT}   "
+          f"e.g. mavproxy.py --master=udpin:127.0.0.1:{ids.GCS_PORT}", flush=True)
     print(f"[start_sitl] API (MAVSDK, ground CLI): udpin://0.0.0.0:{ids.api_port(n)}   "
           f"e.g. ground --connect udpin:127.0.0.1:{ids.api_port(n)} status", flush=True)
     print(f"[start_sitl] logs          : {log_dir}", flush=True)

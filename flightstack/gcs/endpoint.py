@@ -1,10 +1,10 @@
 """The GCS link of the flight stack: UDP sockets toward ground stations and APIs (design.md section 1).
 
-PX4's conventions: the vehicle sends to `127.0.0.1:14550+i` (GCS) from local port `18570+i` and to
-`127.0.0.1:14540+i` (API) from `14580+i`, and answers whoever talks to it. Every address that sends a valid
-MAVLink frame becomes a peer of that link (at most MAX_PEERS, least recently heard dropped first), so several
-ground stations can share one port. Broadcast messages (no target_system, or 0: telemetry, STATUSTEXT,
-PARAM_VALUE) go to the link's default remote and to all its peers; a message addressed to a system
+PX4's conventions: the vehicle sends to `127.0.0.1:14550` (GCS, the same for every instance) from local port
+`18570+i` and to `127.0.0.1:14540+i` (API) from `14580+i`, and answers whoever talks to it. Every address
+that sends a valid MAVLink frame becomes a peer of that link (at most MAX_PEERS, least recently heard dropped
+first), so several ground stations can share one port. Broadcast messages (no target_system, or 0: telemetry,
+STATUSTEXT, PARAM_VALUE) go to the link's default remote and to all its peers; a message addressed to a system
 (COMMAND_ACK, the mission protocol, PING) goes only to the peers that system was heard from, as MAVLink's
 routing rules ask, so one station's replies do not flood the others (nor a fuzzer's replies a ground
 station); when that system was never heard on the link, it goes to all, as before.
@@ -51,9 +51,10 @@ UDP_RECV_BYTES = 65535
 
 
 def default_gcs_urls(instance: int) -> list[str]:
-    """The two PX4-style links of an instance: GCS port and API port."""
+    """The two PX4-style links of an instance: the GCS port (14550, shared by every instance: a ground station
+    tells the vehicles apart by system id) and the instance's API port."""
     return [
-        f"udpout:127.0.0.1:{ids.gcs_port(instance)}?bind=127.0.0.1:{ids.gcs_local_port(instance)}",
+        f"udpout:127.0.0.1:{ids.GCS_PORT}?bind=127.0.0.1:{ids.gcs_local_port(instance)}",
         f"udpout:127.0.0.1:{ids.api_port(instance)}?bind=127.0.0.1:{ids.api_local_port(instance)}",
     ]
 

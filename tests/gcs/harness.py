@@ -222,8 +222,8 @@ def command(
 
 
 def _ours(c, m) -> bool:
-    """Messages from the vehicle under test only: instance i's GCS port is instance i+10's API port
-    (14550+i == 14540+(i+10)), so another run may send to the same port."""
+    """Messages from the vehicle under test only: every instance sends to the GCS port 14550 (and it is
+    instance 10's API port), so another run may send to the same port."""
     only = getattr(c, "only_sysid", None)
     return only is None or m.get_srcSystem() == only
 

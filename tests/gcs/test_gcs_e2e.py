@@ -31,7 +31,7 @@ def test_real_processes_issue_sequence(procs, tmp_path):
         "--instance", str(INSTANCE), "--speed", "0", "--log-dir", str(tmp_path / "logs"), "--headless", log_path=log
     )
     # the client talks first to the vehicle's GCS-side port and is answered there (PX4's rule): a listener on
-    # 14550+i could also hear instance i+10's API link (14540+(i+10)) of a parallel run
+    # the GCS port 14550 would also hear every other vehicle of a parallel run
     c = mavutil.mavlink_connection(
         f"udpout:127.0.0.1:{ids.gcs_local_port(INSTANCE)}",
         source_system=255,

@@ -109,7 +109,7 @@ def test_heartbeat_identity_streams_intervals_and_one_shots():
 def test_several_ground_stations_and_answering_whoever_talks():
     with SimHarness(instance=12) as h:
         v = h.vehicle
-        gcs = h.gcs_client(port=ids.gcs_port(h.instance))  # listening on the GCS port
+        gcs = h.gcs_client(port=ids.GCS_PORT)  # listening on the GCS port
         api = h.gcs_client(port=ids.api_port(h.instance))  # on the API port
         # a third station that talks first, from an arbitrary port, to the vehicle's GCS-side local port
         third = mavutil.mavlink_connection(
@@ -132,7 +132,7 @@ def test_replies_go_to_the_requester_broadcasts_to_all():
     the station whose system id they address; HEARTBEAT, STATUSTEXT and the PARAM_VALUE after a set go to both."""
     with SimHarness(instance=14) as h:
         v = h.vehicle
-        a = h.gcs_client(port=ids.gcs_port(h.instance), source_system=255)  # on the GCS port (default remote)
+        a = h.gcs_client(port=ids.GCS_PORT, source_system=255)  # on the GCS port (default remote)
         b = mavutil.mavlink_connection(
             f"udpout:127.0.0.1:{ids.gcs_local_port(h.instance)}", source_system=201, dialect="aerial_manipulator"
         )
@@ -262,7 +262,7 @@ def _signed_client(h, key: bytes | None, port: int, srcsys: int = 250):
 def test_signing_rejects_unsigned_wrong_and_replayed(tmp_path):
     with SimHarness(instance=14, signing_key=KEY, log_dir=str(tmp_path)) as h:
         v = h.vehicle
-        good = _signed_client(h, KEY, ids.gcs_port(h.instance))
+        good = _signed_client(h, KEY, ids.GCS_PORT)
         hb = good.wait_heartbeat(timeout=5)
         assert hb is not None and good.mav.signing.goodsig_count > 0, "vehicle must sign what it sends"
         ack = command(good, v.sysid, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)

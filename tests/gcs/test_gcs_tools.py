@@ -115,7 +115,7 @@ def test_mavproxy_connects_sets_a_parameter_arms_takes_off_and_lands():
 
     with SimHarness(instance=27, speed=2.0) as h:
         v = h.vehicle
-        port = ids.gcs_port(h.instance)
+        port = ids.GCS_PORT
         p = subprocess.Popen(
             [
                 sys.executable,

@@ -29,7 +29,8 @@ from tests.ground.cli_env import ENV, PY, ROOT
 START = ROOT / "scripts" / "start_sitl.sh"
 SPEED = float(os.environ.get("GROUND_E2E_SPEED", "2"))
 PLAN = ROOT / "ground" / "missions" / "contact_task.plan"
-# instance numbers whose five ports (4560, 14540, 14550, 14580, 18570 + N) no other test here uses
+# instance numbers whose four ports (4560, 14540, 14580, 18570 + N) no other test here uses (the GCS port 14550 is
+# every instance's; tests run one vehicle at a time)
 INSTANCES = (97, 93, 89)
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(not START.exists(), reason="scripts/start_sitl.sh missing")]
@@ -39,7 +40,7 @@ class Sitl:
     def __init__(self, instance: int, log_dir: pathlib.Path, duration_s: float = 400.0):
         self.instance = instance
         self.api = f"udpin:127.0.0.1:{ids.api_port(instance)}"
-        self.gcs = f"udpin:127.0.0.1:{ids.gcs_port(instance)}"
+        self.gcs = f"udpin:127.0.0.1:{ids.GCS_PORT}"
         self.out = open(log_dir / "start_sitl.out", "w")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(
             ["bash", str(START), "--instance", str(instance), "--speed", str(SPEED), "--headless",

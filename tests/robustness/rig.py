@@ -252,7 +252,7 @@ class SitlRun:
 
     def gcs(self, port: int | None = None, heartbeat_hz: float = 0.0, source_system: int = 255) -> Gcs:
         """A ground station listening on the GCS port of the instance (or `port`)."""
-        port = ids.gcs_port(self.instance) if port is None else port
+        port = ids.GCS_PORT if port is None else port
         g = Gcs(f"udpin:127.0.0.1:{port}", self.sysid, source_system=source_system, heartbeat_hz=heartbeat_hz)
         self._gcs.append(g)
         return g

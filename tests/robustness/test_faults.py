@@ -248,7 +248,7 @@ class Relay(threading.Thread):
     def __init__(self, instance: int, client_port: int, seed: int = 7) -> None:
         super().__init__(daemon=True)
         self.v_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.v_sock.bind(("127.0.0.1", ids.gcs_port(instance)))
+        self.v_sock.bind(("127.0.0.1", ids.GCS_PORT))
         self.c_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.c_sock.bind(("127.0.0.1", 0))
         self.vehicle = ("127.0.0.1", ids.gcs_local_port(instance))

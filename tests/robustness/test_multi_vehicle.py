@@ -1,7 +1,8 @@
-"""Several vehicles side by side: instances 0, 1 and 2 (the real default ports: UDP 14540-14542 / 14550-14552,
-system ids 1-3), each with its sim link over zenoh on its own key (`zenoh:am/<sysid>/sim`), each flown by its
-own ground CLI to its own altitude. None sees the others' commands: every vehicle's gcs.tlog holds commands
-addressed to it only and no frame of another vehicle, and each flies its own altitude (`ground status`).
+"""Several vehicles side by side: instances 0, 1 and 2 (the real default ports: UDP API 14540-14542, all on the
+GCS port 14550 as PX4's instances are, system ids 1-3), each with its sim link over zenoh on its own key
+(`zenoh:am/<sysid>/sim`), each flown by its own ground CLI to its own altitude. One ground station on 14550
+hears all three. None sees the others' commands: every vehicle's gcs.tlog holds commands addressed to it only
+and no frame of another vehicle, and each flies its own altitude (`ground status`).
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import json
 import math
 import subprocess
 import threading
+import time
 
 import pytest
 
@@ -60,6 +62,19 @@ def test_three_vehicles_each_flown_by_its_own_ground_cli(tmp_path):
         for n, r in runs.items():
             assert wait_for(lambda n=n: (s := status(n)) is not None and s.get("pos_ned_m") is not None, 120), \
                 r.text()[-3000:]
+        # a ground station on the GCS port (QGroundControl's default) hears every vehicle's heartbeat
+        gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{ids.GCS_PORT}", dialect="aerial_manipulator")
+        try:
+            heard: set[int] = set()
+            want = {ids.vehicle_sysid(n) for n in INSTANCES}
+            deadline = time.monotonic() + 30
+            while not want <= heard and time.monotonic() < deadline:
+                m = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+                if m is not None:
+                    heard.add(m.get_srcSystem())
+            assert want <= heard, f"heard on {ids.GCS_PORT}: {heard}, want {want}"
+        finally:
+            gcs.close()
         results: dict[int, list] = {}
 
         def fly(n: int) -> None:

@@ -17,6 +17,7 @@ import time
 import numpy as np
 import pytest
 
+from protocol import ids
 from protocol.mav import mavutil
 from tests.system.procs import Procs, read_log, wait_exit
 
@@ -212,6 +213,10 @@ def test_two_instances_side_by_side(procs, tmp_path):
         outs.append(o)
     for p, o in zip(ps, outs, strict=True):
         assert wait_exit(p, 120) == 0, read_log(o)[-2000:]
+    for inst, o in zip((57, 58), outs, strict=True):  # both on the one GCS port (PX4), each on its own API port
+        text = read_log(o)
+        assert f"GCS (QGC, MAVProxy): udpin:0.0.0.0:{ids.GCS_PORT} " in text
+        assert f"API (MAVSDK, ground CLI): udpin://0.0.0.0:{ids.api_port(inst)} " in text
     a = odometry_ned(tmp_path / "57" / "sim.tlog")
     b = odometry_ned(tmp_path / "58" / "sim.tlog")
     assert a.shape == b.shape == (1000, 11)
