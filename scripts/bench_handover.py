@@ -43,20 +43,23 @@ def _recv(sock: socket.socket, spin: bool, deadline: float) -> bytes:
                 raise TimeoutError("peer silent") from None
 
 
-def round_trip_us(cpu_a: int, cpu_b: int, spin: bool, work: int, trips: int) -> float:
-    """Mean wall time of one round trip (us), both sides doing `work` per trip."""
+def round_trip_us(cpu_a: int | None, cpu_b: int | None, spin: bool, work: int, trips: int) -> float:
+    """Mean wall time of one round trip (us), both sides doing `work` per trip; a CPU of None: not pinned."""
     listener = socket.create_server(("127.0.0.1", 0))
     port = listener.getsockname()[1]
     deadline = time.monotonic() + 60.0
     pid = os.fork()
     if pid == 0:  # B: answers
         try:
-            os.sched_setaffinity(0, {cpu_b})
+            if cpu_b is not None:
+                os.sched_setaffinity(0, {cpu_b})
             listener.settimeout(10.0)
             c, _ = listener.accept()
             c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            c.settimeout(None if spin else 10.0)
-            c.setblocking(not spin)
+            if spin:
+                c.setblocking(False)
+            else:
+                c.settimeout(10.0)
             answer = b"a" * 190
             for _ in range(trips):
                 if not _recv(c, spin, deadline):
@@ -68,12 +71,12 @@ def round_trip_us(cpu_a: int, cpu_b: int, spin: bool, work: int, trips: int) -> 
     listener.close()
     old = os.sched_getaffinity(0)
     try:
-        os.sched_setaffinity(0, {cpu_a})
+        if cpu_a is not None:
+            os.sched_setaffinity(0, {cpu_a})
         c = socket.create_connection(("127.0.0.1", port), timeout=10.0)
         c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        c.setblocking(not spin)
-        if not spin:
-            c.settimeout(10.0)
+        if spin:
+            c.setblocking(False)
         frame = b"s" * 475
         t0 = time.perf_counter()
         for _ in range(trips):

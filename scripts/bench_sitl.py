@@ -305,41 +305,9 @@ def run_without_sockets(scenario: str, duration: float, instance: int) -> dict:
 def tcp_round_trip_us(cpu: int | None, n: int = 20000) -> float:
     """Mean wall time (us) of one lockstep-sized TCP round trip (475 bytes one way, 190 back)
     between two Python processes on `cpu` (None: unpinned): the floor of `transport`."""
-    import socket
+    import bench_handover
 
-    listener = socket.create_server(("127.0.0.1", 0))
-    port = listener.getsockname()[1]
-    pid = os.fork()
-    if pid == 0:  # the answering process
-        try:
-            if cpu is not None:
-                os.sched_setaffinity(0, {cpu})
-            c, _ = listener.accept()
-            c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            answer = b"a" * 190
-            for _ in range(n):
-                c.recv(4096)
-                c.send(answer)
-        finally:
-            os._exit(0)
-    listener.close()
-    old = os.sched_getaffinity(0)
-    try:
-        if cpu is not None:
-            os.sched_setaffinity(0, {cpu})
-        c = socket.create_connection(("127.0.0.1", port))
-        c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        frame = b"s" * 475
-        t0 = time.perf_counter()
-        for _ in range(n):
-            c.send(frame)
-            c.recv(4096)
-        dt = time.perf_counter() - t0
-        c.close()
-    finally:
-        os.sched_setaffinity(0, old)
-        os.waitpid(pid, 0)
-    return 1e6 * dt / n
+    return bench_handover.round_trip_us(cpu, cpu, spin=False, work=0, trips=n)
 
 
 def main() -> int:

@@ -93,6 +93,25 @@ def read_steps(path: str) -> tuple[list[bytes], dict[int, bytes]]:
     return [bytes(c) for c in chunks], answers
 
 
+class _StepClock:
+    """Steps and wall time from the first answered step to the last (the start-up is left out)."""
+
+    def __init__(self) -> None:
+        self.steps = 0
+        self.t0: float | None = None
+        self.t_end = 0.0
+
+    def answered(self) -> None:
+        self.t_end = time.perf_counter()
+        if self.t0 is None:
+            self.t0 = self.t_end
+        else:
+            self.steps += 1
+
+    def result(self) -> dict:
+        return {"steps": self.steps, "wall_s": 0.0 if self.t0 is None else self.t_end - self.t0}
+
+
 def _connect(port: int, timeout_s: float) -> socket.socket:
     deadline = time.monotonic() + timeout_s
     while True:
@@ -112,7 +131,7 @@ def play_flightstack(port: int, answers: dict[int, bytes], timeout_s: float = 30
     """Answer a simulator on 127.0.0.1:port with the recorded answers until it closes the link. A sensor
     frame of a time with no recorded answer ends the play (the simulator then stalls, by design)."""
     s = _connect(port, timeout_s)
-    steps, t0, t_end, rest, last = 0, None, None, b"", -1
+    clock, rest, last = _StepClock(), b"", -1
     try:
         while True:
             data = s.recv(65536)
@@ -129,16 +148,12 @@ def play_flightstack(port: int, answers: dict[int, bytes], timeout_s: float = 30
                 last = t
                 ans = answers.get(t)
                 if ans is None:
-                    return {"steps": steps, "wall_s": 0.0 if t0 is None else t_end - t0}
+                    return clock.result()
                 s.sendall(ans)
-                t_end = time.perf_counter()
-                if t0 is None:
-                    t0 = t_end
-                else:
-                    steps += 1
+                clock.answered()
     finally:
         s.close()
-    return {"steps": steps, "wall_s": 0.0 if t0 is None else t_end - t0}
+    return clock.result()
 
 
 def play_simulator(port: int, chunks: list[bytes], timeout_s: float = 30.0) -> dict:
@@ -152,8 +167,7 @@ def play_simulator(port: int, chunks: list[bytes], timeout_s: float = 30.0) -> d
         srv.close()
     c.settimeout(timeout_s)
     c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    t0 = t_end = None
-    steps, rest = 0, b""
+    clock, rest = _StepClock(), b""
     try:
         for chunk in chunks:
             c.sendall(chunk)
@@ -164,11 +178,7 @@ def play_simulator(port: int, chunks: list[bytes], timeout_s: float = 30.0) -> d
                     raise ConnectionError("the flight stack closed the link")
                 frames, rest = split_frames(rest + data)
                 answered = any(msgid(f) == HIL_ACTUATOR_CONTROLS_ID for f in frames)
-            t_end = time.perf_counter()
-            if t0 is None:
-                t0 = t_end
-            else:
-                steps += 1
+            clock.answered()
     finally:
         c.close()
-    return {"steps": steps, "wall_s": 0.0 if t0 is None else t_end - t0}
+    return clock.result()
