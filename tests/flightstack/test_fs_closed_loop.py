@@ -128,6 +128,37 @@ def test_prioritised_allocator_survives_a_large_setpoint_step():
     assert np.max(np.abs(log.err_w_m[-1000:])) < 1e-3
 
 
+def _acceleration_step_error_m(mix_mode: int) -> float:
+    """Largest position error (m) of NTSM+DOB after a step to 2 m/s^2 on both horizontal axes at once (the
+    reference then ramps the velocity to 5 m/s and holds it), as an offboard velocity command would give."""
+    loop = closed_loop.build("paper-sim1", "NTSM+DOB", params={"MIX_MODE": mix_mode}, with_truth=False)
+    loop.scheduler.setpoint_vector_source = None
+    p0 = np.array([0.0, 1.0, 0.0])
+    a = np.array([2.0, 2.0, 0.0])
+    t_acc = 5.0 / np.linalg.norm(a)
+
+    def source(t_us: int) -> Setpoint:
+        t = t_us * 1e-6 - 0.5
+        if t <= 0.0:
+            return Setpoint(pos_w_m=tuple(p0))
+        if t < t_acc:
+            return Setpoint(tuple(p0 + 0.5 * a * t * t), tuple(a * t), tuple(a))
+        v = a * t_acc
+        return Setpoint(tuple(p0 + 0.5 * a * t_acc**2 + v * (t - t_acc)), tuple(v))
+
+    loop.scheduler.setpoint_source = source
+    log = loop.run(8.0)
+    return float(np.max(np.linalg.norm(log.err_w_m[600:], axis=1)))
+
+
+def test_acceleration_step_on_both_axes_needs_the_prioritised_allocator():
+    """The step saturates the rotors. With the spec's per-rotor clipping (MIX_MODE = 0, the default) roll and
+    pitch authority is lost and NTSM+DOB runs away (tens of metres); MIX_MODE = 1 tracks within 0.15 m. This
+    is why MPC_ACC_HOR stays at 1 m/s^2 while MIX_MODE = 0 is the default."""
+    assert _acceleration_step_error_m(1) < 0.15
+    assert _acceleration_step_error_m(0) > 10.0
+
+
 def test_admittance_stiffness_leaves_the_predicted_force_error():
     """K_d > 0: steady force F_d - K_d dx_ss, dx_ss = (F_d + k_e g0) / (k_e + K_d) (spec section 9)."""
     sp = Setpoint(pos_w_m=(0.0, 1.0, 0.0), force_target_n=4.0, arm_mode=ArmMode.CONTACT)
