@@ -101,6 +101,37 @@ def _warm_up() -> None:
     fastcodec.warm_up()
 
 
+def load_params(args: argparse.Namespace):
+    """The parameter store of a run: defaults, then the scenario's overrides (e.g. the paper scenarios' spec
+    mixer), then --params FILE and --param NAME=VALUE, so that the user's values win. ValueError or OSError
+    (naming the file, line and parameter) on a bad file, name or value."""
+    import flightstack.px4_params  # noqa: F401, PLC0415 - registers the PX4 parameter names
+    from flightstack.params import ParamStore  # noqa: PLC0415
+    from flightstack.scenarios import get_scenario  # noqa: PLC0415
+
+    params = ParamStore()
+    if args.scenario is not None:
+        reason = params.set_many(get_scenario(args.scenario).params)
+        if reason:
+            raise ValueError(f"scenario {args.scenario}: {reason}")
+    sets = load_param_file(args.params) if args.params else []
+    for kv in args.param:
+        if "=" not in kv:
+            raise ValueError(f"--param {kv!r}: expected NAME=VALUE")
+        name, value = kv.split("=", 1)
+        sets.append((name.strip(), value.strip(), 0))
+    for name, value, line in sets:
+        where = f"{args.params}:{line}: " if line else "--param: "
+        try:
+            v = float(value)
+        except ValueError:
+            raise ValueError(f"{where}{name}: value {value!r} is not a number") from None
+        reason = params.set(name, v)
+        if reason:
+            raise ValueError(f"{where}{reason}")
+    return params
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     logging.basicConfig(
@@ -116,28 +147,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     import flightstack.px4_params  # noqa: F401 - registers the PX4 parameter names
-    from flightstack.params import ParamStore
     from flightstack.sim_link import SimEndReason, SimLinkLoop
     from flightstack.vehicle import VehicleApp
     from protocol.links import LinkError, open_link
 
-    params = ParamStore()
     try:
-        sets = load_param_file(args.params) if args.params else []
-        for kv in args.param:
-            if "=" not in kv:
-                raise ValueError(f"--param {kv!r}: expected NAME=VALUE")
-            name, value = kv.split("=", 1)
-            sets.append((name.strip(), value.strip(), 0))
-        for name, value, line in sets:
-            where = f"{args.params}:{line}: " if line else "--param: "
-            try:
-                v = float(value)
-            except ValueError:
-                raise ValueError(f"{where}{name}: value {value!r} is not a number") from None
-            reason = params.set(name, v)
-            if reason:
-                raise ValueError(f"{where}{reason}")
+        params = load_params(args)
         key = load_signing_key(args.signing_key) if args.signing_key else None
     except (OSError, ValueError, KeyError) as exc:
         log.error("%s", exc)
@@ -167,6 +182,7 @@ def main(argv: list[str] | None = None) -> int:
             mission_file=args.mission,
             log_dir=args.log_dir,
             signing_key=key,
+            apply_scenario_params=False,  # load_params set them, under the user's values
         )
     except (LinkError, OSError, ValueError) as exc:
         log.error("cannot start the vehicle: %s", exc)

@@ -153,7 +153,7 @@ def _control_params() -> list[ParamDef]:
         _f("MIX_CM", 2.5e-7, 1e-10, 1e-3, "N m/(rad/s)^2", "Rotor drag-torque coefficient c_M"),
         _f("MIX_W_MIN", 100.0, 0.0, 5000.0, "rad/s", "Lowest rotor speed command while armed"),
         _f("MIX_W_MAX", 1100.0, 1.0, 5000.0, "rad/s", "Highest rotor speed command"),
-        _i("MIX_MODE", 0, 0, 1, "", "Saturation: 0 clip each rotor (spec); 1 keep roll/pitch, then thrust, then yaw"),
+        _i("MIX_MODE", 1, 0, 1, "", "Saturation: 1 roll/pitch, then thrust, then yaw (PX4); 0 clip each rotor (spec)"),
         _f("ADM_MD", 1.0, 1e-3, 100.0, "kg", "Admittance virtual mass M_d"),
         _f("ADM_DD", 50.0, 0.0, 1e4, "N s/m", "Admittance damping D_d"),
         _f("ADM_KD", 0.0, 0.0, 1e5, "N/m", "Admittance stiffness K_d (0: integral force action)"),

@@ -104,11 +104,15 @@ class FlightScenario:
         return Setpoint.from_vector(v)
 
 
+# The paper's scenarios fly the spec's mixer (per-rotor clipping, spec section 3): Sim 1 and 2 clip in their
+# first ~30 ticks, and the prioritised allocator (the flight stack's default) would move them by up to 4 mm.
+_SPEC_MIXER = {"MIX_MODE": 0}
+
 SCENARIOS: dict[str, FlightScenario] = {
     "hover": FlightScenario("hover", HOVER, 20.0, {}, "take off from home, hover 2 m above it"),
-    "paper-sim1": FlightScenario("paper-sim1", SIM1, 30.0, {}, "spec Sim 1: spiral, arm held"),
-    "paper-sim2": FlightScenario("paper-sim2", SIM2, 30.0, {}, "spec Sim 2: spiral, arm swinging"),
-    "paper-sim3": FlightScenario("paper-sim3", SIM3, 30.0, {}, "spec Sim 3: slide along y, 4 N"),
+    "paper-sim1": FlightScenario("paper-sim1", SIM1, 30.0, _SPEC_MIXER, "spec Sim 1: spiral, arm held"),
+    "paper-sim2": FlightScenario("paper-sim2", SIM2, 30.0, _SPEC_MIXER, "spec Sim 2: spiral, arm swinging"),
+    "paper-sim3": FlightScenario("paper-sim3", SIM3, 30.0, _SPEC_MIXER, "spec Sim 3: slide along y, 4 N"),
 }
 
 #: Parameter overrides of the controller variants compared in the paper.

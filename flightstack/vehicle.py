@@ -57,7 +57,9 @@ class VehicleApp:
     instance; [] for none); scenario: a flightstack.scenarios name, armed and started at the first frame;
     log_dir: where gcs.tlog goes (None: no tlog); signing_key: 32-byte MAVLink 2 key (None: signing off);
     home: (lat deg, lon deg, alt m AMSL) of the local origin, the ground under the world origin;
-    mission_file: a .plan or QGC WPL 110 file, validated here (ValueError), armed and started at t = 0.
+    mission_file: a .plan or QGC WPL 110 file, validated here (ValueError), armed and started at t = 0;
+    apply_scenario_params: set the scenario's parameter overrides into params here (False: the caller has set
+    them, under the user's own values, as flightstack.__main__ does).
     """
 
     def __init__(
@@ -71,6 +73,7 @@ class VehicleApp:
         home: tuple[float, float, float] = DEFAULT_HOME,
         scheduler: Scheduler | None = None,
         mission_file: str | None = None,
+        apply_scenario_params: bool = True,
     ) -> None:
         self.params = params if params is not None else ParamStore()
         self.instance = instance
@@ -92,7 +95,7 @@ class VehicleApp:
             from flightstack.scenarios import get_scenario  # noqa: PLC0415
 
             self._scenario = get_scenario(scenario)
-            if self._scenario.params:
+            if self._scenario.params and apply_scenario_params:
                 reason = self.params.set_many(self._scenario.params)
                 if reason:
                     raise ValueError(f"scenario {scenario}: {reason}")

@@ -152,9 +152,9 @@ def _acceleration_step_error_m(mix_mode: int) -> float:
 
 
 def test_acceleration_step_on_both_axes_needs_the_prioritised_allocator():
-    """The step saturates the rotors. With the spec's per-rotor clipping (MIX_MODE = 0, the default) roll and
-    pitch authority is lost and NTSM+DOB runs away (tens of metres); MIX_MODE = 1 tracks within 0.15 m. This
-    is why MPC_ACC_HOR stays at 1 m/s^2 while MIX_MODE = 0 is the default."""
+    """The step saturates the rotors. With the spec's per-rotor clipping (MIX_MODE = 0, which the paper
+    scenarios keep) roll and pitch authority is lost and NTSM+DOB runs away (tens of metres); the prioritised
+    allocator (MIX_MODE = 1, the flight stack's default, as PX4 desaturates) tracks within 0.15 m."""
     assert _acceleration_step_error_m(1) < 0.15
     assert _acceleration_step_error_m(0) > 10.0
 

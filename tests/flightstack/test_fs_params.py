@@ -101,3 +101,21 @@ def test_cross_parameter_validation_by_the_controller():
     assert c.gains.rotors.w_min == 100.0  # rebuilt only at the next tick
     c.close()
     assert p.set("MIX_W_MIN", 4000.0) is None  # no validator left
+
+
+def test_run_parameters_scenario_overrides_then_the_users(tmp_path):
+    """flightstack's parameters of a run: defaults (MIX_MODE 1, the prioritised allocator), then the scenario's
+    overrides (the paper scenarios fly the spec's per-rotor clipping, MIX_MODE 0), then --params and --param,
+    which win over both."""
+    from flightstack.__main__ import load_params, parse_args
+
+    assert load_params(parse_args([])).get_int("MIX_MODE") == 1
+    assert load_params(parse_args(["--scenario", "hover"])).get_int("MIX_MODE") == 1
+    assert load_params(parse_args(["--scenario", "paper-sim1"])).get_int("MIX_MODE") == 0
+    assert load_params(parse_args(["--scenario", "paper-sim1", "--param", "MIX_MODE=1"])).get_int("MIX_MODE") == 1
+    f = tmp_path / "p.params"
+    f.write_text("MIX_MODE 1\nDOB_EN 0\n")
+    p = load_params(parse_args(["--scenario", "paper-sim3", "--params", str(f)]))
+    assert p.get_int("MIX_MODE") == 1 and p.get_int("DOB_EN") == 0
+    with pytest.raises(ValueError, match="MIX_MODE"):
+        load_params(parse_args(["--scenario", "paper-sim1", "--param", "MIX_MODE=2"]))
