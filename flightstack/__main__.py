@@ -111,9 +111,7 @@ def load_params(args: argparse.Namespace):
 
     params = ParamStore()
     if args.scenario is not None:
-        reason = params.set_many(get_scenario(args.scenario).params)
-        if reason:
-            raise ValueError(f"scenario {args.scenario}: {reason}")
+        get_scenario(args.scenario).apply_params(params)
     sets = load_param_file(args.params) if args.params else []
     for kv in args.param:
         if "=" not in kv:

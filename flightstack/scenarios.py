@@ -88,6 +88,12 @@ class FlightScenario:
     params: dict[str, float] = field(default_factory=dict)  # overrides of the parameter defaults
     description: str = ""
 
+    def apply_params(self, store) -> None:
+        """Set this scenario's parameter overrides into a ParamStore (ValueError naming the scenario)."""
+        reason = store.set_many(self.params)
+        if reason:
+            raise ValueError(f"scenario {self.name}: {reason}")
+
     def vector_at_us(self, t_us: int) -> np.ndarray:
         """The setpoint vector (layout S_*) at simulated time t_us."""
         v = np.empty(L.NS)

@@ -95,10 +95,8 @@ class VehicleApp:
             from flightstack.scenarios import get_scenario  # noqa: PLC0415
 
             self._scenario = get_scenario(scenario)
-            if self._scenario.params and apply_scenario_params:
-                reason = self.params.set_many(self._scenario.params)
-                if reason:
-                    raise ValueError(f"scenario {scenario}: {reason}")
+            if apply_scenario_params:
+                self._scenario.apply_params(self.params)
         self._start_mission = False
         if mission_file is not None:
             from flightstack.mission_file import load_mission_items  # noqa: PLC0415

@@ -30,6 +30,11 @@ _STX = 0xFD
 _HIL_SENSOR_TAG = HIL_SENSOR_ID.to_bytes(3, "little")
 
 
+def _frame_len(buf: bytes, i: int) -> int:
+    """Length of the MAVLink 2 frame starting at buf[i] (header, payload, CRC, and the signature if flagged)."""
+    return 12 + buf[i + 1] + (13 if buf[i + 2] & 1 else 0)
+
+
 def split_frames(buf: bytes) -> tuple[list[bytes], bytes]:
     """Whole MAVLink 2 frames at the start of buf, and the bytes left over (a partial frame). Bytes before a
     frame's start marker are skipped."""
@@ -43,7 +48,7 @@ def split_frames(buf: bytes) -> tuple[list[bytes], bytes]:
             continue
         if i + 3 > n:
             break
-        ln = 12 + buf[i + 1] + (13 if buf[i + 2] & 1 else 0)
+        ln = _frame_len(buf, i)
         if i + ln > n:
             break
         frames.append(buf[i : i + ln])
@@ -72,11 +77,12 @@ def read_steps(path: str) -> tuple[list[bytes], dict[int, bytes]]:
     pending = bytearray()
     i = 0
     while i + 8 + 12 <= len(data):
-        frames, _ = split_frames(data[i + 8 : i + 8 + 12 + data[i + 9] + (13 if data[i + 10] & 1 else 0)])
-        if not frames:
+        start = i + 8  # after the record's timestamp
+        end = start + _frame_len(data, start)
+        if data[start] != _STX or end > len(data):
             raise ValueError(f"{path}: not a tlog of MAVLink 2 packets at byte {i}")
-        fr = frames[0]
-        i += 8 + len(fr)
+        fr = data[start:end]
+        i = end
         mid = msgid(fr)
         if fr[6] == ids.SIM_COMPID:
             if mid == HIL_SENSOR_ID:
