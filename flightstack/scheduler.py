@@ -30,6 +30,7 @@ from flightstack.control.gains import ControllerGains
 from flightstack.control.types import ControllerOutput, Setpoint, check_setpoint_vector, validate_setpoint_vector
 from flightstack.estimator import Measurement, measure_kernel
 from flightstack.params import ParamStore
+from protocol.fastcodec import SENSOR_VECTOR_SLICES
 from protocol.simlink import LOCKSTEP_FLAG, N_CONTROLS, SimActuatorFrame, SimSensorFrame
 
 log = logging.getLogger(__name__)
@@ -37,6 +38,7 @@ log = logging.getLogger(__name__)
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_MODE_FLAG_HIL_ENABLED = 32
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+ARMED_MODE = MAV_MODE_FLAG_HIL_ENABLED | MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_SAFETY_ARMED
 
 _ZERO_CONTROLS = (0.0,) * N_CONTROLS
 _SP_SHAPE = (L.NS,)
@@ -62,6 +64,29 @@ def _frame_tick(g, x, lim, cand_sp, cur_sp, pos, quat, vel, om, q, qd, fn, armed
     c = out[L.O_CTRL : L.O_CTRL + 16]
     controls = (c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11], c[12], c[13], c[14], c[15])
     return m, finite, code, controls
+
+
+def _vector_slice(name: str) -> tuple[int, int]:
+    o, n = SENSOR_VECTOR_SLICES[name]
+    return o, o + (n or 1)
+
+
+_V_T = SENSOR_VECTOR_SLICES["time_usec"][0]
+_V_POS, _V_QUAT, _V_VEL, _V_OM, _V_Q, _V_QD = (
+    _vector_slice(k) for k in ("pos_ned_m", "quat_ned_frd", "vel_ned_m_s", "omega_frd_rad_s", "q_rad", "qd_rad_s")
+)
+_V_FN = SENSOR_VECTOR_SLICES["normal_force_n"][0]
+
+
+@njit
+def _vector_tick(g, x, lim, cand_sp, cur_sp, vec, armed, out):
+    """_frame_tick for a frame held in a sensor vector (protocol.fastcodec layout): the same kernels on the
+    same float64 values."""
+    return _frame_tick(
+        g, x, lim, cand_sp, cur_sp, vec[_V_POS[0] : _V_POS[1]], vec[_V_QUAT[0] : _V_QUAT[1]],
+        vec[_V_VEL[0] : _V_VEL[1]], vec[_V_OM[0] : _V_OM[1]], vec[_V_Q[0] : _V_Q[1]], vec[_V_QD[0] : _V_QD[1]],
+        vec[_V_FN], armed, out,
+    )  # fmt: skip
 
 
 class Scheduler:
@@ -141,7 +166,31 @@ class Scheduler:
     # --- the tick -----------------------------------------------------------------------------------------
     def on_sensor_frame(self, frame: SimSensorFrame) -> SimActuatorFrame:
         """Run exactly one tick for `frame`; its time_usec is the scheduler's "now"."""
-        t_us = frame.time_usec
+        f = frame
+        return self._tick(
+            f.time_usec, _frame_tick, f.pos_ned_m, f.quat_ned_frd, f.vel_ned_m_s, f.omega_frd_rad_s, f.q_rad,
+            f.qd_rad_s, float(f.normal_force_n),
+        )  # fmt: skip
+
+    def on_sensor_vector(self, vec: np.ndarray) -> SimActuatorFrame:
+        """on_sensor_frame for the frame held in a sensor vector (protocol.fastcodec layout, float64, as the
+        sim link's compiled parser leaves it): the same tick, bit for bit, without building the frame."""
+        return self._tick(int(vec[_V_T]), _vector_tick, vec)
+
+    def _tick(self, t_us: int, kernel, *sensed) -> SimActuatorFrame:
+        cand_sp, cand, new, g, x, dob_mask = self.begin_tick(t_us)
+        out = np.empty(L.NO)
+        try:
+            mvec, finite, code, controls = kernel(g, x, self._lim_vec, cand, self._sp_vec, *sensed, self.armed, out)
+        except Exception:  # noqa: BLE001 - malformed frame: no control from it
+            mvec, finite, code, controls = np.full(L.NM, np.nan), False, 0, _ZERO_CONTROLS
+        return self.conclude_tick(t_us, mvec, finite, code, out, cand_sp, cand, new, dob_mask, controls)
+
+    def begin_tick(self, t_us: int) -> tuple:
+        """The first part of a tick at t_us, for a caller that runs the compiled part itself (flightstack.fast_tick:
+        the sim link's tick from bytes to bytes): now and the tick count, the candidate setpoint of the sources.
+        Returns (candidate Setpoint or None, candidate vector, whether it is new, gains, controller state,
+        DOB mask); the kernel then takes the candidate, `setpoint_vector` (the one in force) and `limits_vector`."""
         self.now_us = t_us
         self.tick_count += 1
         cand_sp = None
@@ -162,15 +211,18 @@ class Scheduler:
                 self._reject(f"malformed setpoint: {exc}")
                 cand_sp, cand = None, self._sp_vec
         g, x, dob_mask = self.controller.kernel_args()
-        out = np.empty(L.NO)
-        f = frame
-        try:
-            mvec, finite, code, controls = _frame_tick(
-                g, x, self._lim_vec, cand, self._sp_vec, f.pos_ned_m, f.quat_ned_frd, f.vel_ned_m_s,
-                f.omega_frd_rad_s, f.q_rad, f.qd_rad_s, float(f.normal_force_n), self.armed, out,
-            )  # fmt: skip
-        except Exception:  # noqa: BLE001 - malformed frame: no control from it
-            mvec, finite, code, controls = np.full(L.NM, np.nan), False, 0, _ZERO_CONTROLS
+        return cand_sp, cand, new, g, x, dob_mask
+
+    @property
+    def limits_vector(self) -> np.ndarray:
+        """The setpoint limits (ControllerLimits.to_vector) the kernels check a candidate against."""
+        return self._lim_vec
+
+    def conclude_tick(self, t_us, mvec, finite, code, out, cand_sp, cand, new, dob_mask, controls=None):
+        """The last part of a tick, after the kernel (_frame_tick's results, its output vector `out`):
+        the measurement and output in force, the candidate accepted or rejected, the actuator frame. With
+        `controls` None (an armed tick whose answer the caller has encoded from `out`) a finite tick
+        returns None instead of its actuator frame."""
         meas = Measurement(t_us, mvec, finite)
         self.last_measurement = meas
         rejected = False
@@ -184,7 +236,7 @@ class Scheduler:
         if not self.armed:
             self.last_output = None
             return SimActuatorFrame(t_us, _ZERO_CONTROLS, MAV_MODE_FLAG_HIL_ENABLED, LOCKSTEP_FLAG)
-        mode = MAV_MODE_FLAG_HIL_ENABLED | MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_SAFETY_ARMED
+        mode = ARMED_MODE
         if not finite:
             self.bad_measurement_count += 1
             log.warning("non-finite measurement at t=%d us ignored", t_us)
@@ -192,7 +244,7 @@ class Scheduler:
             controls = _ZERO_CONTROLS if prev is None else self._controls(prev)
             return SimActuatorFrame(t_us, controls, mode, LOCKSTEP_FLAG)
         self.last_output = ControllerOutput(t_us, out, dob_mask, rejected)
-        return SimActuatorFrame(t_us, controls, mode, LOCKSTEP_FLAG)
+        return None if controls is None else SimActuatorFrame(t_us, controls, mode, LOCKSTEP_FLAG)
 
     @staticmethod
     def _controls(out: ControllerOutput) -> tuple[float, ...]:

@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from flightstack.control.layout import S_FD
+from flightstack.fast_tick import CompiledTick
 from protocol import codec, fastcodec
 from protocol.codec import FrameParser, SensorFrameAssembler, SeqState
 from protocol.links import LinkClosed
@@ -29,6 +30,8 @@ from protocol.simlink import SimSensorFrame
 
 log = logging.getLogger(__name__)
 
+_V_T = fastcodec.SENSOR_VECTOR_SLICES["time_usec"][0]
+_V_POS = fastcodec.SENSOR_VECTOR_SLICES["pos_ned_m"][0]
 SLOW_TICK_S = 0.05  # a vehicle tick this long (wall) is logged: at --speed 1 it delays the 1 kHz loop visibly
 
 
@@ -43,9 +46,10 @@ class SimEndReason(enum.Enum):
 class SimLinkLoop:
     """Runs `app.on_sensor_frame(frame) -> SimActuatorFrame` once per sensor frame, in lockstep.
 
-    `app` also provides `controller_status_vector()` (the CONTROLLER_STATUS of the tick, wire frames, sent
-    back with every answer so that sim.tlog holds the reference and the observer estimates) and
-    `on_sim_link_lost(reason: str)`.
+    `app` (a flightstack.vehicle.VehicleApp) also provides `on_sensor_vector(vec)` (the same tick from the
+    compiled parser's sensor vector, taken for a tick without services: `service_due` False),
+    `controller_status_vector()` (the CONTROLLER_STATUS of the tick, wire frames, sent back with every answer
+    so that sim.tlog holds the reference and the observer estimates) and `on_sim_link_lost(reason: str)`.
     Counters: `duplicates` (frames not after the last tick), `bad_frames` (undecodable parts) and the
     parser's counters (`parser.stats()`)."""
 
@@ -58,6 +62,7 @@ class SimLinkLoop:
         duration_us: int | None = None,
         stall_timeout_s: float = 2.0,
         connect_timeout_s: float = 60.0,
+        compiled_tick: bool = True,
     ) -> None:
         self.link = link
         self.app = app
@@ -75,10 +80,13 @@ class SimLinkLoop:
         self.bad_frames = 0
         self.stop_requested = False
         self.prof_decode_s = self.prof_tick_s = self.prof_encode_s = self.prof_send_s = 0.0
+        self.prof_compiled_s = 0.0  # the compiled ticks' share of prof_tick_s
         self.longest_tick_s = 0.0  # wall time of the slowest vehicle tick, and its simulated time
         self.longest_tick_t_us = 0
         self.slow_ticks = 0  # ticks longer than SLOW_TICK_S (each logged, the first few)
         self.fast_frames = 0  # sensor frames decoded on the fast path (profiling)
+        self.compiled_ticks = 0  # ticks run by the compiled tick (profiling)
+        self._compiled = CompiledTick() if compiled_tick else None
         self._force_sent: float | None = None
 
     def _heartbeat(self) -> bytes:
@@ -114,12 +122,12 @@ class SimLinkLoop:
             last_rx = now
             t0 = time.perf_counter()
             if not self.parser.pending and self.asm.idle:
-                frame = self._fast.sensor_frame(data)
-                if frame is not None:
+                vec = self._fast.sensor_vector(data)
+                if vec is not None:
                     self.parser.frames += self._fast.frames
                     self.fast_frames += 1
                     self.prof_decode_s += time.perf_counter() - t0
-                    if self._tick(frame):
+                    if self._tick(None, vec):
                         return SimEndReason.COMPLETED
                     continue
             parsed_all = self.parser.feed(data)
@@ -140,30 +148,59 @@ class SimLinkLoop:
                     return SimEndReason.COMPLETED
         return SimEndReason.INTERRUPTED
 
-    def _tick(self, frame: SimSensorFrame) -> bool:
-        """One control tick; True when the run's last step has been answered."""
-        t = frame.time_usec
+    def _tick(self, frame: SimSensorFrame | None, vec: np.ndarray | None = None) -> bool:
+        """One control tick, of a frame or (frame None) of a sensor vector (protocol.fastcodec layout, time
+        below 2**53); True when the run's last step has been answered. A vector's tick without services
+        (VehicleApp.service_due False) and armed is the compiled tick (flightstack.fast_tick) when possible."""
+        if frame is not None:
+            t, p = frame.time_usec, frame.pos_ned_m
+        else:
+            t, p = int(vec[_V_T]), vec[_V_POS : _V_POS + 3].tolist()
         if self.last_t_us is not None and t <= self.last_t_us:
             self.duplicates += 1
             return False
-        p = frame.pos_ned_m
         if (p[0] + p[1] + p[2]) * 0.0 != 0.0 and not all(math.isfinite(x) for x in p):  # (the sum: one test)
             log.warning("sensor frame at t = %d us has a non-finite position", t)
         t0 = time.perf_counter()
-        act = self.app.on_sensor_frame(frame)
+        app = self.app
+        answer = None
+        seq0 = self.ss.seq
+        compiled = False
+        if frame is not None:
+            act = app.on_sensor_frame(frame)
+        elif app.service_due:
+            act = app.on_sensor_frame(fastcodec.sensor_frame_from_vector(vec))
+        elif self._compiled is not None and app.scheduler.armed:
+            app.note_vector_tick(vec)
+            answer, act = self._compiled.run(vec, t, app.scheduler, self.ss)
+            compiled = True
+        else:
+            act = app.on_sensor_vector(vec)
         t1 = time.perf_counter()
         data = b""
-        force = float(self.app.scheduler.setpoint_vector[S_FD])  # (not .setpoint: an object built per tick)
+        force = float(app.scheduler.setpoint_vector[S_FD])  # (not .setpoint: an object built per tick)
         if force != self._force_sent or t % 1_000_000 == 0:
             # the contact-force target, whenever it changes and once a second, so that sim.tlog alone
-            # holds everything the force metrics need
+            # holds everything the force metrics need; it goes first, as its sequence number says
+            if answer is not None:
+                self.ss.seq = seq0
+                answer = None
+                act = None
             data = codec.encode(self.ss, "FORCE_TARGET", t, 0, 0, force)
             self._force_sent = force
-        data += self._encode_answer(act)
+        if answer is not None:
+            data = answer
+        elif act is not None:
+            data += self._encode_answer(act)
+        else:  # the compiled tick's answer vector, re-encoded after the FORCE_TARGET
+            data += fastcodec.ANSWER_ENCODER.encode(self._compiled.answer, self.ss)
         t2 = time.perf_counter()
         self.link.send(data)
         t3 = time.perf_counter()
         self.prof_tick_s += t1 - t0
+        if compiled:
+            self.compiled_ticks += 1
+            self.prof_compiled_s += t1 - t0
         if t1 - t0 > self.longest_tick_s:
             self.longest_tick_s, self.longest_tick_t_us = t1 - t0, t
         if t1 - t0 > SLOW_TICK_S:
@@ -191,7 +228,8 @@ class SimLinkLoop:
 
     def profile(self) -> dict[str, float]:
         """Mean wall time per tick (us) of decoding, the vehicle tick (control, commander, GCS), encoding
-        and the send call."""
+        and the send call; and of the vehicle tick apart for the compiled ticks (flightstack.fast_tick, most
+        ticks without services) and the others."""
         n = max(1, self.ticks)
         return {
             "ticks": self.ticks,
@@ -203,6 +241,9 @@ class SimLinkLoop:
             "longest_tick_t_us": self.longest_tick_t_us,
             "slow_ticks": self.slow_ticks,
             "fast_frames": self.fast_frames,
+            "compiled_ticks": self.compiled_ticks,
+            "compiled_tick_us": 1e6 * self.prof_compiled_s / max(1, self.compiled_ticks),
+            "other_tick_us": 1e6 * (self.prof_tick_s - self.prof_compiled_s) / max(1, self.ticks - self.compiled_ticks),
         }
 
     def counters(self) -> dict[str, int]:

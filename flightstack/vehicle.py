@@ -1,10 +1,16 @@
 """The vehicle core: one object that runs one 1 kHz tick per sensor frame.
 
-    on_sensor_frame(frame):
+    on_sensor_frame(frame), every tick:
+        scheduler.on_sensor_frame (estimator + NTSM/DOB controller) -> SimActuatorFrame
+    and, on every SERVICE_EVERY_TICKS-th tick (250 Hz, the first tick one of them), around it:
         poll the GCS links (bounded) -> services (params, commands, missions, offboard, timesync)
         commander.update (landed state, auto-disarm, failsafes)  -> navigator.update -> Setpoint
-        scheduler.on_sensor_frame (estimator + NTSM/DOB controller) -> SimActuatorFrame
         telemetry streams due at this simulated time, STATUSTEXTs, mission reports -> GCS links
+
+The laws run at 1 kHz, the services at 250 Hz, as PX4 runs its rate and attitude loops faster than its
+commander, navigator and mavlink module: a setpoint or command takes effect within 4 ms of simulated time,
+a stream runs at 250 Hz at most. On a tick without services the sim link may hand over the sensor vector
+(on_sensor_vector) instead of a frame: the same tick, without building the frame object.
 
 Simulated time (`frame.time_usec`) is the only clock for behaviour: streams, timeouts, failsafes and missions
 run on it. The wall clock is read only for log stamps (tlog), the signing timestamp and SYSTEM_TIME's Unix
@@ -34,7 +40,7 @@ from flightstack.navigator import LocalProjection, Navigator, Scenario, nav_stat
 from flightstack.params import ParamStore
 from flightstack.scheduler import Scheduler
 from flightstack.status import N_STATUS, YAW_INDEX, status_into
-from protocol import frames, ids
+from protocol import fastcodec, frames, ids
 from protocol.mav import dialect
 from protocol.simlink import SimActuatorFrame, SimSensorFrame
 
@@ -43,7 +49,8 @@ log = logging.getLogger(__name__)
 M = dialect
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich), lat deg, lon deg, alt m AMSL
 MAX_MESSAGES_PER_TICK = 64
-POLL_EVERY_TICKS = 2
+_V_T = fastcodec.SENSOR_VECTOR_SLICES["time_usec"][0]
+SERVICE_EVERY_TICKS = 4  # GCS input, commander, navigator and GCS output: 250 Hz; the control laws: 1 kHz
 # Wall time one poll may spend reading and handling GCS input (ArduPilot bounds GCS_MAVLINK::update_receive the
 # same way): a flood costs the 1 kHz loop at most this per poll; what is left waits in the kernel's buffer,
 # which drops the excess as a congested radio would. Messages already decoded wait in `_pending`.
@@ -86,7 +93,8 @@ class VehicleApp:
         self.navigator = Navigator(self.params, self.projection)
         self.offboard = Offboard(self.params)
         self.commander = Commander(self.params, self.navigator, self.scheduler, self.offboard)
-        self.frame: SimSensorFrame | None = None
+        self._frame: SimSensorFrame | None = None
+        self._frame_vec = np.zeros(fastcodec.SENSOR_VECTOR_LEN)  # the last tick's, when it came as a vector
         self.now_us = 0
         self.ticks = 0
         self._unix_origin_us = int(time.time() * 1e6)
@@ -129,11 +137,42 @@ class VehicleApp:
         self.faults: dict[str, int] = {}
 
     # --- process-loop interface --------------------------------------------------------------------
+    @property
+    def frame(self) -> SimSensorFrame | None:
+        """The last tick's sensor frame (None before the first)."""
+        if self._frame is None and self.ticks:
+            self._frame = fastcodec.sensor_frame_from_vector(self._frame_vec)
+        return self._frame
+
+    @property
+    def service_due(self) -> bool:
+        """The next tick runs the services (GCS input and output, commander, navigator)."""
+        return self.ticks % SERVICE_EVERY_TICKS == 0
+
+    def on_sensor_vector(self, vec: np.ndarray) -> SimActuatorFrame:
+        """A tick without services (service_due is False) from a sensor vector (protocol.fastcodec layout, as
+        the sim link's compiled parser leaves it): exactly on_sensor_frame of the frame it holds."""
+        if self.service_due:
+            return self.on_sensor_frame(fastcodec.sensor_frame_from_vector(vec))
+        self.note_vector_tick(vec)
+        return self.scheduler.on_sensor_vector(vec)
+
+    def note_vector_tick(self, vec: np.ndarray) -> None:
+        """The vehicle's part of a tick without services from sensor vector `vec`, whose scheduler tick the
+        caller runs (on_sensor_vector, or the sim link's compiled tick: flightstack.fast_tick)."""
+        self._frame = None
+        self._frame_vec[:] = vec
+        self.ticks += 1
+        self.now_us = int(vec[_V_T])
+
     def on_sensor_frame(self, frame: SimSensorFrame) -> SimActuatorFrame:
         """One tick at frame.time_usec. Never blocks; GCS input work is bounded per tick."""
-        self.frame = frame
+        service = self.service_due
+        self._frame = frame
         self.now_us = frame.time_usec
         self.ticks += 1
+        if not service:
+            return self.scheduler.on_sensor_frame(frame)
         s = nav_state_from_frame(frame)
         if self.ticks == 1:
             self.commander.s = s
@@ -278,14 +317,8 @@ class VehicleApp:
 
     # --- input -------------------------------------------------------------------------------------------------
     def _handle_gcs_input(self) -> None:
-        # the sockets are polled every POLL_EVERY_TICKS ticks (2 ms of simulated time): a GCS cannot tell,
-        # and the tick saves a system call
-        if self.ticks % POLL_EVERY_TICKS and not self._pending:
-            return
         deadline = time.perf_counter() + GCS_INPUT_BUDGET_S
-        msgs = self._pending
-        if self.ticks % POLL_EVERY_TICKS == 0:
-            msgs = msgs + self.endpoint.poll(deadline=deadline)
+        msgs = self._pending + self.endpoint.poll(deadline=deadline)
         self._pending = []
         if len(msgs) > MAX_MESSAGES_PER_TICK:
             self._pending = msgs[MAX_MESSAGES_PER_TICK:]

@@ -147,6 +147,11 @@ class FastEncoder:
         ss.seq = seq
         return self._buf[:n].tobytes()
 
+    def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(table, constants, output buffer) for a compiled caller of wirekernel.encode_packed (the flight
+        stack's compiled tick), which then raises no CodecError: a negative count means encode() would."""
+        return self._tab, self.consts, self._buf
+
 
 def _sensor_source() -> dict:
     src = {}
@@ -185,6 +190,8 @@ ANSWER_ENCODER = FastEncoder(_ANSWER, _answer_src, {})
 """CONTROLLER_STATUS then HIL_ACTUATOR_CONTROLS from one vector: each message's fields in XML order, arrays
 flattened; ANSWER_FIELDS[message][i] is the index or slice of its i-th field (XML order)."""
 ANSWER_STATUS_LEN = ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"][0]  # CONTROLLER_STATUS fills the vector up to here
+_A_TIME, _A_CONTROLS, _A_MODE, _A_FLAGS = ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"]
+ANSWER_ACTUATOR_SLOTS = (_A_TIME, _A_CONTROLS.start, _A_MODE, _A_FLAGS)  # time, first control, mode, flags
 
 
 def put_status_fields(v: np.ndarray, fields) -> None:
@@ -198,9 +205,10 @@ def put_actuator_frame(v: np.ndarray, act: SimActuatorFrame) -> None:
     c = act.controls
     if len(c) != N_CONTROLS:
         raise CodecError(f"controls must have {N_CONTROLS} values, got {len(c)}")
-    for where, value in zip(ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"], (act.time_usec, c, act.mode, act.flags),
-                            strict=True):  # fmt: skip
-        v[where] = value
+    v[_A_TIME] = act.time_usec
+    v[_A_CONTROLS] = c
+    v[_A_MODE] = act.mode
+    v[_A_FLAGS] = act.flags
 
 
 # --- parsing ------------------------------------------------------------------------------------------------
@@ -262,13 +270,23 @@ class SensorFrameParser(FastParser):
         self._fvec = np.zeros(SENSOR_VECTOR_LEN)
         self.frames = 0  # frames checked by the last successful sensor_frame() call
 
-    def sensor_frame(self, data: bytes) -> SimSensorFrame | None:
+    def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(table, hdr, vals, sensor vector) for a compiled caller of wirekernel.parse_sensor_packed (the
+        flight stack's compiled tick); the vector then holds the frame, as after sensor_vector()."""
+        return self._sensor_tab, self.hdr, self.vals, self._fvec
+
+    def sensor_vector(self, data: bytes) -> np.ndarray | None:
+        """The sensor vector of the frame in `data` (valid until the next call), or None."""
         buf = np.frombuffer(data, np.uint8)
         k = wk.parse_sensor_packed(buf, buf.shape[0], self._sensor_tab, self.hdr, self.vals, self._fvec)
         if k < 0:
             return None
         self.frames = k
-        return sensor_frame_from_vector(self._fvec)
+        return self._fvec
+
+    def sensor_frame(self, data: bytes) -> SimSensorFrame | None:
+        vec = self.sensor_vector(data)
+        return None if vec is None else sensor_frame_from_vector(vec)
 
 
 class AnswerParser(FastParser):

@@ -29,6 +29,14 @@ KERNEL_SOURCES = tuple(
         _ROOT / "flightstack" / "scheduler.py",
         _ROOT / "flightstack" / "scenarios.py",
         _ROOT / "protocol" / "frames.py",
+        _ROOT / "flightstack" / "status.py",
+        _ROOT / "flightstack" / "fast_tick.py",
+        # the sensor and answer vector layouts (scheduler._vector_tick, fast_tick.answer_tick) and the framing
+        _ROOT / "protocol" / "simlink.py",
+        _ROOT / "protocol" / "fastcodec.py",
+        _ROOT / "protocol" / "codec.py",
+        _ROOT / "protocol" / "wirekernel.py",
+        _ROOT / "protocol" / "dialect" / "aerial_manipulator.xml",
     ]
 )
 

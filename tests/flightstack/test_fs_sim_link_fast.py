@@ -72,7 +72,7 @@ def _fly(fast: bool):
     loop = SimLinkLoop(link, app, sysid=ids.vehicle_sysid(INST), compid=1, duration_us=STEPS * 1000,
                        stall_timeout_s=60.0)  # fmt: skip
     if not fast:
-        loop._fast.sensor_frame = lambda data: None  # the general parser and assembler only
+        loop._fast.sensor_vector = lambda data: None  # the general parser and assembler only
     result = {}
     th = threading.Thread(target=lambda: result.setdefault("reason", loop.run()), daemon=True)
     th.start()

@@ -1,0 +1,99 @@
+"""The sim link's compiled tick: from the parsed sensor vector to the answer's bytes, in one call.
+
+On an armed tick without services (flightstack.vehicle: three ticks in four), once the compiled parser
+has the frame's sensor vector (protocol.fastcodec.SensorFrameParser.sensor_vector), the rest of the flight
+stack's 1 kHz path is one call of `answer_tick`, composed of the kernels the general path calls one by one:
+
+    flightstack.scheduler._vector_tick        estimator, setpoint check, NTSM+DOB laws, mixer, arm loop
+    flightstack.status.status_into            CONTROLLER_STATUS (wire frames)
+    protocol.wirekernel.encode_packed         CONTROLLER_STATUS + HIL_ACTUATOR_CONTROLS frames
+
+on the same float64 values, so its answers are the general path's byte for byte
+(tests/flightstack/test_fast_tick.py). The Python around it (CompiledTick.run) evaluates the setpoint source
+before and concludes the tick after (Scheduler.begin_tick / conclude_tick). A non-finite measurement (the
+held command is the scheduler's) and an answer the encoder refuses (its encode() raises the CodecError
+that names the field) come back as an actuator frame for the general encoder.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flightstack.control import layout as L  # noqa: N812
+from flightstack.control._jit import njit, refresh_stale_caches
+from flightstack.scheduler import ARMED_MODE, Scheduler, _vector_tick
+from flightstack.status import N_STATUS, YAW_INDEX, status_into
+from protocol import fastcodec
+from protocol import wirekernel as wk
+from protocol.codec import SeqState
+from protocol.simlink import LOCKSTEP_FLAG, N_CONTROLS
+
+_A_TIME, _A_CTRL, _A_MODE, _A_FLAGS = fastcodec.ANSWER_ACTUATOR_SLOTS
+assert fastcodec.ANSWER_STATUS_LEN == N_STATUS
+
+
+@njit
+def wrap_pi(a_rad):
+    """protocol.frames.wrap_pi, compiled (numba has no math.fmod; np.fmod is C's fmod, exact either way)."""
+    w = np.fmod(a_rad + math.pi, 2.0 * math.pi)
+    if w <= 0.0:
+        w += 2.0 * math.pi
+    return w - math.pi
+
+
+@njit
+def answer_tick(t_us, fvec, g, x, lim, cand, cur, out, ans, etab, econsts, seq, sysid, compid, obuf, dob_mask,
+                mode):  # fmt: skip
+    """One armed tick at t_us (float64) of the frame in sensor vector fvec, its answer's frames into obuf.
+
+    Returns (nbytes, measurement vector, finite, validation code of the candidate, next sequence number):
+    nbytes > 0 answer bytes are in obuf (and the answer vector in ans); 0: not finite, no answer encoded;
+    < 0: the encoder refused a value (seq unchanged)."""
+    m, finite, code, _ = _vector_tick(g, x, lim, cand, cur, fvec, True, out)
+    if not finite:
+        return 0, m, False, code, seq
+    sp = cand if code == 0 else cur
+    status_into(t_us, sp, out, True, dob_mask, ans)
+    ans[YAW_INDEX] = wrap_pi(ans[YAW_INDEX])
+    ans[_A_TIME] = t_us
+    for i in range(N_CONTROLS):
+        ans[_A_CTRL + i] = out[L.O_CTRL + i]
+    ans[_A_MODE] = mode
+    ans[_A_FLAGS] = LOCKSTEP_FLAG
+    nb, seq2 = wk.encode_packed(ans, etab, econsts, seq, sysid, compid, obuf)
+    if nb < 0:
+        return nb, m, True, code, seq
+    return nb, m, True, code, seq2
+
+
+class CompiledTick:
+    """answer_tick with its buffers and the scheduler's Python parts around it (one per sim link)."""
+
+    def __init__(self, encoder: fastcodec.FastEncoder = fastcodec.ANSWER_ENCODER) -> None:
+        self.encoder = encoder
+        self.answer = np.zeros(encoder.src_len)  # the last answer vector (CONTROLLER_STATUS + actuators)
+
+    def run(self, vec: np.ndarray, t_us: int, sched: Scheduler, ss: SeqState):
+        """One armed tick at t_us (below 2**53) of the frame in sensor vector `vec`.
+
+        Returns (answer bytes, None) when the kernel encoded the answer (ss advanced), else (None, actuator
+        frame) to encode the general way (a non-finite measurement: the held command; a refused value)."""
+        etab, econsts, obuf = self.encoder.kernel_args()
+        cand_sp, cand, new, g, x, dob_mask = sched.begin_tick(t_us)
+        out = np.empty(L.NO)
+        nb, m, finite, code, seq = answer_tick(
+            float(t_us), vec, g, x, sched.limits_vector, cand, sched.setpoint_vector, out, self.answer, etab,
+            econsts, ss.seq, ss.sysid, ss.compid, obuf, dob_mask, ARMED_MODE,
+        )  # fmt: skip
+        if nb > 0:
+            sched.conclude_tick(t_us, m, finite, code, out, cand_sp, cand, new, dob_mask)
+            ss.seq = seq
+            return obuf[:nb].tobytes(), None
+        controls = tuple(out[L.O_CTRL : L.O_CTRL + N_CONTROLS].tolist())
+        act = sched.conclude_tick(t_us, m, finite, code, out, cand_sp, cand, new, dob_mask, controls)
+        return None, act
+
+
+refresh_stale_caches(globals(), "fast_tick")

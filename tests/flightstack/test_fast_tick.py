@@ -1,0 +1,209 @@
+"""The flight stack's compiled tick (flightstack.fast_tick) and the 250 Hz services (flightstack.vehicle).
+
+Two sim-link loops fly the same closed loop, one with the compiled tick and one without (every tick through
+Scheduler.on_sensor_vector / VehicleApp.on_sensor_frame and the general encoder): every answer must be the
+same bytes, and the controllers the same state, through the cases the kernel hands back to Python:
+rejected setpoints, non-finite sensor frames (the held command), a contact-force target that changes (its
+FORCE_TARGET goes before the answer), disarming and re-arming.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import queue
+import threading
+
+import numpy as np
+import pytest
+
+from flightstack.control import layout as L  # noqa: N812
+from flightstack.fast_tick import wrap_pi
+from flightstack.params import ParamStore
+from flightstack.sim_link import SimEndReason, SimLinkLoop
+from flightstack.vehicle import SERVICE_EVERY_TICKS, VehicleApp
+from protocol import codec, frames, ids
+from protocol.mav import dialect
+from protocol.simlink import SimSensorFrame
+from sitl import scenarios, wire
+from sitl.params import load_sim_config
+from sitl.plant import Plant
+
+INST = 139  # (no sockets: the instance only names the system id)
+MSG_FORCE_TARGET = dialect.MAVLINK_MSG_ID_FORCE_TARGET
+STEPS = 400
+
+
+class _QueueLink:
+    """A sim link in memory: recv() takes what the test put, send() hands the bytes back."""
+
+    def __init__(self) -> None:
+        self.rx: queue.Queue = queue.Queue()
+        self.tx: queue.Queue = queue.Queue()
+
+    def recv(self, timeout_s: float) -> bytes:
+        try:
+            return self.rx.get(timeout=timeout_s)
+        except queue.Empty:
+            return b""
+
+    def send(self, data: bytes) -> None:
+        self.tx.put(data)
+
+
+def _hostile_source(inner, t_bad: set, t_nan: set, t_force: dict):
+    """The scenario's reference, out of range at t_bad, NaN at t_nan, with a new force target from t_force."""
+    force = {"f": None}
+
+    def source(t_us: int) -> np.ndarray:
+        v = inner(t_us).copy()
+        if t_us in t_force:
+            force["f"] = t_force[t_us]
+        if force["f"] is not None:
+            v[L.S_FD] = force["f"]
+        if t_us in t_bad:
+            v[L.S_POS] = 1e9
+        if t_us in t_nan:
+            v[L.S_VEL + 1] = math.nan
+        return v
+
+    return source
+
+
+class _Hostile:
+    """The paper-sim1 scenario with a hostile reference (_hostile_source)."""
+
+    def __init__(self, scenario) -> None:
+        self._sc = scenario
+        self.vector_at_us = _hostile_source(
+            scenario.vector_at_us, t_bad={7000, 8000, 9000, 50_000}, t_nan={12_000, 13_000},
+            t_force={30_000: 3.0, 31_000: 3.5, 200_000: 2.0},
+        )  # fmt: skip
+
+    def __getattr__(self, name: str):
+        return getattr(self._sc, name)
+
+
+def _start(compiled: bool):
+    app = VehicleApp(ParamStore(), gcs_urls=[], instance=INST, scenario="paper-sim1")
+    app._scenario = _Hostile(app._scenario)  # started at the first tick
+    link = _QueueLink()
+    loop = SimLinkLoop(link, app, ids.vehicle_sysid(INST), ids.VEHICLE_COMPID, duration_us=STEPS * 1000,
+                       compiled_tick=compiled)  # fmt: skip
+    th = threading.Thread(target=lambda: setattr(loop, "result", loop.run()), daemon=True)
+    th.start()
+    hb = codec.FrameParser().feed(link.tx.get(timeout=10))
+    assert [fr[0] for fr in hb] == [codec.MSG_HEARTBEAT]  # the loop's first words
+    return app, link, loop, th
+
+
+def _fly():
+    cfg, state = scenarios.setup("paper-sim1", load_sim_config(None, []))
+    plant = Plant(cfg, np.random.default_rng(3))
+    plant.reset(state)
+    runs = [_start(True), _start(False)]
+    ss = codec.SeqState(ids.vehicle_sysid(INST), ids.SIM_COMPID)
+    answers: list[list[bytes]] = [[], []]
+    parser = codec.FrameParser()
+    try:
+        for k in range(STEPS):
+            frame = wire.sensor_frame(plant)
+            if k in (20, 21, 150):  # a broken sensor: non-finite position and attitude
+                frame = dataclasses.replace(frame, pos_ned_m=(math.nan, 0.0, 0.0), quat_ned_frd=(math.inf, 0, 0, 0))
+            data = codec.encode_sensor_frame(frame, ss)
+            if k == 100:  # disarmed for a while, then armed again
+                for app, *_ in runs:
+                    app.scheduler.disarm()
+            if k == 140:
+                for app, *_ in runs:
+                    app.scheduler.arm()
+            for (_, link, _, _), got in zip(runs, answers, strict=True):
+                link.rx.put(data)
+                got.append(link.tx.get(timeout=60))
+            assert answers[0][-1] == answers[1][-1], f"answers differ at step {k} (t = {plant.t_us} us)"
+            act = None
+            for fr in parser.feed(answers[0][-1]):
+                if fr[0] == codec.MSG_HIL_ACTUATOR_CONTROLS:
+                    act = codec.actuator_frame_from_payload(fr[4])
+            assert act is not None and act.time_usec == plant.t_us
+            wire.step_with_actuators(plant, act)
+        for _, _, _, th in runs:
+            th.join(10)
+    finally:
+        for app, *_ in runs:
+            app.close()
+    return runs, answers
+
+
+@pytest.fixture(scope="module")
+def flown():
+    from flightstack.__main__ import _warm_up
+
+    _warm_up()  # the kernels compiled (or loaded) first, as the flightstack process does
+    return _fly()
+
+
+def test_the_compiled_tick_answers_what_the_general_path_answers(flown):
+    runs, answers = flown
+    (app_a, _, loop_a, _), (app_b, _, loop_b, _) = runs
+    assert loop_a.result is SimEndReason.COMPLETED and loop_b.result is SimEndReason.COMPLETED
+    assert answers[0] == answers[1]
+    # the compiled run did take its path, on most ticks without services; the other never did
+    assert loop_a.compiled_ticks > STEPS // 2 and loop_b.compiled_ticks == 0
+    assert loop_a.counters() == loop_b.counters()
+    sa, sb = app_a.scheduler, app_b.scheduler
+    assert (sa.tick_count, sa.rejected_count, sa.bad_measurement_count) == (
+        sb.tick_count, sb.rejected_count, sb.bad_measurement_count)  # fmt: skip
+    assert sa.rejected_count >= 4 and sa.bad_measurement_count == 3  # the hostile cases happened
+    assert np.array_equal(sa.controller.kernel_args()[1], sb.controller.kernel_args()[1])
+    assert np.array_equal(sa.setpoint_vector, sb.setpoint_vector)
+    assert np.array_equal(app_a.controller_status_vector(), app_b.controller_status_vector())
+    assert app_a.frame == app_b.frame
+
+
+def test_a_changed_force_target_goes_before_the_answer(flown):
+    _, answers = flown
+    kinds = []
+    for data in answers[0]:
+        ids_ = [fr[0] for fr in codec.FrameParser().feed(data)]
+        kinds.append(ids_)
+    with_force = [k for k, ids_ in enumerate(kinds) if MSG_FORCE_TARGET in ids_]
+    assert {30, 31, 200} <= set(with_force)  # 30 ms, 31 ms, 200 ms: the changes (and t = 0)
+    for k in with_force:
+        assert kinds[k][0] == MSG_FORCE_TARGET and kinds[k][-1] == codec.MSG_HIL_ACTUATOR_CONTROLS
+        seqs = [fr[3] for fr in codec.FrameParser().feed(answers[0][k])]
+        assert seqs == [(seqs[0] + i) % 256 for i in range(len(seqs))]  # consecutive, FORCE_TARGET first
+
+
+def test_the_held_command_of_a_broken_frame_is_the_last_good_one(flown):
+    _, answers = flown
+    ctl = []
+    for data in answers[0]:
+        for fr in codec.FrameParser().feed(data):
+            if fr[0] == codec.MSG_HIL_ACTUATOR_CONTROLS:
+                ctl.append(codec.actuator_frame_from_payload(fr[4]).controls)
+    assert ctl[20] == ctl[19] and ctl[21] == ctl[19]  # steps 20, 21: a non-finite frame holds step 19's
+    assert ctl[150] == ctl[149]
+    assert all(c == 0.0 for c in ctl[120])  # disarmed: zeros
+
+
+def test_services_run_on_every_fourth_tick():
+    app = VehicleApp(ParamStore(), gcs_urls=[], instance=INST, scenario="hover")
+    calls = []
+    update = app.commander.update
+    app.commander.update = lambda s: (calls.append(app.now_us), update(s))[1]
+    try:
+        for k in range(12):
+            app.on_sensor_frame(SimSensorFrame(k * 1000, quat_ned_frd=(1.0, 0.0, 0.0, 0.0)))
+    finally:
+        app.close()
+    assert SERVICE_EVERY_TICKS == 4
+    assert calls == [0, 4000, 8000]  # the first tick, then every fourth
+    assert app.scheduler.tick_count == 12  # the laws on every tick
+
+
+def test_compiled_wrap_pi_is_protocol_frames_wrap_pi():
+    rng = np.random.default_rng(0)
+    vals = [0.0, math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 2 * math.pi, -2 * math.pi, 1e-300, -1e-300, 1e6,
+            float(np.nextafter(math.pi, 4.0)), float(np.nextafter(-math.pi, -4.0)), *rng.normal(0.0, 20.0, 2000)]
+    assert all(wrap_pi(v) == frames.wrap_pi(v) for v in vals)
