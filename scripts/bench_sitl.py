@@ -12,7 +12,10 @@ ratio, and where a lockstep step's wall time goes, from both processes' own prof
     control     the flight stack's tick          flightstack (NTSM+DOB, commander, GCS streams)
     encode      MAVLink packing, both sides
     decode      MAVLink parsing, both sides
-    transport   the rest of the round trip (socket calls, scheduling, the other process waking up)
+    transport   the rest of the step: socket calls, scheduling, the other process waking up, and each
+                loop's code outside the timed parts
+(On the flight stack's compiled ticks, flightstack.fast_tick, its answer is encoded inside the tick's one
+compiled call: that encoding counts as control.)
 
 The processes are placed as scripts/start_sitl.sh places them (`--cpu auto`: both on one CPU, where they
 hand over in a few us instead of waking each other across cores in tens of us), and, for comparison in
@@ -109,8 +112,11 @@ def run_processes(scenario: str, duration: float, instance: int, cpu: int | None
     sp, fp = _profile(sitl_err, "step"), _profile(fs_err, "tick")
     wall = sp["wall_s"]
     step_us = 1e6 * wall / sp["steps"]
-    fs_total = fp["decode_us"] + fp["tick_us"] + fp["encode_us"] + fp["send_us"]
-    transport = sp["wait_us"] - sp["decode_us"] - fs_total + fp["send_us"]
+    # the rest of the step: what neither process's timers hold. (Not the simulator's wait minus the flight
+    # stack's work: on one CPU the woken flight stack may run its tick inside the simulator's send call.)
+    timed = (sp["physics_us"] + sp["sense_us"] + sp["encode_us"] + sp["decode_us"] + sp["tlog_us"]
+             + fp["decode_us"] + fp["tick_us"] + fp["encode_us"])  # fmt: skip
+    transport = step_us - timed
     return {
         "rtf": duration / wall,
         "step_us": step_us,
