@@ -166,7 +166,8 @@ class VehicleApp:
         self.now_us = int(vec[_V_T])
 
     def on_sensor_frame(self, frame: SimSensorFrame) -> SimActuatorFrame:
-        """One tick at frame.time_usec. Never blocks; GCS input work is bounded per tick."""
+        """One tick at frame.time_usec (with the services when service_due). Never blocks; GCS input work is
+        bounded per service tick."""
         service = self.service_due
         self._frame = frame
         self.now_us = frame.time_usec
