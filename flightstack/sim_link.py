@@ -168,13 +168,11 @@ class SimLinkLoop:
         compiled = False
         if frame is not None:
             act = app.on_sensor_frame(frame)
-        elif app.service_due:
-            act = app.on_sensor_frame(fastcodec.sensor_frame_from_vector(vec))
-        elif self._compiled is not None and app.scheduler.armed:
+        elif self._compiled is not None and not app.service_due and app.scheduler.armed:
             app.note_vector_tick(vec)
             answer, act = self._compiled.run(vec, t, app.scheduler, self.ss)
             compiled = True
-        else:
+        else:  # (a tick with services builds the frame there)
             act = app.on_sensor_vector(vec)
         t1 = time.perf_counter()
         data = b""

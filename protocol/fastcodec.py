@@ -270,11 +270,6 @@ class SensorFrameParser(FastParser):
         self._fvec = np.zeros(SENSOR_VECTOR_LEN)
         self.frames = 0  # frames checked by the last successful sensor_frame() call
 
-    def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(table, hdr, vals, sensor vector) for a compiled caller of wirekernel.parse_sensor_packed (the
-        flight stack's compiled tick); the vector then holds the frame, as after sensor_vector()."""
-        return self._sensor_tab, self.hdr, self.vals, self._fvec
-
     def sensor_vector(self, data: bytes) -> np.ndarray | None:
         """The sensor vector of the frame in `data` (valid until the next call), or None."""
         buf = np.frombuffer(data, np.uint8)

@@ -134,8 +134,9 @@ def run_processes(scenario: str, duration: float, instance: int, cpu: int | None
 def _popen(module: str, args: list[str], cpu: int | None) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     pre = (lambda: os.sched_setaffinity(0, {cpu})) if cpu is not None else None
-    return subprocess.Popen([sys.executable, "-m", module, *args], env=env, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=pre)  # fmt: skip
+    # cwd: `python -m` puts the working directory first on sys.path, ahead of PYTHONPATH
+    return subprocess.Popen([sys.executable, "-m", module, *args], env=env, cwd=ROOT, stderr=subprocess.PIPE,
+                            text=True, preexec_fn=pre)  # fmt: skip
 
 
 def _finish(p: subprocess.Popen, what: str, timeout_s: float = 120.0) -> str:
