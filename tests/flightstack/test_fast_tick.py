@@ -24,7 +24,7 @@ from flightstack.sim_link import SimEndReason, SimLinkLoop
 from flightstack.vehicle import SERVICE_EVERY_TICKS, VehicleApp
 from protocol import codec, frames, ids
 from protocol.mav import dialect
-from protocol.simlink import SimSensorFrame
+from protocol.simlink import SimActuatorFrame, SimSensorFrame
 from sitl import scenarios, wire
 from sitl.params import load_sim_config
 from sitl.plant import Plant
@@ -89,7 +89,8 @@ def _start(compiled: bool):
     app._scenario = _Hostile(app._scenario)  # started at the first tick
     link = _QueueLink()
     loop = SimLinkLoop(link, app, ids.vehicle_sysid(INST), ids.VEHICLE_COMPID, duration_us=STEPS * 1000,
-                       compiled_tick=compiled)  # fmt: skip
+                       compiled_tick=compiled, stall_timeout_s=60.0)  # fmt: skip
+    # (the test is the simulator, and on a loaded machine may pause longer than a simulator would)
     th = threading.Thread(target=lambda: setattr(loop, "result", loop.run()), daemon=True)
     th.start()
     hb = codec.FrameParser().feed(link.tx.get(timeout=10))
@@ -97,10 +98,20 @@ def _start(compiled: bool):
     return app, link, loop, th
 
 
+def _warm_plant(cfg, state) -> None:
+    """A few steps of a throwaway plant, so that the simulator's kernels are compiled before the loops wait."""
+    spare = Plant(cfg, np.random.default_rng(0))
+    spare.reset(state)
+    for _ in range(3):
+        codec.encode_sensor_frame(wire.sensor_frame(spare), codec.SeqState(1, 1))
+        wire.step_with_actuators(spare, SimActuatorFrame(spare.t_us))
+
+
 def _fly():
     cfg, state = scenarios.setup("paper-sim1", load_sim_config(None, []))
     plant = Plant(cfg, np.random.default_rng(3))
     plant.reset(state)
+    _warm_plant(cfg, state)
     runs = [_start(True), _start(False)]
     ss = codec.SeqState(ids.vehicle_sysid(INST), ids.SIM_COMPID)
     answers: list[list[bytes]] = [[], []]
