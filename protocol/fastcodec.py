@@ -296,6 +296,11 @@ class AnswerParser(FastParser):
         self._flags = self.wire_slot("HIL_ACTUATOR_CONTROLS", "flags")
         self.msgid = c.msgid
 
+    def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
+        """(table, hdr, vals, index of time_usec in vals, index of the first control in vals) for a compiled
+        caller of wirekernel.parse_packed (the simulator's compiled lockstep loop)."""
+        return self._tab, self.hdr, self.vals, self._t, self._c
+
     def actuator_frame(self) -> SimActuatorFrame | None:
         """The HIL_ACTUATOR_CONTROLS of the last parse (one per chunk: the last one counts); None when its
         time_usec is 2**53 or more, which float64 may not hold exactly (the general parser decides)."""

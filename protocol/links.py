@@ -367,6 +367,16 @@ class TcpServerLink(_StreamMixin):
         """The peer's socket while connected, else the listening socket (readable: a peer is waiting)."""
         return (self._peer or self._listener).fileno()
 
+    def peer_fd(self) -> int | None:
+        """The connected peer's socket (non-blocking), for a compiled caller that does its own `send` and
+        `recv` on it and reports the bytes with `count_io`; None without a peer."""
+        return None if self._peer is None else self._peer.fileno()
+
+    def count_io(self, bytes_in: int, bytes_out: int) -> None:
+        """Bytes a compiled caller moved on `peer_fd()` itself."""
+        self.bytes_in += bytes_in
+        self.bytes_out += bytes_out
+
     def disconnect_peer(self) -> None:
         """Close the current peer's connection (the listener stays open)."""
         self._drop_peer()

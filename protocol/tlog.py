@@ -53,6 +53,20 @@ class TlogWriter:
                 log.error("tlog %s: write failed (%s); logging continues to be attempted", self.path, exc)
             self.last_error = str(exc)
 
+    def fileno(self) -> int | None:
+        """The file's descriptor (append mode), for a compiled caller that writes whole records itself and
+        reports them with `note_written`; None once closed."""
+        return self._fd
+
+    def note_written(self, records: int, failed_writes: int = 0) -> None:
+        """Records a compiled caller wrote on `fileno()`, and the writes of it that failed."""
+        self.records += records
+        if failed_writes:
+            self.write_errors += failed_writes
+            if self.last_error is None:
+                log.error("tlog %s: write failed; logging continues to be attempted", self.path)
+            self.last_error = "write failed"
+
     def close(self) -> None:
         if self._fd is not None:
             with contextlib.suppress(OSError):

@@ -43,6 +43,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="wall seconds without an answer before the flight stack counts as stalled")
     ap.add_argument("--start-timeout", type=float, default=120.0,
                     help="wall seconds to wait for the flight stack's first answer")
+    ap.add_argument("--python-steps", action="store_true",
+                    help="take every step in Python, without the compiled lockstep loop of --speed 0 (same flight, "
+                         "same sim.tlog; for comparison and debugging)")
     ap.add_argument("--log-level", default="INFO")
     return ap.parse_args(argv)
 
@@ -100,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     wire.sensor_frame(warm)
     fastcodec.warm_up()
     warm.step(wire.actuators_to_inputs(SimActuatorFrame(0))[0])
+    SimBridge(None, None, sysid=ids.vehicle_sysid(args.instance)).warm_up_compiled(warm)
 
     rngs = np.random.SeedSequence(args.seed).spawn(1)
     plant = Plant(cfg, np.random.default_rng(rngs[0]))
@@ -130,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     bridge = SimBridge(link, tlog, sysid=ids.vehicle_sysid(args.instance))
     runner = LockstepRunner(plant, bridge, RunnerConfig(
         speed=args.speed, duration_us=duration_us, stall_timeout_s=args.stall_timeout,
-        start_timeout_s=args.start_timeout))
+        start_timeout_s=args.start_timeout, compiled_steps=not args.python_steps))
 
     got_signal = {"n": None}
 
@@ -158,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     runner.profile.encode = bridge.encode_s
     runner.profile.tlog = bridge.tlog_s
     runner.profile.extra["fast_chunks"] = bridge.fast_chunks
+    runner.profile.extra["compiled_steps"] = bridge.compiled_steps
     log.info("run ended at t = %.3f s after %d steps: %s; link counters %s",
              plant.t_us * 1e-6, runner.steps, reason.value, counters)
     log.info("step profile %s", json.dumps(runner.profile.as_dict()))

@@ -18,8 +18,10 @@ import numpy as np
 
 from protocol import codec, fastcodec, ids
 from protocol.codec import FrameParser, SeqState
+from protocol.links import RECV_CHUNK
 from protocol.simlink import SimActuatorFrame
 from protocol.tlog import TlogWriter
+from sitl import lockstep_kernel as lk
 from sitl import wire
 
 log = logging.getLogger(__name__)
@@ -54,6 +56,12 @@ class SimBridge:
         self.tlog_s = 0.0  # writing sim.tlog
         self.sense_s = 0.0  # sampling the sensors and building the frame
         self.encode_s = 0.0  # encoding the frame's messages
+        self._rx_pending: bytes | None = None  # bytes the compiled loop received and left to the parser
+        self._rx = np.zeros(RECV_CHUNK, np.uint8)
+        self._log_buf = np.zeros(RECV_CHUNK + 4096 + 8 * 64, np.uint8)  # one step's records, both ways
+        self._istats = np.zeros(lk.N_ISTATS, np.int64)
+        self._fstats = np.zeros(lk.N_FSTATS)
+        self.compiled_steps = 0  # steps done by the compiled loop (profiling)
 
     # -- out -------------------------------------------------------------------------------------------
     def send_sensor_frame(self, plant, resend: bool = False) -> None:
@@ -140,7 +148,7 @@ class SimBridge:
             remaining = deadline - time.monotonic()
             if remaining <= 0.0:
                 return None
-            data = self.link.recv(remaining)
+            data, self._rx_pending = self._rx_pending or self.link.recv(remaining), None
             if data:
                 t0 = time.perf_counter()
                 if not self._queue and not self.parser.pending:
@@ -153,6 +161,79 @@ class SimBridge:
                         continue
                 self._queue.extend(zip(self.parser.feed(data), self.parser.raw, strict=True))
                 self.decode_s += time.perf_counter() - t0
+
+    # -- compiled steps --------------------------------------------------------------------------------
+    def compiled_ready(self) -> bool:
+        """Whether `run_compiled` may take the next steps: a TCP peer is connected and nothing received
+        is waiting for the Python parser."""
+        fd = getattr(self.link, "peer_fd", None)
+        return (fd is not None and fd() is not None and not self._queue and not self.parser.pending
+                and self._rx_pending is None)  # fmt: skip
+
+    def run_compiled(self, plant, n_max: int, poll_s: float, slow_s: float) -> tuple[int, bool, dict]:
+        """Up to n_max whole lockstep steps in one compiled call (sitl.lockstep_kernel), exactly as
+        send_sensor_frame, wait_actuators and step_plant would do them. Returns (steps done, pending, runner
+        profile increments): `pending` when the step after them has its frame sent (or partly sent) and its
+        answer is left to `wait_actuators`, which then starts with any bytes the loop received."""
+        sensors = plant.sensors
+        tlog_fd = self.tlog.fileno() if self.tlog is not None else None
+        reason, done, sensed, seq, n_tx, sent, n_rx = self._run_kernel(
+            plant, n_max, self.link.peer_fd(), -1 if tlog_fd is None else tlog_fd, max(1, int(poll_s * 1000)),
+            slow_s, sensors.draw_block(n_max))  # fmt: skip
+        ist, fst = self._istats, self._fstats
+        tx = fastcodec.SENSOR_ENCODER.kernel_args()[2]
+        sensors.commit_block(sensed)
+        plant.advanced_by(done)
+        self.ss.seq = seq
+        self.compiled_steps += done
+        self.link.count_io(int(ist[lk.I_BYTES_IN]), int(ist[lk.I_BYTES_OUT]))
+        if self.tlog is not None:
+            self.tlog.note_written(int(ist[lk.I_TLOG_RECORDS]), int(ist[lk.I_TLOG_ERRORS]))
+        self.parser.frames += int(ist[lk.I_FRAMES_IN])
+        self.fast_chunks += int(ist[lk.I_CHUNKS])
+        self.other_messages += int(ist[lk.I_OTHER])
+        self.peer_heartbeat = self.peer_heartbeat or ist[lk.I_HEARTBEATS] > 0
+        self.sense_s += fst[lk.F_SENSE]
+        self.encode_s += fst[lk.F_ENCODE]
+        self.decode_s += fst[lk.F_DECODE]
+        self.tlog_s += fst[lk.F_TLOG]
+        if ist[lk.I_BAD_CONTROLS]:
+            self.bad_controls += int(ist[lk.I_BAD_CONTROLS])
+            if self.bad_controls <= 5:
+                log.warning("actuator frame at t = %d us had %d non-finite or out-of-range channels",
+                            plant.t_us - plant.dt_us, int(ist[lk.I_BAD_CONTROLS]))
+        pending = reason in (lk.PENDING_WAIT, lk.PENDING_RX, lk.PENDING_SEND)
+        if pending:
+            data = tx[:n_tx].tobytes()
+            self._last_sent = (plant.t_us, data)
+            if self.tlog is not None:
+                self._tlog_buf.extend(self._split(data))
+            if sent < n_tx:
+                self.link.send(data[sent:])
+            if reason == lk.PENDING_RX:
+                self._rx_pending = self._rx[:n_rx].tobytes()
+        prof = {"sense_encode": fst[lk.F_SENSE_ENCODE], "wait": fst[lk.F_WAIT], "physics": fst[lk.F_PHYSICS],
+                "longest_wait": fst[lk.F_LONGEST_WAIT], "longest_wait_t_us": int(ist[lk.I_LONGEST_WAIT_T_US]),
+                "slow_steps": int(ist[lk.I_SLOW_STEPS])}  # fmt: skip
+        return done, pending, prof
+
+    def warm_up_compiled(self, plant) -> None:
+        """Compile (or load from numba's cache) the compiled loop now, with no step to take: a first-time
+        compile takes seconds, longer than a lockstep peer waits."""
+        self._run_kernel(plant, 0, -1, -1, 1, 1.0, np.zeros((1, lk.N_NOISE)))
+
+    def _run_kernel(self, plant, n_max: int, sock_fd: int, tlog_fd: int, poll_ms: int, slow_s: float, z):
+        x, x_next, u, p, xdot, aux, use_rk4, sp, noisy = plant.lockstep_kernel_args()
+        enc_tab, enc_consts, tx = fastcodec.SENSOR_ENCODER.kernel_args()
+        ans_tab, hdr, vals, t_slot, c_slot = self._fast.kernel_args()
+        self._istats[:] = 0
+        self._fstats[:] = 0.0
+        return lk.run_steps(
+            n_max, sock_fd, tlog_fd, poll_ms, slow_s, plant.t_us, plant.dt_us, use_rk4, x, x_next, u, p, xdot, aux,
+            z, noisy, sp, self._vec, enc_tab, enc_consts, self.ss.seq, self.ss.sysid, self.ss.compid, tx,
+            ans_tab, hdr, vals, self._fast.msgid, codec.MSG_HEARTBEAT, t_slot, c_slot, self._rx, self._log_buf,
+            self._istats, self._fstats,
+        )  # fmt: skip
 
     def _fast_path(self, data: bytes, t_us: int):
         """The usual chunk: whole, valid frames of the hot messages ending with its only HIL_ACTUATOR_CONTROLS,

@@ -141,6 +141,24 @@ class Plant:
         self._aux_valid = False
         self._state_cache = None
 
+    def lockstep_kernel_args(self) -> tuple:
+        """(x, x_next, u, p, xdot, aux, use_rk4, sensor params, noisy) for sitl.lockstep_kernel.run_steps,
+        which advances x (the state itself) and u (the held inputs) in place; `advanced_by(n)` follows."""
+        s = self._sensors
+        return (self._x, self._x_next, self._u, self._p, self._xdot, self._aux, self._step_fn is rk4_step,
+                s.params, s.noisy)  # fmt: skip
+
+    def advanced_by(self, n_steps: int) -> None:
+        """The compiled lockstep loop advanced the state n_steps steps in place: the clock follows."""
+        self._t_us += n_steps * self._dt_us
+        self._aux_valid = False
+        self._state_cache = None
+
+    @property
+    def sensors(self) -> SensorModel:
+        """The sensor model (its generator's draws: `draw_block` / `commit_block`)."""
+        return self._sensors
+
     # ---- outputs -----------------------------------------------------------------------------------------
     def _outputs(self) -> np.ndarray:
         """The auxiliary outputs at the current state with the held inputs (evaluated once; not a copy)."""

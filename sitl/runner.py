@@ -5,7 +5,9 @@ Each step (1000 us of simulated time):
     -> wait for HIL_ACTUATOR_CONTROLS with the same time_usec -> integrate to t + dt.
 Until the first answer arrives the t = 0 frame is re-sent about every 10 ms of wall time, so every run
 starts in lockstep at t = 0 however long the flight stack takes to start. With `speed > 0` the loop
-sleeps so that simulated time runs at `speed` x wall time.
+sleeps so that simulated time runs at `speed` x wall time. At speed 0 the runs of steps between those that
+also send HIL_STATE_QUATERNION or HIL_GPS go through one compiled call each (sitl.lockstep_kernel: the same
+kernels, the same bits and sim.tlog records), which hands any unusual step back to this loop.
 
 The loop ends with a typed reason: the run's duration reached, the flight stack lost (its link closed)
 or stalled (no answer for `stall_timeout_s` of wall time: the simulated clock cannot advance without it),
@@ -20,11 +22,13 @@ import time
 from dataclasses import dataclass, field
 
 from protocol.links import LinkClosed
+from sitl import lockstep_kernel as lk
 from sitl.bridge import SimBridge
 
 log = logging.getLogger(__name__)
 
 SLOW_STEP_S = 0.05  # a step whose own work takes this long (wall) is logged
+COMPILED_POLL_S = 0.05  # the compiled loop waits this long for an answer, then leaves the wait to Python
 
 
 class EndReason(enum.Enum):
@@ -40,13 +44,16 @@ class EndReason(enum.Enum):
 class RunnerConfig:
     """speed: simulated s per wall s (0 = as fast as possible); duration_us: end of the run (None: never);
     stall_timeout_s: wall time without an answer after which the peer counts as stalled;
-    start_timeout_s: wall time to wait for the very first answer; resend_period_s: start-up re-send period."""
+    start_timeout_s: wall time to wait for the very first answer; resend_period_s: start-up re-send period;
+    compiled_steps: at speed 0, take the usual steps in one compiled call each run of them
+    (sitl.lockstep_kernel; same bits, same sim.tlog records) instead of step by step in Python."""
 
     speed: float = 1.0
     duration_us: int | None = None
     stall_timeout_s: float = 2.0
     start_timeout_s: float = 120.0
     resend_period_s: float = 0.01
+    compiled_steps: bool = True
 
 
 @dataclass
@@ -95,6 +102,7 @@ class LockstepRunner:
         cfg = self.cfg
         wall0 = None
         started = False
+        pending = False  # the compiled loop sent this step's frame; its answer is still to come
         t_start_wait = time.monotonic()
         while True:
             if self.stop_requested:
@@ -105,9 +113,24 @@ class LockstepRunner:
                     self.profile.wall = time.perf_counter() - wall0
                 return EndReason.COMPLETED
             prof = self.profile
+            if started and not pending and cfg.compiled_steps and cfg.speed == 0.0 and self.bridge.compiled_ready():
+                n = lk.steps_before_python(t_us, self.plant.dt_us, cfg.duration_us)
+                if n > 0:
+                    try:
+                        done, pending, inc = self.bridge.run_compiled(self.plant, n, COMPILED_POLL_S, SLOW_STEP_S)
+                    except LinkClosed as exc:  # the rest of a partly sent frame could not go out
+                        log.error("sim link closed by the flight stack at t = %d us (%s): stopping the rotors "
+                                  "(ESC timeout) and ending the run", self.plant.t_us, exc)
+                        return EndReason.PEER_LOST
+                    self._count_compiled(done, inc)
+                    if done and not self._finite():
+                        log.error("plant state is not finite at t = %d us", self.plant.t_us)
+                        return EndReason.PLANT_DIVERGED
+                    continue
             t0 = time.perf_counter()
             try:
-                self.bridge.send_sensor_frame(self.plant)
+                if not pending:
+                    self.bridge.send_sensor_frame(self.plant)
                 t1 = time.perf_counter()
                 if not started:
                     act = self._wait_first_answer(t_start_wait)
@@ -118,7 +141,10 @@ class LockstepRunner:
                     wall0 = time.perf_counter()
                     log.info("flight stack answered: lockstep from t = 0")
                 else:
-                    act = self.bridge.wait_actuators(t_us, cfg.stall_timeout_s)
+                    # (after a compiled loop's pending step it has already waited up to COMPILED_POLL_S)
+                    act = self.bridge.wait_actuators(
+                        t_us, max(0.0, cfg.stall_timeout_s - COMPILED_POLL_S) if pending else cfg.stall_timeout_s
+                    )
                     if act is None:
                         if self.stop_requested:
                             return EndReason.INTERRUPTED
@@ -130,6 +156,7 @@ class LockstepRunner:
                 log.error("sim link closed by the flight stack at t = %d us (%s): stopping the rotors "
                           "(ESC timeout) and ending the run", t_us, exc)
                 return EndReason.PEER_LOST
+            pending = False
             t2 = time.perf_counter()
             self.bridge.step_plant(self.plant, act)
             t3 = time.perf_counter()
@@ -154,6 +181,22 @@ class LockstepRunner:
                 if ahead_s > 0.002:
                     time.sleep(ahead_s)
                     prof.pace += time.perf_counter() - t3
+
+    def _count_compiled(self, done: int, inc: dict) -> None:
+        """Add the compiled loop's steps and their timings to the profile."""
+        prof = self.profile
+        self.steps += done
+        prof.steps += done
+        prof.sense_encode += inc["sense_encode"]
+        prof.wait += inc["wait"]
+        prof.physics += inc["physics"]
+        if inc["longest_wait"] > prof.longest_wait:
+            prof.longest_wait, prof.longest_wait_t_us = inc["longest_wait"], inc["longest_wait_t_us"]
+        if inc["slow_steps"]:
+            prof.slow_steps += inc["slow_steps"]
+            if prof.slow_steps <= 10:
+                log.warning("%d slow steps (over %.0f ms of wall time in the simulator) before t = %d us",
+                            inc["slow_steps"], 1e3 * SLOW_STEP_S, self.plant.t_us)
 
     def _wait_first_answer(self, t_start_wait: float):
         """Re-send the t = 0 frame every resend_period_s until the first answer for t = 0 arrives."""

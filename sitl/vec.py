@@ -31,13 +31,14 @@ KERNEL_SOURCES = tuple(
 )  # fmt: skip
 
 
-def refresh_stale_caches(namespace: dict, tag: str, extra: tuple = ()) -> None:
+def refresh_stale_caches(namespace: dict, tag: str, extra: tuple = (), sources: tuple[str, ...] = ()) -> None:
     """Drop numba's on-disk cache of the jitted functions in `namespace` when any kernel source changed.
 
     numba invalidates a cached function only when its *own* file changes, not when a function it calls
     (in another file) or a constant it imports does. The kernel spans several files, so each kernel module
     calls this at the end of its import: a hash of all KERNEL_SOURCES is kept next to the cache; when it
     differs, every cache index of the module is emptied (numba then recompiles once and re-caches).
+    `sources`: more files (relative to the repository) whose code the module's kernels also take in.
     """
     mod = namespace["__name__"]
     disps = [
@@ -49,7 +50,7 @@ def refresh_stale_caches(namespace: dict, tag: str, extra: tuple = ()) -> None:
     if not disps:
         return  # NUMBA_DISABLE_JIT=1: plain functions, nothing cached
     h = hashlib.sha256()
-    for f in KERNEL_SOURCES:
+    for f in (*KERNEL_SOURCES, *(_ROOT / s for s in sources)):
         h.update(f.read_bytes())
     digest = h.hexdigest()
     try:

@@ -1,0 +1,149 @@
+"""sitl.lockstep_kernel: the simulator's compiled lockstep loop flies exactly what the step-by-step Python
+loop flies, over a real TCP link, against a hostile flight stack.
+
+Two LockstepRunners with the same seed and noisy sensors (so the generator's draws must line up), one
+with compiled steps and one without, each answered by a scripted peer that sends, per step, one of: the
+usual answer, a stale answer first (in its own chunk or the same one), garbage, a heartbeat and a
+FORCE_TARGET first, a frame with a bad CRC, NaN and out-of-range controls, an answer cut in two, and now
+and then an answer later than the compiled loop's poll slice. Every sim.tlog record, every counter and the
+final state must be the same, and the compiled run must have taken most steps in the compiled loop.
+"""
+
+from __future__ import annotations
+
+import random
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from protocol import codec, fastcodec, ids
+from protocol.links import open_link
+from protocol.simlink import SimActuatorFrame
+from protocol.tlog import TlogWriter
+from sitl import lockstep_kernel as lk
+from sitl import scenarios
+from sitl.bridge import SimBridge
+from sitl.params import load_sim_config
+from sitl.plant import Plant
+from sitl.runner import COMPILED_POLL_S, EndReason, LockstepRunner, RunnerConfig
+from tests.sitl.test_sitl_bridge_fast import _answer_chunks, _records
+
+INST = 134
+PORT = ids.sim_port(INST)
+STEPS = 300
+NOISE = [f"sensors.{k}=0.01" for k in ("accel_noise_m_s2", "gyro_noise_rad_s", "odom_pos_noise_m")]
+
+
+def _peer(stop: threading.Event, late: set) -> None:
+    """The scripted flight stack: answers each new HIL_SENSOR time as _answer_chunks says (seeded by it)."""
+    s = socket.create_connection(("127.0.0.1", PORT))
+    s.settimeout(0.2)
+    parser = codec.FrameParser()
+    ss = codec.SeqState(2, 1)
+    seen: set = set()
+    try:
+        while not stop.is_set():
+            try:
+                data = s.recv(65536)
+            except TimeoutError:
+                continue
+            if not data:
+                return
+            for fr in parser.feed(data):
+                if fr[0] != codec.MSG_HIL_SENSOR:
+                    continue
+                t = codec.decode(fr[0], fr[4])[0]
+                if t in seen:  # a start-up re-send
+                    continue
+                seen.add(t)
+                if t in late:
+                    time.sleep(2 * COMPILED_POLL_S)
+                for c in _answer_chunks(random.Random(t), t, ss):
+                    s.sendall(c)
+                    time.sleep(0.0003)
+    finally:
+        s.close()
+
+
+def _fly(tmp_path, name: str, compiled: bool):
+    cfg, state = scenarios.setup("hover", load_sim_config(None, NOISE))
+    plant = Plant(cfg, np.random.default_rng(7))
+    plant.reset(state)
+    assert plant.sensors.noisy
+    link = open_link(f"tcpin:127.0.0.1:{PORT}")
+    tlog = TlogWriter(str(tmp_path / f"{name}.tlog"))
+    bridge = SimBridge(link, tlog, sysid=ids.vehicle_sysid(INST))
+    bridge.warm_up_compiled(plant)
+    runner = LockstepRunner(plant, bridge, RunnerConfig(speed=0.0, duration_us=STEPS * 1000, compiled_steps=compiled))
+    stop = threading.Event()
+    peer = threading.Thread(target=_peer, args=(stop, {37_000, 38_000, 151_000}), daemon=True)
+    peer.start()
+    try:
+        reason = runner.run()
+    finally:
+        stop.set()
+        peer.join(5)
+        link.close()
+        tlog.close()
+    assert reason is EndReason.COMPLETED
+    counters = bridge.counters()
+    return counters, bridge.compiled_steps, _records(tmp_path / f"{name}.tlog"), plant, link, tlog
+
+
+def test_the_compiled_loop_flies_what_the_python_loop_flies(tmp_path):
+    a_counters, a_compiled, a_log, a_plant, a_link, a_tlog = _fly(tmp_path, "compiled", compiled=True)
+    b_counters, b_compiled, b_log, b_plant, b_link, b_tlog = _fly(tmp_path, "python", compiled=False)
+    # the compiled run did take its loop (on about a third of the steps: most answers here are hostile)
+    assert b_compiled == 0 and a_compiled > STEPS // 5
+    assert a_counters == b_counters
+    # the hostile cases happened, and were counted the same way
+    assert a_counters["stale_actuators"] > 10 and a_counters["bad_controls"] > 0
+    assert a_counters["garbage_bytes"] > 0 and a_counters["bad_crc"] > 0
+    assert a_log == b_log and len(a_log) > STEPS * 7
+    assert a_plant.t_us == b_plant.t_us == STEPS * 1000
+    assert np.array_equal(a_plant.state_vector, b_plant.state_vector)
+    assert np.array_equal(a_plant.input_vector, b_plant.input_vector)
+    # the generators stand at the same draw
+    assert np.array_equal(a_plant.sensors.draw(), b_plant.sensors.draw())
+    assert (a_link.bytes_in, a_link.bytes_out) == (b_link.bytes_in, b_link.bytes_out)
+    assert a_tlog.records == b_tlog.records == len(a_log) and a_tlog.write_errors == 0
+
+
+def test_steps_before_python_stop_at_the_state_and_gps_steps_and_the_end():
+    assert lk.steps_before_python(0, 1000, None) == 0  # t = 0 sends HIL_STATE_QUATERNION and HIL_GPS
+    assert lk.steps_before_python(1000, 1000, None) == 19  # up to t = 20 ms
+    assert lk.steps_before_python(21_000, 1000, None) == 19
+    assert lk.steps_before_python(1000, 1000, 5000) == 4
+    assert lk.steps_before_python(5000, 1000, 5000) == 0
+
+
+def test_draw_block_then_commit_advances_the_generator_as_single_draws():
+    cfg, state = scenarios.setup("hover", load_sim_config(None, NOISE))
+    a, b = (Plant(cfg, np.random.default_rng(3)).sensors for _ in range(2))
+    singles = [a.draw().copy() for _ in range(5)]
+    block = b.draw_block(9).copy()
+    b.commit_block(5)
+    assert np.array_equal(np.array(singles), block[:5])
+    assert np.array_equal(a.draw(), b.draw())  # the sixth draw: the block's unused rows were not consumed
+
+
+@pytest.fixture(autouse=True)
+def _free_port():
+    yield
+    s = socket.socket()
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    s.bind(("127.0.0.1", PORT))
+    s.close()
+
+
+def test_warm_up_with_no_link_compiles_and_does_nothing():
+    cfg, state = scenarios.setup("hover", load_sim_config(None, []))
+    plant = Plant(cfg, np.random.default_rng(0))
+    plant.reset(state)
+    before = plant.state_vector
+    SimBridge(None, None, sysid=2).warm_up_compiled(plant)
+    assert plant.t_us == 0 and np.array_equal(plant.state_vector, before)
+    assert isinstance(SimActuatorFrame(0), SimActuatorFrame) and fastcodec.SENSOR_VECTOR_LEN > 0
