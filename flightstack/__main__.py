@@ -85,12 +85,15 @@ def load_param_file(path: str) -> list[tuple[str, str, int]]:
 def _warm_up() -> None:
     """Compile (or load from numba's cache) the control kernels before the sim link opens, on a throwaway
     scheduler, so that no tick of the run waits on the compiler."""
+    import types
+
     import numpy as np
 
     from flightstack.control import layout
     from flightstack.fast_tick import CompiledTick
     from flightstack.params import ParamStore
     from flightstack.scheduler import Scheduler
+    from flightstack.sim_link import SimLinkLoop
     from flightstack.status import N_STATUS, status_into
     from protocol import fastcodec
     from protocol.codec import SeqState
@@ -103,6 +106,7 @@ def _warm_up() -> None:
     CompiledTick().run(fastcodec.sensor_vector(SimSensorFrame(2000)), 2000, s, SeqState(1, 1))
     status_into(0, s.setpoint_vector, np.zeros(layout.NO), True, 0, np.zeros(N_STATUS))
     fastcodec.warm_up()
+    SimLinkLoop(None, types.SimpleNamespace(scheduler=s), 1, 1).warm_up_loop()
 
 
 def load_params(args: argparse.Namespace):

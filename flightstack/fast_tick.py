@@ -87,10 +87,15 @@ class CompiledTick:
             float(t_us), vec, g, x, sched.limits_vector, cand, sched.setpoint_vector, out, self.answer, etab,
             econsts, ss.seq, ss.sysid, ss.compid, obuf, dob_mask, ARMED_MODE,
         )  # fmt: skip
+        return self.finish(t_us, sched, ss, nb, m, finite, code, out, cand_sp, cand, new, dob_mask, seq)
+
+    def finish(self, t_us, sched, ss, nb, m, finite, code, out, cand_sp, cand, new, dob_mask, seq):
+        """The tick's end after answer_tick (here or in flightstack.fast_loop, whose answer bytes are in the
+        same encoder buffer): what `run` returns."""
         if nb > 0:
             sched.conclude_tick(t_us, m, finite, code, out, cand_sp, cand, new, dob_mask)
             ss.seq = seq
-            return obuf[:nb].tobytes(), None
+            return self.encoder.kernel_args()[2][:nb].tobytes(), None
         controls = tuple(out[L.O_CTRL : L.O_CTRL + N_CONTROLS].tolist())
         act = sched.conclude_tick(t_us, m, finite, code, out, cand_sp, cand, new, dob_mask, controls)
         return None, act

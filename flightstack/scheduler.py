@@ -191,8 +191,7 @@ class Scheduler:
         the sim link's tick from bytes to bytes): now and the tick count, the candidate setpoint of the sources.
         Returns (candidate Setpoint or None, candidate vector, whether it is new, gains, controller state,
         DOB mask); the kernel then takes the candidate, `setpoint_vector` (the one in force) and `limits_vector`."""
-        self.now_us = t_us
-        self.tick_count += 1
+        self.begin_compiled_tick(t_us)
         cand_sp = None
         cand = self._sp_vec
         new = False
@@ -212,6 +211,23 @@ class Scheduler:
                 cand_sp, cand = None, self._sp_vec
         g, x, dob_mask = self.controller.kernel_args()
         return cand_sp, cand, new, g, x, dob_mask
+
+    def begin_compiled_tick(self, t_us: int) -> None:
+        """A tick at t_us starts (its clock and count) whose candidate a compiled caller evaluated itself."""
+        self.now_us = t_us
+        self.tick_count += 1
+
+    def note_compiled_ticks(self, n: int, t_us: int, mvec, out, dob_mask, sp_vec) -> None:
+        """n plain armed ticks that a compiled loop ran whole (flightstack.fast_loop: finite, every candidate
+        accepted, the answers sent), the last at t_us with measurement vector mvec and output vector out;
+        sp_vec: the setpoint vector they accepted last (None: the one in force was held)."""
+        self.now_us = t_us
+        self.tick_count += n
+        self.last_measurement = Measurement(t_us, mvec, True)
+        self.last_output = ControllerOutput(t_us, out, dob_mask, False)
+        if sp_vec is not None:
+            self._setpoint = None
+            self._sp_vec = sp_vec
 
     @property
     def limits_vector(self) -> np.ndarray:

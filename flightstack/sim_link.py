@@ -20,11 +20,16 @@ import time
 
 import numpy as np
 
+from flightstack import fast_loop as fl
+from flightstack.control import layout as L  # noqa: N812
 from flightstack.control.layout import S_FD
 from flightstack.fast_tick import CompiledTick
+from flightstack.scenarios import FlightScenario
+from flightstack.scheduler import ARMED_MODE
+from flightstack.vehicle import SERVICE_EVERY_TICKS
 from protocol import codec, fastcodec
 from protocol.codec import FrameParser, SensorFrameAssembler, SeqState
-from protocol.links import LinkClosed
+from protocol.links import RECV_CHUNK, LinkClosed
 from protocol.mav import dialect
 from protocol.simlink import SimSensorFrame
 
@@ -33,6 +38,7 @@ log = logging.getLogger(__name__)
 _V_T = fastcodec.SENSOR_VECTOR_SLICES["time_usec"][0]
 _V_POS = fastcodec.SENSOR_VECTOR_SLICES["pos_ned_m"][0]
 SLOW_TICK_S = 0.05  # a vehicle tick this long (wall) is logged: at --speed 1 it delays the 1 kHz loop visibly
+LOOP_POLL_S = 0.05  # the compiled loop waits this long for a frame, then leaves the wait to Python
 
 
 class SimEndReason(enum.Enum):
@@ -88,6 +94,13 @@ class SimLinkLoop:
         self.compiled_ticks = 0  # ticks run by the compiled tick (profiling)
         self._compiled = CompiledTick() if compiled_tick else None
         self._force_sent: float | None = None
+        self.loop_ticks = 0  # ticks run whole by the compiled loop (flightstack.fast_loop; profiling)
+        self._rx = np.zeros(RECV_CHUNK, np.uint8)
+        self._cand = np.zeros(L.NS)
+        self._out = np.zeros(L.NO)
+        self._last = (np.zeros(fastcodec.SENSOR_VECTOR_LEN), np.zeros(L.NO), np.zeros(L.NM))
+        self._istats = np.zeros(fl.N_ISTATS, np.int64)
+        self._fstats = np.zeros(fl.N_FSTATS)
 
     def _heartbeat(self) -> bytes:
         return codec.pack_heartbeat(
@@ -98,57 +111,181 @@ class SimLinkLoop:
         self.link.send(self._heartbeat())
         last_rx = time.monotonic()
         while not self.stop_requested:
-            timeout = self.connect_timeout_s if self.last_t_us is None else self.stall_timeout_s
-            try:
-                data = self.link.recv(0.05)
-            except LinkClosed as exc:
-                log.error("sim link closed by the simulator (%s) after t = %s us", exc, self.last_t_us)
-                self.app.on_sim_link_lost("simulator closed the sim link")
-                return SimEndReason.SIM_LOST
-            now = time.monotonic()
-            if not data:
-                if now - last_rx > timeout:
-                    if self.last_t_us is None:
-                        log.error("no sensor frame from the simulator within %.0f s", timeout)
-                        return SimEndReason.SIM_NEVER_SEEN
-                    log.error(
-                        "no sensor frame for %.1f s of wall time after t = %d us: simulator stalled",
-                        timeout,
-                        self.last_t_us,
-                    )
-                    self.app.on_sim_link_lost("simulator stalled")
-                    return SimEndReason.SIM_STALLED
-                continue
-            last_rx = now
-            t0 = time.perf_counter()
-            if not self.parser.pending and self.asm.idle:
-                vec = self._fast.sensor_vector(data)
-                if vec is not None:
-                    self.parser.frames += self._fast.frames
-                    self.fast_frames += 1
-                    self.prof_decode_s += time.perf_counter() - t0
-                    if self._tick(None, vec):
-                        return SimEndReason.COMPLETED
-                    continue
-            parsed_all = self.parser.feed(data)
-            self.prof_decode_s += time.perf_counter() - t0
-            for parsed in parsed_all:
-                t0 = time.perf_counter()
+            data = b""
+            n_loop = self._loop_ticks_ahead()
+            if n_loop:
                 try:
-                    frame = self.asm.add(parsed)
-                except codec.CodecError as exc:
-                    self.bad_frames += 1
-                    log.warning("bad sensor frame dropped: %s", exc)
-                    continue
-                finally:
-                    self.prof_decode_s += time.perf_counter() - t0
-                if frame is None:
-                    continue
-                if self._tick(frame):
+                    reason, data = self._run_loop(n_loop)
+                except LinkClosed as exc:  # the rest of a partly sent answer could not go out
+                    log.error("sim link closed by the simulator (%s) after t = %s us", exc, self.last_t_us)
+                    self.app.on_sim_link_lost("simulator closed the sim link")
+                    return SimEndReason.SIM_LOST
+                if reason == fl.FINISHED:
                     return SimEndReason.COMPLETED
+                if reason != fl.WAIT:
+                    last_rx = time.monotonic()
+                if reason not in (fl.WAIT, fl.HANDOFF_RX):
+                    continue
+            if not data:
+                timeout = self.connect_timeout_s if self.last_t_us is None else self.stall_timeout_s
+                try:
+                    data = self.link.recv(0.05)
+                except LinkClosed as exc:
+                    log.error("sim link closed by the simulator (%s) after t = %s us", exc, self.last_t_us)
+                    self.app.on_sim_link_lost("simulator closed the sim link")
+                    return SimEndReason.SIM_LOST
+                now = time.monotonic()
+                if not data:
+                    if now - last_rx > timeout:
+                        if self.last_t_us is None:
+                            log.error("no sensor frame from the simulator within %.0f s", timeout)
+                            return SimEndReason.SIM_NEVER_SEEN
+                        log.error(
+                            "no sensor frame for %.1f s of wall time after t = %d us: simulator stalled",
+                            timeout,
+                            self.last_t_us,
+                        )
+                        self.app.on_sim_link_lost("simulator stalled")
+                        return SimEndReason.SIM_STALLED
+                    continue
+                last_rx = now
+            if self._handle(data):
+                return SimEndReason.COMPLETED
         return SimEndReason.INTERRUPTED
 
-    def _tick(self, frame: SimSensorFrame | None, vec: np.ndarray | None = None) -> bool:
+    def _handle(self, data: bytes) -> bool:
+        """Tick every sensor frame that `data` completes; True when the run's last step has been answered."""
+        t0 = time.perf_counter()
+        if not self.parser.pending and self.asm.idle:
+            vec = self._fast.sensor_vector(data)
+            if vec is not None:
+                self.parser.frames += self._fast.frames
+                self.fast_frames += 1
+                self.prof_decode_s += time.perf_counter() - t0
+                return self._tick(None, vec)
+        parsed_all = self.parser.feed(data)
+        self.prof_decode_s += time.perf_counter() - t0
+        for parsed in parsed_all:
+            t0 = time.perf_counter()
+            try:
+                frame = self.asm.add(parsed)
+            except codec.CodecError as exc:
+                self.bad_frames += 1
+                log.warning("bad sensor frame dropped: %s", exc)
+                continue
+            finally:
+                self.prof_decode_s += time.perf_counter() - t0
+            if frame is None:
+                continue
+            if self._tick(frame):
+                return True
+        return False
+
+    # -- the compiled loop (flightstack.fast_loop) -----------------------------------------------------
+    def _loop_kind(self) -> int | None:
+        """The compiled loop's setpoint: -1 the held one, a scenario's kind, None: a source it cannot run."""
+        sched = self.app.scheduler
+        if sched.setpoint_source is not None:
+            return None
+        src = sched.setpoint_vector_source
+        if src is None:
+            return -1
+        if getattr(src, "__func__", None) is FlightScenario.vector_at_us and isinstance(src.__self__, FlightScenario):
+            return int(src.__self__.kind)
+        return None
+
+    def _loop_ticks_ahead(self) -> int:
+        """How many ticks the compiled loop may take now (0: none): the armed ticks before the next service
+        tick, once in lockstep, with nothing half-parsed, on a TCP link."""
+        app = self.app
+        if self._compiled is None or self.last_t_us is None or not app.scheduler.armed:
+            return 0
+        n = (SERVICE_EVERY_TICKS - app.ticks % SERVICE_EVERY_TICKS) % SERVICE_EVERY_TICKS
+        if n == 0 or self.parser.pending or not self.asm.idle:
+            return 0
+        fd = getattr(self.link, "peer_fd", None)
+        if fd is None or fd() is None or self._loop_kind() is None:
+            return 0
+        return n
+
+    def _loop_args(self, n_max: int, fd: int, kind: int, cur: np.ndarray) -> tuple:
+        """fast_loop.run_ticks' arguments (its counters zeroed), with `cur` as the setpoint in force."""
+        sched = self.app.scheduler
+        g, x, dob_mask = sched.controller.kernel_args()
+        etab, econsts, obuf = self._compiled.encoder.kernel_args()
+        stab, hdr, vals, fvec = self._fast.kernel_args()
+        vec_last, out_last, m_last = self._last
+        self._istats[:] = 0
+        self._fstats[:] = 0.0
+        return (
+            n_max, fd, max(1, int(LOOP_POLL_S * 1000)), -1 if self.last_t_us is None else self.last_t_us,
+            -1 if self.duration_us is None else self.duration_us,
+            math.nan if self._force_sent is None else self._force_sent, kind, SLOW_TICK_S,
+            self._rx, stab, hdr, vals, fvec, vec_last, g, x, sched.limits_vector, self._cand, cur, self._out,
+            out_last, m_last, self._compiled.answer, etab, econsts, self.ss.seq, self.ss.sysid, self.ss.compid,
+            obuf, dob_mask, ARMED_MODE, self._istats, self._fstats,
+        )  # fmt: skip
+
+    def warm_up_loop(self) -> None:
+        """Compile (or load from numba's cache) the compiled loop now, with no tick to take: a first-time
+        compile takes seconds, longer than the simulator waits."""
+        if self._compiled is not None:
+            fl.run_ticks(*self._loop_args(0, -1, -1, self.app.scheduler.setpoint_vector.copy()))
+
+    def _run_loop(self, n_max: int) -> tuple[int, bytes]:
+        """Up to n_max ticks in one compiled call; the Python side of what it did. Returns (its reason, bytes
+        it received and left to the general path)."""
+        app = self.app
+        sched = app.scheduler
+        kind = self._loop_kind()
+        cur = sched.setpoint_vector.copy()  # the setpoint in force, which the loop's accepted candidates replace
+        reason, done, n_rx, last_t, seq, nb, seq2, finite, code, new, m, sent = fl.run_ticks(
+            *self._loop_args(n_max, self.link.peer_fd(), kind, cur)
+        )
+        dob_mask = sched.controller.kernel_args()[2]
+        obuf = self._compiled.encoder.kernel_args()[2]
+        fvec = self._fast.kernel_args()[3]
+        vec_last, out_last, m_last = self._last
+        ist, fst = self._istats, self._fstats
+        self.link.count_io(int(ist[fl.I_BYTES_IN]), int(ist[fl.I_BYTES_OUT]))
+        self.parser.frames += int(ist[fl.I_FRAMES])
+        self.prof_decode_s += fst[fl.F_DECODE]
+        if done:
+            app.note_vector_tick(vec_last, done)
+            sched.note_compiled_ticks(done, last_t, m_last.copy(), out_last.copy(), dob_mask,
+                                      cur if kind >= 0 else None)  # fmt: skip
+            self.ss.seq = seq
+            self.last_t_us = last_t
+            self.ticks += done
+            self.loop_ticks += done
+            self.compiled_ticks += done
+            self.fast_frames += done
+            self.prof_tick_s += fst[fl.F_TICK]
+            self.prof_compiled_s += fst[fl.F_TICK]
+            self.prof_send_s += fst[fl.F_SEND]
+            if fst[fl.F_LONGEST] > self.longest_tick_s:
+                self.longest_tick_s, self.longest_tick_t_us = fst[fl.F_LONGEST], int(ist[fl.I_LONGEST_T_US])
+            if ist[fl.I_SLOW]:
+                self.slow_ticks += int(ist[fl.I_SLOW])
+                if self.slow_ticks <= 10:
+                    log.warning("%d slow ticks (over %.0f ms of wall time) up to t = %d us", int(ist[fl.I_SLOW]),
+                                1e3 * SLOW_TICK_S, last_t)  # fmt: skip
+        if reason == fl.SENT_PARTIAL:
+            self.link.send(obuf[sent:nb].tobytes())
+        elif reason == fl.TICK_FOR_PYTHON:
+            # a tick the kernel ran but did not conclude: concluded, encoded and sent as the compiled tick's
+            t = int(fvec[_V_T])
+            self.fast_frames += 1
+            sched.begin_compiled_tick(t)
+            cand = self._cand.copy() if new else sched.setpoint_vector
+            pre = (nb, m, finite, code, self._out.copy(), None, cand, new, dob_mask, seq2)
+            if self._tick(None, fvec, pre):
+                return fl.FINISHED, b""
+        elif reason == fl.HANDOFF_RX:
+            return reason, self._rx[:n_rx].tobytes()
+        return reason, b""
+
+    def _tick(self, frame: SimSensorFrame | None, vec: np.ndarray | None = None, pre: tuple | None = None) -> bool:
         """One control tick, of a frame or (frame None) of a sensor vector (protocol.fastcodec layout, time
         below 2**53); True when the run's last step has been answered. A vector's tick without services
         (VehicleApp.service_due False) and armed is the compiled tick (flightstack.fast_tick) when possible."""
@@ -168,6 +305,10 @@ class SimLinkLoop:
         compiled = False
         if frame is not None:
             act = app.on_sensor_frame(frame)
+        elif pre is not None:  # the compiled loop's tick, whose kernel part is done (_run_loop)
+            app.note_vector_tick(vec)
+            answer, act = self._compiled.finish(t, app.scheduler, self.ss, *pre)
+            compiled = True
         elif self._compiled is not None and not app.service_due and app.scheduler.armed:
             app.note_vector_tick(vec)
             answer, act = self._compiled.run(vec, t, app.scheduler, self.ss)
@@ -227,7 +368,8 @@ class SimLinkLoop:
     def profile(self) -> dict[str, float]:
         """Mean wall time per tick (us) of decoding, the vehicle tick (control, commander, GCS), encoding
         and the send call; and of the vehicle tick apart for the compiled ticks (flightstack.fast_tick, most
-        ticks without services) and the others."""
+        ticks without services; `loop_ticks` of them ran whole in the compiled loop, flightstack.fast_loop)
+        and the others."""
         n = max(1, self.ticks)
         return {
             "ticks": self.ticks,
@@ -240,6 +382,7 @@ class SimLinkLoop:
             "slow_ticks": self.slow_ticks,
             "fast_frames": self.fast_frames,
             "compiled_ticks": self.compiled_ticks,
+            "loop_ticks": self.loop_ticks,
             "compiled_tick_us": 1e6 * self.prof_compiled_s / max(1, self.compiled_ticks),
             "other_tick_us": 1e6 * (self.prof_tick_s - self.prof_compiled_s) / max(1, self.ticks - self.compiled_ticks),
         }

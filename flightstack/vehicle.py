@@ -157,12 +157,13 @@ class VehicleApp:
         self.note_vector_tick(vec)
         return self.scheduler.on_sensor_vector(vec)
 
-    def note_vector_tick(self, vec: np.ndarray) -> None:
-        """The vehicle's part of a tick without services from sensor vector `vec`, whose scheduler tick the
-        caller runs (on_sensor_vector, or the sim link's compiled tick: flightstack.fast_tick)."""
+    def note_vector_tick(self, vec: np.ndarray, n: int = 1) -> None:
+        """The vehicle's part of n ticks without services, the last from sensor vector `vec`, whose scheduler
+        ticks the caller runs (on_sensor_vector, or the sim link's compiled tick and loop: flightstack.fast_tick
+        and flightstack.fast_loop)."""
         self._frame = None
         self._frame_vec[:] = vec
-        self.ticks += 1
+        self.ticks += n
         self.now_us = int(vec[_V_T])
 
     def on_sensor_frame(self, frame: SimSensorFrame) -> SimActuatorFrame:

@@ -279,6 +279,11 @@ class SensorFrameParser(FastParser):
         self.frames = k
         return self._fvec
 
+    def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(table, hdr, vals, sensor vector) for a compiled caller of wirekernel.parse_sensor_packed (the
+        flight stack's compiled lockstep loop); `frames` is then the caller's to count."""
+        return self._sensor_tab, self.hdr, self.vals, self._fvec
+
     def sensor_frame(self, data: bytes) -> SimSensorFrame | None:
         vec = self.sensor_vector(data)
         return None if vec is None else sensor_frame_from_vector(vec)

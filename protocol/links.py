@@ -195,6 +195,11 @@ class _StreamMixin:
             self.bytes_out += n
             view = view[n:]
 
+    def count_io(self, bytes_in: int, bytes_out: int) -> None:
+        """Bytes a compiled caller moved on the link's `peer_fd()` itself (protocol.syscalls)."""
+        self.bytes_in += bytes_in
+        self.bytes_out += bytes_out
+
     def _lost(self, why: str):  # pragma: no cover - overridden
         raise LinkClosed(f"{self.url}: {why}")
 
@@ -372,11 +377,6 @@ class TcpServerLink(_StreamMixin):
         `recv` on it and reports the bytes with `count_io`; None without a peer."""
         return None if self._peer is None else self._peer.fileno()
 
-    def count_io(self, bytes_in: int, bytes_out: int) -> None:
-        """Bytes a compiled caller moved on `peer_fd()` itself."""
-        self.bytes_in += bytes_in
-        self.bytes_out += bytes_out
-
     def disconnect_peer(self) -> None:
         """Close the current peer's connection (the listener stays open)."""
         self._drop_peer()
@@ -452,6 +452,11 @@ class TcpClientLink(_StreamMixin):
 
     def fileno(self) -> int | None:
         return self._sock.fileno()
+
+    def peer_fd(self) -> int | None:
+        """The connected socket (non-blocking), for a compiled caller that does its own `send` and `recv`
+        on it and reports the bytes with `count_io`; None when not connected."""
+        return self._sock.fileno() if self._connected else None
 
     def close(self) -> None:
         self._connected = False

@@ -13,33 +13,21 @@ HIL_ACTUATOR_CONTROLS for this step (PENDING_RX, with the received bytes), no an
 or a closed socket (PENDING_WAIT: Python's wait notices a stall or a closed link and says why), a partial
 send (PENDING_SEND), a value the encoder refuses (ENCODE_REFUSED, before anything is sent), out-of-range or
 non-finite controls (BAD_CONTROLS, after the step, for Python to log) and a state that is no longer finite
-(DIVERGED, after the step). The system calls are libc's, declared as numba external functions (resolved
-by name when the cached code loads).
+(DIVERGED, after the step). The system calls are libc's (protocol.syscalls).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, types
+from numba import njit
 
 from protocol import ids
+from protocol import syscalls as sc
 from protocol import wirekernel as wk
 from sitl import _sensor_kernel as sensor_kernel
 from sitl import wire
 from sitl.integrator import euler_step, rk4_step
 from sitl.vec import all_finite, jit, refresh_stale_caches
-
-_send = types.ExternalFunction("send", types.intp(types.int32, types.voidptr, types.uintp, types.int32))
-_recv = types.ExternalFunction("recv", types.intp(types.int32, types.voidptr, types.uintp, types.int32))
-_poll = types.ExternalFunction("poll", types.int32(types.voidptr, types.uint64, types.int32))
-_write = types.ExternalFunction("write", types.intp(types.int32, types.voidptr, types.uintp))
-_clock_gettime = types.ExternalFunction("clock_gettime", types.int32(types.int32, types.voidptr))
-
-_CLOCK_REALTIME = 0
-_CLOCK_MONOTONIC = 1
-_POLLIN = 1
-_MSG_DONTWAIT = 0x40
-_MSG_NOSIGNAL = 0x4000
 
 # what run_steps returns as its reason
 DONE = 0  # n_max steps done, nothing pending
@@ -75,12 +63,6 @@ def steps_before_python(t_us: int, dt_us: int, end_us: int | None) -> int:
 
 
 @jit
-def _now_s(ts, clock):
-    _clock_gettime(clock, ts.ctypes.data)
-    return ts[0] + 1e-9 * ts[1]
-
-
-@jit
 def _put_record(buf, k, stamp, data, start, length):
     """A tlog record (stamp placeholder, filled by _stamp, then the frame) at buf[k:]; returns the end."""
     for j in range(8):
@@ -93,7 +75,7 @@ def _put_record(buf, k, stamp, data, start, length):
 @jit
 def _stamp_and_write(fd, buf, n, ts, istats):
     """Fill every record's stamp (now, Unix us, big-endian) and write buf[:n] to fd (short writes resumed)."""
-    _clock_gettime(_CLOCK_REALTIME, ts.ctypes.data)
+    sc.clock_gettime(sc.CLOCK_REALTIME, ts.ctypes.data)
     us = ts[0] * 1000000 + ts[1] // 1000
     k = 0
     records = 0
@@ -105,7 +87,7 @@ def _stamp_and_write(fd, buf, n, ts, istats):
         records += 1
     done = 0
     while done < n:
-        w = _write(fd, buf[done:].ctypes.data, n - done)
+        w = sc.write(fd, buf[done:].ctypes.data, n - done)
         if w <= 0:
             istats[I_TLOG_ERRORS] += 1
             return
@@ -126,40 +108,32 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
     Returns (reason, steps done, steps sensed (noise rows used), sequence number after, bytes in tx,
     bytes sent of them, bytes in rx)."""
     ts = np.zeros(2, np.int64)
-    pfd = np.zeros(1, np.int64)  # struct pollfd {int fd; short events; short revents}
-    pfd32 = pfd.view(np.int32)
-    pfd16 = pfd.view(np.int16)
+    pfd = np.zeros(1, np.int64)
     dt_s = dt_us * 1e-6
     n_tx = 0
     for i in range(n_max):
-        t0 = _now_s(ts, _CLOCK_MONOTONIC)
+        t0 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         sensor_kernel.plant_frame_vector(t_us, x, u, p, xdot, aux, True, z_block[i], sp, noisy, True, vec)
-        t_sense = _now_s(ts, _CLOCK_MONOTONIC)
+        t_sense = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         n_tx, seq_after = wk.encode_packed(vec, enc_tab, enc_consts, seq, sysid, compid, tx)
         if n_tx < 0:
             return ENCODE_REFUSED, i, i, seq, 0, 0, 0
         seq = seq_after
-        t_enc = _now_s(ts, _CLOCK_MONOTONIC)
-        sent = _send(sock_fd, tx.ctypes.data, n_tx, _MSG_DONTWAIT | _MSG_NOSIGNAL)
+        t_enc = sc.now_s(ts, sc.CLOCK_MONOTONIC)
+        sent = sc.send_all_or_some(sock_fd, tx, n_tx)
         if sent != n_tx:
-            return PENDING_SEND, i, i + 1, seq, n_tx, max(sent, 0), 0
+            return PENDING_SEND, i, i + 1, seq, n_tx, sent, 0
         istats[I_BYTES_OUT] += n_tx
-        t1 = _now_s(ts, _CLOCK_MONOTONIC)
+        t1 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         fstats[F_SENSE] += t_sense - t0
         fstats[F_ENCODE] += t_enc - t_sense
         fstats[F_SENSE_ENCODE] += t1 - t0
         # the answer
-        got = _recv(sock_fd, rx.ctypes.data, rx.shape[0], _MSG_DONTWAIT)
-        if got < 0:
-            pfd32[0] = sock_fd
-            pfd16[2] = _POLLIN
-            pfd16[3] = 0
-            if _poll(pfd.ctypes.data, 1, poll_ms) > 0:
-                got = _recv(sock_fd, rx.ctypes.data, rx.shape[0], _MSG_DONTWAIT)
+        got = sc.recv_or_poll(sock_fd, rx, poll_ms, pfd)
         if got <= 0:  # no answer within the slice, an error, or the peer closed: Python's wait says which
             return PENDING_WAIT, i, i + 1, seq, n_tx, n_tx, 0
         istats[I_BYTES_IN] += got
-        t_rx = _now_s(ts, _CLOCK_MONOTONIC)
+        t_rx = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         k = wk.parse_packed(rx, got, ans_tab, hdr, vals)
         ok = k >= 1 and hdr[k - 1, 0] == act_id and vals[t_slot] == t_us
         for j in range(k - 1):
@@ -173,7 +147,7 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
             istats[I_OTHER] += 1
             if hdr[j, 0] == heartbeat_id:
                 istats[I_HEARTBEATS] += 1
-        t_dec = _now_s(ts, _CLOCK_MONOTONIC)
+        t_dec = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         fstats[F_DECODE] += t_dec - t_rx
         if tlog_fd >= 0:
             m = 0
@@ -185,7 +159,7 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
             for j in range(k):
                 m = _put_record(log_buf, m, 0, rx, hdr[j, 4], hdr[j, 5])
             _stamp_and_write(tlog_fd, log_buf, m, ts, istats)
-        t2 = _now_s(ts, _CLOCK_MONOTONIC)
+        t2 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         fstats[F_TLOG] += t2 - t_dec
         wait = t2 - t1
         fstats[F_WAIT] += wait
@@ -202,7 +176,7 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
             euler_step(t_us * 1e-6, dt_s, x, u, p, x_next, aux)
         x[:] = x_next
         t_us += dt_us
-        t3 = _now_s(ts, _CLOCK_MONOTONIC)
+        t3 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         fstats[F_PHYSICS] += t3 - t2
         if t3 - t0 - wait > slow_s:
             istats[I_SLOW_STEPS] += 1
@@ -216,5 +190,6 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
 
 refresh_stale_caches(
     globals(), "lockstep_kernel",
-    sources=("sitl/_sensor_kernel.py", "sitl/wire.py", "sitl/lockstep_kernel.py", "protocol/wirekernel.py"),
+    sources=("sitl/_sensor_kernel.py", "sitl/wire.py", "sitl/lockstep_kernel.py", "protocol/wirekernel.py",
+             "protocol/syscalls.py"),
 )  # fmt: skip

@@ -31,6 +31,8 @@ KERNEL_SOURCES = tuple(
         _ROOT / "protocol" / "frames.py",
         _ROOT / "flightstack" / "status.py",
         _ROOT / "flightstack" / "fast_tick.py",
+        _ROOT / "flightstack" / "fast_loop.py",
+        _ROOT / "protocol" / "syscalls.py",
         # the sensor and answer vector layouts (scheduler._vector_tick, fast_tick.answer_tick) and the framing
         _ROOT / "protocol" / "simlink.py",
         _ROOT / "protocol" / "fastcodec.py",

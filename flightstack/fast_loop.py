@@ -1,0 +1,127 @@
+"""The flight stack's compiled lockstep loop: the armed ticks between two service ticks in one call.
+
+Between service ticks (flightstack.vehicle: three ticks in four) an armed tick whose setpoint is held, or
+comes from a paper scenario's reference (flightstack.scenarios.trajectory_vector), needs no Python at all.
+`run_ticks` takes those ticks one after the other on the sim link's TCP socket: `recv` (with `poll`) of
+the sensor frame, the compiled parser (protocol.wirekernel.parse_sensor_packed), the compiled tick
+(flightstack.fast_tick.answer_tick: estimator, laws, mixer, arm loop, CONTROLLER_STATUS and the encoded
+answer) and one `send` (protocol.syscalls), exactly what sim_link.SimLinkLoop does for them in Python.
+
+It stops and hands over to the Python loop where that loop takes over:
+    HANDOFF_RX      received bytes that are not exactly one new sensor frame with a finite position
+                    (a partial or broken frame, a duplicate): the loop's general path takes them
+    TICK_FOR_PYTHON a tick that is not plain (a non-finite measurement, a rejected candidate, a value the
+                    encoder refuses, a new contact-force target, the once-a-second FORCE_TARGET): its
+                    results for the Python tick to conclude, encode and send (nothing of it is sent)
+    WAIT            nothing within the poll slice, or the socket closed: the loop's recv says which
+    SENT_PARTIAL    a plain tick whose answer went out only in part: the loop sends the rest
+    FINISHED        the run's last step is answered
+    DONE            n_max ticks done
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flightstack.control import layout as L  # noqa: N812
+from flightstack.control._jit import njit, refresh_stale_caches
+from flightstack.fast_tick import answer_tick
+from flightstack.scenarios import trajectory_vector
+from protocol import fastcodec
+from protocol import syscalls as sc
+from protocol import wirekernel as wk
+
+DONE, HANDOFF_RX, TICK_FOR_PYTHON, WAIT, SENT_PARTIAL, FINISHED = range(6)
+
+# istats: counters the kernel adds to
+I_FRAMES, I_BYTES_IN, I_BYTES_OUT, I_SLOW, I_LONGEST_T_US = range(5)
+N_ISTATS = 5
+# fstats: wall seconds
+F_DECODE, F_TICK, F_SEND, F_LONGEST = range(4)
+N_FSTATS = 4
+
+_V_T = fastcodec.SENSOR_VECTOR_SLICES["time_usec"][0]
+_V_POS = fastcodec.SENSOR_VECTOR_SLICES["pos_ned_m"][0]
+_FORCE_PERIOD_US = 1_000_000  # the FORCE_TARGET also goes once a second (sim_link.SimLinkLoop._tick)
+
+
+@njit
+def run_ticks(n_max, fd, poll_ms, last_t, end_us, force_sent, kind, slow_s,
+              rx, stab, hdr, vals, fvec, vec_last,
+              g, x, lim, cand, cur, out, out_last, m_last, ans, etab, econsts, seq, sysid, compid, obuf, dob_mask,
+              mode, istats, fstats):  # fmt: skip
+    """Up to n_max armed ticks without services (see the module docstring).
+
+    last_t: the last tick's time (us); end_us: the run's end (-1: none); force_sent: the contact-force
+    target last sent (NaN: none yet); kind: the scenario's reference (flightstack.scenarios kinds) or -1
+    for the held setpoint `cur`; g, x, lim, dob_mask: the scheduler's gains, controller state (advanced in
+    place), setpoint limits and observer mask; cand: scratch for the reference's candidate; cur: the
+    setpoint in force (updated in place when a candidate is accepted). After plain ticks, vec_last,
+    out_last and m_last hold the last one's sensor vector, controller output and measurement.
+
+    Returns (reason, plain ticks done, bytes in rx (HANDOFF_RX), last_t, seq, and for TICK_FOR_PYTHON or
+    SENT_PARTIAL: answer bytes in obuf, the sequence number after them, finite, validation code, whether
+    the candidate was new, the measurement vector, bytes sent (SENT_PARTIAL))."""
+    ts = np.zeros(2, np.int64)
+    pfd = np.zeros(1, np.int64)
+    m = np.zeros(L.NM)
+    done = 0
+    for _ in range(n_max):
+        got = sc.recv_or_poll(fd, rx, poll_ms, pfd)
+        if got <= 0:
+            return WAIT, done, 0, last_t, seq, 0, seq, True, 0, False, m, 0
+        istats[I_BYTES_IN] += got
+        t0 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
+        k = wk.parse_sensor_packed(rx, got, stab, hdr, vals, fvec)
+        if k < 0:
+            return HANDOFF_RX, done, got, last_t, seq, 0, seq, True, 0, False, m, 0
+        t = np.int64(fvec[_V_T])
+        if t <= last_t or not (
+            math.isfinite(fvec[_V_POS]) and math.isfinite(fvec[_V_POS + 1]) and math.isfinite(fvec[_V_POS + 2])
+        ):
+            return HANDOFF_RX, done, got, last_t, seq, 0, seq, True, 0, False, m, 0
+        istats[I_FRAMES] += k
+        t1 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
+        fstats[F_DECODE] += t1 - t0
+        new = kind >= 0
+        if new:
+            trajectory_vector(kind, t * 1e-6, cand)
+        nb, m, finite, code, seq2 = answer_tick(
+            float(t), fvec, g, x, lim, cand if new else cur, cur, out, ans, etab, econsts, seq, sysid, compid, obuf,
+            dob_mask, mode,
+        )  # fmt: skip
+        accepted = new and code == 0
+        force = cand[L.S_FD] if accepted else cur[L.S_FD]
+        plain = finite and nb > 0 and (code == 0 or not new) and force == force_sent and t % _FORCE_PERIOD_US != 0
+        if not plain:
+            return TICK_FOR_PYTHON, done, 0, last_t, seq, nb, seq2, finite, code, new, m, 0
+        if accepted:
+            cur[:] = cand
+        t2 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
+        sent = sc.send_all_or_some(fd, obuf, nb)
+        t3 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
+        istats[I_BYTES_OUT] += sent
+        tick_s = t2 - t1
+        fstats[F_TICK] += tick_s
+        fstats[F_SEND] += t3 - t2
+        if tick_s > fstats[F_LONGEST]:
+            fstats[F_LONGEST] = tick_s
+            istats[I_LONGEST_T_US] = t
+        if tick_s > slow_s:
+            istats[I_SLOW] += 1
+        vec_last[:] = fvec
+        out_last[:] = out
+        m_last[:] = m
+        done += 1
+        last_t = t
+        seq = seq2
+        if sent < nb:
+            return SENT_PARTIAL, done, 0, last_t, seq, nb, seq2, True, 0, new, m, sent
+        if end_us >= 0 and t + 1000 >= end_us:
+            return FINISHED, done, 0, last_t, seq, 0, seq, True, 0, new, m, 0
+    return DONE, done, 0, last_t, seq, 0, seq, True, 0, False, m, 0
+
+
+refresh_stale_caches(globals(), "fast_loop")

@@ -1,0 +1,220 @@
+"""The flight stack's compiled lockstep loop (flightstack.fast_loop) answers what the Python loop answers.
+
+Two sim-link loops on real TCP links, one with the compiled tick and loop and one without (every tick through
+the general path), fly the same paper-sim1 closed loop from one plant: each step's frame goes to both and
+their answers must be the same bytes. The simulator's side is hostile now and then: sensor frames with a
+non-finite position, a frame cut in two, a duplicate frame first, garbage bytes first, an answer awaited
+past the loop's poll slice. A new contact-force target (which no paper reference changes between two
+service ticks) is handed to Python, which sends FORCE_TARGET first: tested on its own.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from flightstack.params import ParamStore
+from flightstack.sim_link import LOOP_POLL_S, SimEndReason, SimLinkLoop
+from flightstack.vehicle import VehicleApp
+from protocol import codec, ids
+from protocol.links import open_link
+from sitl import scenarios, wire
+from sitl.params import load_sim_config
+from sitl.plant import Plant
+from tests.flightstack.test_fast_tick import _warm_plant
+
+INST = 138
+PORTS = (ids.sim_port(INST), ids.sim_port(INST) + 300)
+STEPS = 600
+MSG_FORCE_TARGET = codec.codec_for("FORCE_TARGET").msgid
+
+
+class _Run:
+    """One flight stack (VehicleApp + SimLinkLoop in a thread) on a TCP link to a socket of the test's."""
+
+    def __init__(self, port: int, compiled: bool) -> None:
+        srv = socket.socket()
+        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        srv.bind(("127.0.0.1", port))
+        srv.listen(1)
+        self.app = VehicleApp(ParamStore(), gcs_urls=[], instance=INST, scenario="paper-sim1")
+        self.link = open_link(f"tcp:127.0.0.1:{port}", connect_timeout_s=10.0)
+        self.sock, _ = srv.accept()
+        srv.close()
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.sock.settimeout(60)
+        self.loop = SimLinkLoop(self.link, self.app, ids.vehicle_sysid(INST), ids.VEHICLE_COMPID,
+                                duration_us=STEPS * 1000, compiled_tick=compiled, stall_timeout_s=60.0)  # fmt: skip
+        self.result = None
+        self.thread = threading.Thread(target=lambda: setattr(self, "result", self.loop.run()), daemon=True)
+        self.thread.start()
+        self.parser = codec.FrameParser()
+        hb = self._frames()
+        assert [f[0] for f in hb] == [codec.MSG_HEARTBEAT]
+
+    def _frames(self) -> list:
+        while True:
+            got = self.parser.feed(self.sock.recv(65536))
+            if got:
+                return got
+
+    def answer(self) -> list:
+        """The parsed frames of one answer, up to its HIL_ACTUATOR_CONTROLS."""
+        frames: list = []
+        while not frames or frames[-1][0] != codec.MSG_HIL_ACTUATOR_CONTROLS:
+            frames += self._frames()
+        return frames
+
+    def close(self) -> None:
+        self.thread.join(10)
+        self.sock.close()
+        self.link.close()
+        self.app.close()
+
+
+def _fly():
+    cfg, state = scenarios.setup("paper-sim1", load_sim_config(None, []))
+    _warm_plant(cfg, state)
+    plant = Plant(cfg, np.random.default_rng(3))
+    plant.reset(state)
+    runs = [_Run(PORTS[0], True), _Run(PORTS[1], False)]
+    ss = codec.SeqState(ids.vehicle_sysid(INST), ids.SIM_COMPID)
+    answers: list[list] = [[], []]
+    prev = b""
+    try:
+        for k in range(STEPS):
+            frame = wire.sensor_frame(plant)
+            if k in (20, 21, 150):  # a broken sensor: non-finite position and attitude
+                frame = dataclasses.replace(frame, pos_ned_m=(math.nan, 0.0, 0.0), quat_ned_frd=(math.inf, 0, 0, 0))
+            data = codec.encode_sensor_frame(frame, ss)
+            for run in runs:
+                if k == 61:  # cut in two
+                    run.sock.sendall(data[:100])
+                    time.sleep(0.002)
+                    run.sock.sendall(data[100:])
+                elif k == 90:  # the previous frame again first
+                    run.sock.sendall(prev)
+                    time.sleep(0.002)
+                    run.sock.sendall(data)
+                elif k == 122:  # garbage first
+                    run.sock.sendall(b"\x01\x02garbage" + data)
+                elif k == 201:  # late: past the compiled loop's poll slice
+                    time.sleep(2 * LOOP_POLL_S)
+                    run.sock.sendall(data)
+                else:
+                    run.sock.sendall(data)
+            prev = data
+            got = [run.answer() for run in runs]
+            a, b = ([(f[0], f[4]) for f in g] for g in got)
+            assert a == b, f"answers differ at step {k} (t = {plant.t_us} us)"
+            for ans, g in zip(answers, got, strict=True):
+                ans.append(g)
+            act = codec.actuator_frame_from_payload(got[0][-1][4])
+            assert act.time_usec == plant.t_us
+            wire.step_with_actuators(plant, act)
+    finally:
+        for run in runs:
+            run.close()
+    return runs, answers
+
+
+@pytest.fixture(scope="module")
+def flown():
+    from flightstack.__main__ import _warm_up
+
+    _warm_up()
+    return _fly()
+
+
+def test_the_compiled_loop_answers_what_the_python_loop_answers(flown):
+    runs, answers = flown
+    a, b = runs
+    assert a.result is SimEndReason.COMPLETED and b.result is SimEndReason.COMPLETED
+    # every frame the same: ids, payloads, and the sequence numbers
+    def frames(run_answers):
+        return [[(f[0], f[3], f[4]) for f in s] for s in run_answers]
+
+    assert frames(answers[0]) == frames(answers[1])
+    # the loop took most ticks without services; the Python run never did
+    assert a.loop.loop_ticks > STEPS // 2 and b.loop.loop_ticks == 0 and b.loop.compiled_ticks == 0
+    assert a.loop.counters() == b.loop.counters()
+    assert a.loop.counters()["duplicates"] == 1 and a.loop.counters()["garbage_bytes"] > 0
+    sa, sb = a.app.scheduler, b.app.scheduler
+    assert (sa.tick_count, sa.rejected_count, sa.bad_measurement_count) == (
+        sb.tick_count, sb.rejected_count, sb.bad_measurement_count)  # fmt: skip
+    assert sa.bad_measurement_count == 3
+    assert np.array_equal(sa.controller.kernel_args()[1], sb.controller.kernel_args()[1])
+    assert np.array_equal(sa.setpoint_vector, sb.setpoint_vector)
+    assert sa.setpoint == sb.setpoint
+    assert np.array_equal(sa.last_measurement.vec, sb.last_measurement.vec)
+    assert np.array_equal(sa.last_output.vec, sb.last_output.vec)
+    assert np.array_equal(a.app.controller_status_vector(), b.app.controller_status_vector())
+    assert a.app.ticks == b.app.ticks == STEPS and a.app.now_us == b.app.now_us
+    assert (a.link.bytes_in, a.link.bytes_out) == (b.link.bytes_in, b.link.bytes_out)
+
+
+class _PairLink:
+    """A sim link on one end of a socket pair (the compiled loop's peer_fd / count_io, send for Python's part)."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        sock.setblocking(False)
+        self.bytes_in = self.bytes_out = 0
+
+    def peer_fd(self) -> int:
+        return self.sock.fileno()
+
+    def count_io(self, bytes_in: int, bytes_out: int) -> None:
+        self.bytes_in += bytes_in
+        self.bytes_out += bytes_out
+
+    def send(self, data: bytes) -> None:
+        self.sock.sendall(data)
+
+
+def test_a_new_force_target_hands_the_tick_to_python_and_goes_first():
+    """The kernel does not conclude a tick whose contact-force target differs from the one last sent: the
+    Python tick sends FORCE_TARGET, then the answer, in sequence (as sim_link does for the compiled tick)."""
+    from flightstack import fast_loop as fl
+
+    cfg, state = scenarios.setup("paper-sim3", load_sim_config(None, []))
+    plant = Plant(cfg, np.random.default_rng(0))
+    plant.reset(state)
+    app = VehicleApp(ParamStore(), gcs_urls=[], instance=INST, scenario="paper-sim3")
+    ours, theirs = socket.socketpair()
+    loop = SimLinkLoop(_PairLink(ours), app, ids.vehicle_sysid(INST), ids.VEHICLE_COMPID)
+    ss = codec.SeqState(1, 1)
+    try:
+        assert loop._handle(codec.encode_sensor_frame(wire.sensor_frame(plant), ss)) is False  # t = 0, Python
+        parser = codec.FrameParser()
+        first = parser.feed(theirs.recv(65536))
+        assert first[0][0] == MSG_FORCE_TARGET and loop.last_t_us == 0
+        wire.step_with_actuators(plant, codec.actuator_frame_from_payload(first[-1][4]))
+        assert loop._loop_ticks_ahead() == 3
+        loop._force_sent = 1.0  # as if another target had been sent: the next tick's 4 N is new
+        theirs.sendall(codec.encode_sensor_frame(wire.sensor_frame(plant), ss))
+        reason, left = loop._run_loop(3)
+        assert (reason, left) == (fl.TICK_FOR_PYTHON, b"")
+        got = parser.feed(theirs.recv(65536))
+        assert [f[0] for f in got] == [MSG_FORCE_TARGET, codec.codec_for("CONTROLLER_STATUS").msgid,
+                                       codec.MSG_HIL_ACTUATOR_CONTROLS]  # fmt: skip
+        assert [(f[3] - got[0][3]) % 256 for f in got] == [0, 1, 2]
+        assert codec.decode(got[0][0], got[0][4])[-1] == pytest.approx(4.0)
+        assert loop.last_t_us == 1000 and loop.ticks == 2 and loop.loop_ticks == 0 and loop.compiled_ticks == 1
+        # and the next tick, with nothing new, runs whole in the loop
+        wire.step_with_actuators(plant, codec.actuator_frame_from_payload(got[-1][4]))
+        theirs.sendall(codec.encode_sensor_frame(wire.sensor_frame(plant), ss))
+        theirs.setblocking(True)
+        reason, _ = loop._run_loop(1)
+        assert reason == fl.DONE and loop.loop_ticks == 1 and loop.last_t_us == 2000
+        assert [f[0] for f in parser.feed(theirs.recv(65536))][-1] == codec.MSG_HIL_ACTUATOR_CONTROLS
+    finally:
+        ours.close()
+        theirs.close()
+        app.close()
