@@ -113,7 +113,7 @@ class DisarmReason(enum.Enum):
 
 
 class Commander:
-    """Arming, modes, landed state and failsafes of one vehicle. `update()` once per service tick (250 Hz)
+    """Arming, modes, landed state and failsafes of one vehicle. `update()` once per service tick (100 Hz)
     before the navigator; the `request_*` methods return (MAV_RESULT, reason or None)."""
 
     def __init__(self, params, navigator: Navigator, scheduler, offboard=None) -> None:
@@ -370,7 +370,7 @@ class Commander:
         self.mode = FlightMode.TRAJECTORY
         self.text(SEV_INFO, f"Scenario {scenario.name} started")
 
-    # --- per service tick (250 Hz) ---------------------------------------------------------------------------
+    # --- per service tick (100 Hz) ---------------------------------------------------------------------------
     def update(self, s: NavState) -> None:
         self.s = s
         self.sensors_ok = True

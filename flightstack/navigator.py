@@ -4,7 +4,7 @@ offboard, scenario) into one controller Setpoint per 1 kHz tick, in simulated ti
 Everything here is in the spec's world frame NWU (metres, seconds, rad, yaw about +z up). MAVLink
 coordinates (NED, degE7, AMSL) are converted at the boundary (missions_service, commands) with
 `LocalProjection` and protocol.frames. No I/O: messages to the ground (STATUSTEXT, MISSION_ITEM_REACHED,
-MISSION_CURRENT) go through the `Outbox` the vehicle drains every service tick (250 Hz); completion of a behaviour is
+MISSION_CURRENT) go through the `Outbox` the vehicle drains every service tick (100 Hz); completion of a behaviour is
 reported to the commander as a `NavEvent`.
 
 The contact task is a state machine (AM_CONTACT_STATE):
@@ -722,7 +722,7 @@ class Navigator:
             return b.phase == "land"
         return isinstance(b, Land) or (isinstance(b, MissionRun) and isinstance(b.sub, Land))
 
-    # --- per service tick (250 Hz) --------------------------------------------------------------------------
+    # --- per service tick (100 Hz) --------------------------------------------------------------------------
     def update(self, s: NavState) -> Setpoint:
         b = self.behaviour
         if b is None:

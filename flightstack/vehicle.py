@@ -2,15 +2,16 @@
 
     on_sensor_frame(frame), every tick:
         scheduler.on_sensor_frame (estimator + NTSM/DOB controller) -> SimActuatorFrame
-    and, on every SERVICE_EVERY_TICKS-th tick (250 Hz, the first tick one of them), around it:
+    and, on every SERVICE_EVERY_TICKS-th tick (100 Hz, the first tick one of them), around it:
         poll the GCS links (bounded) -> services (params, commands, missions, offboard, timesync)
         commander.update (landed state, auto-disarm, failsafes)  -> navigator.update -> Setpoint
         telemetry streams due at this simulated time, STATUSTEXTs, mission reports -> GCS links
 
-The laws run at 1 kHz, the services at 250 Hz, as PX4 runs its rate and attitude loops faster than its
-commander, navigator and mavlink module: a setpoint or command takes effect within 4 ms of simulated time,
-a stream runs at 250 Hz at most. On a tick without services the sim link may hand over the sensor vector
-(on_sensor_vector) instead of a frame: the same tick, without building the frame object.
+The laws run at 1 kHz, the services at 100 Hz, as PX4 runs its rate and attitude loops faster than its
+commander (whose loop runs every 10 ms, COMMANDER_MONITORING_INTERVAL), navigator and mavlink module: a
+setpoint or command takes effect within 10 ms of simulated time, a stream runs at 100 Hz at most. On a
+tick without services the sim link may hand over the sensor vector (on_sensor_vector) instead of a frame:
+the same tick, without building the frame object, or run it in its compiled loop (flightstack.fast_loop).
 
 Simulated time (`frame.time_usec`) is the only clock for behaviour: streams, timeouts, failsafes and missions
 run on it. The wall clock is read only for log stamps (tlog), the signing timestamp and SYSTEM_TIME's Unix
@@ -50,7 +51,7 @@ M = dialect
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich), lat deg, lon deg, alt m AMSL
 MAX_MESSAGES_PER_TICK = 64
 _V_T = fastcodec.SENSOR_VECTOR_SLICES["time_usec"][0]
-SERVICE_EVERY_TICKS = 4  # GCS input, commander, navigator and GCS output: 250 Hz; the control laws: 1 kHz
+SERVICE_EVERY_TICKS = 10  # GCS input, commander, navigator and GCS output: 100 Hz; the control laws: 1 kHz
 # Wall time one poll may spend reading and handling GCS input (ArduPilot bounds GCS_MAVLINK::update_receive the
 # same way): a flood costs the 1 kHz loop at most this per poll; what is left waits in the kernel's buffer,
 # which drops the excess as a congested radio would. Messages already decoded wait in `_pending`.

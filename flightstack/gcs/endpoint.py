@@ -13,7 +13,7 @@ Each link has its own pymavlink encoder (its own sequence numbers, as PX4 keeps 
 signing link id. Frames produced during one tick are packed into as few datagrams as fit in MTU_BYTES (PX4
 does the same; pymavlink, MAVProxy, MAVSDK and QGroundControl parse several frames per datagram).
 
-Work per poll (one per service tick, 250 Hz) is bounded: at most MAX_DATAGRAMS_PER_POLL datagrams per link
+Work per poll (one per service tick, 100 Hz) is bounded: at most MAX_DATAGRAMS_PER_POLL datagrams per link
 and MAX_FRAMES_PER_DATAGRAM frames per datagram are read, so a flood cannot stall the 1 kHz loop; the rest
 waits in the kernel buffer (which drops the excess itself).
 

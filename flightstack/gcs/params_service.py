@@ -1,7 +1,7 @@
 """MAVLink parameter protocol over the whole ParamStore (https://mavlink.io/en/services/parameter.html).
 
-- PARAM_REQUEST_LIST: every parameter as PARAM_VALUE, PARAMS_PER_TICK per service tick (250 Hz) on the
-  requesting link (a list of ~150 parameters takes ~16 ms of simulated time and never stalls a tick).
+- PARAM_REQUEST_LIST: every parameter as PARAM_VALUE, PARAMS_PER_TICK per service tick (100 Hz) on the
+  requesting link (a list of ~150 parameters takes ~20 ms of simulated time and never stalls a tick).
 - PARAM_REQUEST_READ: by index (param_index >= 0) or by name (param_index = -1).
 - PARAM_SET: validated by the store (range, finiteness, integer-ness). Accepted: the new value is broadcast
   as PARAM_VALUE on every link, and the store's subscribers (the controller) rebuild their gains at the next
@@ -23,7 +23,7 @@ import struct
 from protocol.mav import dialect
 
 M = dialect
-PARAMS_PER_TICK = 40  # per service tick (flightstack.vehicle.SERVICE_EVERY_TICKS)
+PARAMS_PER_TICK = 80  # per service tick (flightstack.vehicle.SERVICE_EVERY_TICKS)
 SEV_WARNING = 4
 
 _F = struct.Struct("<f")

@@ -21,7 +21,7 @@ import pytest
 
 from flightstack.params import ParamStore
 from flightstack.sim_link import LOOP_POLL_S, SimEndReason, SimLinkLoop
-from flightstack.vehicle import VehicleApp
+from flightstack.vehicle import SERVICE_EVERY_TICKS, VehicleApp
 from protocol import codec, ids
 from protocol.links import open_link
 from sitl import scenarios, wire
@@ -196,7 +196,7 @@ def test_a_new_force_target_hands_the_tick_to_python_and_goes_first():
         first = parser.feed(theirs.recv(65536))
         assert first[0][0] == MSG_FORCE_TARGET and loop.last_t_us == 0
         wire.step_with_actuators(plant, codec.actuator_frame_from_payload(first[-1][4]))
-        assert loop._loop_ticks_ahead() == 3
+        assert loop._loop_ticks_ahead() == SERVICE_EVERY_TICKS - 1
         loop._force_sent = 1.0  # as if another target had been sent: the next tick's 4 N is new
         theirs.sendall(codec.encode_sensor_frame(wire.sensor_frame(plant), ss))
         reason, left = loop._run_loop(3)

@@ -1,4 +1,4 @@
-"""The flight stack's compiled tick (flightstack.fast_tick) and the 250 Hz services (flightstack.vehicle).
+"""The flight stack's compiled tick (flightstack.fast_tick) and the 100 Hz services (flightstack.vehicle).
 
 Two sim-link loops fly the same closed loop, one with the compiled tick and one without (every tick through
 Scheduler.on_sensor_vector / VehicleApp.on_sensor_frame and the general encoder): every answer must be the
@@ -198,19 +198,19 @@ def test_the_held_command_of_a_broken_frame_is_the_last_good_one(flown):
     assert all(c == 0.0 for c in ctl[120])  # disarmed: zeros
 
 
-def test_services_run_on_every_fourth_tick():
+def test_services_run_every_ten_ticks():
     app = VehicleApp(ParamStore(), gcs_urls=[], instance=INST, scenario="hover")
     calls = []
     update = app.commander.update
     app.commander.update = lambda s: (calls.append(app.now_us), update(s))[1]
     try:
-        for k in range(12):
+        for k in range(25):
             app.on_sensor_frame(SimSensorFrame(k * 1000, quat_ned_frd=(1.0, 0.0, 0.0, 0.0)))
     finally:
         app.close()
-    assert SERVICE_EVERY_TICKS == 4
-    assert calls == [0, 4000, 8000]  # the first tick, then every fourth
-    assert app.scheduler.tick_count == 12  # the laws on every tick
+    assert SERVICE_EVERY_TICKS == 10
+    assert calls == [0, 10_000, 20_000]  # the first tick, then every tenth (100 Hz)
+    assert app.scheduler.tick_count == 25  # the laws on every tick
 
 
 def test_compiled_wrap_pi_is_protocol_frames_wrap_pi():

@@ -10,7 +10,7 @@ import pytest
 
 from tests.robustness.load import run_scenario
 
-DURATION_S = 3.0
+DURATION_S = 10.0  # long enough, at the lockstep's speed, for the flood to send well over 10,000 messages
 
 
 @pytest.mark.slow
