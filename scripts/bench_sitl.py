@@ -15,7 +15,8 @@ ratio, and where a lockstep step's wall time goes, from both processes' own prof
     transport   the rest of the step: socket calls, scheduling, the other process waking up, and each
                 loop's code outside the timed parts
 (On the flight stack's compiled ticks, flightstack.fast_tick, its answer is encoded inside the tick's one
-compiled call: that encoding counts as control.)
+compiled call: that encoding counts as control. The compiled lockstep loops, sitl.lockstep_kernel and
+flightstack.fast_loop, time the same parts with the monotonic clock and report them in the same profiles.)
 
 The processes are placed as scripts/start_sitl.sh places them (`--cpu auto`: both on one CPU, where they
 hand over in a few us instead of waking each other across cores in tens of us), and, for comparison in
@@ -265,7 +266,8 @@ class _FlightStackSide:
 def run_without_sockets(scenario: str, duration: float, instance: int) -> dict:
     """The same run with the processes' own code (LockstepRunner, SimBridge and sim.tlog; SimLinkLoop's
     tick, VehicleApp with its GCS links and a streaming ground station, gcs.tlog) in one process, the sim
-    link replaced by a hand-over in memory: the per-step work without the process boundary."""
+    link replaced by a hand-over in memory: every step through the Python paths (the compiled lockstep
+    loops, sitl.lockstep_kernel and flightstack.fast_loop, move the bytes on their sockets themselves)."""
     from flightstack.params import ParamStore
     from flightstack.sim_link import SimLinkLoop
     from flightstack.vehicle import VehicleApp
@@ -372,8 +374,9 @@ def main() -> int:
         return 0
     print(f"scenario {args.scenario}, {args.duration:g} s simulated, median of {args.repeat}")
     print(f"  in one process (closed loop): {rtf_in:6.1f} x real time")
-    print(f"  the processes' code in one process, no sockets (runner, bridge, sim.tlog, vehicle tick, GCS, "
-          f"gcs.tlog): {ns['rtf']:6.1f} x real time ({ns['step_us']:.0f} us per step)")
+    print(f"  the processes' Python step paths in one process, no sockets (runner, bridge, sim.tlog, vehicle "
+          f"tick, GCS, gcs.tlog; the compiled loops need their sockets): {ns['rtf']:6.1f} x real time "
+          f"({ns['step_us']:.0f} us per step)")
     for name, r in results.items():
         med = r["processes"]
         where = "not pinned" if r["cpu"] is None else f"both on CPU {r['cpu']}"
@@ -385,8 +388,8 @@ def main() -> int:
         for k in ("physics", "sense", "control", "log", "encode", "decode", "transport"):
             print(f"      {k:10s} {med[k + '_us']:8.1f}   {100 * med[k + '_us'] / med['step_us']:5.1f} %")
         print(f"    on the wire (encode + decode + transport): {100 * r['wire_share']:.1f} % of a step")
-        print(f"    a bare TCP round trip between two Python processes placed so: {r['tcp_round_trip_us']:.1f} us; "
-              f"the process boundary costs {med['step_us'] - ns['step_us']:.0f} us per step")
+        print(f"    a bare TCP round trip between two Python processes placed so: {r['tcp_round_trip_us']:.1f} us "
+              f"({100 * r['tcp_round_trip_us'] / med['step_us']:.0f} % of this step)")
     where = "not pinned" if cpu is None else f"both on CPU {cpu}"
     print(f"  each process alone, against a stand-in that replays the other's side of a recorded run "
           f"(scripts/recorded_peers.py; {where}):")

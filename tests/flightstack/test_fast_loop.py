@@ -1,11 +1,12 @@
 """The flight stack's compiled lockstep loop (flightstack.fast_loop) answers what the Python loop answers.
 
-Two sim-link loops on real TCP links, one with the compiled tick and loop and one without (every tick through
-the general path), fly the same paper-sim1 closed loop from one plant: each step's frame goes to both and
-their answers must be the same bytes. The simulator's side is hostile now and then: sensor frames with a
-non-finite position, a frame cut in two, a duplicate frame first, garbage bytes first, an answer awaited
-past the loop's poll slice. A new contact-force target (which no paper reference changes between two
-service ticks) is handed to Python, which sends FORCE_TARGET first: tested on its own.
+Two sim-link loops on real TCP links, one with the compiled tick and loop and one without (every tick
+through the general path), fly the same paper-sim1 closed loop from one plant, then hold (a held
+setpoint): each step's frame goes to both and their answers must be the same bytes. The simulator's side
+is hostile now and then: sensor frames with a non-finite position, a frame cut in two, a duplicate frame
+first, garbage bytes first, an answer awaited past the loop's poll slice. A new contact-force target
+(which no paper reference changes between two service ticks) is handed to Python, which sends
+FORCE_TARGET first: tested on its own.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from tests.flightstack.test_fast_tick import _warm_plant
 INST = 138
 PORTS = (ids.sim_port(INST), ids.sim_port(INST) + 300)
 STEPS = 600
+HOLD_AT_US = 400_000  # from here on the setpoint is held (the loop's other kind of setpoint)
 MSG_FORCE_TARGET = codec.codec_for("FORCE_TARGET").msgid
 
 
@@ -44,6 +46,14 @@ class _Run:
         srv.bind(("127.0.0.1", port))
         srv.listen(1)
         self.app = VehicleApp(ParamStore(), gcs_urls=[], instance=INST, scenario="paper-sim1")
+        guidance = self.app._guidance
+
+        def guidance_then_hold(s, sched):  # at HOLD_AT_US (a service tick) the vehicle holds where it is
+            if self.app.now_us == HOLD_AT_US:
+                self.app.navigator.hold_at_reference(s)
+            guidance(s, sched)
+
+        self.app._guidance = guidance_then_hold
         self.link = open_link(f"tcp:127.0.0.1:{port}", connect_timeout_s=10.0)
         self.sock, _ = srv.accept()
         srv.close()
@@ -156,6 +166,9 @@ def test_the_compiled_loop_answers_what_the_python_loop_answers(flown):
     assert np.array_equal(sa.last_output.vec, sb.last_output.vec)
     assert np.array_equal(a.app.controller_status_vector(), b.app.controller_status_vector())
     assert a.app.ticks == b.app.ticks == STEPS and a.app.now_us == b.app.now_us
+    # the last 200 steps held a setpoint (no vector source): the loop ran them too
+    assert sa.setpoint_vector_source is None and sb.setpoint_vector_source is None
+    assert a.loop.loop_ticks > STEPS // 2 + (STEPS - HOLD_AT_US // 1000) // 2
     assert (a.link.bytes_in, a.link.bytes_out) == (b.link.bytes_in, b.link.bytes_out)
 
 
