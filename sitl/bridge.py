@@ -57,6 +57,7 @@ class SimBridge:
         self.sense_s = 0.0  # sampling the sensors and building the frame
         self.encode_s = 0.0  # encoding the frame's messages
         self._rx_pending: bytes | None = None  # bytes the compiled loop received and left to the parser
+        self._unsent = b""  # the rest of a frame the compiled loop sent only in part (send_rest sends it)
         self._rx = np.zeros(RECV_CHUNK, np.uint8)
         self._log_buf = np.zeros(RECV_CHUNK + 4096 + 8 * 64, np.uint8)  # one step's records, both ways
         self._istats = np.zeros(lk.N_ISTATS, np.int64)
@@ -174,7 +175,8 @@ class SimBridge:
         """Up to n_max whole lockstep steps in one compiled call (sitl.lockstep_kernel), exactly as
         send_sensor_frame, wait_actuators and step_plant would do them. Returns (steps done, pending, runner
         profile increments): `pending` when the step after them has its frame sent (or partly sent) and its
-        answer is left to `wait_actuators`, which then starts with any bytes the loop received."""
+        answer is left to `wait_actuators`, which then starts with any bytes the loop received (after
+        `send_rest`, for a frame that went out only in part)."""
         sensors = plant.sensors
         tlog_fd = self.tlog.fileno() if self.tlog is not None else None
         reason, done, sensed, seq, n_tx, sent, n_rx = self._run_kernel(
@@ -208,14 +210,19 @@ class SimBridge:
             self._last_sent = (plant.t_us, data)
             if self.tlog is not None:
                 self._tlog_buf.extend(self._split(data))
-            if sent < n_tx:
-                self.link.send(data[sent:])
+            self._unsent = data[sent:]
             if reason == lk.PENDING_RX:
                 self._rx_pending = self._rx[:n_rx].tobytes()
         prof = {"sense_encode": fst[lk.F_SENSE_ENCODE], "wait": fst[lk.F_WAIT], "physics": fst[lk.F_PHYSICS],
                 "longest_wait": fst[lk.F_LONGEST_WAIT], "longest_wait_t_us": int(ist[lk.I_LONGEST_WAIT_T_US]),
                 "slow_steps": int(ist[lk.I_SLOW_STEPS])}  # fmt: skip
         return done, pending, prof
+
+    def send_rest(self) -> None:
+        """Send what the compiled loop left unsent of its last frame (LinkClosed when the peer has gone)."""
+        data, self._unsent = self._unsent, b""
+        if data:
+            self.link.send(data)
 
     def warm_up_compiled(self, plant) -> None:
         """Compile (or load from numba's cache) the compiled loop now, with no step to take: a first-time

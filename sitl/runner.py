@@ -21,6 +21,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 
+from protocol.codec import CodecError
 from protocol.links import LinkClosed
 from sitl import lockstep_kernel as lk
 from sitl.bridge import SimBridge
@@ -116,12 +117,7 @@ class LockstepRunner:
             if started and not pending and cfg.compiled_steps and cfg.speed == 0.0 and self.bridge.compiled_ready():
                 n = lk.steps_before_python(t_us, self.plant.dt_us, cfg.duration_us)
                 if n > 0:
-                    try:
-                        done, pending, inc = self.bridge.run_compiled(self.plant, n, COMPILED_POLL_S, SLOW_STEP_S)
-                    except LinkClosed as exc:  # the rest of a partly sent frame could not go out
-                        log.error("sim link closed by the flight stack at t = %d us (%s): stopping the rotors "
-                                  "(ESC timeout) and ending the run", self.plant.t_us, exc)
-                        return EndReason.PEER_LOST
+                    done, pending, inc = self.bridge.run_compiled(self.plant, n, COMPILED_POLL_S, SLOW_STEP_S)
                     self._count_compiled(done, inc)
                     if done and not self._finite():
                         log.error("plant state is not finite at t = %d us", self.plant.t_us)
@@ -129,7 +125,9 @@ class LockstepRunner:
                     continue
             t0 = time.perf_counter()
             try:
-                if not pending:
+                if pending:
+                    self.bridge.send_rest()
+                else:
                     self.bridge.send_sensor_frame(self.plant)
                 t1 = time.perf_counter()
                 if not started:
@@ -156,6 +154,9 @@ class LockstepRunner:
                 log.error("sim link closed by the flight stack at t = %d us (%s): stopping the rotors "
                           "(ESC timeout) and ending the run", t_us, exc)
                 return EndReason.PEER_LOST
+            except CodecError as exc:  # a value the wire cannot carry (the frame's floats are float32 already)
+                log.error("sensor frame at t = %d us cannot be encoded (%s): ending the run", t_us, exc)
+                return EndReason.PLANT_DIVERGED
             pending = False
             t2 = time.perf_counter()
             self.bridge.step_plant(self.plant, act)

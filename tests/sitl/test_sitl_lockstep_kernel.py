@@ -147,3 +147,64 @@ def test_warm_up_with_no_link_compiles_and_does_nothing():
     SimBridge(None, None, sysid=2).warm_up_compiled(plant)
     assert plant.t_us == 0 and np.array_equal(plant.state_vector, before)
     assert isinstance(SimActuatorFrame(0), SimActuatorFrame) and fastcodec.SENSOR_VECTOR_LEN > 0
+
+
+class _PairLink:
+    """One end of a socket pair as a sim link (peer_fd / count_io for the compiled loop, send, recv)."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        sock.setblocking(False)
+        self.bytes_in = self.bytes_out = 0
+
+    def peer_fd(self) -> int:
+        return self.sock.fileno()
+
+    def count_io(self, bytes_in: int, bytes_out: int) -> None:
+        self.bytes_in += bytes_in
+        self.bytes_out += bytes_out
+
+    def send(self, data: bytes) -> None:
+        self.sock.sendall(data)
+
+    def recv(self, timeout_s: float) -> bytes:
+        return b""
+
+
+def _unsendable_plant() -> Plant:
+    """A plant whose frame the encoder refuses: its clock before 0 (time_usec is unsigned). (The sensor
+    vector's floats are float32-rounded already, so no plant state is refused.)"""
+    cfg, state = scenarios.setup("hover", load_sim_config(None, NOISE))
+    plant = Plant(cfg, np.random.default_rng(5))
+    plant.reset(state, t_us=-1000)
+    return plant
+
+
+def test_a_frame_the_encoder_refuses_is_left_to_python_unsent():
+    plant = _unsendable_plant()
+    ours, theirs = socket.socketpair()
+    try:
+        bridge = SimBridge(_PairLink(ours), None, sysid=2)
+        bridge.warm_up_compiled(plant)
+        gen_before = plant.sensors._rng.bit_generator.state
+        done, pending, _ = bridge.run_compiled(plant, 5, COMPILED_POLL_S, 1.0)
+        assert (done, pending) == (0, False) and plant.t_us == -1000
+        assert plant.sensors._rng.bit_generator.state == gen_before  # no draw used
+        theirs.setblocking(False)
+        with pytest.raises(BlockingIOError):
+            theirs.recv(100)  # nothing was sent
+    finally:
+        ours.close()
+        theirs.close()
+
+
+def test_a_frame_the_encoder_refuses_ends_the_run_as_diverged(caplog):
+    plant = _unsendable_plant()
+    ours, theirs = socket.socketpair()
+    try:
+        runner = LockstepRunner(plant, SimBridge(_PairLink(ours), None, sysid=2), RunnerConfig(speed=0.0))
+        assert runner.run() is EndReason.PLANT_DIVERGED
+        assert "cannot be encoded" in caplog.text
+    finally:
+        ours.close()
+        theirs.close()
