@@ -11,8 +11,6 @@ FORCE_TARGET first: tested on its own.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import socket
 import threading
 import time
@@ -28,7 +26,8 @@ from protocol.links import open_link
 from sitl import scenarios, wire
 from sitl.params import load_sim_config
 from sitl.plant import Plant
-from tests.flightstack.test_fast_tick import _warm_plant
+from tests.flightstack.test_fast_tick import _step_frame, _warm_plant
+from tests.tcp import PairLink
 
 INST = 138
 PORTS = (ids.sim_port(INST), ids.sim_port(INST) + 300)
@@ -99,10 +98,7 @@ def _fly():
     prev = b""
     try:
         for k in range(STEPS):
-            frame = wire.sensor_frame(plant)
-            if k in (20, 21, 150):  # a broken sensor: non-finite position and attitude
-                frame = dataclasses.replace(frame, pos_ned_m=(math.nan, 0.0, 0.0), quat_ned_frd=(math.inf, 0, 0, 0))
-            data = codec.encode_sensor_frame(frame, ss)
+            data = codec.encode_sensor_frame(_step_frame(plant, k), ss)
             for run in runs:
                 if k == 61:  # cut in two
                     run.sock.sendall(data[:100])
@@ -172,25 +168,6 @@ def test_the_compiled_loop_answers_what_the_python_loop_answers(flown):
     assert (a.link.bytes_in, a.link.bytes_out) == (b.link.bytes_in, b.link.bytes_out)
 
 
-class _PairLink:
-    """A sim link on one end of a socket pair (the compiled loop's peer_fd / count_io, send for Python's part)."""
-
-    def __init__(self, sock: socket.socket) -> None:
-        self.sock = sock
-        sock.setblocking(False)
-        self.bytes_in = self.bytes_out = 0
-
-    def peer_fd(self) -> int:
-        return self.sock.fileno()
-
-    def count_io(self, bytes_in: int, bytes_out: int) -> None:
-        self.bytes_in += bytes_in
-        self.bytes_out += bytes_out
-
-    def send(self, data: bytes) -> None:
-        self.sock.sendall(data)
-
-
 def test_a_new_force_target_hands_the_tick_to_python_and_goes_first():
     """The kernel does not conclude a tick whose contact-force target differs from the one last sent: the
     Python tick sends FORCE_TARGET, then the answer, in sequence (as sim_link does for the compiled tick)."""
@@ -201,7 +178,7 @@ def test_a_new_force_target_hands_the_tick_to_python_and_goes_first():
     plant.reset(state)
     app = VehicleApp(ParamStore(), gcs_urls=[], instance=INST, scenario="paper-sim3")
     ours, theirs = socket.socketpair()
-    loop = SimLinkLoop(_PairLink(ours), app, ids.vehicle_sysid(INST), ids.VEHICLE_COMPID)
+    loop = SimLinkLoop(PairLink(ours), app, ids.vehicle_sysid(INST), ids.VEHICLE_COMPID)
     ss = codec.SeqState(1, 1)
     try:
         assert loop._handle(codec.encode_sensor_frame(wire.sensor_frame(plant), ss)) is False  # t = 0, Python

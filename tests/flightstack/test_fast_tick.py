@@ -107,6 +107,14 @@ def _warm_plant(cfg, state) -> None:
         wire.step_with_actuators(spare, SimActuatorFrame(spare.t_us))
 
 
+def _step_frame(plant, k: int) -> SimSensorFrame:
+    """The sensor frame of step k, broken at steps 20, 21 and 150 (non-finite position and attitude)."""
+    frame = wire.sensor_frame(plant)
+    if k in (20, 21, 150):
+        frame = dataclasses.replace(frame, pos_ned_m=(math.nan, 0.0, 0.0), quat_ned_frd=(math.inf, 0, 0, 0))
+    return frame
+
+
 def _fly():
     cfg, state = scenarios.setup("paper-sim1", load_sim_config(None, []))
     plant = Plant(cfg, np.random.default_rng(3))
@@ -118,10 +126,7 @@ def _fly():
     parser = codec.FrameParser()
     try:
         for k in range(STEPS):
-            frame = wire.sensor_frame(plant)
-            if k in (20, 21, 150):  # a broken sensor: non-finite position and attitude
-                frame = dataclasses.replace(frame, pos_ned_m=(math.nan, 0.0, 0.0), quat_ned_frd=(math.inf, 0, 0, 0))
-            data = codec.encode_sensor_frame(frame, ss)
+            data = codec.encode_sensor_frame(_step_frame(plant, k), ss)
             if k == 100:  # disarmed for a while, then armed again
                 for app, *_ in runs:
                     app.scheduler.disarm()

@@ -21,6 +21,7 @@ from sitl import scenarios
 from sitl.bridge import SimBridge
 from sitl.params import load_sim_config
 from sitl.plant import Plant
+from tests.tcp import assert_port_free
 
 PORT = ids.sim_port(133)
 
@@ -129,8 +130,4 @@ def struct_bits(x: float) -> bytes:
 @pytest.fixture(autouse=True)
 def _free_port():
     yield
-    # both runs closed their listener: nothing left on the port
-    s = socket.socket()
-    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    s.bind(("127.0.0.1", PORT))
-    s.close()
+    assert_port_free(PORT)  # both runs closed their listener: nothing left on the port

@@ -30,6 +30,7 @@ from sitl.params import load_sim_config
 from sitl.plant import Plant
 from sitl.runner import COMPILED_POLL_S, EndReason, LockstepRunner, RunnerConfig
 from tests.sitl.test_sitl_bridge_fast import _answer_chunks, _records
+from tests.tcp import PairLink, assert_port_free
 
 INST = 134
 PORT = ids.sim_port(INST)
@@ -133,10 +134,7 @@ def test_draw_block_then_commit_advances_the_generator_as_single_draws():
 @pytest.fixture(autouse=True)
 def _free_port():
     yield
-    s = socket.socket()
-    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    s.bind(("127.0.0.1", PORT))
-    s.close()
+    assert_port_free(PORT)
 
 
 def test_warm_up_with_no_link_compiles_and_does_nothing():
@@ -147,28 +145,6 @@ def test_warm_up_with_no_link_compiles_and_does_nothing():
     SimBridge(None, None, sysid=2).warm_up_compiled(plant)
     assert plant.t_us == 0 and np.array_equal(plant.state_vector, before)
     assert isinstance(SimActuatorFrame(0), SimActuatorFrame) and fastcodec.SENSOR_VECTOR_LEN > 0
-
-
-class _PairLink:
-    """One end of a socket pair as a sim link (peer_fd / count_io for the compiled loop, send, recv)."""
-
-    def __init__(self, sock: socket.socket) -> None:
-        self.sock = sock
-        sock.setblocking(False)
-        self.bytes_in = self.bytes_out = 0
-
-    def peer_fd(self) -> int:
-        return self.sock.fileno()
-
-    def count_io(self, bytes_in: int, bytes_out: int) -> None:
-        self.bytes_in += bytes_in
-        self.bytes_out += bytes_out
-
-    def send(self, data: bytes) -> None:
-        self.sock.sendall(data)
-
-    def recv(self, timeout_s: float) -> bytes:
-        return b""
 
 
 def _unsendable_plant() -> Plant:
@@ -184,7 +160,7 @@ def test_a_frame_the_encoder_refuses_is_left_to_python_unsent():
     plant = _unsendable_plant()
     ours, theirs = socket.socketpair()
     try:
-        bridge = SimBridge(_PairLink(ours), None, sysid=2)
+        bridge = SimBridge(PairLink(ours), None, sysid=2)
         bridge.warm_up_compiled(plant)
         gen_before = plant.sensors._rng.bit_generator.state
         done, pending, _ = bridge.run_compiled(plant, 5, COMPILED_POLL_S, 1.0)
@@ -202,7 +178,7 @@ def test_a_frame_the_encoder_refuses_ends_the_run_as_diverged(caplog):
     plant = _unsendable_plant()
     ours, theirs = socket.socketpair()
     try:
-        runner = LockstepRunner(plant, SimBridge(_PairLink(ours), None, sysid=2), RunnerConfig(speed=0.0))
+        runner = LockstepRunner(plant, SimBridge(PairLink(ours), None, sysid=2), RunnerConfig(speed=0.0))
         assert runner.run() is EndReason.PLANT_DIVERGED
         assert "cannot be encoded" in caplog.text
     finally:
