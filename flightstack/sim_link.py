@@ -115,14 +115,14 @@ class SimLinkLoop:
             n_loop = self._loop_ticks_ahead()
             if n_loop:
                 try:
-                    reason, data = self._run_loop(n_loop)
+                    reason, data, received = self._run_loop(n_loop)
                 except LinkClosed as exc:  # the rest of a partly sent answer could not go out
                     log.error("sim link closed by the simulator (%s) after t = %s us", exc, self.last_t_us)
                     self.app.on_sim_link_lost("simulator closed the sim link")
                     return SimEndReason.SIM_LOST
                 if reason == fl.FINISHED:
                     return SimEndReason.COMPLETED
-                if reason != fl.WAIT:
+                if received:
                     last_rx = time.monotonic()
                 if reason not in (fl.WAIT, fl.HANDOFF_RX):
                     continue
@@ -232,9 +232,9 @@ class SimLinkLoop:
         if self._compiled is not None:
             fl.run_ticks(*self._loop_args(0, -1, -1, self.app.scheduler.setpoint_vector.copy()))
 
-    def _run_loop(self, n_max: int) -> tuple[int, bytes]:
+    def _run_loop(self, n_max: int) -> tuple[int, bytes, bool]:
         """Up to n_max ticks in one compiled call; the Python side of what it did. Returns (its reason, bytes
-        it received and left to the general path)."""
+        it received and left to the general path, whether it received anything)."""
         app = self.app
         sched = app.scheduler
         kind = self._loop_kind()
@@ -280,10 +280,10 @@ class SimLinkLoop:
             cand = self._cand.copy() if new else sched.setpoint_vector
             pre = (nb, m, finite, code, self._out.copy(), None, cand, new, dob_mask, seq2)
             if self._tick(None, fvec, pre):
-                return fl.FINISHED, b""
+                return fl.FINISHED, b"", True
         elif reason == fl.HANDOFF_RX:
-            return reason, self._rx[:n_rx].tobytes()
-        return reason, b""
+            return reason, self._rx[:n_rx].tobytes(), True
+        return reason, b"", bool(ist[fl.I_BYTES_IN])
 
     def _tick(self, frame: SimSensorFrame | None, vec: np.ndarray | None = None, pre: tuple | None = None) -> bool:
         """One control tick, of a frame or (frame None) of a sensor vector (protocol.fastcodec layout, time

@@ -189,8 +189,8 @@ def test_a_new_force_target_hands_the_tick_to_python_and_goes_first():
         assert loop._loop_ticks_ahead() == SERVICE_EVERY_TICKS - 1
         loop._force_sent = 1.0  # as if another target had been sent: the next tick's 4 N is new
         theirs.sendall(codec.encode_sensor_frame(wire.sensor_frame(plant), ss))
-        reason, left = loop._run_loop(3)
-        assert (reason, left) == (fl.TICK_FOR_PYTHON, b"")
+        reason, left, received = loop._run_loop(3)
+        assert (reason, left, received) == (fl.TICK_FOR_PYTHON, b"", True)
         got = parser.feed(theirs.recv(65536))
         assert [f[0] for f in got] == [MSG_FORCE_TARGET, codec.codec_for("CONTROLLER_STATUS").msgid,
                                        codec.MSG_HIL_ACTUATOR_CONTROLS]  # fmt: skip
@@ -201,7 +201,7 @@ def test_a_new_force_target_hands_the_tick_to_python_and_goes_first():
         wire.step_with_actuators(plant, codec.actuator_frame_from_payload(got[-1][4]))
         theirs.sendall(codec.encode_sensor_frame(wire.sensor_frame(plant), ss))
         theirs.setblocking(True)
-        reason, _ = loop._run_loop(1)
+        reason, _, _ = loop._run_loop(1)
         assert reason == fl.DONE and loop.loop_ticks == 1 and loop.last_t_us == 2000
         assert [f[0] for f in parser.feed(theirs.recv(65536))][-1] == codec.MSG_HIL_ACTUATOR_CONTROLS
     finally:

@@ -122,10 +122,11 @@ def _pids(pattern: str) -> list[int]:
     return [int(x) for x in r.stdout.split()]
 
 
-def _start_running(procs, tmp_path, instance: int):
-    """start_sitl.sh at real-time speed, idle vehicle; returns (process, sitl pid, flightstack pid)."""
+def _start_running(procs, tmp_path, instance: int, speed: str = "1"):
+    """start_sitl.sh, idle vehicle, at real-time speed (or `speed`: "0" takes the simulator's compiled
+    loop); returns (process, sitl pid, flightstack pid)."""
     out = tmp_path / "out.txt"
-    p = procs.start_sitl_sh("--instance", str(instance), "--speed", "1", "--log-dir", str(tmp_path / "logs"),
+    p = procs.start_sitl_sh("--instance", str(instance), "--speed", speed, "--log-dir", str(tmp_path / "logs"),
                             log_path=out)
     tlog = tmp_path / "logs" / "sim.tlog"
     deadline = time.monotonic() + 60
@@ -150,8 +151,9 @@ def _gone(pid: int) -> bool:
     return False
 
 
-def test_killed_flight_stack_stops_the_simulator_and_the_launcher(procs, tmp_path):
-    p, out, sitl_pid, fs_pid = _start_running(procs, tmp_path, 53)
+@pytest.mark.parametrize(("speed", "instance"), [("1", 53), ("0", 47)])
+def test_killed_flight_stack_stops_the_simulator_and_the_launcher(procs, tmp_path, speed, instance):
+    p, out, sitl_pid, fs_pid = _start_running(procs, tmp_path, instance, speed)
     os.kill(fs_pid, signal.SIGKILL)
     t0 = time.monotonic()
     rc = wait_exit(p, 15)
@@ -173,10 +175,12 @@ def test_killed_simulator_stops_the_flight_stack(procs, tmp_path):
     assert odometry_ned(tmp_path / "logs" / "sim.tlog").shape[0] > 100
 
 
-def test_stalled_flight_stack_is_noticed_within_two_seconds(procs, tmp_path):
+@pytest.mark.parametrize(("speed", "instance"), [("1", 55), ("0", 48)])
+def test_stalled_flight_stack_is_noticed_within_two_seconds(procs, tmp_path, speed, instance):
     """SIGSTOP the flight stack: the simulator's clock cannot advance, so it must say so after 2 s of wall
-    time (its stall timeout), then both stop and the launcher exits non-zero."""
-    p, out, sitl_pid, fs_pid = _start_running(procs, tmp_path, 55)
+    time (its stall timeout), then both stop and the launcher exits non-zero. At speed 0 the simulator is
+    in its compiled loop when the answers stop."""
+    p, out, sitl_pid, fs_pid = _start_running(procs, tmp_path, instance, speed)
     os.kill(fs_pid, signal.SIGSTOP)
     t0 = time.monotonic()
     try:
