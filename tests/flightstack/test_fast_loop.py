@@ -4,7 +4,8 @@ Two sim-link loops on real TCP links, one with the compiled tick and loop and on
 through the general path), fly the same paper-sim1 closed loop from one plant, then hold (a held
 setpoint): each step's frame goes to both and their answers must be the same bytes. The simulator's side
 is hostile now and then: sensor frames with a non-finite position, a frame cut in two, a duplicate frame
-first, garbage bytes first, an answer awaited past the loop's poll slice. A new contact-force target
+first, garbage bytes first, an answer awaited past the loop's poll slice; the reference's first candidates
+are rejected (a tightened acceleration limit). A new contact-force target
 (which no paper reference changes between two service ticks) is handed to Python, which sends
 FORCE_TARGET first: tested on its own.
 """
@@ -44,7 +45,11 @@ class _Run:
         srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         srv.bind(("127.0.0.1", port))
         srv.listen(1)
-        self.app = VehicleApp(ParamStore(), gcs_urls=[], instance=INST, scenario="paper-sim1")
+        params = ParamStore()
+        # the reference's |a_y| = 0.25 cos(t/2) m/s^2 is over this limit for its first ~57 ms: those
+        # candidates are rejected (each such tick handed back by the loop) and the setpoint in force is held
+        assert params.set("POS_SP_AMAX", 0.2499) is None
+        self.app = VehicleApp(params, gcs_urls=[], instance=INST, scenario="paper-sim1")
         guidance = self.app._guidance
 
         def guidance_then_hold(s, sched):  # at HOLD_AT_US (a service tick) the vehicle holds where it is
@@ -154,7 +159,7 @@ def test_the_compiled_loop_answers_what_the_python_loop_answers(flown):
     sa, sb = a.app.scheduler, b.app.scheduler
     assert (sa.tick_count, sa.rejected_count, sa.bad_measurement_count) == (
         sb.tick_count, sb.rejected_count, sb.bad_measurement_count)  # fmt: skip
-    assert sa.bad_measurement_count == 3
+    assert sa.bad_measurement_count == 3 and sa.rejected_count > 40
     assert np.array_equal(sa.controller.kernel_args()[1], sb.controller.kernel_args()[1])
     assert np.array_equal(sa.setpoint_vector, sb.setpoint_vector)
     assert sa.setpoint == sb.setpoint
