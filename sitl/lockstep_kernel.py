@@ -122,6 +122,7 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
         t_enc = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         sent = sc.send_all_or_some(sock_fd, tx, n_tx)
         if sent != n_tx:
+            istats[I_BYTES_OUT] += sent
             return PENDING_SEND, i, i + 1, seq, n_tx, sent, 0
         istats[I_BYTES_OUT] += n_tx
         t1 = sc.now_s(ts, sc.CLOCK_MONOTONIC)

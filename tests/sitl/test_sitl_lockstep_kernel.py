@@ -184,3 +184,66 @@ def test_a_frame_the_encoder_refuses_ends_the_run_as_diverged(caplog):
     finally:
         ours.close()
         theirs.close()
+
+
+def _answer_for(t_us: int) -> bytes:
+    """The flight stack's usual answer to step t_us (hover-ish controls)."""
+    v = np.zeros(fastcodec.ANSWER_ENCODER.src_len)
+    v[0] = t_us
+    fastcodec.put_actuator_frame(v, SimActuatorFrame(t_us, (0.5,) * 4 + (0.0,) * 12, 0, 1))
+    return fastcodec.ANSWER_ENCODER.encode(v, codec.SeqState(2, 1))
+
+
+def test_a_step_that_leaves_the_state_non_finite_ends_the_compiled_run_there():
+    cfg, state = scenarios.setup("hover", load_sim_config(None, []))
+    plant = Plant(cfg, np.random.default_rng(0))
+    plant.reset(state, t_us=1000)
+    plant.lockstep_kernel_args()[0][0] = float("nan")  # the state itself: position north NaN
+    ours, theirs = socket.socketpair()
+    try:
+        bridge = SimBridge(PairLink(ours), None, sysid=2)
+        theirs.sendall(_answer_for(1000))  # already there when the loop looks
+        done, pending, _ = bridge.run_compiled(plant, 5, COMPILED_POLL_S, 1.0)
+        assert (done, pending) == (1, False) and plant.t_us == 2000
+        assert not plant.state_is_finite()
+    finally:
+        ours.close()
+        theirs.close()
+
+
+def test_a_frame_sent_in_part_is_finished_by_send_rest():
+    cfg, state = scenarios.setup("hover", load_sim_config(None, []))
+    plant = Plant(cfg, np.random.default_rng(0))
+    plant.reset(state, t_us=1000)
+    ours, theirs = socket.socketpair()
+    ours.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+    try:
+        link = PairLink(ours)
+        junk = 0
+        while True:  # fill the pair's buffers: the loop's send then goes out in part, or not at all
+            try:
+                junk += ours.send(b"\0" * 1024)
+            except BlockingIOError:
+                break
+        bridge = SimBridge(link, None, sysid=2)
+        done, pending, _ = bridge.run_compiled(plant, 5, COMPILED_POLL_S, 1.0)
+        assert (done, pending) == (0, True) and bridge._unsent
+        got = b""
+        while len(got) < junk:
+            got += theirs.recv(65536)
+        rest = got[junk:]
+        unsent = len(bridge._unsent)
+        ours.setblocking(True)
+        bridge.send_rest()
+        theirs.settimeout(5)
+        frame = bridge._last_sent[1]
+        while len(rest) < len(frame):
+            rest += theirs.recv(65536)
+        assert rest == frame  # the whole frame, once, in order
+        assert link.bytes_out == len(frame) - unsent  # what the loop sent itself (the link counts the rest)
+        assert bridge._unsent == b""
+        parsed = codec.FrameParser().feed(rest)
+        assert parsed[0][0] == codec.MSG_HIL_SENSOR and codec.decode(parsed[0][0], parsed[0][4])[0] == 1000
+    finally:
+        ours.close()
+        theirs.close()
