@@ -9,6 +9,10 @@ to it (`count_io`).
 
 from __future__ import annotations
 
+import select
+import socket
+import time
+
 import numpy as np
 from numba import types
 
@@ -20,11 +24,13 @@ poll = types.ExternalFunction("poll", types.int32(types.voidptr, types.uint64, t
 write = types.ExternalFunction("write", types.intp(types.int32, types.voidptr, types.uintp))
 clock_gettime = types.ExternalFunction("clock_gettime", types.int32(types.int32, types.voidptr))
 
-CLOCK_REALTIME = 0
-CLOCK_MONOTONIC = 1
-POLLIN = 1
-MSG_DONTWAIT = 0x40
-MSG_NOSIGNAL = 0x4000  # EPIPE instead of SIGPIPE when the peer has gone
+# the platform's values, from the modules that know them (Python ignores SIGPIPE anyway where there is no
+# MSG_NOSIGNAL: a send to a peer that has gone fails with EPIPE)
+CLOCK_REALTIME = time.CLOCK_REALTIME
+CLOCK_MONOTONIC = time.CLOCK_MONOTONIC
+POLLIN = select.POLLIN
+MSG_DONTWAIT = socket.MSG_DONTWAIT
+MSG_NOSIGNAL = getattr(socket, "MSG_NOSIGNAL", 0)
 
 
 @njit
