@@ -93,27 +93,32 @@ class SensorModel:
         self._z = np.zeros(self._N_NOISE)  # this sample's standard-normal draws (stay zero when noiseless)
         self._zeros = np.zeros((0, self._N_NOISE))  # draw_block's rows when noiseless
         self._block = self._zeros
+        self._state_before_block: dict | None = None  # the generator's state before the last draw_block
         self.params = kern.pack_sensor_params(cfg)  # the kernel's S_* vector (deviations included)
         d = cfg.disturbance
         self._ext = (tuple(d.force_w_n), tuple(d.torque_b_nm))
 
     def draw_block(self, n: int) -> np.ndarray:
-        """n rows of draws, row i what the i-th of n `draw()` calls would give, without advancing the
-        generator: `commit_block(k)` then advances it as k `draw()` calls would have."""
+        """n rows of draws, row i what the i-th of n `draw()` calls would give. `commit_block(k)` must
+        follow: it leaves the generator as k `draw()` calls would have (all n rows used: as it is)."""
         if not self.noisy:
             if self._zeros.shape[0] < n:
                 self._zeros = np.zeros((n, self._N_NOISE))
             return self._zeros[:n]
-        bg = self._rng.bit_generator
-        state = bg.state
+        self._state_before_block = self._rng.bit_generator.state
         self._block = self._rng.standard_normal((n, self._N_NOISE))
-        bg.state = state
         return self._block
 
     def commit_block(self, k: int) -> None:
-        """Advance the generator past the first k rows of the last `draw_block` (those were used)."""
-        if self.noisy and k > 0:
-            self._rng.standard_normal((k, self._N_NOISE))
+        """Only the first k rows of the last `draw_block` were used: the generator goes back to where k
+        `draw()` calls would have left it."""
+        if not self.noisy:
+            return
+        if k < self._block.shape[0]:
+            self._rng.bit_generator.state = self._state_before_block
+            if k > 0:
+                self._rng.standard_normal((k, self._N_NOISE))
+        if k > 0:
             self._z[:] = self._block[k - 1]
 
     def draw(self) -> np.ndarray:
