@@ -63,8 +63,9 @@ def steps_before_python(t_us: int, dt_us: int, end_us: int | None) -> int:
 
 
 @jit
-def _put_record(buf, k, stamp, data, start, length):
-    """A tlog record (stamp placeholder, filled by _stamp, then the frame) at buf[k:]; returns the end."""
+def _put_record(buf, k, data, start, length):
+    """A tlog record (8 bytes for its stamp, filled by _stamp_and_write, then the frame) at buf[k:];
+    returns the end."""
     for j in range(8):
         buf[k + j] = 0
     for j in range(length):
@@ -155,10 +156,10 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
             off = 0
             while off < n_tx:
                 ln = tx[off + 1] + 12
-                m = _put_record(log_buf, m, 0, tx, off, ln)
+                m = _put_record(log_buf, m, tx, off, ln)
                 off += ln
             for j in range(k):
-                m = _put_record(log_buf, m, 0, rx, hdr[j, 4], hdr[j, 5])
+                m = _put_record(log_buf, m, rx, hdr[j, 4], hdr[j, 5])
             _stamp_and_write(tlog_fd, log_buf, m, ts, istats)
         t2 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         fstats[F_TLOG] += t2 - t_dec
