@@ -48,10 +48,7 @@ class TlogWriter:
                 n += os.write(self._fd, buf[n:])
             self.records += len(packets)
         except OSError as exc:
-            self.write_errors += 1
-            if self.last_error is None:
-                log.error("tlog %s: write failed (%s); logging continues to be attempted", self.path, exc)
-            self.last_error = str(exc)
+            self._failed(1, str(exc))
 
     def fileno(self) -> int | None:
         """The file's descriptor (append mode), for a compiled caller that writes whole records itself and
@@ -62,10 +59,14 @@ class TlogWriter:
         """Records a compiled caller wrote on `fileno()`, and the writes of it that failed."""
         self.records += records
         if failed_writes:
-            self.write_errors += failed_writes
-            if self.last_error is None:
-                log.error("tlog %s: write failed; logging continues to be attempted", self.path)
-            self.last_error = "write failed"
+            self._failed(failed_writes, "write failed")
+
+    def _failed(self, n: int, why: str) -> None:
+        """n writes failed: counted, the first failure logged."""
+        self.write_errors += n
+        if self.last_error is None:
+            log.error("tlog %s: write failed (%s); logging continues to be attempted", self.path, why)
+        self.last_error = why
 
     def close(self) -> None:
         if self._fd is not None:
