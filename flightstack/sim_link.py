@@ -112,10 +112,10 @@ class SimLinkLoop:
         last_rx = time.monotonic()
         while not self.stop_requested:
             data = b""
-            n_loop = self._loop_ticks_ahead()
+            n_loop, kind = self._loop_ticks_ahead()
             if n_loop:
                 try:
-                    reason, data, received = self._run_loop(n_loop)
+                    reason, data, received = self._run_loop(n_loop, kind)
                 except LinkClosed as exc:  # the rest of a partly sent answer could not go out
                     log.error("sim link closed by the simulator (%s) after t = %s us", exc, self.last_t_us)
                     self.app.on_sim_link_lost("simulator closed the sim link")
@@ -194,19 +194,20 @@ class SimLinkLoop:
             return int(src.__self__.kind)
         return None
 
-    def _loop_ticks_ahead(self) -> int:
-        """How many ticks the compiled loop may take now (0: none): the armed ticks before the next service
-        tick, once in lockstep, with nothing half-parsed, on a TCP link."""
+    def _loop_ticks_ahead(self) -> tuple[int, int]:
+        """How many ticks the compiled loop may take now (0: none), and its setpoint kind (_loop_kind): the
+        armed ticks before the next service tick, once in lockstep, with nothing half-parsed, on a TCP link."""
         app = self.app
         if self._compiled is None or self.last_t_us is None or not app.scheduler.armed:
-            return 0
+            return 0, -1
         n = (SERVICE_EVERY_TICKS - app.ticks % SERVICE_EVERY_TICKS) % SERVICE_EVERY_TICKS
         if n == 0 or self.parser.pending or not self.asm.idle:
-            return 0
+            return 0, -1
         fd = getattr(self.link, "peer_fd", None)
-        if fd is None or fd() is None or self._loop_kind() is None:
-            return 0
-        return n
+        kind = self._loop_kind()
+        if fd is None or fd() is None or kind is None:
+            return 0, -1
+        return n, kind
 
     def _loop_args(self, n_max: int, fd: int, kind: int, cur: np.ndarray) -> tuple:
         """fast_loop.run_ticks' arguments (its counters zeroed), with `cur` as the setpoint in force."""
@@ -232,12 +233,12 @@ class SimLinkLoop:
         if self._compiled is not None:
             fl.run_ticks(*self._loop_args(0, -1, -1, self.app.scheduler.setpoint_vector.copy()))
 
-    def _run_loop(self, n_max: int) -> tuple[int, bytes, bool]:
-        """Up to n_max ticks in one compiled call; the Python side of what it did. Returns (its reason, bytes
-        it received and left to the general path, whether it received anything)."""
+    def _run_loop(self, n_max: int, kind: int) -> tuple[int, bytes, bool]:
+        """Up to n_max ticks in one compiled call, with setpoint `kind` (_loop_kind); the Python side of what
+        it did. Returns (its reason, bytes it received and left to the general path, whether it received
+        anything)."""
         app = self.app
         sched = app.scheduler
-        kind = self._loop_kind()
         cur = sched.setpoint_vector.copy()  # the setpoint in force, which the loop's accepted candidates replace
         reason, done, n_rx, last_t, seq, nb, seq2, finite, code, new, m, sent = fl.run_ticks(
             *self._loop_args(n_max, self.link.peer_fd(), kind, cur)

@@ -191,10 +191,11 @@ def test_a_new_force_target_hands_the_tick_to_python_and_goes_first():
         first = parser.feed(theirs.recv(65536))
         assert first[0][0] == MSG_FORCE_TARGET and loop.last_t_us == 0
         wire.step_with_actuators(plant, codec.actuator_frame_from_payload(first[-1][4]))
-        assert loop._loop_ticks_ahead() == SERVICE_EVERY_TICKS - 1
+        n, kind = loop._loop_ticks_ahead()
+        assert (n, kind) == (SERVICE_EVERY_TICKS - 1, app._scenario.kind)  # the scenario's reference
         loop._force_sent = 1.0  # as if another target had been sent: the next tick's 4 N is new
         theirs.sendall(codec.encode_sensor_frame(wire.sensor_frame(plant), ss))
-        reason, left, received = loop._run_loop(3)
+        reason, left, received = loop._run_loop(3, kind)
         assert (reason, left, received) == (fl.TICK_FOR_PYTHON, b"", True)
         got = parser.feed(theirs.recv(65536))
         assert [f[0] for f in got] == [MSG_FORCE_TARGET, codec.codec_for("CONTROLLER_STATUS").msgid,
@@ -206,7 +207,7 @@ def test_a_new_force_target_hands_the_tick_to_python_and_goes_first():
         wire.step_with_actuators(plant, codec.actuator_frame_from_payload(got[-1][4]))
         theirs.sendall(codec.encode_sensor_frame(wire.sensor_frame(plant), ss))
         theirs.setblocking(True)
-        reason, _, _ = loop._run_loop(1)
+        reason, _, _ = loop._run_loop(1, kind)
         assert reason == fl.DONE and loop.loop_ticks == 1 and loop.last_t_us == 2000
         assert [f[0] for f in parser.feed(theirs.recv(65536))][-1] == codec.MSG_HIL_ACTUATOR_CONTROLS
     finally:

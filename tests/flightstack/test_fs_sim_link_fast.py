@@ -73,7 +73,7 @@ def _fly(fast: bool):
                        stall_timeout_s=60.0)  # fmt: skip
     if not fast:
         loop._fast.sensor_vector = lambda data: None  # the general parser and assembler only
-        loop._loop_ticks_ahead = lambda: 0  # (and not the compiled loop, whose parser is the fast one's)
+        loop._loop_ticks_ahead = lambda: (0, -1)  # (and not the compiled loop, whose parser is the fast one's)
     result = {}
     th = threading.Thread(target=lambda: result.setdefault("reason", loop.run()), daemon=True)
     th.start()
