@@ -291,7 +291,9 @@ class Relay(threading.Thread):
 @pytest.mark.slow
 def test_delayed_and_reordered_gcs_traffic(procs, tmp_path):
     inst = 60
-    run = SitlRun(procs, tmp_path, inst, speed=0.0, name="relay")
+    # at real-time speed: the relay's delays are wall time, and so must be the vehicle's timers (at --speed 0
+    # the preflight auto-disarm's 10 s of simulated time can pass while the takeoff command is in the relay)
+    run = SitlRun(procs, tmp_path, inst, speed=1.0, name="relay")
     client_port = 24000 + inst
     relay = Relay(inst, client_port)
     relay.start()
