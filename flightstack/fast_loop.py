@@ -1,11 +1,12 @@
 """The flight stack's compiled lockstep loop: the armed ticks between two service ticks in one call.
 
-Between service ticks (flightstack.vehicle: three ticks in four) an armed tick whose setpoint is held, or
+Between service ticks (flightstack.vehicle: nine ticks in ten) an armed tick whose setpoint is held, or
 comes from a paper scenario's reference (flightstack.scenarios.trajectory_vector), needs no Python at all.
 `run_ticks` takes those ticks one after the other on the sim link's TCP socket: `recv` (with `poll`) of
 the sensor frame, the compiled parser (protocol.wirekernel.parse_sensor_packed), the compiled tick
-(flightstack.fast_tick.answer_tick: estimator, laws, mixer, arm loop, CONTROLLER_STATUS and the encoded
-answer) and one `send` (protocol.syscalls), exactly what sim_link.SimLinkLoop does for them in Python.
+(flightstack.fast_tick.control_tick: estimator, laws, mixer, arm loop, CONTROLLER_STATUS; then
+encode_answer: the encoded answer, as answer_tick) and one `send` (protocol.syscalls), exactly what
+sim_link.SimLinkLoop does for them in Python.
 
 It stops and hands over to the Python loop where that loop takes over:
     HANDOFF_RX      received bytes that are not exactly one new sensor frame with a finite position
@@ -27,7 +28,7 @@ import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
 from flightstack.control._jit import njit, refresh_stale_caches
-from flightstack.fast_tick import answer_tick
+from flightstack.fast_tick import control_tick, encode_answer
 from flightstack.scenarios import trajectory_vector
 from protocol import fastcodec
 from protocol import syscalls as sc
@@ -38,9 +39,9 @@ DONE, HANDOFF_RX, TICK_FOR_PYTHON, WAIT, SENT_PARTIAL, FINISHED = range(6)
 # istats: counters the kernel adds to
 I_FRAMES, I_BYTES_IN, I_BYTES_OUT, I_SLOW, I_LONGEST_T_US = range(5)
 N_ISTATS = 5
-# fstats: wall seconds
-F_DECODE, F_TICK, F_SEND, F_LONGEST = range(4)
-N_FSTATS = 4
+# fstats: wall seconds (F_IO: inside recv, poll and send)
+F_DECODE, F_TICK, F_SEND, F_LONGEST, F_ENCODE, F_IO = range(6)
+N_FSTATS = 6
 
 _V_T = fastcodec.SENSOR_VECTOR_SLICES["time_usec"][0]
 _V_POS = fastcodec.SENSOR_VECTOR_SLICES["pos_ned_m"][0]
@@ -69,11 +70,13 @@ def run_ticks(n_max, fd, poll_ms, last_t, end_us, force_sent, kind, slow_s,
     m = np.zeros(L.NM)
     done = 0
     for _ in range(n_max):
+        t_io = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         got = sc.recv_or_poll(fd, rx, poll_ms, pfd)
+        t0 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
+        fstats[F_IO] += t0 - t_io
         if got <= 0:
             return WAIT, done, 0, last_t, seq, 0, seq, True, 0, False, m, 0
         istats[I_BYTES_IN] += got
-        t0 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         k = wk.parse_sensor_packed(rx, got, stab, hdr, vals, fvec)
         if k < 0:
             return HANDOFF_RX, done, got, last_t, seq, 0, seq, True, 0, False, m, 0
@@ -88,10 +91,9 @@ def run_ticks(n_max, fd, poll_ms, last_t, end_us, force_sent, kind, slow_s,
         new = kind >= 0
         if new:
             trajectory_vector(kind, t * 1e-6, cand)
-        nb, m, finite, code, seq2 = answer_tick(
-            float(t), fvec, g, x, lim, cand if new else cur, cur, out, ans, etab, econsts, seq, sysid, compid, obuf,
-            dob_mask, mode,
-        )  # fmt: skip
+        m, finite, code = control_tick(float(t), fvec, g, x, lim, cand if new else cur, cur, out, ans, dob_mask, mode)
+        t_enc = sc.now_s(ts, sc.CLOCK_MONOTONIC)
+        nb, seq2 = encode_answer(ans, etab, econsts, seq, sysid, compid, obuf) if finite else (0, seq)
         accepted = new and code == 0
         force = cand[L.S_FD] if accepted else cur[L.S_FD]
         plain = finite and nb > 0 and (code == 0 or not new) and force == force_sent and t % _FORCE_PERIOD_US != 0
@@ -103,9 +105,11 @@ def run_ticks(n_max, fd, poll_ms, last_t, end_us, force_sent, kind, slow_s,
         sent = sc.send_all_or_some(fd, obuf, nb)
         t3 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         istats[I_BYTES_OUT] += sent
-        tick_s = t2 - t1
+        tick_s = t_enc - t1
         fstats[F_TICK] += tick_s
+        fstats[F_ENCODE] += t2 - t_enc
         fstats[F_SEND] += t3 - t2
+        fstats[F_IO] += t3 - t2
         if tick_s > fstats[F_LONGEST]:
             fstats[F_LONGEST] = tick_s
             istats[I_LONGEST_T_US] = t

@@ -1,8 +1,9 @@
 """The sim link's compiled tick: from the parsed sensor vector to the answer's bytes, in one call.
 
-On an armed tick without services (flightstack.vehicle: three ticks in four), once the compiled parser
+On an armed tick without services (flightstack.vehicle: nine ticks in ten), once the compiled parser
 has the frame's sensor vector (protocol.fastcodec.SensorFrameParser.sensor_vector), the rest of the flight
-stack's 1 kHz path is one call of `answer_tick`, composed of the kernels the general path calls one by one:
+stack's 1 kHz path is one call of `answer_tick` (`control_tick`, then `encode_answer`), composed of the
+kernels the general path calls one by one:
 
     flightstack.scheduler._vector_tick        estimator, setpoint check, NTSM+DOB laws, mixer, arm loop
     flightstack.status.status_into            CONTROLLER_STATUS (wire frames)
@@ -44,16 +45,12 @@ def wrap_pi(a_rad):
 
 
 @njit
-def answer_tick(t_us, fvec, g, x, lim, cand, cur, out, ans, etab, econsts, seq, sysid, compid, obuf, dob_mask,
-                mode):  # fmt: skip
-    """One armed tick at t_us (float64) of the frame in sensor vector fvec, its answer's frames into obuf.
-
-    Returns (nbytes, measurement vector, finite, validation code of the candidate, next sequence number):
-    nbytes > 0 answer bytes are in obuf (and the answer vector in ans); 0: not finite, no answer encoded;
-    < 0: the encoder refused a value (seq unchanged)."""
+def control_tick(t_us, fvec, g, x, lim, cand, cur, out, ans, dob_mask, mode):
+    """answer_tick up to its encoding: the tick's laws and its answer vector `ans`. Returns (measurement
+    vector, finite, validation code of the candidate); when not finite, `ans` is not filled."""
     m, finite, code, _ = _vector_tick(g, x, lim, cand, cur, fvec, True, out)
     if not finite:
-        return 0, m, False, code, seq
+        return m, False, code
     sp = cand if code == 0 else cur
     status_into(t_us, sp, out, True, dob_mask, ans)
     ans[YAW_INDEX] = wrap_pi(ans[YAW_INDEX])
@@ -62,9 +59,31 @@ def answer_tick(t_us, fvec, g, x, lim, cand, cur, out, ans, etab, econsts, seq, 
         ans[_A_CTRL + i] = out[L.O_CTRL + i]
     ans[_A_MODE] = mode
     ans[_A_FLAGS] = LOCKSTEP_FLAG
+    return m, True, code
+
+
+@njit
+def encode_answer(ans, etab, econsts, seq, sysid, compid, obuf):
+    """answer_tick's encoding of the answer vector: (nbytes, next sequence number), nbytes < 0 (seq
+    unchanged) when the encoder refuses a value."""
     nb, seq2 = wk.encode_packed(ans, etab, econsts, seq, sysid, compid, obuf)
     if nb < 0:
-        return nb, m, True, code, seq
+        return nb, seq
+    return nb, seq2
+
+
+@njit
+def answer_tick(t_us, fvec, g, x, lim, cand, cur, out, ans, etab, econsts, seq, sysid, compid, obuf, dob_mask,
+                mode):  # fmt: skip
+    """One armed tick at t_us (float64) of the frame in sensor vector fvec, its answer's frames into obuf.
+
+    Returns (nbytes, measurement vector, finite, validation code of the candidate, next sequence number):
+    nbytes > 0 answer bytes are in obuf (and the answer vector in ans); 0: not finite, no answer encoded;
+    < 0: the encoder refused a value (seq unchanged)."""
+    m, finite, code = control_tick(t_us, fvec, g, x, lim, cand, cur, out, ans, dob_mask, mode)
+    if not finite:
+        return 0, m, False, code, seq
+    nb, seq2 = encode_answer(ans, etab, econsts, seq, sysid, compid, obuf)
     return nb, m, True, code, seq2
 
 

@@ -87,6 +87,9 @@ class SimLinkLoop:
         self.stop_requested = False
         self.prof_decode_s = self.prof_tick_s = self.prof_encode_s = self.prof_send_s = 0.0
         self.prof_compiled_s = 0.0  # the compiled ticks' share of prof_tick_s
+        self.io_s = 0.0  # inside the sim link's receive and send calls (waiting for the next frame included)
+        self._window = None  # (wall, io_s) at the end of the first tick: where the profile's window starts
+        self._window_end = (0.0, 0.0)  # (wall, io_s) at the end of the last tick
         self.longest_tick_s = 0.0  # wall time of the slowest vehicle tick, and its simulated time
         self.longest_tick_t_us = 0
         self.slow_ticks = 0  # ticks longer than SLOW_TICK_S (each logged, the first few)
@@ -128,12 +131,15 @@ class SimLinkLoop:
                     continue
             if not data:
                 timeout = self.connect_timeout_s if self.last_t_us is None else self.stall_timeout_s
+                t_io = time.perf_counter()
                 try:
                     data = self.link.recv(0.05)
                 except LinkClosed as exc:
+                    self.io_s += time.perf_counter() - t_io
                     log.error("sim link closed by the simulator (%s) after t = %s us", exc, self.last_t_us)
                     self.app.on_sim_link_lost("simulator closed the sim link")
                     return SimEndReason.SIM_LOST
+                self.io_s += time.perf_counter() - t_io
                 now = time.monotonic()
                 if not data:
                     if now - last_rx > timeout:
@@ -264,6 +270,7 @@ class SimLinkLoop:
             self.prof_tick_s += fst[fl.F_TICK]
             self.prof_compiled_s += fst[fl.F_TICK]
             self.prof_send_s += fst[fl.F_SEND]
+            self.prof_encode_s += fst[fl.F_ENCODE]
             if fst[fl.F_LONGEST] > self.longest_tick_s:
                 self.longest_tick_s, self.longest_tick_t_us = fst[fl.F_LONGEST], int(ist[fl.I_LONGEST_T_US])
             if ist[fl.I_SLOW]:
@@ -271,8 +278,14 @@ class SimLinkLoop:
                 if self.slow_ticks <= 10:
                     log.warning("%d slow ticks (over %.0f ms of wall time) up to t = %d us", int(ist[fl.I_SLOW]),
                                 1e3 * SLOW_TICK_S, last_t)  # fmt: skip
+        self.io_s += fst[fl.F_IO]
+        if done:
+            self._window_end = (time.perf_counter(), self.io_s)
         if reason == fl.SENT_PARTIAL:
+            t_io = time.perf_counter()
             self.link.send(obuf[sent:nb].tobytes())
+            self.io_s += time.perf_counter() - t_io
+            self._window_end = (time.perf_counter(), self.io_s)
         elif reason == fl.TICK_FOR_PYTHON:
             # a tick the kernel ran but did not conclude: concluded, encoded and sent as the compiled tick's
             t = int(fvec[_V_T])
@@ -337,6 +350,10 @@ class SimLinkLoop:
         t2 = time.perf_counter()
         self.link.send(data)
         t3 = time.perf_counter()
+        self.io_s += t3 - t2
+        self._window_end = (t3, self.io_s)
+        if self._window is None:
+            self._window = self._window_end
         self.prof_tick_s += t1 - t0
         if compiled:
             self.compiled_ticks += 1
@@ -370,10 +387,14 @@ class SimLinkLoop:
         """Mean wall time per tick (us) of decoding, the vehicle tick (control, commander, GCS), encoding
         and the send call; and of the vehicle tick apart for the compiled ticks (flightstack.fast_tick, most
         ticks without services; `loop_ticks` of them ran whole in the compiled loop, flightstack.fast_loop)
-        and the others."""
+        and the others; `wall_s` and `io_us` (the mean time per tick inside the sim link's receive and send
+        calls, waiting for the frame included) over the ticks after the first."""
         n = max(1, self.ticks)
+        (w0, io0), (w1, io1) = self._window or (0.0, 0.0), self._window_end
         return {
             "ticks": self.ticks,
+            "wall_s": max(0.0, w1 - w0),
+            "io_us": 1e6 * max(0.0, io1 - io0) / max(1, self.ticks - 1),
             "decode_us": 1e6 * self.prof_decode_s / n,
             "tick_us": 1e6 * self.prof_tick_s / n,
             "encode_us": 1e6 * self.prof_encode_s / n,

@@ -10,13 +10,15 @@ ratio, and where a lockstep step's wall time goes, from both processes' own prof
     sense       sensor sampling and frame build  sitl
     log         writing sim.tlog                 sitl
     control     the flight stack's tick          flightstack (NTSM+DOB, commander, GCS streams)
+    loop        both loops' code outside the timed parts (Python bookkeeping, compiled calls' arguments)
     encode      MAVLink packing, both sides
     decode      MAVLink parsing, both sides
-    transport   the rest of the step: socket calls, scheduling, the other process waking up, and each
-                loop's code outside the timed parts
-(On the flight stack's compiled ticks, flightstack.fast_tick, its answer is encoded inside the tick's one
-compiled call: that encoding counts as control. The compiled lockstep loops, sitl.lockstep_kernel and
-flightstack.fast_loop, time the same parts with the monotonic clock and report them in the same profiles.)
+    transport   the step less both processes' own time (their time outside the sim link's socket calls):
+                the socket calls and the hand-over from one process to the other (split_step)
+(On the flight stack's ticks run by flightstack.fast_tick inside its one compiled call, the answer's
+encoding counts as encode except on a tick run by CompiledTick.run outside the compiled loop, where it
+counts as control. The compiled lockstep loops, sitl.lockstep_kernel and flightstack.fast_loop, time the
+same parts with the monotonic clock and report them in the same profiles.)
 
 The processes are placed as scripts/start_sitl.sh places them (`--cpu auto`: both on one CPU, where they
 hand over in a few us instead of waking each other across cores in tens of us), and, for comparison in
@@ -111,15 +113,27 @@ def run_processes(scenario: str, duration: float, instance: int, cpu: int | None
         raise SystemExit(f"run failed: sitl {sitl.returncode}, flightstack {fs.returncode}\n{sitl_err[-2000:]}"
                          f"\n{fs_err[-2000:]}")
     sp, fp = _profile(sitl_err, "step"), _profile(fs_err, "tick")
-    wall = sp["wall_s"]
-    step_us = 1e6 * wall / sp["steps"]
-    # the rest of the step: what neither process's timers hold. (Not the simulator's wait minus the flight
-    # stack's work: on one CPU the woken flight stack may run its tick inside the simulator's send call.)
+    return split_step(sp, fp, duration) | {"gcs_messages": sum(counts.values())}
+
+
+def split_step(sp: dict, fp: dict, duration: float) -> dict:
+    """Where a lockstep step's wall time goes, from the two processes' profiles (sitl's step profile over
+    its steps, the flight stack's tick profile over its ticks after the first).
+
+    Each process's own time per step is its wall time outside the sim link's send / recv / poll calls
+    (`io_us`: the link calls themselves, and in them the waiting for the peer); on one CPU the other process
+    runs only while this one is inside those calls. `transport` is the step less both processes' own time:
+    the socket calls' kernel work and the hand-over between the two processes (and whatever else the CPU
+    ran meanwhile). `loop` is each process's own time that no timer holds (the loops' Python bookkeeping,
+    the compiled calls' argument passing). Unpinned, the two may run at once, and `transport` is then less
+    than the time they did not run."""
+    step_us = 1e6 * sp["wall_s"] / sp["steps"]
+    own_sitl = step_us - sp["io_us"]
+    own_fs = 1e6 * fp["wall_s"] / max(1, fp["ticks"] - 1) - fp["io_us"]
     timed = (sp["physics_us"] + sp["sense_us"] + sp["encode_us"] + sp["decode_us"] + sp["tlog_us"]
              + fp["decode_us"] + fp["tick_us"] + fp["encode_us"])  # fmt: skip
-    transport = step_us - timed
     return {
-        "rtf": duration / wall,
+        "rtf": duration / sp["wall_s"],
         "step_us": step_us,
         "physics_us": sp["physics_us"],
         "sense_us": sp["sense_us"],
@@ -127,8 +141,9 @@ def run_processes(scenario: str, duration: float, instance: int, cpu: int | None
         "control_us": fp["tick_us"],
         "encode_us": sp["encode_us"] + fp["encode_us"],
         "decode_us": sp["decode_us"] + fp["decode_us"],
-        "transport_us": transport,
-        "gcs_messages": sum(counts.values()),
+        "loop_us": own_sitl + own_fs - timed,
+        "transport_us": step_us - own_sitl - own_fs,
+        "untimed_us": step_us - timed,  # loop + transport: what the bench called transport before
     }
 
 
@@ -364,8 +379,10 @@ def main() -> int:
     for name, runs in procs.items():
         med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
         wire = med["encode_us"] + med["decode_us"] + med["transport_us"]
+        wire_untimed = med["encode_us"] + med["decode_us"] + med["untimed_us"]
         results[name] = {"cpu": placements[name], "processes": med,
                          "ratio_in_process_over_processes": rtf_in / med["rtf"], "wire_share": wire / med["step_us"],
+                         "wire_share_untimed": wire_untimed / med["step_us"],
                          "tcp_round_trip_us": statistics.median(rtt[name])}
     if args.json:
         print(json.dumps({"scenario": args.scenario, "duration_s": args.duration, "repeat": args.repeat,
@@ -385,9 +402,10 @@ def main() -> int:
               f"{med['gcs_messages']:.0f} GCS messages received); in-process / processes "
               f"{r['ratio_in_process_over_processes']:.2f}")
         print("    per step (us):")
-        for k in ("physics", "sense", "control", "log", "encode", "decode", "transport"):
+        for k in ("physics", "sense", "control", "log", "loop", "encode", "decode", "transport"):
             print(f"      {k:10s} {med[k + '_us']:8.1f}   {100 * med[k + '_us'] / med['step_us']:5.1f} %")
-        print(f"    on the wire (encode + decode + transport): {100 * r['wire_share']:.1f} % of a step")
+        print(f"    on the wire (encode + decode + transport): {100 * r['wire_share']:.1f} % of a step "
+              f"(counting the untimed loop code as transport too: {100 * r['wire_share_untimed']:.1f} %)")
         print(f"    a bare TCP round trip between two Python processes placed so: {r['tcp_round_trip_us']:.1f} us "
               f"({100 * r['tcp_round_trip_us'] / med['step_us']:.0f} % of this step)")
     where = "not pinned" if cpu is None else f"both on CPU {cpu}"

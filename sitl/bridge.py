@@ -56,6 +56,7 @@ class SimBridge:
         self.tlog_s = 0.0  # writing sim.tlog
         self.sense_s = 0.0  # sampling the sensors and building the frame
         self.encode_s = 0.0  # encoding the frame's messages
+        self.io_s = 0.0  # inside the sim link's send and receive calls (waiting for the answer included)
         self._rx_pending: bytes | None = None  # bytes the compiled loop received and left to the parser
         self._unsent = b""  # the rest of a frame the compiled loop sent only in part (send_rest sends it)
         self._rx = np.zeros(RECV_CHUNK, np.uint8)
@@ -87,7 +88,7 @@ class SimBridge:
             self._last_sent = (t_us, data)
             self.sense_s += t1 - t0
             self.encode_s += time.perf_counter() - t1
-        self.link.send(data)
+        self._timed_send(data)
         if self.tlog is not None and not resend:
             self._tlog_buf.extend(self._split(data))
 
@@ -149,7 +150,7 @@ class SimBridge:
             remaining = deadline - time.monotonic()
             if remaining <= 0.0:
                 return None
-            data, self._rx_pending = self._rx_pending or self.link.recv(remaining), None
+            data, self._rx_pending = self._rx_pending or self._timed_recv(remaining), None
             if data:
                 t0 = time.perf_counter()
                 if not self._queue and not self.parser.pending:
@@ -162,6 +163,20 @@ class SimBridge:
                         continue
                 self._queue.extend(zip(self.parser.feed(data), self.parser.raw, strict=True))
                 self.decode_s += time.perf_counter() - t0
+
+    def _timed_send(self, data: bytes) -> None:
+        t0 = time.perf_counter()
+        try:
+            self.link.send(data)
+        finally:
+            self.io_s += time.perf_counter() - t0
+
+    def _timed_recv(self, timeout_s: float) -> bytes:
+        t0 = time.perf_counter()
+        try:
+            return self.link.recv(timeout_s)
+        finally:
+            self.io_s += time.perf_counter() - t0
 
     # -- compiled steps --------------------------------------------------------------------------------
     def compiled_ready(self) -> bool:
@@ -199,6 +214,7 @@ class SimBridge:
         self.encode_s += fst[lk.F_ENCODE]
         self.decode_s += fst[lk.F_DECODE]
         self.tlog_s += fst[lk.F_TLOG]
+        self.io_s += fst[lk.F_IO]
         if ist[lk.I_BAD_CONTROLS]:
             self.bad_controls += int(ist[lk.I_BAD_CONTROLS])
             if self.bad_controls <= 5:
@@ -222,7 +238,7 @@ class SimBridge:
         """Send what the compiled loop left unsent of its last frame (LinkClosed when the peer has gone)."""
         data, self._unsent = self._unsent, b""
         if data:
-            self.link.send(data)
+            self._timed_send(data)
 
     def warm_up_compiled(self, plant) -> None:
         """Compile (or load from numba's cache) the compiled loop now, with no step to take: a first-time

@@ -43,8 +43,8 @@ I_FRAMES_IN, I_CHUNKS, I_OTHER, I_HEARTBEATS, I_BYTES_IN, I_BYTES_OUT = 0, 1, 2,
 I_TLOG_RECORDS, I_TLOG_ERRORS, I_BAD_CONTROLS, I_SLOW_STEPS, I_LONGEST_WAIT_T_US = 6, 7, 8, 9, 10
 N_ISTATS = 11
 # fstats: wall seconds the kernel adds to (the runner's StepProfile fields)
-F_SENSE, F_ENCODE, F_SENSE_ENCODE, F_WAIT, F_DECODE, F_TLOG, F_PHYSICS, F_LONGEST_WAIT = range(8)
-N_FSTATS = 8
+F_SENSE, F_ENCODE, F_SENSE_ENCODE, F_WAIT, F_DECODE, F_TLOG, F_PHYSICS, F_LONGEST_WAIT, F_IO = range(9)
+N_FSTATS = 9  # F_IO: inside the sim link's send, recv and poll calls
 
 N_NOISE = sensor_kernel.N_NOISE  # standard-normal draws per step (z_block's row)
 _HIL_STATE_PERIOD_US = ids.HIL_STATE_PERIOD_US
@@ -122,20 +122,22 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
         seq = seq_after
         t_enc = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         sent = sc.send_all_or_some(sock_fd, tx, n_tx)
+        t1 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
+        fstats[F_IO] += t1 - t_enc
         if sent != n_tx:
             istats[I_BYTES_OUT] += sent
             return PENDING_SEND, i, i + 1, seq, n_tx, sent, 0
         istats[I_BYTES_OUT] += n_tx
-        t1 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         fstats[F_SENSE] += t_sense - t0
         fstats[F_ENCODE] += t_enc - t_sense
         fstats[F_SENSE_ENCODE] += t1 - t0
         # the answer
         got = sc.recv_or_poll(sock_fd, rx, poll_ms, pfd)
+        t_rx = sc.now_s(ts, sc.CLOCK_MONOTONIC)
+        fstats[F_IO] += t_rx - t1
         if got <= 0:  # no answer within the slice, an error, or the peer closed: Python's wait says which
             return PENDING_WAIT, i, i + 1, seq, n_tx, n_tx, 0
         istats[I_BYTES_IN] += got
-        t_rx = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         k = wk.parse_packed(rx, got, ans_tab, hdr, vals)
         ok = k >= 1 and hdr[k - 1, 0] == act_id and vals[t_slot] == t_us
         for j in range(k - 1):

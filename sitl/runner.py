@@ -62,7 +62,8 @@ class StepProfile:
     """Wall time spent per phase of the lockstep loop, summed over the run (s): `sense_encode` (sensor
     sampling, frame building and encoding, the send call), `wait` (from the send until the answer is
     decoded: transport both ways, the flight stack's tick, and our decode, which `decode` also counts
-    on its own), `physics` (the plant step), `pace` (sleeping for --speed)."""
+    on its own), `physics` (the plant step), `pace` (sleeping for --speed); `io`: of all that, the time
+    inside the sim link's send and receive calls (the bridge's `io_s`), from the first answer on."""
 
     sense_encode: float = 0.0
     wait: float = 0.0
@@ -72,6 +73,7 @@ class StepProfile:
     sense: float = 0.0
     encode: float = 0.0
     tlog: float = 0.0
+    io: float = 0.0
     wall: float = 0.0
     steps: int = 0
     longest_wait: float = 0.0  # the longest wait for an answer (s) and its step's simulated time
@@ -83,7 +85,7 @@ class StepProfile:
         n = max(1, self.steps)
         return {"steps": self.steps, "wall_s": self.wall,
                 **{f"{k}_us": 1e6 * getattr(self, k) / n
-                   for k in ("sense_encode", "sense", "encode", "wait", "decode", "tlog", "physics", "pace")},
+                   for k in ("sense_encode", "sense", "encode", "wait", "decode", "tlog", "physics", "pace", "io")},
                 "longest_wait_ms": 1e3 * self.longest_wait, "longest_wait_t_us": self.longest_wait_t_us,
                 "slow_steps": self.slow_steps, **self.extra}
 
@@ -102,6 +104,7 @@ class LockstepRunner:
     def run(self) -> EndReason:
         cfg = self.cfg
         wall0 = None
+        io0 = 0.0  # the bridge's io_s when the profile starts (wall0)
         started = False
         pending = False  # the compiled loop sent this step's frame; its answer is still to come
         t_start_wait = time.monotonic()
@@ -112,6 +115,7 @@ class LockstepRunner:
             if cfg.duration_us is not None and t_us >= cfg.duration_us:
                 if wall0 is not None:
                     self.profile.wall = time.perf_counter() - wall0
+                    self.profile.io = self.bridge.io_s - io0
                 return EndReason.COMPLETED
             prof = self.profile
             if started and not pending and cfg.compiled_steps and cfg.speed == 0.0 and self.bridge.compiled_ready():
@@ -137,6 +141,7 @@ class LockstepRunner:
                                 else EndReason.PEER_NEVER_ANSWERED)
                     started = True
                     wall0 = time.perf_counter()
+                    io0 = self.bridge.io_s
                     log.info("flight stack answered: lockstep from t = 0")
                 else:
                     # (after a compiled loop's pending step it has already waited up to COMPILED_POLL_S)

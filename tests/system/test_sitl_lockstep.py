@@ -270,6 +270,26 @@ def test_cpu_that_cannot_be_used_is_a_clear_error(procs, tmp_path):
     assert "--cpu must be auto, none or a CPU number, not 'fast'" in read_log(out)
 
 
+def test_bench_step_split_counts_each_process_outside_its_link_calls():
+    """bench_sitl.split_step: a process's own time is its wall time outside the sim link's calls; the
+    transport is what neither process's own time holds; the loop row is the own time no timer holds."""
+    import sys
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "scripts"))
+    import bench_sitl
+
+    sp = {"wall_s": 0.05, "steps": 1000, "io_us": 30.0, "physics_us": 4.0, "sense_us": 2.0, "encode_us": 3.0,
+          "decode_us": 1.0, "tlog_us": 3.0}  # fmt: skip
+    # the flight stack's window: its 1001 ticks after the first, 45 us each, 27 of them in its link calls
+    fp = {"wall_s": 1001 * 45e-6, "ticks": 1002, "io_us": 27.0, "decode_us": 2.0, "tick_us": 10.0, "encode_us": 1.0}
+    r = bench_sitl.split_step(sp, fp, 1.0)
+    assert r["step_us"] == pytest.approx(50.0) and r["rtf"] == pytest.approx(20.0)
+    assert r["transport_us"] == pytest.approx(50.0 - (50.0 - 30.0) - (45.0 - 27.0))  # 12
+    assert r["loop_us"] == pytest.approx(20.0 + 18.0 - 26.0)  # own time less the timed parts
+    assert r["encode_us"] == pytest.approx(4.0) and r["decode_us"] == pytest.approx(3.0)
+    assert r["untimed_us"] == pytest.approx(r["loop_us"] + r["transport_us"])
+
+
 def test_bench_sitl_runs(tmp_path):
     """scripts/bench_sitl.py runs end to end (short) and reports every figure it promises."""
     import sys
@@ -285,6 +305,8 @@ def test_bench_sitl_runs(tmp_path):
         m = p["processes"]
         assert m["rtf"] > 0 and m["gcs_messages"] > 0  # the ground station was connected and streaming
         assert all(m[k] > 0 for k in ("physics_us", "sense_us", "control_us", "encode_us", "decode_us"))
-        assert 0 < p["wire_share"] < 1 and p["tcp_round_trip_us"] > 0
+        assert 0 < p["wire_share"] < p["wire_share_untimed"] < 1 and p["tcp_round_trip_us"] > 0
+        # each process's own time (outside the sim link's calls) and the hand-over between them
+        assert 0 < m["transport_us"] < m["step_us"] and 0 < m["loop_us"] < m["step_us"]
     alone = res["alone_against_recorded_peer"]  # each process against a stand-in replaying the other side
     assert alone["sitl"]["rtf"] > 0 and alone["flightstack"]["rtf"] > 0
