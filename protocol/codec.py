@@ -216,22 +216,23 @@ def _build_codec(name: str) -> MessageCodec:
     for fname in fieldnames:
         o = offsets[fname]
         n = arrays_wire[fname]
-        parts.append(f"v[{o}:{o + n}]" if n else f"v[{o}]")
+        parts.append(f"_v[{o}:{o + n}]" if n else f"_v[{o}]")
     size = payload.size
     fn = name.lower()
+    # (the generated locals start with "_": a field may be named like a builtin, e.g. GPS_INJECT_DATA.len)
     src = (
-        f"def pack_{fn}(ss, {', '.join(params)}):\n"
-        f"    p = _S.pack({pack_args}).rstrip(b'\\0') or b'\\0'\n"
-        f"    seq = ss.seq\n"
-        f"    ss.seq = (seq + 1) & 0xFF\n"
-        f"    h = _H(0xFD, len(p), 0, 0, seq, ss.sysid, ss.compid, {lo}, {hi}) + p\n"
-        f"    return h + _C16(_crc(h[1:] + _CE, 0xFFFF))\n"
+        f"def pack_{fn}(_ss, {', '.join(params)}):\n"
+        f"    _p = _S.pack({pack_args}).rstrip(b'\\0') or b'\\0'\n"
+        f"    _q = _ss.seq\n"
+        f"    _ss.seq = (_q + 1) & 0xFF\n"
+        f"    _h = _H(0xFD, _len(_p), 0, 0, _q, _ss.sysid, _ss.compid, {lo}, {hi}) + _p\n"
+        f"    return _h + _C16(_crc(_h[1:] + _CE, 0xFFFF))\n"
         f"\n"
-        f"def decode_{fn}(p):\n"
-        f"    n = len(p)\n"
-        f"    if n != {size}:\n"
-        f"        p = bytes(p[:{size}]) + _Z[n:]\n"
-        f"    v = _U(p)\n"
+        f"def decode_{fn}(_p):\n"
+        f"    _n = _len(_p)\n"
+        f"    if _n != {size}:\n"
+        f"        _p = bytes(_p[:{size}]) + _Z[_n:]\n"
+        f"    _v = _U(_p)\n"
         f"    return ({', '.join(parts)},)\n"
     )
     ns = {
@@ -242,6 +243,7 @@ def _build_codec(name: str) -> MessageCodec:
         "_crc": _mcrf4xx,
         "_CE": bytes((cls.crc_extra,)),
         "_Z": bytes(size),
+        "_len": len,
     }
     exec(compile(src, f"<protocol.codec {name}>", "exec"), ns)  # noqa: S102 - generated from metadata
     return MessageCodec(
@@ -268,6 +270,29 @@ for _name in HOT_MESSAGES:
     CODECS[_c.msgid] = _c
     _CODECS_BY_NAME[_name] = _c
 del _name, _c
+
+_ANY_CODECS: dict[int, MessageCodec | None] = {}
+
+
+def packer_for(msgid: int) -> MessageCodec | None:
+    """The codec of any message of the dialect (common.xml included), built on first use, for packing its
+    frames without pymavlink's per-message work (the flight stack's GCS output); None for a message with a
+    char field (pymavlink packs its strings) or an id the dialect does not have. Its frames are pymavlink's
+    (tests/protocol/test_codec.py: every such message of the dialect)."""
+    c = _ANY_CODECS.get(msgid, _MISSING)
+    if c is _MISSING:
+        cls = dialect.mavlink_map.get(msgid)
+        c = CODECS.get(msgid)
+        if c is None and cls is not None:
+            try:
+                c = _build_codec(cls.msgname)
+            except NotImplementedError:
+                c = None
+        _ANY_CODECS[msgid] = c
+    return c
+
+
+_MISSING = object()
 
 # CRC_EXTRA of every message of the dialect (common.xml included): the parser checks all of them.
 CRC_EXTRA: dict[int, int] = {mid: cls.crc_extra for mid, cls in dialect.mavlink_map.items()}

@@ -35,7 +35,7 @@ import time
 from collections import OrderedDict
 from dataclasses import dataclass
 
-from protocol import ids
+from protocol import codec, ids
 from protocol.mav import dialect
 from protocol.tlog import TlogWriter
 
@@ -203,6 +203,7 @@ class GcsLink:
         else:
             self.transport = _MessageTransport(url)
         self.encoder = dialect.MAVLink(None, sysid, compid)
+        self._ss = codec.SeqState(sysid, compid)  # for codec.packer_for (its seq is the encoder's)
         self.decoder = dialect.MAVLink(None)
         self.decoder.robust_parsing = True
         if signer is not None:
@@ -232,8 +233,14 @@ class GcsLink:
 
     # --- send ----------------------------------------------------------------------------------------
     def queue(self, msg) -> bytes:
-        buf = msg.pack(self.encoder)
-        self.encoder.seq = (self.encoder.seq + 1) & 0xFF
+        enc = self.encoder
+        c = None if enc.signing.sign_outgoing else codec.packer_for(msg.get_msgId())
+        if c is None:
+            buf = msg.pack(enc)
+        else:  # the same frame as msg.pack(enc), built by the struct codec in a third of the time
+            self._ss.seq = enc.seq
+            buf = c.pack(self._ss, *[getattr(msg, f) for f in c.fieldnames])
+        enc.seq = (enc.seq + 1) & 0xFF
         self._tx.append(buf)
         self._tx_target.append(getattr(msg, "target_system", 0) or 0)
         self._tx_len += len(buf)

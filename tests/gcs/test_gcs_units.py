@@ -121,6 +121,40 @@ def test_line_heading_east_moves_west_negative_y_in_nwu():
     assert abs(end[0]) < 1e-9 and abs(end[1] + 2.0) < 1e-9  # east = -y in NWU
 
 
+def test_gcs_link_packs_what_pymavlink_packs_signed_or_not():
+    """GcsLink.queue packs with the struct codec (codec.packer_for) where it can, else (a char field, a
+    signing link) with pymavlink: the frames and their sequence numbers are pymavlink's either way."""
+    from flightstack.gcs.endpoint import GcsLink
+
+    msgs = [
+        dialect.MAVLink_attitude_message(1234, 0.1, -0.2, 0.3, 0.01, 0.02, -0.03),
+        dialect.MAVLink_local_position_ned_message(1234, 1.0, 2.0, -3.0, 0.1, 0.2, 0.3),
+        dialect.MAVLink_statustext_message(6, b"hello"),  # a char field: pymavlink
+        dialect.MAVLink_heartbeat_message(2, 12, 209, 4, 4, 3),
+        dialect.MAVLink_param_value_message(b"MPC_XY_VEL_MAX", 12.0, 9, 300, 7),  # a char field
+        dialect.MAVLink_command_ack_message(400, 0, 0, 0, 255, 190),
+    ]
+    for signer in (None, Signer(bytes(range(32)))):
+        link = GcsLink("udpin:127.0.0.1:0", 0, 7, 1, signer)
+        ref = dialect.MAVLink(None, 7, 1)
+        if signer is not None:
+            signer.setup_encoder(ref)
+            ref.signing.link_id = 0
+            ref.signing.timestamp = link.encoder.signing.timestamp
+        try:
+            for k in range(300):  # through a sequence-number wrap
+                msg = msgs[k % len(msgs)]
+                ours = link.queue(msg)
+                theirs = msg.pack(ref)
+                ref.seq = (ref.seq + 1) & 0xFF
+                assert ours == theirs, (k, msg.get_type(), signer)
+                link._tx.clear()
+                link._tx_target.clear()
+                link._tx_len = 0
+        finally:
+            link.close()
+
+
 def test_endpoint_drops_unknown_incompat_flags_and_counts_them():
     from flightstack.gcs.endpoint import GcsEndpoint
 

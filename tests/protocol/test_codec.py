@@ -165,6 +165,27 @@ def test_bytes_identical_to_pymavlink_and_both_parse_each_other(name):
     assert parser.stats()["bad_crc"] == parser.stats()["garbage_bytes"] == 0
 
 
+def test_packer_for_any_message_gives_pymavlinks_frames():
+    """codec.packer_for (the flight stack's GCS output): every message of the dialect without a char
+    field has a codec whose frames are pymavlink's, over random, edge and all-zero values."""
+    packable = 0
+    for msgid, cls in sorted(dialect.mavlink_map.items()):
+        c = codec.packer_for(msgid)
+        if any(t.startswith("char") for t in cls.fieldtypes):
+            assert c is None, cls.msgname
+            continue
+        assert c is not None and c.msgid == msgid and c.fieldnames == tuple(cls.fieldnames), cls.msgname
+        rng = random.Random(f"packer-{cls.msgname}")
+        for mode in ("zero", "edge", "edge", *["random"] * 12):
+            fields = _rand_fields(rng, c, mode)
+            sysid, compid, seq = rng.randint(0, 255), rng.randint(0, 255), rng.randint(0, 255)
+            ours = c.pack(codec.SeqState(sysid, compid, seq), *fields)
+            assert ours == _pymav_pack(cls.msgname, fields, sysid, compid, seq), f"{cls.msgname} {fields}"
+        packable += 1
+    assert packable > 150  # (186 of the 216 messages when this was written; the rest have strings)
+    assert codec.packer_for(999_999) is None
+
+
 def test_decode_pads_truncated_and_ignores_longer_payloads():
     c = codec.codec_for("ODOMETRY")
     full = bytes(range(1, c.size + 1))
