@@ -90,6 +90,7 @@ class SimLinkLoop:
         self.io_s = 0.0  # inside the sim link's receive and send calls (waiting for the next frame included)
         self._window = None  # (wall, io_s) at the end of the first tick: where the profile's window starts
         self._window_end = (0.0, 0.0)  # (wall, io_s) at the end of the last tick
+        self._prof0: tuple | None = None  # the profile's sums at the window's start (_prof_sums)
         self.longest_tick_s = 0.0  # wall time of the slowest vehicle tick, and its simulated time
         self.longest_tick_t_us = 0
         self.slow_ticks = 0  # ticks longer than SLOW_TICK_S (each logged, the first few)
@@ -354,6 +355,7 @@ class SimLinkLoop:
         self._window_end = (t3, self.io_s)
         if self._window is None:
             self._window = self._window_end
+            self._prof0 = self._prof_sums()
         self.prof_tick_s += t1 - t0
         if compiled:
             self.compiled_ticks += 1
@@ -383,30 +385,37 @@ class SimLinkLoop:
         fastcodec.put_actuator_frame(v, act)
         return fastcodec.ANSWER_ENCODER.encode(v, self.ss)
 
+    def _prof_sums(self) -> tuple:
+        return (self.prof_decode_s, self.prof_tick_s, self.prof_encode_s, self.prof_send_s, self.prof_compiled_s,
+                self.compiled_ticks, self.ticks)  # fmt: skip
+
     def profile(self) -> dict[str, float]:
         """Mean wall time per tick (us) of decoding, the vehicle tick (control, commander, GCS), encoding
         and the send call; and of the vehicle tick apart for the compiled ticks (flightstack.fast_tick, most
         ticks without services; `loop_ticks` of them ran whole in the compiled loop, flightstack.fast_loop)
-        and the others; `wall_s` and `io_us` (the mean time per tick inside the sim link's receive and send
-        calls, waiting for the frame included) over the ticks after the first."""
-        n = max(1, self.ticks)
+        and the others; `wall_s` and `io_us` (inside the sim link's receive and send calls, waiting for the
+        frame included). All over the ticks after the first (whose tick sets the run up), `ticks` the count
+        of all."""
         (w0, io0), (w1, io1) = self._window or (0.0, 0.0), self._window_end
+        now = self._prof_sums()
+        dec, tick, enc, send, comp, n_comp, n = (a - b for a, b in zip(now, self._prof0 or now, strict=True))
+        n1 = max(1, n)
         return {
             "ticks": self.ticks,
             "wall_s": max(0.0, w1 - w0),
-            "io_us": 1e6 * max(0.0, io1 - io0) / max(1, self.ticks - 1),
-            "decode_us": 1e6 * self.prof_decode_s / n,
-            "tick_us": 1e6 * self.prof_tick_s / n,
-            "encode_us": 1e6 * self.prof_encode_s / n,
-            "send_us": 1e6 * self.prof_send_s / n,
+            "io_us": 1e6 * max(0.0, io1 - io0) / n1,
+            "decode_us": 1e6 * dec / n1,
+            "tick_us": 1e6 * tick / n1,
+            "encode_us": 1e6 * enc / n1,
+            "send_us": 1e6 * send / n1,
             "longest_tick_ms": 1e3 * self.longest_tick_s,
             "longest_tick_t_us": self.longest_tick_t_us,
             "slow_ticks": self.slow_ticks,
             "fast_frames": self.fast_frames,
             "compiled_ticks": self.compiled_ticks,
             "loop_ticks": self.loop_ticks,
-            "compiled_tick_us": 1e6 * self.prof_compiled_s / max(1, self.compiled_ticks),
-            "other_tick_us": 1e6 * (self.prof_tick_s - self.prof_compiled_s) / max(1, self.ticks - self.compiled_ticks),
+            "compiled_tick_us": 1e6 * comp / max(1, n_comp),
+            "other_tick_us": 1e6 * (tick - comp) / max(1, n - n_comp),
         }
 
     def counters(self) -> dict[str, int]:

@@ -189,6 +189,10 @@ _answer_src, ANSWER_FIELDS = _xml_source(_ANSWER)
 ANSWER_ENCODER = FastEncoder(_ANSWER, _answer_src, {})
 """CONTROLLER_STATUS then HIL_ACTUATOR_CONTROLS from one vector: each message's fields in XML order, arrays
 flattened; ANSWER_FIELDS[message][i] is the index or slice of its i-th field (XML order)."""
+HIL_STATE_ENCODER = FastEncoder(("HIL_STATE_QUATERNION",), _xml_source(("HIL_STATE_QUATERNION",))[0], {})
+HIL_GPS_ENCODER = FastEncoder(("HIL_GPS",), _xml_source(("HIL_GPS",))[0], {})
+"""The simulator's HIL_STATE_QUATERNION and HIL_GPS from a vector of their fields in XML order (arrays
+flattened): sitl.hil_messages fills it."""
 ANSWER_STATUS_LEN = ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"][0]  # CONTROLLER_STATUS fills the vector up to here
 _A_TIME, _A_CONTROLS, _A_MODE, _A_FLAGS = ANSWER_FIELDS["HIL_ACTUATOR_CONTROLS"]
 ANSWER_ACTUATOR_SLOTS = (_A_TIME, _A_CONTROLS.start, _A_MODE, _A_FLAGS)  # time, first control, mode, flags

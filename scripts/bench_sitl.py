@@ -117,8 +117,9 @@ def run_processes(scenario: str, duration: float, instance: int, cpu: int | None
 
 
 def split_step(sp: dict, fp: dict, duration: float) -> dict:
-    """Where a lockstep step's wall time goes, from the two processes' profiles (sitl's step profile over
-    its steps, the flight stack's tick profile over its ticks after the first).
+    """Where a lockstep step's wall time goes, from the two processes' profiles (sitl's step profile from
+    its first answer on, the flight stack's tick profile over its ticks after the first: the start-up is
+    in neither).
 
     Each process's own time per step is its wall time outside the sim link's send / recv / poll calls
     (`io_us`: the link calls themselves, and in them the waiting for the peer); on one CPU the other process
@@ -129,7 +130,7 @@ def split_step(sp: dict, fp: dict, duration: float) -> dict:
     than the time they did not run."""
     step_us = 1e6 * sp["wall_s"] / sp["steps"]
     own_sitl = step_us - sp["io_us"]
-    own_fs = 1e6 * fp["wall_s"] / max(1, fp["ticks"] - 1) - fp["io_us"]
+    own_fs = 1e6 * fp["wall_s"] / max(1, fp["ticks"] - 1) - fp["io_us"]  # (the window: the ticks after the first)
     timed = (sp["physics_us"] + sp["sense_us"] + sp["encode_us"] + sp["decode_us"] + sp["tlog_us"]
              + fp["decode_us"] + fp["tick_us"] + fp["encode_us"])  # fmt: skip
     return {
@@ -298,6 +299,7 @@ def run_without_sockets(scenario: str, duration: float, instance: int) -> dict:
     cfg, state = scenarios.setup(scenario, load_sim_config(None, []))
     plant = Plant(cfg, np.random.default_rng(np.random.SeedSequence(0).spawn(1)[0]))
     plant.reset(state)
+    SimBridge(None, None, sysid=ids.vehicle_sysid(instance)).warm_up_compiled(plant)  # (as sitl's main does)
     with tempfile.TemporaryDirectory() as tmp:
         link = _NoSocketLink()
         app = VehicleApp(ParamStore(), instance=instance, scenario=scenario, log_dir=tmp)

@@ -157,10 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         if tlog is not None:
             tlog.close()
     counters = bridge.counters()
-    runner.profile.decode = bridge.decode_s
-    runner.profile.sense = bridge.sense_s
-    runner.profile.encode = bridge.encode_s
-    runner.profile.tlog = bridge.tlog_s
+    runner.profile_bridge_times()
     runner.profile.extra["fast_chunks"] = bridge.fast_chunks
     runner.profile.extra["compiled_steps"] = bridge.compiled_steps
     log.info("run ended at t = %.3f s after %d steps: %s; link counters %s",

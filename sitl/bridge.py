@@ -10,7 +10,6 @@ are counted and dropped; nothing here raises on bad input except `LinkClosed` wh
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections import deque
 
@@ -21,8 +20,8 @@ from protocol.codec import FrameParser, SeqState
 from protocol.links import RECV_CHUNK
 from protocol.simlink import SimActuatorFrame
 from protocol.tlog import TlogWriter
+from sitl import hil_messages, wire
 from sitl import lockstep_kernel as lk
-from sitl import wire
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +43,11 @@ class SimBridge:
         self.parser = FrameParser(keep_raw=True)  # the exact bytes of each frame go to sim.tlog
         self._fast = fastcodec.AnswerParser()  # the usual chunk (whole frames, actuators last) in one call
         self._vec = np.zeros(fastcodec.SENSOR_VECTOR_LEN)
+        self._hil_state = np.zeros(hil_messages.N_HIL_STATE)  # HIL_STATE_QUATERNION's fields (sitl.hil_messages)
+        self._hil_gps = np.zeros(hil_messages.N_HIL_GPS)
+        # the compiled loop's frames of a step: the sensor frame's five messages, HIL_STATE_QUATERNION, HIL_GPS
+        self._tx = np.zeros(sum(e.kernel_args()[2].shape[0] for e in (
+            fastcodec.SENSOR_ENCODER, fastcodec.HIL_STATE_ENCODER, fastcodec.HIL_GPS_ENCODER)), np.uint8)
         self.fast_chunks = 0  # received chunks handled on the fast path (profiling; not a link counter)
         self._queue: deque = deque()
         self._last_sent: tuple[int, bytes] | None = None
@@ -77,14 +81,14 @@ class SimBridge:
             wire.sensor_frame_vector(plant, vec)
             t1 = time.perf_counter()
             data = fastcodec.SENSOR_ENCODER.encode(vec, self.ss)
-            state_due = t_us % ids.HIL_STATE_PERIOD_US == 0
-            gps_due = t_us % ids.HIL_GPS_PERIOD_US == 0
-            if state_due or gps_due:
-                frame = fastcodec.sensor_frame_from_vector(vec)
-                if state_due:
-                    data += self._hil_state_quaternion(plant, frame)
-                if gps_due:
-                    data += self._hil_gps(plant, frame)
+            if t_us % ids.HIL_STATE_PERIOD_US == 0:
+                lat, lon, alt_m = wire.geodetic(plant)
+                hil_messages.hil_state_vector(vec, lat, lon, alt_m, self._hil_state)
+                data += fastcodec.HIL_STATE_ENCODER.encode(self._hil_state, self.ss)
+            if t_us % ids.HIL_GPS_PERIOD_US == 0:
+                lat, lon, alt_m = wire.geodetic(plant)
+                hil_messages.hil_gps_vector(vec, lat, lon, alt_m, self._hil_gps)
+                data += fastcodec.HIL_GPS_ENCODER.encode(self._hil_gps, self.ss)
             self._last_sent = (t_us, data)
             self.sense_s += t1 - t0
             self.encode_s += time.perf_counter() - t1
@@ -100,39 +104,6 @@ class SimBridge:
             out.append(data[i:i + ln])
             i += ln
         return out
-
-    def _hil_state_quaternion(self, plant, frame) -> bytes:
-        """HIL_STATE_QUATERNION (PX4 compatibility; cm/s and mm fields are too coarse for control)."""
-        lat, lon, alt_m = wire.geodetic(plant)
-        acc_frd = frame.accel_frd_m_s2
-        vel = frame.vel_ned_m_s
-        speed = math.sqrt(vel[0] ** 2 + vel[1] ** 2 + vel[2] ** 2)
-
-        def i16(x: float) -> int:
-            return max(-32768, min(32767, int(round(x)))) if math.isfinite(x) else 0
-
-        return codec.pack_hil_state_quaternion(
-            self.ss, frame.time_usec, frame.quat_ned_frd,
-            frame.omega_frd_rad_s[0], frame.omega_frd_rad_s[1], frame.omega_frd_rad_s[2],
-            int(lat * 1e7), int(lon * 1e7), int(alt_m * 1000.0),
-            i16(vel[0] * 100.0), i16(vel[1] * 100.0), i16(vel[2] * 100.0),
-            min(65535, int(speed * 100.0)), min(65535, int(speed * 100.0)),
-            i16(acc_frd[0] / 9.80665 * 1000.0), i16(acc_frd[1] / 9.80665 * 1000.0),
-            i16(acc_frd[2] / 9.80665 * 1000.0),
-        )
-
-    def _hil_gps(self, plant, frame) -> bytes:
-        """HIL_GPS at 10 Hz from the simulated GPS (fix 3D, 10 satellites)."""
-        lat, lon, alt_m = wire.geodetic(plant)
-        vel = frame.vel_ned_m_s
-        vn, ve, vd = (int(round(v * 100.0)) for v in vel)
-        gs = int(math.hypot(vel[0], vel[1]) * 100.0)
-        cog = int((math.degrees(math.atan2(vel[1], vel[0])) % 360.0) * 100.0) if gs > 10 else 65535
-        clamp = lambda x: max(-32768, min(32767, x))  # noqa: E731
-        return codec.pack_hil_gps(
-            self.ss, frame.time_usec, 3, int(lat * 1e7), int(lon * 1e7), int(alt_m * 1000.0),
-            100, 100, min(65535, gs), clamp(vn), clamp(ve), clamp(vd), min(65535, cog), 10, 0, 0,
-        )
 
     # -- in --------------------------------------------------------------------------------------------
     def wait_actuators(self, t_us: int, timeout_s: float) -> SimActuatorFrame | None:
@@ -194,12 +165,13 @@ class SimBridge:
         `send_rest`, for a frame that went out only in part)."""
         sensors = plant.sensors
         tlog_fd = self.tlog.fileno() if self.tlog is not None else None
-        reason, done, sensed, seq, n_tx, sent, n_rx = self._run_kernel(
+        rows = lk.noise_rows(plant.t_us, plant.dt_us, n_max)
+        reason, done, rows_used, seq, n_tx, sent, n_rx = self._run_kernel(
             plant, n_max, self.link.peer_fd(), -1 if tlog_fd is None else tlog_fd, max(1, int(poll_s * 1000)),
-            slow_s, sensors.draw_block(n_max))  # fmt: skip
+            slow_s, sensors.draw_block(rows))  # fmt: skip
         ist, fst = self._istats, self._fstats
-        tx = fastcodec.SENSOR_ENCODER.kernel_args()[2]
-        sensors.commit_block(sensed)
+        tx = self._tx
+        sensors.commit_block(rows_used)
         plant.advanced_by(done)
         self.ss.seq = seq
         self.compiled_steps += done
@@ -244,18 +216,23 @@ class SimBridge:
         """Compile (or load from numba's cache) the compiled loop now, with no step to take: a first-time
         compile takes seconds, longer than a lockstep peer waits."""
         self._run_kernel(plant, 0, -1, -1, 1, 1.0, np.zeros((1, lk.N_NOISE)))
+        lk.noise_rows(0, 1000, 0)  # and what the Python steps and run_compiled call on their own
+        hil_messages.hil_state_vector(self._vec, 0.0, 0.0, 0.0, self._hil_state)
+        hil_messages.hil_gps_vector(self._vec, 0.0, 0.0, 0.0, self._hil_gps)
 
     def _run_kernel(self, plant, n_max: int, sock_fd: int, tlog_fd: int, poll_ms: int, slow_s: float, z):
         x, x_next, u, p, xdot, aux, use_rk4, sp, noisy = plant.lockstep_kernel_args()
-        enc_tab, enc_consts, tx = fastcodec.SENSOR_ENCODER.kernel_args()
+        enc_tab, enc_consts, _ = fastcodec.SENSOR_ENCODER.kernel_args()
+        hs_tab, hs_consts, _ = fastcodec.HIL_STATE_ENCODER.kernel_args()
+        gps_tab, gps_consts, _ = fastcodec.HIL_GPS_ENCODER.kernel_args()
         ans_tab, hdr, vals, t_slot, c_slot = self._fast.kernel_args()
         self._istats[:] = 0
         self._fstats[:] = 0.0
         return lk.run_steps(
             n_max, sock_fd, tlog_fd, poll_ms, slow_s, plant.t_us, plant.dt_us, use_rk4, x, x_next, u, p, xdot, aux,
-            z, noisy, sp, self._vec, enc_tab, enc_consts, self.ss.seq, self.ss.sysid, self.ss.compid, tx,
-            ans_tab, hdr, vals, self._fast.msgid, codec.MSG_HEARTBEAT, t_slot, c_slot, self._rx, self._log_buf,
-            self._istats, self._fstats,
+            z, noisy, sp, self._vec, enc_tab, enc_consts, self.ss.seq, self.ss.sysid, self.ss.compid, self._tx,
+            hs_tab, hs_consts, self._hil_state, gps_tab, gps_consts, self._hil_gps, ans_tab, hdr, vals,
+            self._fast.msgid, codec.MSG_HEARTBEAT, t_slot, c_slot, self._rx, self._log_buf, self._istats, self._fstats,
         )  # fmt: skip
 
     def _fast_path(self, data: bytes, t_us: int):

@@ -2,7 +2,9 @@
 
 `run_steps` does, for up to `n_max` steps, what `sitl.bridge.SimBridge` and `sitl.runner.LockstepRunner` do
 step by step in Python (same kernels, same bits): the sensor frame (`_sensor_kernel.plant_frame_vector`),
-its encoding (`protocol.wirekernel.encode_packed`), one `send` on the sim link's TCP socket, `poll` and
+with HIL_STATE_QUATERNION and HIL_GPS on the steps that send them (`sitl.hil_messages`, the fix from
+`_sensor_kernel.gps_values`, one noise draw each, as the bridge's Python step takes them), their
+encoding (`protocol.wirekernel.encode_packed`), one `send` on the sim link's TCP socket, `poll` and
 `recv` of the answer, the answer checked and unpacked (`wirekernel.parse_packed`), every frame of both
 directions written to sim.tlog in one `write` (8-byte big-endian Unix-microsecond stamp per record, as
 `protocol.tlog.TlogWriter`), the inputs held (`sitl.wire._controls_into_inputs`) and one integrator step.
@@ -25,7 +27,7 @@ from protocol import ids
 from protocol import syscalls as sc
 from protocol import wirekernel as wk
 from sitl import _sensor_kernel as sensor_kernel
-from sitl import wire
+from sitl import hil_messages, wire
 from sitl.integrator import euler_step, rk4_step
 from sitl.vec import all_finite, jit, refresh_stale_caches
 
@@ -51,15 +53,30 @@ _HIL_STATE_PERIOD_US = ids.HIL_STATE_PERIOD_US
 _HIL_GPS_PERIOD_US = ids.HIL_GPS_PERIOD_US
 
 
-def steps_before_python(t_us: int, dt_us: int, end_us: int | None) -> int:
-    """How many steps from t_us the compiled loop may take: up to (not including) the next step that also
-    sends HIL_STATE_QUATERNION or HIL_GPS (the bridge builds those in Python), and not past end_us."""
-    n = 0
+MAX_STEPS_PER_CALL = 200  # ~10 ms of wall time at 20x real time: the runner looks at a stop request between calls
+
+
+def steps_ahead(t_us: int, dt_us: int, end_us: int | None) -> int:
+    """How many steps from t_us one call of the compiled loop may take: MAX_STEPS_PER_CALL, and not past
+    end_us (the steps whose time is below it)."""
+    if end_us is None:
+        return MAX_STEPS_PER_CALL
+    return max(0, min(MAX_STEPS_PER_CALL, -(-(end_us - t_us) // dt_us)))
+
+
+@jit
+def noise_rows(t_us, dt_us, n):
+    """Rows of standard-normal draws that n steps from t_us take: one for each step's sensor sample, one
+    more for each GPS fix of a step that sends HIL_STATE_QUATERNION, and of one that sends HIL_GPS."""
+    rows = n
     t = t_us
-    while t % _HIL_STATE_PERIOD_US != 0 and t % _HIL_GPS_PERIOD_US != 0 and (end_us is None or t < end_us):
-        n += 1
+    for _ in range(n):
+        if t % _HIL_STATE_PERIOD_US == 0:
+            rows += 1
+        if t % _HIL_GPS_PERIOD_US == 0:
+            rows += 1
         t += dt_us
-    return n
+    return rows
 
 
 @jit
@@ -99,7 +116,7 @@ def _stamp_and_write(fd, buf, n, ts, istats):
 @njit(cache=True, nogil=True)  # the GIL released: other threads (a peer in a test) run while it waits
 def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
               t_us, dt_us, use_rk4, x, x_next, u, p, xdot, aux, z_block, noisy, sp, vec,
-              enc_tab, enc_consts, seq, sysid, compid, tx,
+              enc_tab, enc_consts, seq, sysid, compid, tx, hs_tab, hs_consts, hs, gps_tab, gps_consts, hg,
               ans_tab, hdr, vals, act_id, heartbeat_id, t_slot, c_slot, rx, log_buf, istats, fstats):  # fmt: skip
     """Up to n_max lockstep steps from simulated time t_us (see the module docstring).
 
@@ -112,13 +129,32 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
     pfd = np.zeros(1, np.int64)
     dt_s = dt_us * 1e-6
     n_tx = 0
+    r = 0  # noise rows used
     for i in range(n_max):
         t0 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
-        sensor_kernel.plant_frame_vector(t_us, x, u, p, xdot, aux, True, z_block[i], sp, noisy, True, vec)
+        r0 = r
+        sensor_kernel.plant_frame_vector(t_us, x, u, p, xdot, aux, True, z_block[r], sp, noisy, True, vec)
+        r += 1
+        state_due = t_us % _HIL_STATE_PERIOD_US == 0
+        gps_due = t_us % _HIL_GPS_PERIOD_US == 0
+        if state_due:
+            lat, lon, alt = sensor_kernel.gps_values(x, z_block[r], sp)
+            r += 1
+            hil_messages.hil_state_vector(vec, lat, lon, alt, hs)
+        if gps_due:
+            lat, lon, alt = sensor_kernel.gps_values(x, z_block[r], sp)
+            r += 1
+            hil_messages.hil_gps_vector(vec, lat, lon, alt, hg)
         t_sense = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         n_tx, seq_after = wk.encode_packed(vec, enc_tab, enc_consts, seq, sysid, compid, tx)
+        if n_tx >= 0 and state_due:
+            n2, seq_after = wk.encode_packed(hs, hs_tab, hs_consts, seq_after, sysid, compid, tx[n_tx:])
+            n_tx = n_tx + n2 if n2 >= 0 else n2
+        if n_tx >= 0 and gps_due:
+            n2, seq_after = wk.encode_packed(hg, gps_tab, gps_consts, seq_after, sysid, compid, tx[n_tx:])
+            n_tx = n_tx + n2 if n2 >= 0 else n2
         if n_tx < 0:
-            return ENCODE_REFUSED, i, i, seq, 0, 0, 0
+            return ENCODE_REFUSED, i, r0, seq, 0, 0, 0
         seq = seq_after
         t_enc = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         sent = sc.send_all_or_some(sock_fd, tx, n_tx)
@@ -126,7 +162,7 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
         fstats[F_IO] += t1 - t_enc
         if sent != n_tx:
             istats[I_BYTES_OUT] += sent
-            return PENDING_SEND, i, i + 1, seq, n_tx, sent, 0
+            return PENDING_SEND, i, r, seq, n_tx, sent, 0
         istats[I_BYTES_OUT] += n_tx
         fstats[F_SENSE] += t_sense - t0
         fstats[F_ENCODE] += t_enc - t_sense
@@ -136,7 +172,7 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
         t_rx = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         fstats[F_IO] += t_rx - t1
         if got <= 0:  # no answer within the slice, an error, or the peer closed: Python's wait says which
-            return PENDING_WAIT, i, i + 1, seq, n_tx, n_tx, 0
+            return PENDING_WAIT, i, r, seq, n_tx, n_tx, 0
         istats[I_BYTES_IN] += got
         k = wk.parse_packed(rx, got, ans_tab, hdr, vals)
         ok = k >= 1 and hdr[k - 1, 0] == act_id and vals[t_slot] == t_us
@@ -144,7 +180,7 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
             if hdr[j, 0] == act_id:
                 ok = False
         if not ok:
-            return PENDING_RX, i, i + 1, seq, n_tx, n_tx, got
+            return PENDING_RX, i, r, seq, n_tx, n_tx, got
         istats[I_FRAMES_IN] += k
         istats[I_CHUNKS] += 1
         for j in range(k - 1):
@@ -186,14 +222,14 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
             istats[I_SLOW_STEPS] += 1
         if bad:
             istats[I_BAD_CONTROLS] += bad
-            return BAD_CONTROLS, i + 1, i + 1, seq, 0, 0, 0
+            return BAD_CONTROLS, i + 1, r, seq, 0, 0, 0
         if not all_finite(x):
-            return DIVERGED, i + 1, i + 1, seq, 0, 0, 0
-    return DONE, n_max, n_max, seq, 0, 0, 0
+            return DIVERGED, i + 1, r, seq, 0, 0, 0
+    return DONE, n_max, r, seq, 0, 0, 0
 
 
 refresh_stale_caches(
     globals(), "lockstep_kernel",
-    sources=("sitl/_sensor_kernel.py", "sitl/wire.py", "sitl/lockstep_kernel.py", "protocol/wirekernel.py",
-             "protocol/syscalls.py"),
+    sources=("sitl/_sensor_kernel.py", "sitl/wire.py", "sitl/lockstep_kernel.py", "sitl/hil_messages.py",
+             "protocol/wirekernel.py", "protocol/syscalls.py"),
 )  # fmt: skip

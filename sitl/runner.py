@@ -5,9 +5,9 @@ Each step (1000 us of simulated time):
     -> wait for HIL_ACTUATOR_CONTROLS with the same time_usec -> integrate to t + dt.
 Until the first answer arrives the t = 0 frame is re-sent about every 10 ms of wall time, so every run
 starts in lockstep at t = 0 however long the flight stack takes to start. With `speed > 0` the loop
-sleeps so that simulated time runs at `speed` x wall time. At speed 0 the runs of steps between those that
-also send HIL_STATE_QUATERNION or HIL_GPS go through one compiled call each (sitl.lockstep_kernel: the same
-kernels, the same bits and sim.tlog records), which hands any unusual step back to this loop.
+sleeps so that simulated time runs at `speed` x wall time. At speed 0 the steps go through the compiled
+loop, up to lockstep_kernel.MAX_STEPS_PER_CALL a call (sitl.lockstep_kernel: the same kernels, the same
+bits and sim.tlog records), which hands any unusual step back to this loop.
 
 The loop ends with a typed reason: the run's duration reached, the flight stack lost (its link closed)
 or stalled (no answer for `stall_timeout_s` of wall time: the simulated clock cannot advance without it),
@@ -104,7 +104,6 @@ class LockstepRunner:
     def run(self) -> EndReason:
         cfg = self.cfg
         wall0 = None
-        io0 = 0.0  # the bridge's io_s when the profile starts (wall0)
         started = False
         pending = False  # the compiled loop sent this step's frame; its answer is still to come
         t_start_wait = time.monotonic()
@@ -115,11 +114,10 @@ class LockstepRunner:
             if cfg.duration_us is not None and t_us >= cfg.duration_us:
                 if wall0 is not None:
                     self.profile.wall = time.perf_counter() - wall0
-                    self.profile.io = self.bridge.io_s - io0
                 return EndReason.COMPLETED
             prof = self.profile
             if started and not pending and cfg.compiled_steps and cfg.speed == 0.0 and self.bridge.compiled_ready():
-                n = lk.steps_before_python(t_us, self.plant.dt_us, cfg.duration_us)
+                n = lk.steps_ahead(t_us, self.plant.dt_us, cfg.duration_us)
                 if n > 0:
                     done, pending, inc = self.bridge.run_compiled(self.plant, n, COMPILED_POLL_S, SLOW_STEP_S)
                     self._count_compiled(done, inc)
@@ -141,7 +139,7 @@ class LockstepRunner:
                                 else EndReason.PEER_NEVER_ANSWERED)
                     started = True
                     wall0 = time.perf_counter()
-                    io0 = self.bridge.io_s
+                    self._bridge_times0 = self._bridge_times()
                     log.info("flight stack answered: lockstep from t = 0")
                 else:
                     # (after a compiled loop's pending step it has already waited up to COMPILED_POLL_S)
@@ -187,6 +185,18 @@ class LockstepRunner:
                 if ahead_s > 0.002:
                     time.sleep(ahead_s)
                     prof.pace += time.perf_counter() - t3
+
+    def _bridge_times(self) -> tuple[float, ...]:
+        b = self.bridge
+        return b.sense_s, b.encode_s, b.decode_s, b.tlog_s, b.io_s
+
+    def profile_bridge_times(self) -> None:
+        """Put the bridge's timings (sense, encode, decode, sim.tlog, link calls) into the profile, from the
+        first answer on (the window of its wall time and steps: the start-up frames are not in it)."""
+        t = self._bridge_times()
+        t0 = getattr(self, "_bridge_times0", t)
+        p = self.profile
+        p.sense, p.encode, p.decode, p.tlog, p.io = (a - b for a, b in zip(t, t0, strict=True))
 
     def _count_compiled(self, done: int, inc: dict) -> None:
         """Add the compiled loop's steps and their timings to the profile."""

@@ -35,7 +35,7 @@ from tests.tcp import PairLink, assert_port_free
 INST = 134
 PORT = ids.sim_port(INST)
 STEPS = 300
-NOISE = [f"sensors.{k}=0.01" for k in ("accel_noise_m_s2", "gyro_noise_rad_s", "odom_pos_noise_m")]
+NOISE = [f"sensors.{k}=0.01" for k in ("accel_noise_m_s2", "gyro_noise_rad_s", "odom_pos_noise_m", "gps_pos_noise_m")]
 
 
 def _peer(stop: threading.Event, late: set) -> None:
@@ -113,12 +113,16 @@ def test_the_compiled_loop_flies_what_the_python_loop_flies(tmp_path):
     assert a_tlog.records == b_tlog.records == len(a_log) and a_tlog.write_errors == 0
 
 
-def test_steps_before_python_stop_at_the_state_and_gps_steps_and_the_end():
-    assert lk.steps_before_python(0, 1000, None) == 0  # t = 0 sends HIL_STATE_QUATERNION and HIL_GPS
-    assert lk.steps_before_python(1000, 1000, None) == 19  # up to t = 20 ms
-    assert lk.steps_before_python(21_000, 1000, None) == 19
-    assert lk.steps_before_python(1000, 1000, 5000) == 4
-    assert lk.steps_before_python(5000, 1000, 5000) == 0
+def test_steps_ahead_stop_at_the_end_and_noise_rows_count_the_gps_fixes():
+    assert lk.steps_ahead(0, 1000, None) == lk.MAX_STEPS_PER_CALL
+    assert lk.steps_ahead(1000, 1000, 5000) == 4
+    assert lk.steps_ahead(5000, 1000, 5000) == 0
+    assert lk.steps_ahead(4500, 1000, 5000) == 1
+    # a sample each step; a fix more with HIL_STATE_QUATERNION (every 20 ms) and with HIL_GPS (100 ms)
+    assert lk.noise_rows(1000, 1000, 19) == 19
+    assert lk.noise_rows(1000, 1000, 20) == 21  # t = 20 ms
+    assert lk.noise_rows(0, 1000, 1) == 3  # t = 0 sends both
+    assert lk.noise_rows(0, 1000, 200) == 200 + 10 + 2
 
 
 def test_draw_block_then_commit_advances_the_generator_as_single_draws():
