@@ -181,12 +181,14 @@ def encode(src, gather, consts, types, nvals, msgids, crc_extra, seq, sysid, com
 
 
 @njit
-def _get_int(pay, o, t):
-    """Integer of wire type t at pay[o:], as a float."""
+def _get_int(buf, base, o, t, plen):
+    """Integer of wire type t at payload offset o (payload buf[base:base + plen]; bytes past plen, cut as
+    trailing zeros, read as 0), as a float."""
     size = _size(t)
     x = np.uint64(0)
     for k in range(size - 1, -1, -1):
-        x = (x << np.uint64(8)) | np.uint64(pay[o + k])
+        b = buf[base + o + k] if o + k < plen else np.uint8(0)
+        x = (x << np.uint64(8)) | np.uint64(b)
     signed = t < T_F32 and t % 2 == 1  # T_I8, T_I16, T_I32, T_I64
     if signed and (x >> np.uint64(8 * size - 1)) & np.uint64(1):
         return float(np.int64(x) - (np.int64(1) << np.int64(8 * size))) if size < 8 else float(np.int64(x))
@@ -206,7 +208,6 @@ def parse(buf, n, known_ids, known_ce, unpack_ids, types, nvals, start, hdr, val
     f4 = u4.view(np.float32)
     f8 = np.empty(1, np.float64)
     b8 = f8.view(np.uint8)
-    pay = np.zeros(256 + 8, np.uint8)  # one payload, zero-padded past its (possibly truncated) length
     i = 0
     k = 0
     while i < n:
@@ -233,35 +234,38 @@ def parse(buf, n, known_ids, known_ce, unpack_ids, types, nvals, start, hdr, val
         hdr[k, 3] = buf[i + 4]
         hdr[k, 4] = i
         hdr[k, 5] = end + 2 - i
+        base = i + 10  # the payload, read in place: a field (partly) past plen was cut as zeros
         for j in range(unpack_ids.shape[0]):
             if unpack_ids[j] == mid:
-                for q in range(plen):
-                    pay[q] = buf[i + 10 + q]
-                for q in range(plen, 256 + 8):
-                    pay[q] = 0
                 o = 0
                 s0 = start[j]
                 for q in range(nvals[j]):
                     t = types[s0 + q]
                     if t == T_F32:
-                        u4[0] = (
-                            np.uint32(pay[o])
-                            | (np.uint32(pay[o + 1]) << np.uint32(8))
-                            | (np.uint32(pay[o + 2]) << np.uint32(16))
-                            | (np.uint32(pay[o + 3]) << np.uint32(24))
-                        )
+                        if o + 4 <= plen:
+                            u4[0] = (
+                                np.uint32(buf[base + o])
+                                | (np.uint32(buf[base + o + 1]) << np.uint32(8))
+                                | (np.uint32(buf[base + o + 2]) << np.uint32(16))
+                                | (np.uint32(buf[base + o + 3]) << np.uint32(24))
+                            )
+                        else:
+                            u4[0] = np.uint32(0)
+                            for b in range(4):
+                                if o + b < plen:
+                                    u4[0] |= np.uint32(buf[base + o + b]) << np.uint32(8 * b)
                         vals[s0 + q] = float(f4[0])
                         o += 4
                     elif t == T_F64:
                         for b in range(8):
-                            b8[b] = pay[o + b]
+                            b8[b] = buf[base + o + b] if o + b < plen else 0
                         vals[s0 + q] = f8[0]
                         o += 8
                     elif t == T_U8:
-                        vals[s0 + q] = float(pay[o])
+                        vals[s0 + q] = float(buf[base + o]) if o < plen else 0.0
                         o += 1
                     else:
-                        vals[s0 + q] = _get_int(pay, o, t)
+                        vals[s0 + q] = _get_int(buf, base, o, t, plen)
                         o += _size(t)
                 break
         k += 1
