@@ -15,10 +15,10 @@ ratio, and where a lockstep step's wall time goes, from both processes' own prof
     decode      MAVLink parsing, both sides
     transport   the step less both processes' own time (their time outside the sim link's socket calls):
                 the socket calls and the hand-over from one process to the other (split_step)
-(On the flight stack's ticks run by flightstack.fast_tick inside its one compiled call, the answer's
-encoding counts as encode except on a tick run by CompiledTick.run outside the compiled loop, where it
-counts as control. The compiled lockstep loops, sitl.lockstep_kernel and flightstack.fast_loop, time the
-same parts with the monotonic clock and report them in the same profiles.)
+(The compiled lockstep loops, sitl.lockstep_kernel and flightstack.fast_loop, time the same parts with
+the monotonic clock and report them in the same profiles. A flight-stack tick that flightstack.fast_tick
+runs outside its loop, e.g. not over TCP, encodes its answer inside its one compiled call: counted as
+control.)
 
 The processes are placed as scripts/start_sitl.sh places them (`--cpu auto`: both on one CPU, where they
 hand over in a few us instead of waking each other across cores in tens of us), and, for comparison in
