@@ -100,6 +100,7 @@ class LockstepRunner:
         self.steps = 0
         self.stop_requested = False
         self.profile = StepProfile()
+        self._bridge_times0: tuple[float, ...] | None = None  # the bridge's timings at the first answer
 
     def run(self) -> EndReason:
         cfg = self.cfg
@@ -194,7 +195,7 @@ class LockstepRunner:
         """Put the bridge's timings (sense, encode, decode, sim.tlog, link calls) into the profile, from the
         first answer on (the window of its wall time and steps: the start-up frames are not in it)."""
         t = self._bridge_times()
-        t0 = getattr(self, "_bridge_times0", t)
+        t0 = self._bridge_times0 or t
         p = self.profile
         p.sense, p.encode, p.decode, p.tlog, p.io = (a - b for a, b in zip(t, t0, strict=True))
 
