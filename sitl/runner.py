@@ -101,8 +101,18 @@ class LockstepRunner:
         self.stop_requested = False
         self.profile = StepProfile()
         self._bridge_times0: tuple[float, ...] | None = None  # the bridge's timings at the first answer
+        self._wall0: float | None = None  # perf_counter() at the first answer
 
     def run(self) -> EndReason:
+        """The lockstep until the run ends, and why; the profile's wall time is from the first answer to the
+        end, however the run ended."""
+        try:
+            return self._run()
+        finally:
+            if self._wall0 is not None:
+                self.profile.wall = time.perf_counter() - self._wall0
+
+    def _run(self) -> EndReason:
         cfg = self.cfg
         wall0 = None
         started = False
@@ -113,8 +123,6 @@ class LockstepRunner:
                 return EndReason.INTERRUPTED
             t_us = self.plant.t_us
             if cfg.duration_us is not None and t_us >= cfg.duration_us:
-                if wall0 is not None:
-                    self.profile.wall = time.perf_counter() - wall0
                 return EndReason.COMPLETED
             prof = self.profile
             if started and not pending and cfg.compiled_steps and cfg.speed == 0.0 and self.bridge.compiled_ready():
@@ -139,7 +147,7 @@ class LockstepRunner:
                         return (EndReason.INTERRUPTED if self.stop_requested
                                 else EndReason.PEER_NEVER_ANSWERED)
                     started = True
-                    wall0 = time.perf_counter()
+                    self._wall0 = wall0 = time.perf_counter()
                     self._bridge_times0 = self._bridge_times()
                     log.info("flight stack answered: lockstep from t = 0")
                 else:

@@ -251,3 +251,48 @@ def test_a_frame_sent_in_part_is_finished_by_send_rest():
     finally:
         ours.close()
         theirs.close()
+
+
+def test_an_interrupted_run_keeps_its_wall_time_in_the_profile():
+    """The step profile's wall time covers an interrupted run too (it used to be 0 unless completed)."""
+    cfg, state = scenarios.setup("hover", load_sim_config(None, []))
+    plant = Plant(cfg, np.random.default_rng(0))
+    plant.reset(state)
+    link = open_link(f"tcpin:127.0.0.1:{PORT}")
+    runner = LockstepRunner(plant, SimBridge(link, None, sysid=2), RunnerConfig(speed=0.0))
+    runner.bridge.warm_up_compiled(plant)
+    stop = threading.Event()
+
+    def peer():
+        s = socket.create_connection(("127.0.0.1", PORT))
+        s.settimeout(0.2)
+        parser = codec.FrameParser()
+        answered = set()
+        try:
+            while not stop.is_set():
+                try:
+                    data = s.recv(65536)
+                except TimeoutError:
+                    continue
+                if not data:
+                    return
+                for fr in parser.feed(data):
+                    t = codec.decode(fr[0], fr[4])[0] if fr[0] == codec.MSG_HIL_SENSOR else None
+                    if t is not None and t not in answered:
+                        answered.add(t)
+                        if len(answered) == 300:
+                            runner.stop_requested = True
+                        s.sendall(_answer_for(t))
+        finally:
+            s.close()
+
+    th = threading.Thread(target=peer, daemon=True)
+    th.start()
+    try:
+        assert runner.run() is EndReason.INTERRUPTED
+    finally:
+        stop.set()
+        th.join(5)
+        link.close()
+    prof = runner.profile.as_dict()
+    assert prof["steps"] >= 298 and prof["wall_s"] > 0.0
