@@ -38,8 +38,9 @@ STEPS = 300
 NOISE = [f"sensors.{k}=0.01" for k in ("accel_noise_m_s2", "gyro_noise_rad_s", "odom_pos_noise_m", "gps_pos_noise_m")]
 
 
-def _peer(stop: threading.Event, late: set) -> None:
-    """The scripted flight stack: answers each new HIL_SENSOR time as _answer_chunks says (seeded by it)."""
+def _peer(stop: threading.Event, late: set, chunks=None) -> None:
+    """The scripted flight stack: answers each new HIL_SENSOR time t with chunks(t), by default as
+    _answer_chunks says (seeded by t)."""
     s = socket.create_connection(("127.0.0.1", PORT))
     s.settimeout(0.2)
     parser = codec.FrameParser()
@@ -62,7 +63,7 @@ def _peer(stop: threading.Event, late: set) -> None:
                 seen.add(t)
                 if t in late:
                     time.sleep(2 * COMPILED_POLL_S)
-                for c in _answer_chunks(random.Random(t), t, ss):
+                for c in _answer_chunks(random.Random(t), t, ss) if chunks is None else chunks(t):
                     s.sendall(c)
                     time.sleep(0.0003)
     finally:
@@ -262,31 +263,15 @@ def test_an_interrupted_run_keeps_its_wall_time_in_the_profile():
     runner = LockstepRunner(plant, SimBridge(link, None, sysid=2), RunnerConfig(speed=0.0))
     runner.bridge.warm_up_compiled(plant)
     stop = threading.Event()
+    answered = []
 
-    def peer():
-        s = socket.create_connection(("127.0.0.1", PORT))
-        s.settimeout(0.2)
-        parser = codec.FrameParser()
-        answered = set()
-        try:
-            while not stop.is_set():
-                try:
-                    data = s.recv(65536)
-                except TimeoutError:
-                    continue
-                if not data:
-                    return
-                for fr in parser.feed(data):
-                    t = codec.decode(fr[0], fr[4])[0] if fr[0] == codec.MSG_HIL_SENSOR else None
-                    if t is not None and t not in answered:
-                        answered.add(t)
-                        if len(answered) == 300:
-                            runner.stop_requested = True
-                        s.sendall(_answer_for(t))
-        finally:
-            s.close()
+    def chunks(t: int) -> list[bytes]:
+        answered.append(t)
+        if len(answered) == 300:
+            runner.stop_requested = True
+        return [_answer_for(t)]
 
-    th = threading.Thread(target=peer, daemon=True)
+    th = threading.Thread(target=_peer, args=(stop, set(), chunks), daemon=True)
     th.start()
     try:
         assert runner.run() is EndReason.INTERRUPTED
