@@ -393,9 +393,9 @@ class SimLinkLoop:
         """Mean wall time per tick (us) of decoding, the vehicle tick (control, commander, GCS), encoding
         and the send call; and of the vehicle tick apart for the compiled ticks (flightstack.fast_tick, most
         ticks without services; `loop_ticks` of them ran whole in the compiled loop, flightstack.fast_loop)
-        and the others; `wall_s` and `io_us` (inside the sim link's receive and send calls, waiting for the
-        frame included). All over the ticks after the first (whose tick sets the run up), `ticks` the count
-        of all."""
+        and the others; `wall_s` (and per tick `wall_us`) and `io_us` (inside the sim link's receive and send
+        calls, waiting for the frame included). All over the ticks after the first (whose tick sets the run
+        up), `ticks` the count of all."""
         (w0, io0), (w1, io1) = self._window or (0.0, 0.0), self._window_end
         now = self._prof_sums()
         dec, tick, enc, send, comp, n_comp, n = (a - b for a, b in zip(now, self._prof0 or now, strict=True))
@@ -403,6 +403,7 @@ class SimLinkLoop:
         return {
             "ticks": self.ticks,
             "wall_s": max(0.0, w1 - w0),
+            "wall_us": 1e6 * max(0.0, w1 - w0) / n1,
             "io_us": 1e6 * max(0.0, io1 - io0) / n1,
             "decode_us": 1e6 * dec / n1,
             "tick_us": 1e6 * tick / n1,

@@ -34,6 +34,7 @@ Sim link frames (protocol/simlink.py): `encode_sensor_frame` / `decode_sensor_fr
 
 from __future__ import annotations
 
+import functools
 import inspect
 import logging
 import math
@@ -271,28 +272,21 @@ for _name in HOT_MESSAGES:
     _CODECS_BY_NAME[_name] = _c
 del _name, _c
 
-_ANY_CODECS: dict[int, MessageCodec | None] = {}
-
-
+@functools.cache
 def packer_for(msgid: int) -> MessageCodec | None:
     """The codec of any message of the dialect (common.xml included), built on first use, for packing its
     frames without pymavlink's per-message work (the flight stack's GCS output); None for a message with a
     char field (pymavlink packs its strings) or an id the dialect does not have. Its frames are pymavlink's
     (tests/protocol/test_codec.py: every such message of the dialect)."""
-    c = _ANY_CODECS.get(msgid, _MISSING)
-    if c is _MISSING:
-        cls = dialect.mavlink_map.get(msgid)
-        c = CODECS.get(msgid)
-        if c is None and cls is not None:
-            try:
-                c = _build_codec(cls.msgname)
-            except NotImplementedError:
-                c = None
-        _ANY_CODECS[msgid] = c
-    return c
-
-
-_MISSING = object()
+    if msgid in CODECS:
+        return CODECS[msgid]
+    cls = dialect.mavlink_map.get(msgid)
+    if cls is None:
+        return None
+    try:
+        return _build_codec(cls.msgname)
+    except NotImplementedError:
+        return None
 
 # CRC_EXTRA of every message of the dialect (common.xml included): the parser checks all of them.
 CRC_EXTRA: dict[int, int] = {mid: cls.crc_extra for mid, cls in dialect.mavlink_map.items()}

@@ -130,7 +130,7 @@ def split_step(sp: dict, fp: dict, duration: float) -> dict:
     than the time they did not run."""
     step_us = 1e6 * sp["wall_s"] / sp["steps"]
     own_sitl = step_us - sp["io_us"]
-    own_fs = 1e6 * fp["wall_s"] / max(1, fp["ticks"] - 1) - fp["io_us"]  # (the window: the ticks after the first)
+    own_fs = fp["wall_us"] - fp["io_us"]
     timed = (sp["physics_us"] + sp["sense_us"] + sp["encode_us"] + sp["decode_us"] + sp["tlog_us"]
              + fp["decode_us"] + fp["tick_us"] + fp["encode_us"])  # fmt: skip
     return {

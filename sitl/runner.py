@@ -114,7 +114,6 @@ class LockstepRunner:
 
     def _run(self) -> EndReason:
         cfg = self.cfg
-        wall0 = None
         started = False
         pending = False  # the compiled loop sent this step's frame; its answer is still to come
         t_start_wait = time.monotonic()
@@ -147,7 +146,7 @@ class LockstepRunner:
                         return (EndReason.INTERRUPTED if self.stop_requested
                                 else EndReason.PEER_NEVER_ANSWERED)
                     started = True
-                    self._wall0 = wall0 = time.perf_counter()
+                    self._wall0 = time.perf_counter()
                     self._bridge_times0 = self._bridge_times()
                     log.info("flight stack answered: lockstep from t = 0")
                 else:
@@ -189,8 +188,8 @@ class LockstepRunner:
             if not self._finite():
                 log.error("plant state is not finite at t = %d us", self.plant.t_us)
                 return EndReason.PLANT_DIVERGED
-            if cfg.speed > 0.0 and wall0 is not None:
-                ahead_s = (self.plant.t_us * 1e-6) / cfg.speed - (time.perf_counter() - wall0)
+            if cfg.speed > 0.0 and self._wall0 is not None:
+                ahead_s = (self.plant.t_us * 1e-6) / cfg.speed - (time.perf_counter() - self._wall0)
                 if ahead_s > 0.002:
                     time.sleep(ahead_s)
                     prof.pace += time.perf_counter() - t3

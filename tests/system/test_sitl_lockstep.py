@@ -280,8 +280,8 @@ def test_bench_step_split_counts_each_process_outside_its_link_calls():
 
     sp = {"wall_s": 0.05, "steps": 1000, "io_us": 30.0, "physics_us": 4.0, "sense_us": 2.0, "encode_us": 3.0,
           "decode_us": 1.0, "tlog_us": 3.0}  # fmt: skip
-    # the flight stack's window: its 1001 ticks after the first, 45 us each, 27 of them in its link calls
-    fp = {"wall_s": 1001 * 45e-6, "ticks": 1002, "io_us": 27.0, "decode_us": 2.0, "tick_us": 10.0, "encode_us": 1.0}
+    # the flight stack's ticks (after its first): 45 us each, 27 of them in its link calls
+    fp = {"wall_us": 45.0, "io_us": 27.0, "decode_us": 2.0, "tick_us": 10.0, "encode_us": 1.0}
     r = bench_sitl.split_step(sp, fp, 1.0)
     assert r["step_us"] == pytest.approx(50.0) and r["rtf"] == pytest.approx(20.0)
     assert r["transport_us"] == pytest.approx(50.0 - (50.0 - 30.0) - (45.0 - 27.0))  # 12
