@@ -38,6 +38,14 @@ STEPS = 300
 NOISE = [f"sensors.{k}=0.01" for k in ("accel_noise_m_s2", "gyro_noise_rad_s", "odom_pos_noise_m", "gps_pos_noise_m")]
 
 
+def _hover_plant(seed: int, t_us: int = 0, noise: list[str] | None = None) -> Plant:
+    """A hover-scenario plant at t_us (noiseless unless `noise` overrides are given)."""
+    cfg, state = scenarios.setup("hover", load_sim_config(None, noise or []))
+    plant = Plant(cfg, np.random.default_rng(seed))
+    plant.reset(state, t_us=t_us)
+    return plant
+
+
 def _peer(stop: threading.Event, late: set, chunks=None) -> None:
     """The scripted flight stack: answers each new HIL_SENSOR time t with chunks(t), by default as
     _answer_chunks says (seeded by t)."""
@@ -71,9 +79,7 @@ def _peer(stop: threading.Event, late: set, chunks=None) -> None:
 
 
 def _fly(tmp_path, name: str, compiled: bool):
-    cfg, state = scenarios.setup("hover", load_sim_config(None, NOISE))
-    plant = Plant(cfg, np.random.default_rng(7))
-    plant.reset(state)
+    plant = _hover_plant(7, noise=NOISE)
     assert plant.sensors.noisy
     link = open_link(f"tcpin:127.0.0.1:{PORT}")
     tlog = TlogWriter(str(tmp_path / f"{name}.tlog"))
@@ -143,9 +149,7 @@ def _free_port():
 
 
 def test_warm_up_with_no_link_compiles_and_does_nothing():
-    cfg, state = scenarios.setup("hover", load_sim_config(None, []))
-    plant = Plant(cfg, np.random.default_rng(0))
-    plant.reset(state)
+    plant = _hover_plant(0)
     before = plant.state_vector
     SimBridge(None, None, sysid=2).warm_up_compiled(plant)
     assert plant.t_us == 0 and np.array_equal(plant.state_vector, before)
@@ -155,10 +159,7 @@ def test_warm_up_with_no_link_compiles_and_does_nothing():
 def _unsendable_plant() -> Plant:
     """A plant whose frame the encoder refuses: its clock before 0 (time_usec is unsigned). (The sensor
     vector's floats are float32-rounded already, so no plant state is refused.)"""
-    cfg, state = scenarios.setup("hover", load_sim_config(None, NOISE))
-    plant = Plant(cfg, np.random.default_rng(5))
-    plant.reset(state, t_us=-1000)
-    return plant
+    return _hover_plant(5, t_us=-1000, noise=NOISE)
 
 
 def test_a_frame_the_encoder_refuses_is_left_to_python_unsent():
@@ -200,9 +201,7 @@ def _answer_for(t_us: int) -> bytes:
 
 
 def test_a_step_that_leaves_the_state_non_finite_ends_the_compiled_run_there():
-    cfg, state = scenarios.setup("hover", load_sim_config(None, []))
-    plant = Plant(cfg, np.random.default_rng(0))
-    plant.reset(state, t_us=1000)
+    plant = _hover_plant(0, t_us=1000)
     plant.lockstep_kernel_args()[0][0] = float("nan")  # the state itself: position north NaN
     ours, theirs = socket.socketpair()
     try:
@@ -217,9 +216,7 @@ def test_a_step_that_leaves_the_state_non_finite_ends_the_compiled_run_there():
 
 
 def test_a_frame_sent_in_part_is_finished_by_send_rest():
-    cfg, state = scenarios.setup("hover", load_sim_config(None, []))
-    plant = Plant(cfg, np.random.default_rng(0))
-    plant.reset(state, t_us=1000)
+    plant = _hover_plant(0, t_us=1000)
     ours, theirs = socket.socketpair()
     ours.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
     try:
@@ -256,9 +253,7 @@ def test_a_frame_sent_in_part_is_finished_by_send_rest():
 
 def test_an_interrupted_run_keeps_its_wall_time_in_the_profile():
     """The step profile's wall time covers an interrupted run too (it used to be 0 unless completed)."""
-    cfg, state = scenarios.setup("hover", load_sim_config(None, []))
-    plant = Plant(cfg, np.random.default_rng(0))
-    plant.reset(state)
+    plant = _hover_plant(0)
     link = open_link(f"tcpin:127.0.0.1:{PORT}")
     runner = LockstepRunner(plant, SimBridge(link, None, sysid=2), RunnerConfig(speed=0.0))
     runner.bridge.warm_up_compiled(plant)
