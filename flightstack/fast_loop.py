@@ -66,12 +66,12 @@ def run_ticks(n_max, fd, poll_ms, last_t, end_us, force_sent, kind, slow_s,
     SENT_PARTIAL: answer bytes in obuf, the sequence number after them, finite, validation code, whether
     the candidate was new, the measurement vector, bytes sent (SENT_PARTIAL))."""
     ts = np.zeros(2, np.int64)
-    pfd = np.zeros(1, np.int64)
+    ws = sc.wait_state(sc.SPIN_S)
     m = np.zeros(L.NM)
     done = 0
     for _ in range(n_max):
         t_io = sc.now_s(ts, sc.CLOCK_MONOTONIC)
-        got = sc.recv_or_poll(fd, rx, poll_ms, pfd)
+        got = sc.recv_or_poll(fd, rx, poll_ms, ws)
         t0 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         fstats[F_IO] += t0 - t_io
         if got <= 0:

@@ -22,6 +22,7 @@ send = types.ExternalFunction("send", types.intp(types.int32, types.voidptr, typ
 recv = types.ExternalFunction("recv", types.intp(types.int32, types.voidptr, types.uintp, types.int32))
 poll = types.ExternalFunction("poll", types.int32(types.voidptr, types.uint64, types.int32))
 write = types.ExternalFunction("write", types.intp(types.int32, types.voidptr, types.uintp))
+sched_yield = types.ExternalFunction("sched_yield", types.int32())
 clock_gettime = types.ExternalFunction("clock_gettime", types.int32(types.int32, types.voidptr))
 
 # the platform's values, from the modules that know them (Python ignores SIGPIPE anyway where there is no
@@ -40,20 +41,57 @@ def now_s(ts, clock):
     return ts[0] + 1e-9 * ts[1]
 
 
+# How long a wait spins (recv, yielding the CPU between tries) before it sleeps in poll (s). A lockstep
+# peer answers within a step's work, tens of microseconds. Waking from poll costs more than that when the
+# peer runs on another CPU (an idle CPU's wake-up), and a little more than a yield when both share one.
+SPIN_S = 200e-6
+W_SPIN, W_SPIN_NS = 1, 4  # wait-state slots: 1 while spinning pays; the spin's length (ns)
+
+
 @njit
-def recv_or_poll(fd, buf, poll_ms, pfd):
-    """recv into buf (non-blocking); when nothing is there, poll up to poll_ms and try once more. Returns
-    the byte count, 0 when the peer closed, < 0 when nothing came (or an error: the caller's Python path
-    then finds out which). pfd: one int64 of scratch (struct pollfd)."""
+def wait_state(spin_s):
+    """Scratch for recv_or_poll, one per loop: [0] a struct pollfd, [W_SPIN] 1 while the waits are short
+    enough to spin, [2:4] a struct timespec, [W_SPIN_NS] how long a wait spins (spin_s, in ns)."""
+    w = np.zeros(5, np.int64)
+    w[W_SPIN] = 1
+    w[W_SPIN_NS] = np.int64(spin_s * 1e9)
+    return w
+
+
+@njit
+def recv_or_poll(fd, buf, poll_ms, ws):
+    """recv into buf (non-blocking); when nothing is there, wait for it up to poll_ms and try once more.
+    Returns the byte count, 0 when the peer closed, < 0 when nothing came (or an error: the caller's Python
+    path then finds out which). ws: the loop's wait_state().
+
+    The wait spins first, for the wait state's spin length, with a sched_yield between tries so that a
+    peer on the same CPU runs; then it sleeps in poll. It spins only while waits are short: one that
+    outlasts the spin turns spinning off until a wait ends within that length again, so that a paced peer
+    (a step a millisecond) does not cost a spinning CPU."""
     got = recv(fd, buf.ctypes.data, buf.shape[0], MSG_DONTWAIT)
-    if got < 0:
-        p32 = pfd.view(np.int32)
-        p16 = pfd.view(np.int16)
-        p32[0] = fd
-        p16[2] = POLLIN
-        p16[3] = 0
-        if poll(pfd.ctypes.data, 1, poll_ms) > 0:
+    if got >= 0:
+        return got
+    ts = ws[2:4]
+    spin_s = 1e-9 * ws[W_SPIN_NS]
+    t0 = now_s(ts, CLOCK_MONOTONIC)
+    if ws[W_SPIN]:
+        while True:
+            sched_yield()
             got = recv(fd, buf.ctypes.data, buf.shape[0], MSG_DONTWAIT)
+            if got >= 0:
+                return got
+            if now_s(ts, CLOCK_MONOTONIC) - t0 > spin_s:
+                break
+        ws[W_SPIN] = 0
+    p32 = ws[0:1].view(np.int32)
+    p16 = ws[0:1].view(np.int16)
+    p32[0] = fd
+    p16[2] = POLLIN
+    p16[3] = 0
+    if poll(ws.ctypes.data, 1, poll_ms) > 0:
+        got = recv(fd, buf.ctypes.data, buf.shape[0], MSG_DONTWAIT)
+        if got >= 0 and now_s(ts, CLOCK_MONOTONIC) - t0 <= spin_s:
+            ws[W_SPIN] = 1
     return got
 
 

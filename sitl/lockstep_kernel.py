@@ -126,7 +126,7 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
     Returns (reason, steps done, steps sensed (noise rows used), sequence number after, bytes in tx,
     bytes sent of them, bytes in rx)."""
     ts = np.zeros(2, np.int64)
-    pfd = np.zeros(1, np.int64)
+    ws = sc.wait_state(sc.SPIN_S)
     dt_s = dt_us * 1e-6
     n_tx = 0
     r = 0  # noise rows used
@@ -168,7 +168,7 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
         fstats[F_ENCODE] += t_enc - t_sense
         fstats[F_SENSE_ENCODE] += t1 - t0
         # the answer
-        got = sc.recv_or_poll(sock_fd, rx, poll_ms, pfd)
+        got = sc.recv_or_poll(sock_fd, rx, poll_ms, ws)
         t_rx = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         fstats[F_IO] += t_rx - t1
         if got <= 0:  # no answer within the slice, an error, or the peer closed: Python's wait says which
