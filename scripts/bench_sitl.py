@@ -336,6 +336,14 @@ def tcp_round_trip_us(cpu: int | None, n: int = 20000) -> float:
     return bench_handover.round_trip_us(cpu, cpu, spin=False, work=0, trips=n)
 
 
+def compiled_round_trip_us(cpu: int | None, n: int = 20000) -> float:
+    """Mean wall time (us) of the same round trip moved as the compiled lockstep loops move a step's bytes
+    (scripts/bench_handover.py), on `cpu` (None: unpinned): what `transport` costs at the least."""
+    import bench_handover
+
+    return bench_handover.compiled_round_trip_us(cpu, cpu, n)
+
+
 def main() -> int:
     import launch_sitl
 
@@ -357,6 +365,7 @@ def main() -> int:
     run_in_process(args.scenario, 0.2)  # compile / load the kernels
     procs: dict[str, list] = {k: [] for k in placements}
     inproc, nosock, rtt = [], [], {k: [] for k in placements}
+    crtt: dict[str, list] = {k: [] for k in placements}
     alone: dict[str, list] = {"sitl": [], "flightstack": []}
     with tempfile.TemporaryDirectory() as keep:
         recorded = os.path.join(keep, "sim.tlog")
@@ -365,6 +374,7 @@ def main() -> int:
                 keep_tlog = recorded if k == 0 and c == cpu else None
                 procs[name].append(run_processes(args.scenario, args.duration, args.instance, c, keep_tlog))
                 rtt[name].append(tcp_round_trip_us(c))
+                crtt[name].append(compiled_round_trip_us(c))
             if k == 0:
                 import recorded_peers
 
@@ -385,7 +395,12 @@ def main() -> int:
         results[name] = {"cpu": placements[name], "processes": med,
                          "ratio_in_process_over_processes": rtf_in / med["rtf"], "wire_share": wire / med["step_us"],
                          "wire_share_untimed": wire_untimed / med["step_us"],
-                         "tcp_round_trip_us": statistics.median(rtt[name])}
+                         "tcp_round_trip_us": statistics.median(rtt[name]),
+                         "compiled_round_trip_us": statistics.median(crtt[name])}
+        # the wire's share if encoding and decoding cost nothing and the hand-over only a bare round trip
+        # (the rest of the step as measured): the least this transport allows at this step's own work
+        rt = results[name]["compiled_round_trip_us"]
+        results[name]["wire_share_floor"] = rt / (rt + med["step_us"] - wire)
     if args.json:
         print(json.dumps({"scenario": args.scenario, "duration_s": args.duration, "repeat": args.repeat,
                           "in_process_rtf": rtf_in, "without_sockets": ns, "placements": results,
@@ -409,7 +424,10 @@ def main() -> int:
         print(f"    on the wire (encode + decode + transport): {100 * r['wire_share']:.1f} % of a step "
               f"(counting the untimed loop code as transport too: {100 * r['wire_share_untimed']:.1f} %)")
         print(f"    a bare TCP round trip between two Python processes placed so: {r['tcp_round_trip_us']:.1f} us "
-              f"({100 * r['tcp_round_trip_us'] / med['step_us']:.0f} % of this step)")
+              f"({100 * r['tcp_round_trip_us'] / med['step_us']:.0f} % of this step); "
+              f"moved as the compiled loops move them: {r['compiled_round_trip_us']:.1f} us")
+        print(f"    with encoding and decoding free and the hand-over a bare compiled round trip, the wire would "
+              f"still be {100 * r['wire_share_floor']:.1f} % of a step (the rest of the step as measured)")
     where = "not pinned" if cpu is None else f"both on CPU {cpu}"
     print(f"  each process alone, against a stand-in that replays the other's side of a recorded run "
           f"(scripts/recorded_peers.py; {where}):")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+import re
 import subprocess
 import sys
 import threading
@@ -89,5 +90,8 @@ def test_bench_handover_runs():
                        timeout=120)  # fmt: skip
     assert r.returncode == 0, r.stderr[-2000:]
     assert "one CPU, blocking" in r.stdout
+    compiled = r.stdout.split("as the compiled lockstep loops")[1]
+    assert re.search(r"one CPU +\d+\.\d us", compiled)
     if len(os.sched_getaffinity(0)) > 1:
         assert "two CPUs, busy-polling" in r.stdout and "two CPUs, blocking" in r.stdout
+        assert re.search(r"two CPUs +\d+\.\d us", compiled)
