@@ -53,7 +53,9 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(ROOT), str(ROOT / "scripts")]
 
-from protocol import ids  # noqa: E402
+from protocol import codec, fastcodec, ids  # noqa: E402
+from protocol import wirekernel as wk  # noqa: E402
+from protocol.wirekernel import njit  # noqa: E402
 
 
 def _gcs_client(instance: int, stop: threading.Event, counts: dict) -> None:
@@ -344,6 +346,27 @@ def compiled_round_trip_us(cpu: int | None, n: int = 20000) -> float:
     return bench_handover.compiled_round_trip_us(cpu, cpu, n)
 
 
+@njit
+def _crc_loop(buf, lens, n):
+    c = 0
+    for _ in range(n):
+        for k in range(lens.shape[0]):
+            c ^= wk.crc_accumulate(buf, 1, 1 + lens[k], 0xFFFF)
+    return c
+
+
+def crc_us_per_step(n: int = 100_000) -> float:
+    """Wall time (us) of the CRCs of one lockstep step, in a compiled loop: every frame of the sensor frame
+    and of the answer at its full length, twice (its sender computes the CRC, its receiver checks it)."""
+    msgs = fastcodec.SENSOR_ENCODER.messages + fastcodec.ANSWER_ENCODER.messages
+    lens = np.array([9 + codec.codec_for(m).size for m in msgs for _ in range(2)], np.int64)  # header + payload
+    buf = np.random.default_rng(0).integers(0, 256, int(lens.max()) + 1).astype(np.uint8)
+    _crc_loop(buf, lens, 10)
+    t0 = time.perf_counter()
+    _crc_loop(buf, lens, n)
+    return 1e6 * (time.perf_counter() - t0) / n
+
+
 def main() -> int:
     import launch_sitl
 
@@ -366,6 +389,7 @@ def main() -> int:
     procs: dict[str, list] = {k: [] for k in placements}
     inproc, nosock, rtt = [], [], {k: [] for k in placements}
     crtt: dict[str, list] = {k: [] for k in placements}
+    crc_us = []
     alone: dict[str, list] = {"sitl": [], "flightstack": []}
     with tempfile.TemporaryDirectory() as keep:
         recorded = os.path.join(keep, "sim.tlog")
@@ -375,6 +399,7 @@ def main() -> int:
                 procs[name].append(run_processes(args.scenario, args.duration, args.instance, c, keep_tlog))
                 rtt[name].append(tcp_round_trip_us(c))
                 crtt[name].append(compiled_round_trip_us(c))
+            crc_us.append(crc_us_per_step())
             if k == 0:
                 import recorded_peers
 
@@ -401,6 +426,10 @@ def main() -> int:
         # (the rest of the step as measured): the least this transport allows at this step's own work
         rt = results[name]["compiled_round_trip_us"]
         results[name]["wire_share_floor"] = rt / (rt + med["step_us"] - wire)
+        # and with only the CRCs that MAVLink 2 requires left of encoding and decoding
+        crc = statistics.median(crc_us)
+        results[name]["crc_us"] = crc
+        results[name]["wire_share_floor_crc"] = (rt + crc) / (rt + crc + med["step_us"] - wire)
     if args.json:
         print(json.dumps({"scenario": args.scenario, "duration_s": args.duration, "repeat": args.repeat,
                           "in_process_rtf": rtf_in, "without_sockets": ns, "placements": results,
@@ -427,7 +456,9 @@ def main() -> int:
               f"({100 * r['tcp_round_trip_us'] / med['step_us']:.0f} % of this step); "
               f"moved as the compiled loops move them: {r['compiled_round_trip_us']:.1f} us")
         print(f"    with encoding and decoding free and the hand-over a bare compiled round trip, the wire would "
-              f"still be {100 * r['wire_share_floor']:.1f} % of a step (the rest of the step as measured)")
+              f"still be {100 * r['wire_share_floor']:.1f} % of a step (the rest of the step as measured); with "
+              f"only the frames' CRCs left of them ({r['crc_us']:.2f} us a step: every frame's CRC computed by "
+              f"its sender and checked by its receiver), {100 * r['wire_share_floor_crc']:.1f} %")
     where = "not pinned" if cpu is None else f"both on CPU {cpu}"
     print(f"  each process alone, against a stand-in that replays the other's side of a recorded run "
           f"(scripts/recorded_peers.py; {where}):")

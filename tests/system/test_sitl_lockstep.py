@@ -306,7 +306,7 @@ def test_bench_sitl_runs(tmp_path):
         assert m["rtf"] > 0 and m["gcs_messages"] > 0  # the ground station was connected and streaming
         assert all(m[k] > 0 for k in ("physics_us", "sense_us", "control_us", "encode_us", "decode_us"))
         assert 0 < p["wire_share"] < 1 and 0 < p["wire_share_untimed"] < 1 and p["tcp_round_trip_us"] > 0
-        assert p["compiled_round_trip_us"] > 0 and 0 < p["wire_share_floor"] < 1
+        assert p["compiled_round_trip_us"] > 0 and 0 < p["wire_share_floor"] < p["wire_share_floor_crc"] < 1
         # each process's own time (outside the sim link's calls) and the hand-over between them; the
         # untimed loop code is a small rest (in a 1 s run the windows' edges can make it a little negative)
         assert 0 < m["transport_us"] < m["step_us"] and abs(m["loop_us"]) < 0.5 * m["step_us"]
