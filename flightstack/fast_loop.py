@@ -18,6 +18,8 @@ It stops and hands over to the Python loop where that loop takes over:
     SENT_PARTIAL    a plain tick whose answer went out only in part: the loop sends the rest
     FINISHED        the run's last step is answered
     DONE            n_max ticks done
+    SERVICE_FRAME   n_max ticks done, and (then_frame) the next sensor frame received and parsed as the
+                    plain ticks' are: the service tick's, for the Python loop to tick (nothing of it sent)
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from protocol import fastcodec
 from protocol import syscalls as sc
 from protocol import wirekernel as wk
 
-DONE, HANDOFF_RX, TICK_FOR_PYTHON, WAIT, SENT_PARTIAL, FINISHED = range(6)
+DONE, HANDOFF_RX, TICK_FOR_PYTHON, WAIT, SENT_PARTIAL, FINISHED, SERVICE_FRAME = range(7)
 
 # istats: counters the kernel adds to
 I_FRAMES, I_BYTES_IN, I_BYTES_OUT, I_SLOW, I_LONGEST_T_US = range(5)
@@ -49,11 +51,12 @@ _FORCE_PERIOD_US = 1_000_000  # the FORCE_TARGET also goes once a second (sim_li
 
 
 @njit
-def run_ticks(n_max, fd, poll_ms, last_t, end_us, force_sent, kind, slow_s,
+def run_ticks(n_max, then_frame, fd, poll_ms, last_t, end_us, force_sent, kind, slow_s,
               rx, stab, hdr, vals, fvec, vec_last,
               g, x, lim, cand, cur, out, out_last, m_last, ans, etab, econsts, seq, sysid, compid, obuf, dob_mask,
               mode, istats, fstats):  # fmt: skip
-    """Up to n_max armed ticks without services (see the module docstring).
+    """Up to n_max armed ticks without services (see the module docstring); then_frame: then receive the
+    next frame too (SERVICE_FRAME).
 
     last_t: the last tick's time (us); end_us: the run's end (-1: none); force_sent: the contact-force
     target last sent (NaN: none yet); kind: the scenario's reference (flightstack.scenarios kinds) or -1
@@ -69,7 +72,7 @@ def run_ticks(n_max, fd, poll_ms, last_t, end_us, force_sent, kind, slow_s,
     ws = sc.wait_state(sc.SPIN_S)
     m = np.zeros(L.NM)
     done = 0
-    for _ in range(n_max):
+    for i in range(n_max + 1 if then_frame else n_max):
         t_io = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         got = sc.recv_or_poll(fd, rx, poll_ms, ws)
         t0 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
@@ -88,6 +91,8 @@ def run_ticks(n_max, fd, poll_ms, last_t, end_us, force_sent, kind, slow_s,
         istats[I_FRAMES] += k
         t1 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         fstats[F_DECODE] += t1 - t0
+        if i == n_max:  # the frame after the ticks (then_frame): fvec holds its vector
+            return SERVICE_FRAME, done, got, last_t, seq, 0, seq, True, 0, False, m, 0
         new = kind >= 0
         if new:
             trajectory_vector(kind, t * 1e-6, cand)

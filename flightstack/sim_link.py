@@ -119,7 +119,7 @@ class SimLinkLoop:
             n_loop, kind = self._loop_ticks_ahead()
             if n_loop:
                 try:
-                    reason, data, received = self._run_loop(n_loop, kind)
+                    reason, data, received = self._run_loop(n_loop, kind, then_frame=True)
                 except LinkClosed as exc:  # the rest of a partly sent answer could not go out
                     log.error("sim link closed by the simulator (%s) after t = %s us", exc, self.last_t_us)
                     self.app.on_sim_link_lost("simulator closed the sim link")
@@ -216,7 +216,7 @@ class SimLinkLoop:
             return 0, -1
         return n, kind
 
-    def _loop_args(self, n_max: int, fd: int, kind: int, cur: np.ndarray) -> tuple:
+    def _loop_args(self, n_max: int, fd: int, kind: int, cur: np.ndarray, then_frame: bool = False) -> tuple:
         """fast_loop.run_ticks' arguments (its counters zeroed), with `cur` as the setpoint in force."""
         sched = self.app.scheduler
         g, x, dob_mask = sched.controller.kernel_args()
@@ -226,7 +226,7 @@ class SimLinkLoop:
         self._istats[:] = 0
         self._fstats[:] = 0.0
         return (
-            n_max, fd, max(1, int(LOOP_POLL_S * 1000)), -1 if self.last_t_us is None else self.last_t_us,
+            n_max, then_frame, fd, max(1, int(LOOP_POLL_S * 1000)), -1 if self.last_t_us is None else self.last_t_us,
             -1 if self.duration_us is None else self.duration_us,
             math.nan if self._force_sent is None else self._force_sent, kind, SLOW_TICK_S,
             self._rx, stab, hdr, vals, fvec, vec_last, g, x, sched.limits_vector, self._cand, cur, self._out,
@@ -240,15 +240,16 @@ class SimLinkLoop:
         if self._compiled is not None:
             fl.run_ticks(*self._loop_args(0, -1, -1, self.app.scheduler.setpoint_vector.copy()))
 
-    def _run_loop(self, n_max: int, kind: int) -> tuple[int, bytes, bool]:
-        """Up to n_max ticks in one compiled call, with setpoint `kind` (_loop_kind); the Python side of what
-        it did. Returns (its reason, bytes it received and left to the general path, whether it received
-        anything)."""
+    def _run_loop(self, n_max: int, kind: int, then_frame: bool = False) -> tuple[int, bytes, bool]:
+        """Up to n_max ticks in one compiled call, with setpoint `kind` (_loop_kind), and (then_frame) the
+        next frame received in it too, whose tick (the service tick: n_max is the count before it) runs
+        here in Python; the Python side of what it did. Returns (its reason, bytes it received and left to
+        the general path, whether it received anything)."""
         app = self.app
         sched = app.scheduler
         cur = sched.setpoint_vector.copy()  # the setpoint in force, which the loop's accepted candidates replace
         reason, done, n_rx, last_t, seq, nb, seq2, finite, code, new, m, sent = fl.run_ticks(
-            *self._loop_args(n_max, self.link.peer_fd(), kind, cur)
+            *self._loop_args(n_max, self.link.peer_fd(), kind, cur, then_frame)
         )
         dob_mask = sched.controller.kernel_args()[2]
         obuf = self._compiled.encoder.kernel_args()[2]
@@ -295,6 +296,10 @@ class SimLinkLoop:
             cand = self._cand.copy() if new else sched.setpoint_vector
             pre = (nb, m, finite, code, self._out.copy(), None, cand, new, dob_mask, seq2)
             if self._tick(None, fvec, pre):
+                return fl.FINISHED, b"", True
+        elif reason == fl.SERVICE_FRAME:  # a frame the kernel parsed (and counted) as _handle would have
+            self.fast_frames += 1
+            if self._tick(None, fvec):
                 return fl.FINISHED, b"", True
         elif reason == fl.HANDOFF_RX:
             return reason, self._rx[:n_rx].tobytes(), True
