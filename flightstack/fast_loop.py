@@ -51,7 +51,7 @@ _FORCE_PERIOD_US = 1_000_000  # the FORCE_TARGET also goes once a second (sim_li
 
 
 @njit
-def run_ticks(n_max, then_frame, fd, poll_ms, last_t, end_us, force_sent, kind, slow_s,
+def run_ticks(n_max, then_frame, fd, poll_ms, ws, last_t, end_us, force_sent, kind, slow_s,
               rx, stab, hdr, vals, fvec, vec_last,
               g, x, lim, cand, cur, out, out_last, m_last, ans, etab, econsts, seq, sysid, compid, obuf, dob_mask,
               mode, istats, fstats):  # fmt: skip
@@ -69,7 +69,6 @@ def run_ticks(n_max, then_frame, fd, poll_ms, last_t, end_us, force_sent, kind, 
     SENT_PARTIAL: answer bytes in obuf, the sequence number after them, finite, validation code, whether
     the candidate was new, the measurement vector, bytes sent (SENT_PARTIAL))."""
     ts = np.zeros(2, np.int64)
-    ws = sc.wait_state(sc.SPIN_S)
     m = np.zeros(L.NM)
     done = 0
     for i in range(n_max + 1 if then_frame else n_max):

@@ -28,6 +28,7 @@ from flightstack.scenarios import FlightScenario
 from flightstack.scheduler import ARMED_MODE
 from flightstack.vehicle import SERVICE_EVERY_TICKS
 from protocol import codec, fastcodec
+from protocol import syscalls as sc
 from protocol.codec import FrameParser, SensorFrameAssembler, SeqState
 from protocol.links import RECV_CHUNK, LinkClosed
 from protocol.mav import dialect
@@ -39,6 +40,10 @@ _V_T = fastcodec.SENSOR_VECTOR_SLICES["time_usec"][0]
 _V_POS = fastcodec.SENSOR_VECTOR_SLICES["pos_ned_m"][0]
 SLOW_TICK_S = 0.05  # a vehicle tick this long (wall) is logged: at --speed 1 it delays the 1 kHz loop visibly
 LOOP_POLL_S = 0.05  # the compiled loop waits this long for a frame, then leaves the wait to Python
+# the compiled loop's waits spin (protocol.syscalls.recv_or_poll) only while simulated time ran at least this
+# much faster than wall time over its last call: lockstep as fast as it goes, or a high --speed. At
+# --speed 1 a frame comes every millisecond, and the waits sleep in poll at once.
+SPIN_MIN_RATE = 2.0
 
 
 class SimEndReason(enum.Enum):
@@ -105,6 +110,7 @@ class SimLinkLoop:
         self._last = (np.zeros(fastcodec.SENSOR_VECTOR_LEN), np.zeros(L.NO), np.zeros(L.NM))
         self._istats = np.zeros(fl.N_ISTATS, np.int64)
         self._fstats = np.zeros(fl.N_FSTATS)
+        self._ws = sc.wait_state()  # the compiled loop's waits on the sim link, from one call to the next
 
     def _heartbeat(self) -> bytes:
         return codec.pack_heartbeat(
@@ -226,7 +232,8 @@ class SimLinkLoop:
         self._istats[:] = 0
         self._fstats[:] = 0.0
         return (
-            n_max, then_frame, fd, max(1, int(LOOP_POLL_S * 1000)), -1 if self.last_t_us is None else self.last_t_us,
+            n_max, then_frame, fd, max(1, int(LOOP_POLL_S * 1000)), self._ws,
+            -1 if self.last_t_us is None else self.last_t_us,
             -1 if self.duration_us is None else self.duration_us,
             math.nan if self._force_sent is None else self._force_sent, kind, SLOW_TICK_S,
             self._rx, stab, hdr, vals, fvec, vec_last, g, x, sched.limits_vector, self._cand, cur, self._out,
@@ -248,9 +255,13 @@ class SimLinkLoop:
         app = self.app
         sched = app.scheduler
         cur = sched.setpoint_vector.copy()  # the setpoint in force, which the loop's accepted candidates replace
+        t_sim0, t_wall0 = self.last_t_us, time.perf_counter()
         reason, done, n_rx, last_t, seq, nb, seq2, finite, code, new, m, sent = fl.run_ticks(
             *self._loop_args(n_max, self.link.peer_fd(), kind, cur, then_frame)
         )
+        if done and t_sim0 is not None:
+            rate = 1e-6 * (last_t - t_sim0) / max(1e-9, time.perf_counter() - t_wall0)
+            self._ws[sc.W_SPIN_NS] = round(1e9 * sc.SPIN_S) if rate >= SPIN_MIN_RATE else 0
         dob_mask = sched.controller.kernel_args()[2]
         obuf = self._compiled.encoder.kernel_args()[2]
         fvec = self._fast.kernel_args()[3]

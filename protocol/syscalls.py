@@ -48,13 +48,13 @@ SPIN_S = 200e-6
 W_SPIN, W_SPIN_NS = 1, 4  # wait-state slots: 1 while spinning pays; the spin's length (ns)
 
 
-@njit
-def wait_state(spin_s):
-    """Scratch for recv_or_poll, one per loop: [0] a struct pollfd, [W_SPIN] 1 while the waits are short
-    enough to spin, [2:4] a struct timespec, [W_SPIN_NS] how long a wait spins (spin_s, in ns)."""
+def wait_state(spin_s: float = SPIN_S) -> np.ndarray:
+    """The state of recv_or_poll's waits on one link, kept by the link's loop from one compiled call to the
+    next: [0] a struct pollfd (scratch), [W_SPIN] 1 while the waits are short enough to spin, [2:4] a
+    struct timespec (scratch), [W_SPIN_NS] how long a wait spins (spin_s, in ns)."""
     w = np.zeros(5, np.int64)
     w[W_SPIN] = 1
-    w[W_SPIN_NS] = np.int64(spin_s * 1e9)
+    w[W_SPIN_NS] = round(spin_s * 1e9)
     return w
 
 

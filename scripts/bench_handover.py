@@ -103,12 +103,11 @@ def round_trip_us(cpu_a: int | None, cpu_b: int | None, spin: bool, work: int, t
 
 
 @njit
-def _trips(fd, n, out_n, first):
+def _trips(fd, n, out_n, first, ws):
     """n round trips on the non-blocking socket fd, as the compiled loops do them; `first`: this side
     sends first. Returns the trips whose receive got nothing (the peer gone or silent for 1 s)."""
     buf = np.zeros(4096, np.uint8)
     out = np.ones(out_n, np.uint8)
-    ws = sc.wait_state(sc.SPIN_S)
     for i in range(n):
         if first:
             sc.send_all_or_some(fd, out, out_n)
@@ -125,7 +124,7 @@ def compiled_round_trip_us(cpu_a: int | None, cpu_b: int | None, trips: int) -> 
     a, b = socket.socketpair()  # (only to compile the kernel before the fork, so both sides have it)
     a.setblocking(False)
     b.sendall(b"x")
-    _trips(a.fileno(), 1, 1, False)
+    _trips(a.fileno(), 1, 1, False, sc.wait_state())
     a.close()
     b.close()
     listener = socket.create_server(("127.0.0.1", 0))
@@ -139,7 +138,7 @@ def compiled_round_trip_us(cpu_a: int | None, cpu_b: int | None, trips: int) -> 
             c, _ = listener.accept()
             c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             c.setblocking(False)
-            _trips(c.fileno(), trips, ANSWER_BYTES, False)
+            _trips(c.fileno(), trips, ANSWER_BYTES, False, sc.wait_state())
         finally:
             os._exit(0)
     listener.close()
@@ -151,7 +150,7 @@ def compiled_round_trip_us(cpu_a: int | None, cpu_b: int | None, trips: int) -> 
         c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         c.setblocking(False)
         t0 = time.perf_counter()
-        missed = _trips(c.fileno(), trips, FRAME_BYTES, True)
+        missed = _trips(c.fileno(), trips, FRAME_BYTES, True, sc.wait_state())
         dt = time.perf_counter() - t0
         c.close()
     finally:

@@ -16,6 +16,7 @@ from collections import deque
 import numpy as np
 
 from protocol import codec, fastcodec, ids
+from protocol import syscalls as sc
 from protocol.codec import FrameParser, SeqState
 from protocol.links import RECV_CHUNK
 from protocol.simlink import SimActuatorFrame
@@ -67,6 +68,7 @@ class SimBridge:
         self._log_buf = np.zeros(RECV_CHUNK + 4096 + 8 * 64, np.uint8)  # one step's records, both ways
         self._istats = np.zeros(lk.N_ISTATS, np.int64)
         self._fstats = np.zeros(lk.N_FSTATS)
+        self._ws = sc.wait_state()  # the compiled loop's waits on the sim link, from one call to the next
         self.compiled_steps = 0  # steps done by the compiled loop (profiling)
 
     # -- out -------------------------------------------------------------------------------------------
@@ -229,7 +231,8 @@ class SimBridge:
         self._istats[:] = 0
         self._fstats[:] = 0.0
         return lk.run_steps(
-            n_max, sock_fd, tlog_fd, poll_ms, slow_s, plant.t_us, plant.dt_us, use_rk4, x, x_next, u, p, xdot, aux,
+            n_max, sock_fd, tlog_fd, poll_ms, self._ws, slow_s, plant.t_us, plant.dt_us, use_rk4, x, x_next, u, p,
+            xdot, aux,
             z, noisy, sp, self._vec, enc_tab, enc_consts, self.ss.seq, self.ss.sysid, self.ss.compid, self._tx,
             hs_tab, hs_consts, self._hil_state, gps_tab, gps_consts, self._hil_gps, ans_tab, hdr, vals,
             self._fast.msgid, codec.MSG_HEARTBEAT, t_slot, c_slot, self._rx, self._log_buf, self._istats, self._fstats,

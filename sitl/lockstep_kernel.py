@@ -114,7 +114,7 @@ def _stamp_and_write(fd, buf, n, ts, istats):
 
 
 @njit(cache=True, nogil=True)  # the GIL released: other threads (a peer in a test) run while it waits
-def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
+def run_steps(n_max, sock_fd, tlog_fd, poll_ms, ws, slow_s,
               t_us, dt_us, use_rk4, x, x_next, u, p, xdot, aux, z_block, noisy, sp, vec,
               enc_tab, enc_consts, seq, sysid, compid, tx, hs_tab, hs_consts, hs, gps_tab, gps_consts, hg,
               ans_tab, hdr, vals, act_id, heartbeat_id, t_slot, c_slot, rx, log_buf, istats, fstats):  # fmt: skip
@@ -126,7 +126,6 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, slow_s,
     Returns (reason, steps done, steps sensed (noise rows used), sequence number after, bytes in tx,
     bytes sent of them, bytes in rx)."""
     ts = np.zeros(2, np.int64)
-    ws = sc.wait_state(sc.SPIN_S)
     dt_s = dt_us * 1e-6
     n_tx = 0
     r = 0  # noise rows used

@@ -23,6 +23,7 @@ from flightstack.params import ParamStore
 from flightstack.sim_link import LOOP_POLL_S, SimEndReason, SimLinkLoop
 from flightstack.vehicle import SERVICE_EVERY_TICKS, VehicleApp
 from protocol import codec, ids
+from protocol import syscalls as sc
 from protocol.links import open_link
 from sitl import scenarios, wire
 from sitl.params import load_sim_config
@@ -214,3 +215,36 @@ def test_a_new_force_target_hands_the_tick_to_python_and_goes_first():
         ours.close()
         theirs.close()
         app.close()
+
+
+def test_the_loop_spins_while_lockstep_runs_fast_and_sleeps_when_the_simulator_paces():
+    """The compiled loop's waits spin (protocol.syscalls.recv_or_poll) while simulated time runs faster than
+    SPIN_MIN_RATE x wall time, and sleep in poll at once when the simulator paces the steps (--speed 1)."""
+    cfg, state = scenarios.setup("paper-sim1", load_sim_config(None, []))
+    _warm_plant(cfg, state)
+    plant = Plant(cfg, np.random.default_rng(3))
+    plant.reset(state)
+    run = _Run(PORTS[0], True)
+    ss = codec.SeqState(ids.vehicle_sysid(INST), ids.SIM_COMPID)
+    spin_ns = run.loop._ws[sc.W_SPIN_NS]
+    assert spin_ns == round(1e9 * sc.SPIN_S) > 0
+
+    def steps(n: int, period_s: float) -> None:
+        for _ in range(n):
+            t0 = time.perf_counter()
+            run.sock.sendall(codec.encode_sensor_frame(wire.sensor_frame(plant), ss))
+            wire.step_with_actuators(plant, codec.actuator_frame_from_payload(run.answer()[-1][4]))
+            while time.perf_counter() - t0 < period_s:
+                time.sleep(0.0002)
+        time.sleep(0.02)  # the loop is waiting for the next frame, past its Python bookkeeping
+
+    try:
+        steps(100, 0.0)
+        assert run.loop.loop_ticks > 0 and run.loop._ws[sc.W_SPIN_NS] == spin_ns
+        steps(60, 0.002)  # paced at half real time
+        assert run.loop._ws[sc.W_SPIN_NS] == 0
+        steps(100, 0.0)
+        assert run.loop._ws[sc.W_SPIN_NS] == spin_ns
+    finally:
+        run.sock.close()
+        run.close()

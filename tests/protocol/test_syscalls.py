@@ -33,7 +33,7 @@ def test_bytes_already_there_come_at_once_and_leave_the_spin_as_it_was(pair):
     a, b = pair
     buf = np.zeros(64, np.uint8)
     for spinning in (0, 1):
-        ws = sc.wait_state(sc.SPIN_S)
+        ws = sc.wait_state()
         ws[sc.W_SPIN] = spinning
         b.sendall(b"abc")
         assert sc.recv_or_poll(a.fileno(), buf, 1000, ws) == 3
