@@ -66,8 +66,9 @@ def recv_or_poll(fd, buf, poll_ms, ws):
 
     The wait spins first, for the wait state's spin length, with a sched_yield between tries so that a
     peer on the same CPU runs; then it sleeps in poll. It spins only while waits are short: one that
-    outlasts the spin turns spinning off until a wait ends within that length again, so that a paced peer
-    (a step a millisecond) does not cost a spinning CPU."""
+    outlasts the spin turns spinning off until a wait ends within that length again, so that a peer gone
+    quiet costs one spin, not one per wait. A loop whose peer paces its steps (a frame a millisecond, but
+    now and then a few at once) sets the spin's length to 0 (flightstack.sim_link.SPIN_MIN_RATE)."""
     got = recv(fd, buf.ctypes.data, buf.shape[0], MSG_DONTWAIT)
     if got >= 0:
         return got
