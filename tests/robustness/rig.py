@@ -249,6 +249,7 @@ class SitlRun:
             a += ["--duration", str(duration)]
         self.proc = procs.start_sitl_sh(*a, *args, log_path=self.out)
         self._gcs: list[Gcs] = []
+        procs.on_stop.append(self.close)  # its ground stations' sockets, even when the test fails
 
     def gcs(self, port: int | None = None, heartbeat_hz: float = 0.0, source_system: int = 255) -> Gcs:
         """A ground station listening on the GCS port of the instance (or `port`)."""

@@ -147,11 +147,13 @@ def test_killed_simulator_in_flight_is_reported_to_the_ground_station(procs, tmp
     run, g, sitl_pid, fs_pid = _start_flying(procs, tmp_path, 66, "ks")
     i = g.mark()
     os.kill(sitl_pid, signal.SIGKILL)
-    m = g.wait("STATUSTEXT", lambda m: "sim link lost" in m.text, timeout_s=10, since=i)
+    m, j = g.wait("STATUSTEXT", lambda m: "sim link lost" in m.text, timeout_s=10, since=i, with_index=True)
     assert m is not None, g.texts(i)
-    hb = [m for _, m in g.since("HEARTBEAT", i)]
-    assert hb and not hb[-1].base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, "last heartbeat still armed"
+    # the heartbeat sent with the news (it can reach the ground station's reader just after the text)
+    hb = g.wait("HEARTBEAT", timeout_s=5, since=j)
+    assert hb is not None and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, "heartbeat still armed"
     rc = run.proc.wait(timeout=20)
+    assert not any(h.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED for _, h in g.since("HEARTBEAT", j))
     run.close()
     assert rc not in (0, None)
     text = run.text()

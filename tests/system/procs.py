@@ -26,10 +26,12 @@ def env() -> dict:
 
 
 class Procs:
-    """Processes of one test; `stop_all()` ends them all (SIGTERM, then SIGKILL)."""
+    """Processes of one test; `stop_all()` ends them all (SIGTERM, then SIGKILL), and then runs the
+    `on_stop` callbacks (a test's sockets, so that a failed test leaves no port bound for the next)."""
 
     def __init__(self) -> None:
         self.procs: list[subprocess.Popen] = []
+        self.on_stop: list = []
 
     def start(self, args: list[str], log_path: pathlib.Path | None = None, **kw) -> subprocess.Popen:
         out = open(log_path, "wb") if log_path else subprocess.DEVNULL  # noqa: SIM115 - closed in stop_all
@@ -64,6 +66,8 @@ class Procs:
             f = getattr(p, "_log_file", None)
             if f not in (None, subprocess.DEVNULL):
                 f.close()
+        while self.on_stop:
+            self.on_stop.pop()()
 
 
 def wait_port(port: int, timeout_s: float = 30.0) -> None:
