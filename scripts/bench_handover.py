@@ -54,29 +54,20 @@ def _recv(sock: socket.socket, spin: bool, deadline: float) -> bytes:
                 raise TimeoutError("peer silent") from None
 
 
-def round_trip_us(cpu_a: int | None, cpu_b: int | None, spin: bool, work: int, trips: int) -> float:
-    """Mean wall time of one round trip (us), both sides doing `work` per trip; a CPU of None: not pinned."""
+def _pair(cpu_a: int | None, cpu_b: int | None, answer, ask) -> float:
+    """A loopback TCP connection between this process (A, on cpu_a) and a forked one (B, on cpu_b; None:
+    not pinned), TCP_NODELAY on both ends: B runs answer(socket), A returns ask(socket)."""
     listener = socket.create_server(("127.0.0.1", 0))
     port = listener.getsockname()[1]
-    deadline = time.monotonic() + 60.0
     pid = os.fork()
-    if pid == 0:  # B: answers
+    if pid == 0:  # B
         try:
             if cpu_b is not None:
                 os.sched_setaffinity(0, {cpu_b})
             listener.settimeout(10.0)
             c, _ = listener.accept()
             c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            if spin:
-                c.setblocking(False)
-            else:
-                c.settimeout(10.0)
-            answer = b"a" * ANSWER_BYTES
-            for _ in range(trips):
-                if not _recv(c, spin, deadline):
-                    break
-                _work(work)
-                c.send(answer)
+            answer(c)
         finally:
             os._exit(0)
     listener.close()
@@ -84,8 +75,31 @@ def round_trip_us(cpu_a: int | None, cpu_b: int | None, spin: bool, work: int, t
     try:
         if cpu_a is not None:
             os.sched_setaffinity(0, {cpu_a})
-        c = socket.create_connection(("127.0.0.1", port), timeout=10.0)
-        c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        with socket.create_connection(("127.0.0.1", port), timeout=10.0) as c:
+            c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            return ask(c)
+    finally:
+        os.sched_setaffinity(0, old)
+        os.waitpid(pid, 0)
+
+
+def round_trip_us(cpu_a: int | None, cpu_b: int | None, spin: bool, work: int, trips: int) -> float:
+    """Mean wall time of one round trip (us), both sides doing `work` per trip; a CPU of None: not pinned."""
+    deadline = time.monotonic() + 60.0
+
+    def answer(c: socket.socket) -> None:
+        if spin:
+            c.setblocking(False)
+        else:
+            c.settimeout(10.0)
+        data = b"a" * ANSWER_BYTES
+        for _ in range(trips):
+            if not _recv(c, spin, deadline):
+                break
+            _work(work)
+            c.send(data)
+
+    def ask(c: socket.socket) -> float:
         if spin:
             c.setblocking(False)
         frame = b"s" * FRAME_BYTES
@@ -94,12 +108,9 @@ def round_trip_us(cpu_a: int | None, cpu_b: int | None, spin: bool, work: int, t
             c.send(frame)
             _recv(c, spin, deadline)
             _work(work)
-        dt = time.perf_counter() - t0
-        c.close()
-    finally:
-        os.sched_setaffinity(0, old)
-        os.waitpid(pid, 0)
-    return 1e6 * dt / trips
+        return time.perf_counter() - t0
+
+    return 1e6 * _pair(cpu_a, cpu_b, answer, ask) / trips
 
 
 @njit
@@ -127,38 +138,20 @@ def compiled_round_trip_us(cpu_a: int | None, cpu_b: int | None, trips: int) -> 
     _trips(a.fileno(), 1, 1, False, sc.wait_state())
     a.close()
     b.close()
-    listener = socket.create_server(("127.0.0.1", 0))
-    port = listener.getsockname()[1]
-    pid = os.fork()
-    if pid == 0:  # B: answers
-        try:
-            if cpu_b is not None:
-                os.sched_setaffinity(0, {cpu_b})
-            listener.settimeout(10.0)
-            c, _ = listener.accept()
-            c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            c.setblocking(False)
-            _trips(c.fileno(), trips, ANSWER_BYTES, False, sc.wait_state())
-        finally:
-            os._exit(0)
-    listener.close()
-    old = os.sched_getaffinity(0)
-    try:
-        if cpu_a is not None:
-            os.sched_setaffinity(0, {cpu_a})
-        c = socket.create_connection(("127.0.0.1", port), timeout=10.0)
-        c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+    def answer(c: socket.socket) -> None:
+        c.setblocking(False)
+        _trips(c.fileno(), trips, ANSWER_BYTES, False, sc.wait_state())
+
+    def ask(c: socket.socket) -> float:
         c.setblocking(False)
         t0 = time.perf_counter()
         missed = _trips(c.fileno(), trips, FRAME_BYTES, True, sc.wait_state())
-        dt = time.perf_counter() - t0
-        c.close()
-    finally:
-        os.sched_setaffinity(0, old)
-        os.waitpid(pid, 0)
-    if missed:
-        raise RuntimeError(f"compiled round trips: the peer missed {missed} of {trips}")
-    return 1e6 * dt / trips
+        if missed:
+            raise RuntimeError(f"compiled round trips: the peer missed {missed} of {trips}")
+        return time.perf_counter() - t0
+
+    return 1e6 * _pair(cpu_a, cpu_b, answer, ask) / trips
 
 
 def main() -> int:
@@ -194,8 +187,10 @@ def main() -> int:
     for name, by_work in res.items():
         rt0, rtw = statistics.median(by_work[0]), statistics.median(by_work[args.work])
         print(f"  {name:26s} {rt0:17.1f} us {rtw:21.1f} us {rtw - 2 * w_us:12.1f} us")
-    print("  as the compiled lockstep loops move a step's bytes (send; spin with sched_yield up to "
-          f"{1e6 * sc.SPIN_S:.0f} us, then poll):")
+    print(
+        "  as the compiled lockstep loops move a step's bytes (send; spin with sched_yield up to "
+        f"{1e6 * sc.SPIN_S:.0f} us, then poll):"
+    )
     for name, rts in compiled.items():
         print(f"    {name.split(',')[0]:24s} {statistics.median(rts):17.1f} us")
     return 0

@@ -23,10 +23,17 @@ def pair():
     b.close()
 
 
-def _send_later(sock: socket.socket, data: bytes, delay_s: float) -> threading.Thread:
-    th = threading.Thread(target=lambda: (time.sleep(delay_s), sock.sendall(data)), daemon=True)
+def _wait_for_later(pair, ws, data: bytes, delay_s: float, poll_ms: int) -> int:
+    """recv_or_poll on one end of the pair while a thread sends `data` from the other after delay_s;
+    returns its count (and checks the bytes)."""
+    a, b = pair
+    buf = np.zeros(64, np.uint8)
+    th = threading.Thread(target=lambda: (time.sleep(delay_s), b.sendall(data)), daemon=True)
     th.start()
-    return th
+    n = sc.recv_or_poll(a.fileno(), buf, poll_ms, ws)
+    th.join()
+    assert n <= 0 or bytes(buf[:n]) == data
+    return n
 
 
 def test_bytes_already_there_come_at_once_and_leave_the_spin_as_it_was(pair):
@@ -42,29 +49,17 @@ def test_bytes_already_there_come_at_once_and_leave_the_spin_as_it_was(pair):
 
 
 def test_a_spinning_wait_gets_the_bytes_that_come_within_the_spin(pair):
-    a, b = pair
-    buf = np.zeros(64, np.uint8)
     ws = sc.wait_state(LONG_S)
-    th = _send_later(b, b"xyz", 0.02)
-    assert sc.recv_or_poll(a.fileno(), buf, 0, ws) == 3  # poll_ms 0: only the spin can have waited
-    th.join()
-    assert bytes(buf[:3]) == b"xyz"
+    assert _wait_for_later(pair, ws, b"xyz", 0.02, 0) == 3  # poll_ms 0: only the spin can have waited
     assert ws[sc.W_SPIN] == 1
 
 
 def test_a_wait_longer_than_the_spin_turns_spinning_off_and_a_short_one_back_on(pair):
-    a, b = pair
-    buf = np.zeros(64, np.uint8)
     ws = sc.wait_state(0.001)
-    th = _send_later(b, b"late", 0.05)
-    assert sc.recv_or_poll(a.fileno(), buf, 5000, ws) == 4  # spun 1 ms, then slept in poll until it came
-    th.join()
+    assert _wait_for_later(pair, ws, b"late", 0.05, 5000) == 4  # spun 1 ms, then slept in poll until it came
     assert ws[sc.W_SPIN] == 0
     ws[sc.W_SPIN_NS] = int(LONG_S * 1e9)
-    th = _send_later(b, b"soon", 0.02)
-    assert sc.recv_or_poll(a.fileno(), buf, 5000, ws) == 4  # not spinning: poll, but the wait was short
-    th.join()
-    assert bytes(buf[:4]) == b"soon"
+    assert _wait_for_later(pair, ws, b"soon", 0.02, 5000) == 4  # not spinning: poll, but the wait was short
     assert ws[sc.W_SPIN] == 1
 
 
