@@ -29,6 +29,11 @@ first run's sim.tlog (scripts/recorded_peers.py) and costs a few us per step: th
 answers (it flies the recorded flight), the `flightstack` (with the ground station) against recorded
 sensor frames. Each figure is a ceiling for the pair, whatever the other process and the transport cost.
 
+And the floor of the wire's share: a bare round trip of a step's bytes (between Python processes, and
+moved as the compiled loops move them: scripts/bench_handover.py), the CRCs of a step's frames alone, and
+the share the wire would have with encoding and decoding free, or reduced to those CRCs, and the
+hand-over a bare compiled round trip (the rest of the step as measured).
+
     python scripts/bench_sitl.py [--scenario paper-sim1] [--duration 10] [--repeat 3] [--cpu auto|none|K]
 """
 
