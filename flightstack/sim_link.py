@@ -111,6 +111,7 @@ class SimLinkLoop:
         self._istats = np.zeros(fl.N_ISTATS, np.int64)
         self._fstats = np.zeros(fl.N_FSTATS)
         self._ws = sc.wait_state()  # the compiled loop's waits on the sim link, from one call to the next
+        self._spin_ns = int(self._ws[sc.W_SPIN_NS])  # their spin while the run goes fast (SPIN_MIN_RATE)
 
     def _heartbeat(self) -> bytes:
         return codec.pack_heartbeat(
@@ -261,7 +262,7 @@ class SimLinkLoop:
         )
         if done and t_sim0 is not None:
             rate = 1e-6 * (last_t - t_sim0) / max(1e-9, time.perf_counter() - t_wall0)
-            self._ws[sc.W_SPIN_NS] = round(1e9 * sc.SPIN_S) if rate >= SPIN_MIN_RATE else 0
+            self._ws[sc.W_SPIN_NS] = self._spin_ns if rate >= SPIN_MIN_RATE else 0
         dob_mask = sched.controller.kernel_args()[2]
         obuf = self._compiled.encoder.kernel_args()[2]
         fvec = self._fast.kernel_args()[3]

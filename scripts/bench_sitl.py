@@ -418,6 +418,7 @@ def main() -> int:
     ns = {k: statistics.median(r[k] for r in nosock) for k in nosock[0]}
     solo = {who: {k: statistics.median(r[k] for r in runs) for k in runs[0]} for who, runs in alone.items()}
     results = {}
+    crc = statistics.median(crc_us)
     for name, runs in procs.items():
         med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
         wire = med["encode_us"] + med["decode_us"] + med["transport_us"]
@@ -429,12 +430,11 @@ def main() -> int:
                          "compiled_round_trip_us": statistics.median(crtt[name])}
         # the wire's share if encoding and decoding cost nothing and the hand-over only a bare round trip
         # (the rest of the step as measured): the least this transport allows at this step's own work
-        rt = results[name]["compiled_round_trip_us"]
-        results[name]["wire_share_floor"] = rt / (rt + med["step_us"] - wire)
+        rt, rest = results[name]["compiled_round_trip_us"], med["step_us"] - wire
+        results[name]["wire_share_floor"] = rt / (rt + rest)
         # and with only the CRCs that MAVLink 2 requires left of encoding and decoding
-        crc = statistics.median(crc_us)
         results[name]["crc_us"] = crc
-        results[name]["wire_share_floor_crc"] = (rt + crc) / (rt + crc + med["step_us"] - wire)
+        results[name]["wire_share_floor_crc"] = (rt + crc) / (rt + crc + rest)
     if args.json:
         print(json.dumps({"scenario": args.scenario, "duration_s": args.duration, "repeat": args.repeat,
                           "in_process_rtf": rtf_in, "without_sockets": ns, "placements": results,
