@@ -47,6 +47,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="GCS link URLs (default udpout to 127.0.0.1:14550 from 18570+N and to 14540+N "
         "from 14580+N); repeatable, zenoh:<prefix> allowed",
     )
+    ap.add_argument(
+        "--speed", type=float, default=1.0,
+        help="the run's speed factor (simulated s per wall s; 0 as fast as possible): above 1 the link-loss "
+        "timeouts COM_DL_LOSS_T and COM_OF_LOSS_T count that many simulated seconds per second, as in PX4's SITL",
+    )
     ap.add_argument("--params", default=None, help="parameter file, NAME VALUE per line (MAVProxy/QGC)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="one parameter, repeatable")
     ap.add_argument("--signing-key", default=None, help="MAVLink 2 signing key: 32 raw bytes or 64 hex chars")
@@ -189,6 +194,7 @@ def main(argv: list[str] | None = None) -> int:
             log_dir=args.log_dir,
             signing_key=key,
             apply_scenario_params=False,  # load_params set them, under the user's values
+            speed=args.speed,
         )
     except (LinkError, OSError, ValueError) as exc:
         log.error("cannot start the vehicle: %s", exc)

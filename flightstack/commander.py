@@ -15,7 +15,8 @@ Landed state (MAV_LANDED_STATE), from the measurement and what the vehicle is as
 Also: disarm COM_DISARM_PRFLT after arming when no takeoff followed.
 
 Failsafes (each with a STATUSTEXT, a typed FailsafeReason and an action):
-- GCS link loss: no HEARTBEAT from any ground station for COM_DL_LOSS_T after one was seen; NAV_DLL_ACT
+- GCS link loss: no HEARTBEAT from any ground station for COM_DL_LOSS_T (times the speed factor above real
+  time, as PX4's SITL: px4_params.link_loss_scale) after one was seen; NAV_DLL_ACT
   (0 off as in PX4, 1 Hold then Land after AM_DLL_LAND_T, 2 RTL, 3 Land); cleared when heartbeats return.
 - Offboard loss: in Offboard, no setpoint for COM_OF_LOSS_T -> COM_OBL_RC_ACT (Hold / Land / RTL).
 - Sim link loss: reported by the process loop; STATUSTEXT, the vehicle can no longer fly (the loop ends).
@@ -132,6 +133,7 @@ class Commander:
         self.landed_at_us: int | None = None
         self._still_since_us: int | None = None
         self.last_gcs_heartbeat_us: int | None = None
+        self.link_time_scale = 1.0  # simulated s per s of COM_DL_LOSS_T (px4_params.link_loss_scale)
         self._dll_since_us: int | None = None
         self._dll_landed = False
         self.sensors_ok = False
@@ -576,7 +578,7 @@ class Commander:
         act = int(p.get("NAV_DLL_ACT"))
         hb = self.last_gcs_heartbeat_us
         if act != pp.DLL_DISABLED and hb is not None:
-            lost = (s.t_us - hb) * 1e-6 > p.get("COM_DL_LOSS_T")
+            lost = (s.t_us - hb) * 1e-6 > p.get("COM_DL_LOSS_T") * self.link_time_scale
             if lost:
                 if self._dll_since_us is None:
                     self._dll_since_us = s.t_us

@@ -30,6 +30,8 @@ import re
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 
+from protocol.exitcodes import did_you_mean
+
 log = logging.getLogger(__name__)
 
 _NAME_RE = re.compile(r"^[A-Z][A-Z0-9_]{0,15}$")
@@ -278,7 +280,7 @@ class ParamStore:
         for name, value in values.items():
             i = self._index.get(name)
             if i is None:
-                return f"unknown parameter {name!r}"
+                return f"unknown parameter {name!r}{did_you_mean(str(name), self._index)}"
             reason = self._defs[i].check(value)
             if reason is not None:
                 return reason

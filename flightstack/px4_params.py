@@ -19,6 +19,15 @@ def _i(name: str, default: int, lo: int, hi: int, unit: str, desc: str) -> Param
     return ParamDef(name, "int", float(default), float(lo), float(hi), unit, desc)
 
 
+def link_loss_scale(speed: float) -> float:
+    """How many simulated seconds count as one second of a link-loss timeout (COM_DL_LOSS_T, COM_OF_LOSS_T, and
+    the offboard stream's rate rules) at a speed factor (simulated s per wall s): the factor itself when
+    above 1, as PX4's SITL start-up script multiplies these parameters by PX4_SIM_SPEED_FACTOR, so that a
+    ground station or an offboard script on the wall clock keeps its link at any speed; 1 at real time and
+    slower, and at 0 (as fast as possible: no factor to scale by; scripted runs there need no live link)."""
+    return speed if speed > 1.0 else 1.0
+
+
 # NAV_DLL_ACT / GF_ACTION / COM_OBL_RC_ACT values (PX4's numbering)
 DLL_DISABLED, DLL_HOLD, DLL_RTL, DLL_LAND = 0, 1, 2, 3
 GF_NONE, GF_WARN, GF_HOLD, GF_RTL, GF_TERMINATE, GF_LAND = 0, 1, 2, 3, 4, 5

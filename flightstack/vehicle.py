@@ -67,7 +67,8 @@ class VehicleApp:
     home: (lat deg, lon deg, alt m AMSL) of the local origin, the ground under the world origin;
     mission_file: a .plan or QGC WPL 110 file, validated here (ValueError), armed and started at t = 0;
     apply_scenario_params: set the scenario's parameter overrides into params here (False: the caller has set
-    them, under the user's own values, as flightstack.__main__ does).
+    them, under the user's own values, as flightstack.__main__ does); speed: the run's speed factor (simulated s
+    per wall s), by which the link-loss timeouts scale above real time (px4_params.link_loss_scale).
     """
 
     def __init__(
@@ -82,6 +83,7 @@ class VehicleApp:
         scheduler: Scheduler | None = None,
         mission_file: str | None = None,
         apply_scenario_params: bool = True,
+        speed: float = 1.0,
     ) -> None:
         self.params = params if params is not None else ParamStore()
         self.instance = instance
@@ -92,8 +94,9 @@ class VehicleApp:
         self.scheduler = scheduler if scheduler is not None else Scheduler(self.params)
         self.projection = LocalProjection(*home)
         self.navigator = Navigator(self.params, self.projection)
-        self.offboard = Offboard(self.params)
+        self.offboard = Offboard(self.params, flightstack.px4_params.link_loss_scale(speed))
         self.commander = Commander(self.params, self.navigator, self.scheduler, self.offboard)
+        self.commander.link_time_scale = self.offboard.time_scale
         self._frame: SimSensorFrame | None = None
         self._frame_vec = np.zeros(fastcodec.SENSOR_VECTOR_LEN)  # the last tick's, when it came as a vector
         self.now_us = 0

@@ -25,6 +25,7 @@ from collections.abc import Callable
 from ground import status
 from ground.link import CommandResult, Vehicle, command_name
 from protocol import ids, missionfiles
+from protocol.exitcodes import ExitCode, did_you_mean, nearest_names
 from protocol.mav import dialect
 
 EARTH_RADIUS_M = 6371000.0  # PX4's CONSTANTS_RADIUS_OF_EARTH, for its azimuthal-equidistant local projection
@@ -33,16 +34,17 @@ CRASH_TILT_RAD = math.radians(75.0)  # an armed vehicle tilted beyond this is tr
 
 
 class Outcome(enum.Enum):
-    """Why a command ended; the value is the CLI's exit code."""
+    """Why a command ended; the value is the CLI's exit code (protocol.exitcodes, one scheme for every
+    command)."""
 
-    OK = 0
-    FAILED = 1  # the vehicle accepted but did not do it (task failed, left the mode, disarmed, ...)
-    BAD_ARGS = 2  # argparse usage errors, unknown command or mode
-    NO_CONNECTION = 3  # no heartbeat within --timeout, or the vehicle went silent
-    DENIED = 4  # COMMAND_ACK / MISSION_ACK not accepted, parameter value refused
-    TIMEOUT = 5  # accepted, but not done within the time allowed, or no answer to a request
-    BAD_FILE = 6  # mission or parameter file that cannot be read or parsed
-    INTERRUPTED = 130  # Ctrl-C
+    OK = ExitCode.OK.value
+    FAILED = ExitCode.FAILED.value  # the vehicle accepted but did not do it (task failed, left the mode, ...)
+    BAD_ARGS = ExitCode.BAD_ARGS.value  # argparse usage errors, unknown command, mode or parameter name
+    NO_CONNECTION = ExitCode.NO_CONNECTION.value  # no heartbeat within --timeout, or the vehicle went silent
+    DENIED = ExitCode.DENIED.value  # COMMAND_ACK / MISSION_ACK not accepted, parameter value refused
+    TIMEOUT = ExitCode.TIMEOUT.value  # accepted, but not done within the time allowed, or no answer
+    BAD_FILE = ExitCode.BAD_FILE.value  # mission, parameter, key or log file that cannot be read or parsed
+    INTERRUPTED = ExitCode.INTERRUPTED.value  # Ctrl-C
 
 
 @dataclasses.dataclass
@@ -1071,19 +1073,40 @@ def param_fetch_all(ctx: Context, codec: ParamCodec | None = None, rounds: int =
     return {p.name: p for p in sorted(by_index.values(), key=lambda p: p.index)}
 
 
+PARAM_NAME_RE = re.compile(r"^[A-Za-z0-9_]{1,16}$")  # MAVLink's param_id: at most 16 characters
+
+
 def param_get(ctx: Context, name: str, codec: ParamCodec | None = None, retries: int = 3) -> Param:
+    """PARAM_REQUEST_READ by name. A vehicle answers nothing for a name it does not have (PX4 and ArduPilot
+    alike), so when the first request goes unanswered for FIRST_READ_S the whole list is fetched: a name not
+    in it is a BAD_ARGS CommandError naming the nearest names, a name in it is read from the list."""
     v = ctx.vehicle
+    if not PARAM_NAME_RE.match(name):
+        raise CommandError(
+            Outcome.BAD_ARGS, f"{name!r} is not a parameter name (letters, digits, _; at most 16)", {"name": name}
+        )
     codec = codec or param_codec(ctx)
-    for _ in range(retries):
+    first_s = min(ctx.reply_timeout_s, FIRST_READ_S)
+    for k in range(retries):
         v.send(v.mav.param_request_read_encode(v.target_sysid, v.target_compid, name.encode("ascii"), -1))
-        m = v.wait(lambda m: m.get_type() == "PARAM_VALUE" and _pid(m) == name, min(ctx.reply_timeout_s, 1.5))
+        m = v.wait(lambda m: m.get_type() == "PARAM_VALUE" and _pid(m) == name,
+                   first_s if k == 0 else min(ctx.reply_timeout_s, 1.5))
         if m is not None:
             return Param(name, codec.decode(m.param_value, m.param_type), m.param_type, m.param_index)
-    raise CommandError(
-        Outcome.FAILED,
-        f"the vehicle has no parameter {name} (no PARAM_VALUE after {retries} requests)",
-        {"name": name},
-    )
+        if k == 0:
+            params = param_fetch_all(ctx, codec)
+            if name in params:
+                return params[name]
+            raise CommandError(
+                Outcome.BAD_ARGS,
+                f"the vehicle has no parameter {name}{did_you_mean(name, params)} "
+                f"(`ground param list` lists its {len(params)})",
+                {"name": name, "suggestions": nearest_names(name, params)},
+            )
+    raise CommandError(Outcome.TIMEOUT, f"param get {name}: no PARAM_VALUE after {retries} requests", {"name": name})
+
+
+FIRST_READ_S = 0.5  # wall seconds the first read by name may take before the list is fetched to check the name
 
 
 def _same(a: float | int, b: float | int, ptype: int) -> bool:

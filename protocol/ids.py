@@ -11,12 +11,43 @@ API_LOCAL_PORT_BASE = 14580  # flightstack's local port toward the API port
 ZENOH_PORT = 7447  # loopback rendezvous of zenoh links without named endpoints (protocol.links)
 
 
+MAX_INSTANCE = 199  # instances 0..199: every port below stays distinct (test_ids proves it)
+PX4_INSTANCES = 10  # instances 0..9 use PX4's API ports 14540..14549 exactly
+API_PORT_HIGH_BASE = 14800  # instance N >= 10: API port 14800+N (14810..14999), clear of 14550 and 14580+N
+
+
 def sim_port(instance: int) -> int:
     return SIM_PORT_BASE + instance
 
 
 def api_port(instance: int) -> int:
-    return API_PORT_BASE + instance
+    """The instance's API port (MAVSDK, the ground CLI): PX4's 14540+N for N < 10; from N = 10, where PX4's
+    scheme would land on the GCS port 14550, 14800+N."""
+    return API_PORT_BASE + instance if instance < PX4_INSTANCES else API_PORT_HIGH_BASE + instance
+
+
+def instance_ports(instance: int) -> dict[str, int]:
+    """Every port an instance uses, by role (sim: TCP; the others UDP). ValueError outside 0..MAX_INSTANCE."""
+    if not 0 <= instance <= MAX_INSTANCE:
+        raise ValueError(f"instance {instance} is outside 0..{MAX_INSTANCE}")
+    return {
+        "sim": sim_port(instance),
+        "api": api_port(instance),
+        "gcs_local": gcs_local_port(instance),
+        "api_local": api_local_port(instance),
+    }
+
+
+def port_owner(port: int) -> str | None:
+    """Which role of which instance uses this UDP/TCP port ('the GCS port', 'API port of instance 3'...), or
+    None: how a collision is named."""
+    if port == GCS_PORT:
+        return "the GCS port"
+    for n in range(MAX_INSTANCE + 1):
+        for role, p in instance_ports(n).items():
+            if p == port:
+                return f"the {role.replace('_', ' ')} port of instance {n}"
+    return None
 
 
 def gcs_local_port(instance: int) -> int:

@@ -57,6 +57,7 @@ __all__ = [
     "LinkClosed",
     "open_link",
     "parse_url",
+    "canonical_url",
     "TcpServerLink",
     "TcpClientLink",
     "UdpInLink",
@@ -105,8 +106,56 @@ class Link(Protocol):
 SCHEMES = ("tcpin", "tcp", "udpin", "udpout", "zenoh")
 
 
+# Spellings other tools use, and what they mean here (pymavlink/MAVProxy: `udp:` listens, `tcp:` connects;
+# MAVSDK: `udp://` listens, `udpin://`, `udpout://`, `tcp://` and `tcpout://` connect, `tcpin://` serves).
+SCHEME_ALIASES = {"udp": "udpin", "tcpout": "tcp"}
+_LISTENING = ("udpin", "tcpin")
+
+
+def canonical_url(url: str) -> str:
+    """The canonical spelling (scheme:HOST:PORT[?opts]) of a link URL as pymavlink, MAVProxy or MAVSDK users
+    write it: `udp:H:P` and `udp://H:P` (listen) -> `udpin:H:P`; `udpin://H:P`, `udpout://H:P`, `tcp://H:P`,
+    `tcpout:H:P`, `tcpin://H:P` -> the same without `//`; a listening URL without a host (`udp://:14540`,
+    `udpin::14540`) listens on 0.0.0.0; a bare `HOST:PORT` or `:PORT` listens (pymavlink's default).
+    LinkError (saying what is accepted) for anything else: serial ports, `udpbcast:`, a missing port."""
+    u = url.strip()
+    head, sep, query = u.partition("?")
+    scheme, has_colon, rest = head.partition(":")
+    if not has_colon:
+        raise LinkError(f"bad link URL {url!r}: {_ACCEPTED}")
+    if scheme.isdigit() or scheme == "" or "." in scheme or scheme == "localhost":  # HOST:PORT, :PORT
+        scheme, rest = "udpin", head
+    scheme = scheme.lower()
+    if scheme in ("serial", "udpbcast", "mcast") or scheme.startswith("/dev") or head.startswith("/dev"):
+        raise LinkError(f"bad link URL {url!r}: {scheme or 'serial'} links are not supported here; {_ACCEPTED}")
+    scheme = SCHEME_ALIASES.get(scheme, scheme)
+    if scheme not in SCHEMES:
+        raise LinkError(f"bad link URL {url!r}: unknown scheme {scheme + ':'!r}; {_ACCEPTED}")
+    if scheme == "zenoh":
+        return url.strip()
+    if rest.startswith("//"):
+        rest = rest[2:]
+    rest = rest.rstrip("/")
+    host, hsep, port = rest.rpartition(":")
+    if not hsep or not port:
+        raise LinkError(f"bad link URL {url!r}: expected {scheme}:HOST:PORT; {_ACCEPTED}")
+    if not host:
+        if scheme not in _LISTENING:
+            raise LinkError(f"bad link URL {url!r}: {scheme} needs the host to reach, e.g. {scheme}:127.0.0.1:{port}")
+        host = "0.0.0.0"
+    return f"{scheme}:{host}:{port}" + (sep + query if sep else "")
+
+
+_ACCEPTED = (
+    "accepted: udpin:HOST:PORT (listen; also udp:, udp://, udpin://, HOST:PORT), udpout:HOST:PORT (also "
+    "udpout://), tcp:HOST:PORT (connect; also tcp://, tcpout:), tcpin:HOST:PORT (serve), zenoh:PREFIX"
+)
+
+
 def parse_url(url: str) -> tuple[str, str, dict[str, str]]:
-    """Split 'scheme:rest?k=v&k2=v2' into (scheme, rest, options). LinkError on an unknown scheme."""
+    """Split 'scheme:rest?k=v&k2=v2' into (scheme, rest, options), after canonical_url. LinkError on an
+    unknown scheme or spelling."""
+    url = canonical_url(url)
     scheme, sep, rest = url.partition(":")
     if not sep or scheme not in SCHEMES:
         raise LinkError(f"bad link URL {url!r}: expected one of {', '.join(s + ':' for s in SCHEMES)}")
@@ -919,6 +968,7 @@ def open_link(
     on_peer            on_peer(event, address), event "connected"/"disconnected": TCP peers, new UDP peers
     zenoh_port         the loopback rendezvous port when a zenoh URL names no endpoints
     """
+    url = canonical_url(url)
     scheme, rest, opts = parse_url(url)
     if scheme == "tcpin":
         host, port = _host_port(url, rest)

@@ -4,8 +4,11 @@
 Called by scripts/start_sitl.sh (which first creates or reuses the virtual environment). It prints the
 connection strings, writes the run folder (sim.tlog by the simulator, gcs.tlog by the flight stack,
 run.json here), and stops both processes on Ctrl-C, on SIGTERM, or as soon as one of them exits, printing
-why. Exit status: 0 when the run completed (its --duration or scenario ended), 130 on Ctrl-C, 1 when a
-process failed, 2 on bad arguments.
+why. Exit status (protocol/exitcodes.py, the scheme of every command): 0 when the run completed (its
+--duration or scenario ended), 1 when a process failed, 2 on bad arguments (unknown option, parameter name or
+simulator key, with a "did you mean"; an instance whose ports are in use), 130 on Ctrl-C, 143 on SIGTERM.
+Arguments, parameters and the simulator configuration are checked before anything starts: on a bad one no
+banner is printed, no log folder made, no process started.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import os
 import pathlib
 import platform
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -25,6 +29,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from protocol import ids  # noqa: E402
+from protocol.exitcodes import ExitCode  # noqa: E402
 
 SCENARIOS = ("hover", "paper-sim1", "paper-sim2", "paper-sim3")
 
@@ -33,11 +38,14 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         prog="start_sitl.sh",
         description="Run the aerial-manipulator SITL: the simulator and the flight stack in lockstep at 1 kHz.",
-        epilog="Ground stations: QGroundControl / MAVProxy listen on UDP 14550 (every instance), MAVSDK on 14540+N. "
-        "Exit status: 0 completed, 1 a process failed, 2 bad arguments, 130 interrupted.",
+        epilog="Ground stations: QGroundControl / MAVProxy listen on UDP 14550 (every instance), MAVSDK and the "
+        "ground CLI on the API port 14540+N (N < 10, as PX4), 14800+N (N >= 10, clear of 14550). "
+        "Exit status: 0 completed, 1 a process failed, 2 bad arguments (nothing started), 130 interrupted, "
+        "143 terminated.",
     )
     ap.add_argument("--instance", type=int, default=0,
-                    help="instance N: ports +N (the GCS port stays 14550), system id N+1 (default 0)")
+                    help=f"instance N in 0..{ids.MAX_INSTANCE}: sim port 4560+N, API port 14540+N (N >= 10: "
+                         "14800+N), the GCS port stays 14550; system id N+1 (default 0)")
     ap.add_argument("--speed", type=float, default=1.0,
                     help="simulated seconds per wall second; 0 = as fast as possible (default 1)")
     ap.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
@@ -50,6 +58,11 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                     help="folder of this run's logs (default logs/<date>-<time>-i<N>)")
     ap.add_argument("--sim-link", metavar="URL", default=None,
                     help="sim link: tcp (default, port 4560+N) or zenoh:<key prefix>[?connect=...&listen=...]")
+    ap.add_argument("--gcs-url", metavar="URL", action="append", default=None,
+                    help="where the vehicle sends its GCS link instead of udpout:127.0.0.1:14550, e.g. "
+                         "udpout:192.168.1.20:14550 for a ground station on another host or in a container "
+                         "(sent from port 18570+N; udpin:0.0.0.0:PORT to wait for ground stations instead); "
+                         "repeatable; the API port link stays")
     ap.add_argument("--signing-key", metavar="FILE", default=None,
                     help="MAVLink 2 signing key for the GCS link: 32 raw bytes or 64 hex characters")
     ap.add_argument("--headless", action="store_true",
@@ -70,8 +83,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         args.cpu = pick_cpu(args.cpu, args.instance)
     except ValueError as exc:
         ap.error(str(exc))
-    if args.instance < 0 or args.instance > 200:
-        ap.error("--instance must be in 0..200")
+    if not 0 <= args.instance <= ids.MAX_INSTANCE:
+        ap.error(f"--instance must be in 0..{ids.MAX_INSTANCE} (beyond it the ports of instances would collide)")
     if not (args.speed >= 0.0) or args.speed == float("inf"):
         ap.error("--speed must be a finite number >= 0")
     if args.duration is not None and not (0.0 < args.duration < 1e7):
@@ -79,7 +92,91 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     for f in (args.sim_config, args.params, args.mission, args.signing_key):
         if f is not None and not os.path.isfile(f):
             ap.error(f"no such file: {f}")
+    try:
+        args.fs_gcs_urls = flightstack_gcs_urls(args.gcs_url, args.instance)
+    except ValueError as exc:
+        ap.error(str(exc))
+    for problem in (check_config(args), ports_in_use(args.instance, args.sim_link)):
+        if problem:
+            ap.error(problem)
     return args
+
+
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+def flightstack_gcs_urls(user_urls: list[str] | None, n: int) -> list[str] | None:
+    """The flight stack's --gcs-url list for start_sitl.sh's --gcs-url values (None: its defaults). Each user
+    URL replaces the GCS link (to 14550); the API link to 14540+N stays. udpout is sent from 18570+N (bound to
+    0.0.0.0 toward another host, so that the reply path works). ValueError naming a URL that is malformed or
+    would take a port of this SITL's own scheme."""
+    if not user_urls:
+        return None
+    from flightstack.gcs.endpoint import default_gcs_urls  # noqa: PLC0415
+    from protocol.links import LinkError, canonical_url  # noqa: PLC0415
+
+    out = []
+    for k, raw in enumerate(user_urls):
+        try:
+            url = canonical_url(raw)
+        except LinkError as exc:
+            raise ValueError(f"--gcs-url: {exc}") from None
+        scheme, _, rest = url.partition(":")
+        if scheme not in ("udpout", "udpin") and scheme != "zenoh":
+            raise ValueError(f"--gcs-url {raw!r}: the GCS link is udpout:HOST:PORT, udpin:HOST:PORT or zenoh:PREFIX")
+        if scheme != "zenoh":
+            host, _, port_s = rest.partition("?")[0].rpartition(":")
+            port = int(port_s)
+            owner = ids.port_owner(port)
+            own = scheme == "udpin" or host in LOOPBACK
+            if own and owner is not None and not (scheme == "udpout" and port == ids.GCS_PORT):
+                raise ValueError(f"--gcs-url {raw!r}: port {port} is {owner}; choose a port outside the SITL's "
+                                 f"scheme (see --instance)")
+            if scheme == "udpout" and "bind=" not in url:
+                bind = "127.0.0.1" if host in LOOPBACK else "0.0.0.0"
+                # several GCS URLs: the first from 18570+N, the others from ephemeral ports
+                bind_port = ids.gcs_local_port(n) if k == 0 else 0
+                url += ("&" if "?" in url else "?") + f"bind={bind}:{bind_port}"
+        out.append(url)
+    return out + default_gcs_urls(n)[1:]
+
+
+def check_config(args: argparse.Namespace) -> str | None:
+    """The flight-stack parameters (--params, --param) and the simulator configuration (--sim-config,
+    --sim-set) resolved as the two processes will resolve them; the first problem (naming the parameter or
+    key, with the nearest known names), or None."""
+    from flightstack.__main__ import load_params  # noqa: PLC0415
+    from sitl.params import ConfigError, load_sim_config  # noqa: PLC0415
+
+    try:
+        load_params(argparse.Namespace(scenario=args.scenario, params=args.params, param=args.param))
+    except (OSError, ValueError, KeyError) as exc:
+        return f"flight-stack parameters: {exc}"
+    try:
+        load_sim_config(args.sim_config, args.sim_set)
+    except ConfigError as exc:
+        return f"simulator configuration: {exc}"
+    return None
+
+
+def ports_in_use(n: int, sim_link: str | None) -> str | None:
+    """A message when a port instance n needs is taken (another run of the same instance, most often), else
+    None: the sim link's TCP port (unless the sim link is given) and the flight stack's two UDP local ports."""
+    need = [] if sim_link else [("sim link", socket.SOCK_STREAM, ids.sim_port(n))]
+    need += [("GCS link", socket.SOCK_DGRAM, ids.gcs_local_port(n)), ("API link", socket.SOCK_DGRAM,
+                                                                        ids.api_local_port(n))]
+    for what, kind, port in need:
+        s = socket.socket(socket.AF_INET, kind)
+        try:
+            if kind == socket.SOCK_STREAM:
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            s.bind(("127.0.0.1", port))
+        except OSError as exc:
+            return (f"instance {n}: the {what} port {port} is in use ({exc.strerror}); is instance {n} already "
+                    f"running? Choose another --instance")
+        finally:
+            s.close()
+    return None
 
 
 def pick_cpu(spec: str, instance: int) -> int | None:
@@ -154,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
         log_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         print(f"start_sitl: cannot create log folder {log_dir}: {exc}", file=sys.stderr)
-        return 2
+        return ExitCode.BAD_ARGS
     sim_link = args.sim_link or f"tcp:127.0.0.1:{ids.sim_port(n)}"
     if sim_link.startswith("tcp:"):
         sim_server = "tcpin:" + sim_link[4:]
@@ -162,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
         sim_server = sim_link
     else:
         print(f"start_sitl: --sim-link must be tcp:HOST:PORT or zenoh:PREFIX, not {sim_link!r}", file=sys.stderr)
-        return 2
+        return ExitCode.BAD_ARGS
 
     common = ["--instance", str(n), "--seed", str(args.seed), "--log-dir", str(log_dir)]
     if args.scenario:
@@ -183,6 +280,9 @@ def main(argv: list[str] | None = None) -> int:
         fs_cmd += ["--param", kv]
     if args.signing_key:
         fs_cmd += ["--signing-key", args.signing_key]
+    for url in args.fs_gcs_urls or []:
+        fs_cmd += ["--gcs-url", url]
+    fs_cmd += ["--speed", repr(args.speed)]
 
     run = {
         "seed": args.seed,
@@ -197,6 +297,7 @@ def main(argv: list[str] | None = None) -> int:
         "params_file": args.params,
         "param_set": args.param,
         "signing": bool(args.signing_key),
+        "gcs_urls": args.fs_gcs_urls,
         "cpu": args.cpu,
         "versions": versions(),
         "started_unix_s": time.time(),
@@ -223,10 +324,14 @@ def main(argv: list[str] | None = None) -> int:
           f"scenario {args.scenario or '-'}, {f'CPU {args.cpu}' if args.cpu is not None else 'not pinned'}",
           flush=True)
     print(f"[start_sitl] sim link      : {sim_link}", flush=True)
-    print(f"[start_sitl] GCS (QGC, MAVProxy): udpin:0.0.0.0:{ids.GCS_PORT}   "
-          f"e.g. mavproxy.py --master=udpin:127.0.0.1:{ids.GCS_PORT}", flush=True)
+    if args.fs_gcs_urls:
+        print(f"[start_sitl] GCS link      : {', '.join(args.fs_gcs_urls[:-1])}", flush=True)
+    else:
+        print(f"[start_sitl] GCS (QGC, MAVProxy): udpin:0.0.0.0:{ids.GCS_PORT}   "
+              f"e.g. mavproxy.py --master=udpin:127.0.0.1:{ids.GCS_PORT}", flush=True)
     print(f"[start_sitl] API (MAVSDK, ground CLI): udpin://0.0.0.0:{ids.api_port(n)}   "
-          f"e.g. ground --connect udpin:127.0.0.1:{ids.api_port(n)} status", flush=True)
+          f"e.g. ground --connect udpin:127.0.0.1:{ids.api_port(n)} status; a second client beside it: "
+          f"udpout:127.0.0.1:{ids.api_local_port(n)}", flush=True)
     print(f"[start_sitl] logs          : {log_dir}", flush=True)
 
     rc = 0
@@ -235,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
         while True:
             if stop_reason["signal"] is not None:
                 reason = f"stopped by signal {signal.Signals(stop_reason['signal']).name}"
-                rc = 130 if stop_reason["signal"] == signal.SIGINT else 143
+                rc = ExitCode.INTERRUPTED if stop_reason["signal"] == signal.SIGINT else ExitCode.TERMINATED
                 break
             done = {name: p.poll() for name, p in procs.items()}
             exited = {k: v for k, v in done.items() if v is not None}
@@ -248,15 +353,15 @@ def main(argv: list[str] | None = None) -> int:
                     codes = {name: p.poll() for name, p in procs.items()}
                     if all(c == 0 for c in codes.values()):
                         reason = "run completed"
-                        rc = 0
+                        rc = ExitCode.OK
                     else:
                         bad = [f"{k} exited with {c}" for k, c in codes.items() if c not in (0, None)]
                         still = [k for k, c in codes.items() if c is None]
                         reason = "; ".join(bad + [f"{k} did not stop" for k in still])
-                        rc = 1
+                        rc = ExitCode.FAILED
                 else:
                     reason = "; ".join(f"{k} exited with status {v}" for k, v in exited.items())
-                    rc = 1
+                    rc = ExitCode.FAILED
                 break
             time.sleep(0.05)
     finally:
@@ -273,7 +378,7 @@ def main(argv: list[str] | None = None) -> int:
                     os.killpg(p.pid, signal.SIGKILL)
                 p.wait()
         run["ended_unix_s"] = time.time()
-        run["exit"] = {"status": rc, "reason": reason,
+        run["exit"] = {"status": int(rc), "reason": reason,
                        **{name: p.returncode for name, p in procs.items()}}
         for part, fname in (("sim_config", "sim_config.json"), ("flight_params", "params.json")):
             f = log_dir / fname
@@ -286,8 +391,8 @@ def main(argv: list[str] | None = None) -> int:
             (log_dir / "run.json").write_text(json.dumps(run, indent=2))
         except OSError as exc:
             print(f"[start_sitl] could not write run.json: {exc}", file=sys.stderr)
-    print(f"[start_sitl] {reason} (exit {rc})", file=sys.stderr if rc else sys.stdout, flush=True)
-    return rc
+    print(f"[start_sitl] {reason} (exit {int(rc)})", file=sys.stderr if rc else sys.stdout, flush=True)
+    return int(rc)
 
 
 if __name__ == "__main__":

@@ -19,6 +19,8 @@ import tomllib
 import typing
 from dataclasses import dataclass, field
 
+from protocol.exitcodes import did_you_mean
+
 DEFAULT_CONFIG_PATH = pathlib.Path(__file__).resolve().parent / "config" / "default.toml"
 
 Vec2 = tuple[float, float]
@@ -303,12 +305,13 @@ def _check_cross(cfg: SimConfig) -> None:
 def _merge(raw: dict, extra: dict, origin: str) -> None:
     for sec, kv in extra.items():
         if sec not in raw:
-            raise ConfigError(f"unknown config section '{sec}' in {origin}")
+            raise ConfigError(f"unknown config section '{sec}' in {origin}{did_you_mean(sec, raw)}")
         if not isinstance(kv, dict):
             raise ConfigError(f"config section '{sec}' in {origin} must be a table")
         for k, v in kv.items():
             if k not in raw[sec]:
-                raise ConfigError(f"unknown config key '{sec}.{k}' in {origin}")
+                known = [f"{s}.{kk}" for s, t in raw.items() if isinstance(t, dict) for kk in t]
+                raise ConfigError(f"unknown config key '{sec}.{k}' in {origin}{did_you_mean(f'{sec}.{k}', known)}")
             raw[sec][k] = v
 
 

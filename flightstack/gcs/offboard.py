@@ -2,6 +2,8 @@
 
 - Entry: OFFBOARD can be selected only after setpoints have streamed above 2 Hz for 1 s (no gap > 0.5 s).
 - Loss: in OFFBOARD, no setpoint for COM_OF_LOSS_T (simulated time) -> the commander's offboard-loss failsafe.
+  Above real time the timeout and the entry rule's windows are multiplied by the speed factor (`time_scale`,
+  px4_params.link_loss_scale), as PX4's SITL does, so a script streaming on the wall clock keeps offboard.
 - SET_POSITION_TARGET_LOCAL_NED: per axis a position, a velocity and/or an acceleration (PX4 takes mixed
   axes too), followed through a velocity- and acceleration-limited reference (OffboardFollow).
   yaw and yaw rate optional. NaN in a used field = not set (as PX4); inf anywhere -> message ignored.
@@ -49,8 +51,9 @@ class OffboardTarget:
 
 
 class Offboard:
-    def __init__(self, params) -> None:
+    def __init__(self, params, time_scale: float = 1.0) -> None:
         self.params = params
+        self.time_scale = time_scale  # simulated s per s of the loss rules (px4_params.link_loss_scale)
         self.target: OffboardTarget | None = None
         self.stream_start_us: int | None = None
         self.last_us: int | None = None
@@ -59,23 +62,24 @@ class Offboard:
 
     # --- stream state -------------------------------------------------------------------------------
     def _note(self, t_us: int) -> None:
-        if self.last_us is None or t_us - self.last_us > MAX_GAP_US:
+        if self.last_us is None or t_us - self.last_us > MAX_GAP_US * self.time_scale:
             self.stream_start_us = t_us
         self.last_us = t_us
 
     def entry_ok(self, now_us: int) -> bool:
         return (
             self.last_us is not None
-            and now_us - self.last_us <= MAX_GAP_US
-            and self.last_us - self.stream_start_us >= ENTRY_RATE_WINDOW_US - MAX_GAP_US
-            and now_us - self.stream_start_us >= ENTRY_RATE_WINDOW_US
+            and now_us - self.last_us <= MAX_GAP_US * self.time_scale
+            and self.last_us - self.stream_start_us >= (ENTRY_RATE_WINDOW_US - MAX_GAP_US) * self.time_scale
+            and now_us - self.stream_start_us >= ENTRY_RATE_WINDOW_US * self.time_scale
         )
 
     def signal_ok(self, now_us: int) -> bool:
-        return self.last_us is not None and now_us - self.last_us <= MAX_GAP_US
+        return self.last_us is not None and now_us - self.last_us <= MAX_GAP_US * self.time_scale
 
     def lost(self, now_us: int) -> bool:
-        return self.last_us is None or (now_us - self.last_us) * 1e-6 > self.params.get("COM_OF_LOSS_T")
+        timeout_s = self.params.get("COM_OF_LOSS_T") * self.time_scale
+        return self.last_us is None or (now_us - self.last_us) * 1e-6 > timeout_s
 
     def _warn(self, v, key: str, msg: str) -> None:
         self.ignored += 1
