@@ -200,7 +200,10 @@ def main(argv: list[str] | None = None) -> int:
         log.error("cannot start the vehicle: %s", exc)
         return 2 if isinstance(exc, ValueError) else 3
 
-    _warm_up()
+    from protocol.compile_progress import CompileProgress  # noqa: PLC0415
+
+    with CompileProgress("flightstack"):  # progress lines on stderr while a first start compiles
+        _warm_up()
     url = args.sim_link or f"tcp:127.0.0.1:{ids.sim_port(n)}"
     stop = {"sig": None}
     loop_ref: dict = {}

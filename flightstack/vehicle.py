@@ -139,6 +139,7 @@ class VehicleApp:
         self._cs_vec = np.zeros(N_STATUS)
         self._no_out = np.zeros(_L.NO)
         self.faults: dict[str, int] = {}
+        self._reported_mode: FlightMode | None = None  # the mode the last CURRENT_MODE told
 
     # --- process-loop interface --------------------------------------------------------------------
     @property
@@ -312,6 +313,12 @@ class VehicleApp:
         """Build and send one message by id (REQUEST_MESSAGE). False if we cannot produce it."""
         if msg_id == M.MAVLINK_MSG_ID_PARAM_VALUE:
             return False
+        multi = streams.MULTI_BUILDERS.get(msg_id)
+        if multi is not None:
+            msgs = multi(self, int(param2 or 0))
+            for msg in msgs:
+                self.endpoint.send(msg, link)
+            return bool(msgs)
         b = streams.BUILDERS.get(msg_id)
         if b is None:
             return False
@@ -400,6 +407,9 @@ class VehicleApp:
                 for k, c in enumerate(chunks):
                     self.endpoint.send(M.MAVLink_statustext_message(sev, c, self._text_id, k))
         ob.texts.clear()
+        if self.commander.mode is not self._reported_mode:  # the standard modes protocol: on every change
+            self._reported_mode = self.commander.mode
+            self.endpoint.send(streams.current_mode(self))
         if ob.mission_current_changed:
             ob.mission_current_changed = False
             m = self.missions.mission_current_msg()

@@ -8,6 +8,7 @@ with --json the result is one JSON object on stdout and progress lines are JSON 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
@@ -18,7 +19,7 @@ import time
 from ground import commands, status
 from ground.commands import CommandError, Context, Outcome, Result
 from ground.link import DEFAULT_URL, LinkError, Vehicle, open_transport
-from protocol import missionfiles
+from protocol import ids, missionfiles
 from protocol.keyfile import load_signing_key
 
 EXIT_CODES_HELP = """\
@@ -53,9 +54,12 @@ def _common_options(p: argparse.ArgumentParser, suppress: bool) -> None:
         "--connect",
         metavar="URL",
         default=d(DEFAULT_URL),
-        help="MAVLink link to the vehicle: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
-        "tcpin:HOST:PORT or zenoh:PREFIX (default %(default)s, the API port of instance 0; "
-        "instance N: port 14540+N; the GCS port is 14550 for every instance)"
+        help="MAVLink link to the vehicle: udpin:HOST:PORT (listen; also udp:, udp://, udpin://, HOST:PORT), "
+        "udpout:HOST:PORT (also udpout://), tcp:HOST:PORT (also tcp://, tcpout:), tcpin:HOST:PORT or "
+        "zenoh:PREFIX (default %(default)s, the API port of instance 0; instance N: 14540+N, from N = 10 "
+        "14800+N; the GCS port is 14550 for every instance). When the default port is held by another "
+        "ground command (e.g. `ground watch`), the CLI talks to the vehicle's own API-side port "
+        "udpout:127.0.0.1:14580 instead, which any number of clients share"
         if not suppress
         else argparse.SUPPRESS,
     )
@@ -502,6 +506,45 @@ def emit(args, command: str, result: Result, text: str | None = None) -> int:
     return code
 
 
+# --- what the vehicle is still doing -------------------------------------------------------------------------
+# Modes in which the vehicle goes on acting by itself after the command that started it returned.
+_ACTING = {
+    "AUTO.TAKEOFF": "climbing to the takeoff altitude",
+    "AUTO.MISSION": "flying the mission",
+    "AUTO.RTL": "returning home",
+    "AUTO.LAND": "landing",
+    "CONTACT": "running the contact task",
+    "AUTO.TRAJECTORY": "flying the trajectory",
+    "OFFBOARD": "following offboard setpoints (it holds when they stop)",
+}
+_CONTACT_DOING = {"APPROACH": "approaching the surface", "ENGAGE": "pressing on the surface",
+                  "SLIDE": "sliding along the surface", "RETRACT": "retracting from the surface"}
+
+
+def still_doing(vehicle: Vehicle) -> str | None:
+    """After an interrupted or timed-out command: what the armed vehicle keeps doing by itself and how to stop
+    it, from its newest telemetry (heard for up to 0.3 s more); None when it is disarmed or merely holding."""
+    if vehicle is None or vehicle.heartbeat is None:
+        return None
+    with contextlib.suppress(Exception):  # a dead link: say what the last telemetry said
+        vehicle.run_for(0.3)
+    if not vehicle.armed:
+        return None
+    mode = status.heartbeat_mode(vehicle.heartbeat)
+    doing = _ACTING.get(mode or "")
+    cs = vehicle.latest.get("CONTACT_STATUS")
+    if cs is not None:
+        state = status.CONTACT_STATES.get(cs.state, "")
+        doing = _CONTACT_DOING.get(state, doing)
+    lp = vehicle.latest.get("LOCAL_POSITION_NED")
+    if doing is None and lp is not None and math.hypot(lp.vx, lp.vy, lp.vz) > 0.2:
+        doing = f"moving at {math.hypot(lp.vx, lp.vy, lp.vz):.1f} m/s (flying to its target)"
+    if doing is None:
+        return None
+    stop = "`ground contact retract` (or `ground mode hold`)" if mode == "CONTACT" else "`ground mode hold`"
+    return f"the vehicle is still {doing} in {mode}; stop it with {stop}, or `ground land`"
+
+
 # --- main ---------------------------------------------------------------------------------------------------
 def _command_label(args) -> str:
     parts = [args.command]
@@ -544,10 +587,20 @@ def main(argv: list[str] | None = None) -> int:
         try:
             transport = open_transport(args.connect, args.timeout)
         except LinkError as e:
+            transport, err = None, e
+            if args.connect == DEFAULT_URL and "in use" in str(e):
+                # another ground command holds the API port: talk to the vehicle's API-side port instead
+                # (udpout to 14580+N; the vehicle answers every client that talks to it there)
+                shared = f"udpout:127.0.0.1:{ids.api_local_port(0)}"
+                rep.progress("connect", note=f"{DEFAULT_URL} is in use by another client; using {shared}")
+                with contextlib.suppress(LinkError):
+                    transport = open_transport(shared, args.timeout)
+                    args.connect = shared
+        if transport is None:
             return emit(
                 args,
                 label,
-                Result(Outcome.NO_CONNECTION if e.kind == "no_connection" else Outcome.BAD_ARGS, str(e)),
+                Result(Outcome.NO_CONNECTION if err.kind == "no_connection" else Outcome.BAD_ARGS, str(err)),
             )
         vehicle = Vehicle(transport, target_sysid=args.sysid, signing_key=key, on_statustext=rep.statustext)
         try:
@@ -565,14 +618,29 @@ def main(argv: list[str] | None = None) -> int:
             result, text = _run(args, ctx, prepared, rep)
         except CommandError as e:
             result, text = Result(e.outcome, e.message, e.data), None
+        if result.outcome in (Outcome.TIMEOUT, Outcome.FAILED) and args.command not in ("param", "watch", "status"):
+            _note_still_doing(args, result, vehicle)
         return emit(args, label, result, text)
     except KeyboardInterrupt:
         if args.command == "watch":
             return 0
-        return emit(args, label, Result(Outcome.INTERRUPTED, "interrupted"))
+        result = Result(Outcome.INTERRUPTED, "interrupted")
+        if args.command not in ("param", "status"):
+            _note_still_doing(args, result, vehicle)
+        return emit(args, label, result)
     finally:
         if vehicle is not None:
             vehicle.close()
+
+
+def _note_still_doing(args, result: Result, vehicle) -> None:
+    try:
+        note = still_doing(vehicle)
+    except KeyboardInterrupt:  # a second Ctrl-C: leave now
+        note = None
+    if note:
+        result.message = f"{result.message}; {note}"
+        result.data["still_doing"] = note
 
 
 def _prepare(args):

@@ -27,7 +27,7 @@ MODES: dict[str, tuple[int, int]] = {
     "AUTO.RTL": (ids.PX4_MAIN_AUTO, ids.PX4_AUTO_RTL),
     "AUTO.LAND": (ids.PX4_MAIN_AUTO, ids.PX4_AUTO_LAND),
     "CONTACT": (ids.PX4_MAIN_AUTO, ids.PX4_AUTO_CONTACT),
-    "AUTO.TRAJECTORY": (ids.PX4_MAIN_AUTO, getattr(ids, "PX4_AUTO_TRAJECTORY", 21)),
+    "AUTO.TRAJECTORY": (ids.PX4_MAIN_AUTO, ids.PX4_AUTO_TRAJECTORY),
 }
 ALIASES = {
     "POSITION": "POSCTL",

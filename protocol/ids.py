@@ -96,8 +96,11 @@ PX4_AUTO_LOITER = 3
 PX4_AUTO_MISSION = 4
 PX4_AUTO_RTL = 5
 PX4_AUTO_LAND = 6
-PX4_AUTO_CONTACT = 20  # private sub-mode of AUTO for the contact task (not in PX4)
-PX4_AUTO_TRAJECTORY = 21  # private sub-mode of AUTO for on-board trajectories and scenarios (not in PX4)
+PX4_AUTO_VTOL_TAKEOFF = 10
+PX4_AUTO_EXTERNAL1 = 11  # PX4's external-mode sub-modes (AUTO, EXTERNAL1..8 = 11..18): modes a component adds,
+# named to ground stations through AVAILABLE_MODES (flightstack.gcs.streams.available_modes)
+PX4_AUTO_CONTACT = PX4_AUTO_EXTERNAL1  # the contact task
+PX4_AUTO_TRAJECTORY = PX4_AUTO_EXTERNAL1 + 1  # on-board trajectories and the scenarios (EXTERNAL2)
 
 
 def px4_custom_mode(main: int, sub: int = 0) -> int:

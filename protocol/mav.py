@@ -28,6 +28,11 @@ from pymavlink import mavutil  # noqa: E402
 
 mavutil.set_dialect("aerial_manipulator")
 
+# The standard modes protocol's AVAILABLE_MODES (435) and CURRENT_MODE (436) are in development.xml in pymavlink
+# 2.4.50, not in common.xml: their classes come from pymavlink's generated development module (packed with our
+# encoder, each class carries its own CRC extra); receivers parse them with a dialect that includes them.
+from pymavlink.dialects.v20 import development as standard_modes  # noqa: E402
+
 DIALECT_NAME = "aerial_manipulator"
 
-__all__ = ["dialect", "mavutil", "DIALECT_NAME"]
+__all__ = ["dialect", "mavutil", "DIALECT_NAME", "standard_modes"]

@@ -46,8 +46,27 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--python-steps", action="store_true",
                     help="take every step in Python, without the compiled lockstep loop of --speed 0 (same flight, "
                          "same sim.tlog; for comparison and debugging)")
+    ap.add_argument("--sim-log-rate", type=float, default=1000.0, metavar="HZ",
+                    help="steps per simulated second whose sim-link messages go into sim.tlog: 1000 (default) "
+                         "keeps every step; lower rates keep each 1000/HZ-th step (HZ must divide 1000)")
+    ap.add_argument("--sim-log-max-mb", type=float, default=None, metavar="MB",
+                    help="stop writing sim.tlog (not the run) when it reaches MB megabytes (default: no limit; "
+                         "a warning every GiB)")
     ap.add_argument("--log-level", default="INFO")
     return ap.parse_args(argv)
+
+
+def sim_log_every_us(rate_hz: float) -> int:
+    """The sim.tlog decimation period for --sim-log-rate HZ: 0 (every step) at 1000 Hz, else 1e6 / HZ us, which
+    must be a whole number of 1 ms steps. ValueError otherwise."""
+    if not (0.0 < rate_hz <= 1e6 / ids.SIM_STEP_US):
+        raise ValueError(f"--sim-log-rate must be in (0, {1e6 / ids.SIM_STEP_US:g}] Hz, not {rate_hz:g}")
+    period_us = 1e6 / rate_hz
+    steps = round(period_us / ids.SIM_STEP_US)
+    if abs(steps * ids.SIM_STEP_US - period_us) > 1e-6 * period_us:
+        raise ValueError(f"--sim-log-rate {rate_hz:g} Hz: the period must be a whole number of "
+                         f"{ids.SIM_STEP_US} us steps (e.g. 1000, 500, 250, 200, 100, 50, 10, 1 Hz)")
+    return 0 if steps == 1 else steps * ids.SIM_STEP_US
 
 
 def _jsonable(obj):
@@ -69,6 +88,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.scenario is not None and args.scenario not in ids.SCENARIO_DURATION_S:
         log.error("unknown scenario %r (known: %s)", args.scenario, ", ".join(ids.SCENARIO_DURATION_S))
+        return 2
+    try:
+        log_every_us = sim_log_every_us(args.sim_log_rate)
+    except ValueError as exc:
+        log.error("%s", exc)
+        return 2
+    if args.sim_log_max_mb is not None and not args.sim_log_max_mb > 0:
+        log.error("--sim-log-max-mb must be > 0")
         return 2
 
     # Heavy imports after argument checks so that --help and bad arguments answer at once.
@@ -98,12 +125,15 @@ def main(argv: list[str] | None = None) -> int:
 
     # Compile (or load from numba's cache) every kernel before the link opens, so that no step of the run
     # waits on the compiler: a first-time compile can take longer than the peer's stall timeout.
-    warm = Plant(cfg, np.random.default_rng(0))
-    warm.reset(state0)
-    wire.sensor_frame(warm)
-    fastcodec.warm_up()
-    warm.step(wire.actuators_to_inputs(SimActuatorFrame(0))[0])
-    SimBridge(None, None, sysid=ids.vehicle_sysid(args.instance)).warm_up_compiled(warm)
+    from protocol.compile_progress import CompileProgress  # noqa: PLC0415
+
+    with CompileProgress("sitl"):  # progress lines on stderr while a first start compiles
+        warm = Plant(cfg, np.random.default_rng(0))
+        warm.reset(state0)
+        wire.sensor_frame(warm)
+        fastcodec.warm_up()
+        warm.step(wire.actuators_to_inputs(SimActuatorFrame(0))[0])
+        SimBridge(None, None, sysid=ids.vehicle_sysid(args.instance)).warm_up_compiled(warm)
 
     rngs = np.random.SeedSequence(args.seed).spawn(1)
     plant = Plant(cfg, np.random.default_rng(rngs[0]))
@@ -113,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.log_dir:
         try:
             os.makedirs(args.log_dir, exist_ok=True)
-            tlog = TlogWriter(os.path.join(args.log_dir, "sim.tlog"))
+            tlog = TlogWriter(os.path.join(args.log_dir, "sim.tlog"), every_us=log_every_us,
+                              max_bytes=None if args.sim_log_max_mb is None else int(args.sim_log_max_mb * 1e6))
             with open(os.path.join(args.log_dir, "sim_config.json"), "w") as f:
                 json.dump({"scenario": args.scenario, "seed": args.seed, "config": _jsonable(cfg)}, f, indent=1)
         except OSError as exc:

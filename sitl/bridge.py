@@ -118,7 +118,7 @@ class SimBridge:
                 parsed, raw = self._queue.popleft()
                 act = self._handle(parsed, raw, t_us)
                 if act is not None:
-                    self.flush_tlog()
+                    self.flush_tlog(t_us)
                     return act
             remaining = deadline - time.monotonic()
             if remaining <= 0.0:
@@ -131,7 +131,7 @@ class SimBridge:
                     if act is not None:
                         self.decode_s += time.perf_counter() - t0
                         if act is not _NO_ANSWER:
-                            self.flush_tlog()
+                            self.flush_tlog(t_us)
                             return act
                         continue
                 self._queue.extend(zip(self.parser.feed(data), self.parser.raw, strict=True))
@@ -166,7 +166,8 @@ class SimBridge:
         answer is left to `wait_actuators`, which then starts with any bytes the loop received (after
         `send_rest`, for a frame that went out only in part)."""
         sensors = plant.sensors
-        tlog_fd = self.tlog.fileno() if self.tlog is not None else None
+        # a decimated sim.tlog: the compiled loop writes none (the runner ends its calls before each kept step)
+        tlog_fd = self.tlog.fileno() if self.tlog is not None and self.tlog.every_us <= 0 else None
         rows = lk.noise_rows(plant.t_us, plant.dt_us, n_max)
         reason, done, rows_used, seq, n_tx, sent, n_rx = self._run_kernel(
             plant, n_max, self.link.peer_fd(), -1 if tlog_fd is None else tlog_fd, max(1, int(poll_s * 1000)),
@@ -291,8 +292,11 @@ class SimBridge:
             return None
         return act
 
-    def flush_tlog(self) -> None:
-        """Hand this step's packets (sent and received) to sim.tlog in one system call."""
+    def flush_tlog(self, t_us: int | None = None) -> None:
+        """Hand this step's packets (sent and received) to sim.tlog in one system call (none of them when the
+        step at t_us is not one a decimated sim.tlog keeps: TlogWriter.keeps)."""
+        if self._tlog_buf and self.tlog is not None and t_us is not None and not self.tlog.keeps(t_us):
+            self._tlog_buf = []
         if self._tlog_buf and self.tlog is not None:
             t0 = time.perf_counter()
             self.tlog.write_many(self._tlog_buf)

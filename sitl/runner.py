@@ -126,6 +126,9 @@ class LockstepRunner:
             prof = self.profile
             if started and not pending and cfg.compiled_steps and cfg.speed == 0.0 and self.bridge.compiled_ready():
                 n = lk.steps_ahead(t_us, self.plant.dt_us, cfg.duration_us)
+                tlog = self.bridge.tlog
+                if tlog is not None and tlog.every_us > 0:  # a decimated sim.tlog: its kept steps in Python
+                    n = min(n, tlog.steps_until_kept(t_us, self.plant.dt_us))
                 if n > 0:
                     done, pending, inc = self.bridge.run_compiled(self.plant, n, COMPILED_POLL_S, SLOW_STEP_S)
                     self._count_compiled(done, inc)

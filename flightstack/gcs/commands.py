@@ -275,6 +275,10 @@ class CommandService:
         mid = int(_finite(c.p[0], "message id", 0, 16_777_215))
         if mid == M.MAVLINK_MSG_ID_PARAM_VALUE:
             return DENIED, "Use PARAM_REQUEST_READ for parameters"
+        if mid in streams.MULTI_BUILDERS:
+            index = int(_finite(c.p[1], "index", 0, 255))
+            self._after_ack.append(lambda: self.v.send_now(mid, link, param2=index))
+            return ACCEPTED, None
         if mid not in streams.BUILDERS:
             return UNSUPPORTED, None
         self._after_ack.append(lambda: self.v.send_now(mid, link))

@@ -15,9 +15,11 @@ import math
 
 from flightstack import commander as cmdr
 from protocol import frames
-from protocol.mav import dialect
+from protocol.mav import dialect, standard_modes
 
 M = dialect
+MSG_ID_AVAILABLE_MODES = standard_modes.MAVLINK_MSG_ID_AVAILABLE_MODES  # 435 (development.xml)
+MSG_ID_CURRENT_MODE = standard_modes.MAVLINK_MSG_ID_CURRENT_MODE  # 436
 
 # default intervals (us of simulated time); PX4's "normal" profile where it has one
 DEFAULT_INTERVAL_US: dict[int, int] = {
@@ -38,6 +40,7 @@ DEFAULT_INTERVAL_US: dict[int, int] = {
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1_000_000,
     M.MAVLINK_MSG_ID_CONTACT_STATUS: 100_000,
     M.MAVLINK_MSG_ID_CONTROLLER_STATUS: 100_000,
+    MSG_ID_CURRENT_MODE: 2_000_000,  # the standard modes protocol's nominal 0.5 Hz (and on every change)
 }
 
 # messages that REQUEST_MESSAGE can produce besides the streams
@@ -126,10 +129,52 @@ class StreamSet:
 
 # --- builders -------------------------------------------------------------------------------------------
 def heartbeat(v):
+    """HEARTBEAT with the MAV_TYPE parameter's vehicle type (2, quadrotor, by default), PX4's autopilot id and
+    custom-mode encoding."""
     c = v.commander
     return M.MAVLink_heartbeat_message(
-        M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, c.base_mode(), c.mode.custom_mode, c.system_status, 3
+        int(v.params.get("MAV_TYPE")), M.MAV_AUTOPILOT_PX4, c.base_mode(), c.mode.custom_mode, c.system_status, 3
     )
+
+
+# The modes of the standard modes protocol, in AVAILABLE_MODES order (mode_index = position + 1): the flight
+# mode, its MAV_STANDARD_MODE (0: none, then the name tells it), its name (sent for non-standard modes only, as
+# the protocol asks) and whether a user may select it (the scenarios' Trajectory is entered by command only).
+_SM = M
+MODE_TABLE = (
+    (cmdr.FlightMode.POSCTL, _SM.MAV_STANDARD_MODE_POSITION_HOLD, "Position", True),
+    (cmdr.FlightMode.HOLD, _SM.MAV_STANDARD_MODE_NON_STANDARD, "Hold", True),
+    (cmdr.FlightMode.TAKEOFF, _SM.MAV_STANDARD_MODE_TAKEOFF, "Takeoff", True),
+    (cmdr.FlightMode.LAND, _SM.MAV_STANDARD_MODE_LAND, "Land", True),
+    (cmdr.FlightMode.MISSION, _SM.MAV_STANDARD_MODE_MISSION, "Mission", True),
+    (cmdr.FlightMode.RTL, _SM.MAV_STANDARD_MODE_SAFE_RECOVERY, "Return", True),
+    (cmdr.FlightMode.OFFBOARD, _SM.MAV_STANDARD_MODE_NON_STANDARD, "Offboard", True),
+    (cmdr.FlightMode.CONTACT, _SM.MAV_STANDARD_MODE_NON_STANDARD, "Contact", False),
+    (cmdr.FlightMode.TRAJECTORY, _SM.MAV_STANDARD_MODE_NON_STANDARD, "Trajectory", False),
+)
+_NOT_USER_SELECTABLE = standard_modes.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE
+
+
+def available_modes(v, index: int = 0) -> list:
+    """AVAILABLE_MODES for mode `index` (1-based), or for every mode when index is 0 (MAV_CMD_REQUEST_MESSAGE
+    param2); [] for an index out of range. Contact and Trajectory start by their commands (with their
+    parameters), so they are listed as not user-selectable."""
+    n = len(MODE_TABLE)
+    picks = range(1, n + 1) if index == 0 else ([index] if 1 <= index <= n else [])
+    out = []
+    for k in picks:
+        mode, std, name, selectable = MODE_TABLE[k - 1]
+        out.append(standard_modes.MAVLink_available_modes_message(
+            n, k, std, mode.custom_mode, 0 if selectable else _NOT_USER_SELECTABLE,
+            b"" if std != _SM.MAV_STANDARD_MODE_NON_STANDARD else name.encode("ascii"),
+        ))
+    return out
+
+
+def current_mode(v):
+    mode = v.commander.mode
+    std = next((s for m, s, _n, _u in MODE_TABLE if m is mode), 0)
+    return standard_modes.MAVLink_current_mode_message(std, mode.custom_mode, mode.custom_mode)
 
 
 def sys_status(v):
@@ -399,4 +444,7 @@ BUILDERS = {
     M.MAVLINK_MSG_ID_CONTACT_STATUS: contact_status,
     M.MAVLINK_MSG_ID_CONTROLLER_STATUS: controller_status,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
+    MSG_ID_CURRENT_MODE: current_mode,
 }
+# messages that REQUEST_MESSAGE produces several of, from its param2: builder(vehicle, param2) -> [messages]
+MULTI_BUILDERS = {MSG_ID_AVAILABLE_MODES: available_modes}
