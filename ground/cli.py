@@ -18,8 +18,8 @@ import time
 
 from ground import commands, status
 from ground.commands import CommandError, Context, Outcome, Result
-from ground.link import DEFAULT_URL, LinkError, Vehicle, open_transport
-from protocol import ids, missionfiles
+from ground.link import DEFAULT_URL, LinkError, Vehicle, open_transport, shared_api_route
+from protocol import missionfiles
 from protocol.keyfile import load_signing_key
 
 EXIT_CODES_HELP = """\
@@ -57,9 +57,9 @@ def _common_options(p: argparse.ArgumentParser, suppress: bool) -> None:
         help="MAVLink link to the vehicle: udpin:HOST:PORT (listen; also udp:, udp://, udpin://, HOST:PORT), "
         "udpout:HOST:PORT (also udpout://), tcp:HOST:PORT (also tcp://, tcpout:), tcpin:HOST:PORT or "
         "zenoh:PREFIX (default %(default)s, the API port of instance 0; instance N: 14540+N, from N = 10 "
-        "14800+N; the GCS port is 14550 for every instance). When the default port is held by another "
+        "14800+N; the GCS port is 14550 for every instance). When an instance's API port is held by another "
         "ground command (e.g. `ground watch`), the CLI talks to the vehicle's own API-side port "
-        "udpout:127.0.0.1:14580 instead, which any number of clients share"
+        "udpout:127.0.0.1:14580+N instead, which any number of clients share"
         if not suppress
         else argparse.SUPPRESS,
     )
@@ -588,11 +588,11 @@ def main(argv: list[str] | None = None) -> int:
             transport = open_transport(args.connect, args.timeout)
         except LinkError as e:
             transport, err = None, e
-            if args.connect == DEFAULT_URL and "in use" in str(e):
+            shared = shared_api_route(args.connect) if "in use" in str(e) else None
+            if shared is not None:
                 # another ground command holds the API port: talk to the vehicle's API-side port instead
                 # (udpout to 14580+N; the vehicle answers every client that talks to it there)
-                shared = f"udpout:127.0.0.1:{ids.api_local_port(0)}"
-                rep.progress("connect", note=f"{DEFAULT_URL} is in use by another client; using {shared}")
+                rep.progress("connect", note=f"{args.connect} is in use by another client; using {shared}")
                 with contextlib.suppress(LinkError):
                     transport = open_transport(shared, args.timeout)
                     args.connect = shared

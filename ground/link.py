@@ -22,6 +22,7 @@ import select
 import time
 from collections.abc import Callable
 
+from protocol import ids
 from protocol.mav import dialect, mavutil
 
 log = logging.getLogger(__name__)
@@ -102,6 +103,27 @@ def open_transport(url: str, timeout_s: float = 5.0):
     if url.startswith("zenoh:"):
         raise LinkError("bad_url", "zenoh URLs need protocol.links, which is not available in this checkout")
     return _MavutilTransport(url)
+
+
+def shared_api_route(url: str) -> str | None:
+    """For `udpin` on an instance's API port on this machine (which one client at a time can hold): the route
+    any number of clients share, udpout to the vehicle's own API-side port 14580+N (it answers whoever talks
+    to it there, design.md section 1). None for any other URL."""
+    try:
+        from protocol.links import canonical_url  # noqa: PLC0415
+
+        url = canonical_url(url)
+    except Exception:  # noqa: BLE001 - not a URL this can map
+        return None
+    scheme, _, rest = url.partition("?")[0].partition(":")
+    host, _, port_s = rest.rpartition(":")
+    if scheme != "udpin" or host not in ("127.0.0.1", "0.0.0.0", "localhost") or not port_s.isdigit():
+        return None
+    port = int(port_s)
+    for n in range(ids.MAX_INSTANCE + 1):
+        if ids.api_port(n) == port:
+            return f"udpout:127.0.0.1:{ids.api_local_port(n)}"
+    return None
 
 
 class _Writer:

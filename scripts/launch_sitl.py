@@ -73,6 +73,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument("--params", metavar="FILE", default=None, help="flight-stack parameter file (NAME VALUE)")
     ap.add_argument("--param", metavar="NAME=VALUE", action="append", default=[],
                     help="one flight-stack parameter, e.g. DOB_EN=0 (repeatable)")
+    ap.add_argument("--sim-log-rate", type=float, default=1000.0, metavar="HZ",
+                    help="steps per simulated second kept in sim.tlog: 1000 (default, every step: about 2.7 GB "
+                         "per simulated hour) or a rate whose period is whole ms, e.g. 100 (one step in 10)")
+    ap.add_argument("--sim-log-max-mb", type=float, default=None, metavar="MB",
+                    help="stop writing sim.tlog (the run goes on) at MB megabytes (default: no limit; a "
+                         "warning at every GiB)")
     ap.add_argument("--cpu", default="auto", metavar="auto|none|K",
                     help="run both processes on one CPU: K, or auto (CPU number instance mod the CPUs this "
                          "process may use; nothing on a single-CPU machine), or none (let the kernel place "
@@ -96,6 +102,14 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         args.fs_gcs_urls = flightstack_gcs_urls(args.gcs_url, args.instance)
     except ValueError as exc:
         ap.error(str(exc))
+    from sitl.__main__ import sim_log_every_us  # noqa: PLC0415
+
+    try:
+        sim_log_every_us(args.sim_log_rate)
+    except ValueError as exc:
+        ap.error(str(exc))
+    if args.sim_log_max_mb is not None and not args.sim_log_max_mb > 0:
+        ap.error("--sim-log-max-mb must be > 0")
     for problem in (check_config(args), ports_in_use(args.instance, args.sim_link)):
         if problem:
             ap.error(problem)
@@ -271,6 +285,9 @@ def main(argv: list[str] | None = None) -> int:
         sitl_cmd += ["--sim-config", args.sim_config]
     for kv in args.sim_set:
         sitl_cmd += ["--sim-set", kv]
+    sitl_cmd += ["--sim-log-rate", repr(args.sim_log_rate)]
+    if args.sim_log_max_mb is not None:
+        sitl_cmd += ["--sim-log-max-mb", repr(args.sim_log_max_mb)]
     fs_cmd = [sys.executable, "-m", "flightstack", *common, "--sim-link", sim_link]
     if args.mission:
         fs_cmd += ["--mission", args.mission]
@@ -298,6 +315,8 @@ def main(argv: list[str] | None = None) -> int:
         "param_set": args.param,
         "signing": bool(args.signing_key),
         "gcs_urls": args.fs_gcs_urls,
+        "sim_log_rate_hz": args.sim_log_rate,
+        "sim_log_max_mb": args.sim_log_max_mb,
         "cpu": args.cpu,
         "versions": versions(),
         "started_unix_s": time.time(),

@@ -5,7 +5,7 @@
    force within 0.2 N of the target while sliding.
 2. The same mission from the shipped `.plan` file with `mission run --arm`, started on the ground.
 
-Instance 97 (API port 14637, GCS port 14647; 93, 89 if its ports are taken), 127.0.0.1 only; every process
+Instance 97 (API port 14897, ids.api_port; 93, 89 if its ports are taken), 127.0.0.1 only; every process
 started here is stopped.
 GROUND_E2E_SPEED sets the simulator's --speed (default 2; the machine may run it slower).
 """
