@@ -20,6 +20,7 @@ from ground import commands, status
 from ground.commands import CommandError, Context, Outcome, Result
 from ground.link import DEFAULT_URL, LinkError, Vehicle, open_transport, shared_api_route
 from protocol import missionfiles
+from protocol.exitcodes import did_you_mean
 from protocol.keyfile import load_signing_key
 
 EXIT_CODES_HELP = """\
@@ -537,8 +538,13 @@ def still_doing(vehicle: Vehicle) -> str | None:
         state = status.CONTACT_STATES.get(cs.state, "")
         doing = _CONTACT_DOING.get(state, doing)
     lp = vehicle.latest.get("LOCAL_POSITION_NED")
+    pt = vehicle.latest.get("POSITION_TARGET_LOCAL_NED")
+    if doing is None and lp is not None and pt is not None:
+        away = math.dist((lp.x, lp.y, lp.z), (pt.x, pt.y, pt.z))
+        if math.isfinite(away) and away > 0.3:
+            doing = f"flying to its target, {away:.1f} m away"
     if doing is None and lp is not None and math.hypot(lp.vx, lp.vy, lp.vz) > 0.2:
-        doing = f"moving at {math.hypot(lp.vx, lp.vy, lp.vz):.1f} m/s (flying to its target)"
+        doing = f"moving at {math.hypot(lp.vx, lp.vy, lp.vz):.1f} m/s"
     if doing is None:
         return None
     stop = "`ground contact retract` (or `ground mode hold`)" if mode == "CONTACT" else "`ground mode hold`"
@@ -646,7 +652,8 @@ def _note_still_doing(args, result: Result, vehicle) -> None:
 def _prepare(args):
     """Everything checkable before connecting: files parse, names are known. CommandError otherwise."""
     if args.command == "mode" and status.mode_lookup(args.name) is None:
-        raise CommandError(Outcome.BAD_ARGS, f"unknown mode {args.name!r}; known: {', '.join(status.MODES)}")
+        near = did_you_mean(args.name, [*status.MODES, *status.ALIASES])
+        raise CommandError(Outcome.BAD_ARGS, f"unknown mode {args.name!r}{near}; known: {', '.join(status.MODES)}")
     if args.command == "mission" and args.action in ("upload", "run"):
         try:
             mission = missionfiles.load(args.file)
@@ -782,7 +789,8 @@ def _param(args, ctx: Context, prepared) -> tuple[Result, str | None]:
         ln, n = unknown[0]
         raise CommandError(
             Outcome.BAD_FILE,
-            f"{args.file}: line {ln}: the vehicle has no parameter {n} ({len(unknown)} unknown; nothing set)",
+            f"{args.file}: line {ln}: the vehicle has no parameter {n}{did_you_mean(n, params)} "
+            f"({len(unknown)} unknown; nothing set)",
             {"unknown": [n for _l, n in unknown]},
         )
     changed, failed = [], []

@@ -77,7 +77,7 @@ def test_after_a_timeout_or_ctrl_c_the_cli_says_what_the_vehicle_still_does(sitl
     ok(ground(s.api, "--json", "param", "set", "COM_DISARM_PRFLT", "60"), "param set")
     ok(ground(s.api, "--json", "arm"), "arm")
     ok(ground(s.api, "--json", "takeoff", "2"), "takeoff")
-    r = ground(s.api, "--json", "--wait-timeout", "2", "goto", "40", "0", "-2")
+    r = ground(s.api, "--json", "--wait-timeout", "4", "goto", "40", "0", "-2")
     assert r.returncode == ExitCode.TIMEOUT, r.stderr
     res = json.loads(r.stdout)
     assert "still" in res.get("still_doing", ""), res
@@ -92,3 +92,8 @@ def test_after_a_timeout_or_ctrl_c_the_cli_says_what_the_vehicle_still_does(sitl
     assert "interrupted; the vehicle is still" in err and "ground mode hold" in err, err
     ok(ground(s.api, "--json", "mode", "hold"), "mode hold")
     ok(ground(s.api, "--json", "land"), "land")
+
+
+def test_unknown_mode_suggests_the_nearest():
+    r = ground("udpin:127.0.0.1:1", "mode", "poscl")  # checked before connecting
+    assert r.returncode == ExitCode.BAD_ARGS and "did you mean POSCTL" in r.stderr, r.stderr
