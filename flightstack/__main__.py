@@ -1,8 +1,9 @@
 """The flight-stack process: `am-flightstack` or `python -m flightstack`.
 
 Connects to the simulator's sim link (TCP 4560+instance, retrying, or zenoh), runs one control tick per
-sensor frame in lockstep, and serves ground stations on the GCS link (UDP: to 14550 from 18570+N, to
-14540+N from 14580+N; answers whoever talks to it). Writes gcs.tlog and params.json into --log-dir.
+sensor frame in lockstep, and serves ground stations on the GCS link (UDP: to 14550 from 18570+N, or where
+--gcs-url says, and to the API port 14540+N (N >= 10: 14800+N, protocol.ids.api_port) from 14580+N; answers
+whoever talks to it). Writes gcs.tlog and params.json into --log-dir.
 
 Exit status: 0 when the run completed (--duration or the scenario's end), 1 when the simulator was lost,
 stalled or never seen, 2 on bad arguments, parameter files or names (the message names them), 130/143 on

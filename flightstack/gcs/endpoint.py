@@ -1,7 +1,8 @@
 """The GCS link of the flight stack: UDP sockets toward ground stations and APIs (design.md section 1).
 
 PX4's conventions: the vehicle sends to `127.0.0.1:14550` (GCS, the same for every instance) from local port
-`18570+i` and to `127.0.0.1:14540+i` (API) from `14580+i`, and answers whoever talks to it. Every address
+`18570+i` and to `127.0.0.1:14540+i` (API; from i = 10 `14800+i`, protocol.ids.api_port) from `14580+i`, and
+answers whoever talks to it. Every address
 that sends a valid MAVLink frame becomes a peer of that link (at most MAX_PEERS, least recently heard dropped
 first), so several ground stations can share one port. Broadcast messages (no target_system, or 0: telemetry,
 STATUSTEXT, PARAM_VALUE) go to the link's default remote and to all its peers; a message addressed to a system
