@@ -44,6 +44,7 @@ class SimHarness:
         scenario: str | None = None,
         gcs_urls=None,
         mission_file: str | None = None,
+        link_speed: float = 1.0,
     ) -> None:
         self.instance = instance
         self.speed = speed
@@ -67,6 +68,7 @@ class SimHarness:
                     log_dir=log_dir,
                     signing_key=signing_key,
                     mission_file=mission_file,
+                    speed=link_speed,  # the speed factor the link-loss timeouts scale by (a run's --speed)
                 )
                 self.instance = inst
                 break
