@@ -630,7 +630,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         if args.command == "watch":
             return 0
-        result = Result(Outcome.INTERRUPTED, "interrupted")
+        result = Result(Outcome.INTERRUPTED, "Ctrl-C")
         if args.command not in ("param", "status"):
             _note_still_doing(args, result, vehicle)
         return emit(args, label, result)

@@ -84,12 +84,22 @@ def test_after_a_timeout_or_ctrl_c_the_cli_says_what_the_vehicle_still_does(sitl
     assert "ground mode hold" in res["still_doing"] and "ground land" in res["still_doing"]
     # Ctrl-C while it flies back
     p = subprocess.Popen([PY, "-m", "ground", "--connect", s.api, "goto", "-40", "0", "-2"], cwd=ROOT, env=ENV,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)
-    p.send_signal(signal.SIGINT)
-    _out, err = p.communicate(timeout=30)
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        seen = []
+        for line in p.stderr:  # Ctrl-C once it is under way (reported as "flying")
+            seen.append(line)
+            if "ground goto: flying" in line:
+                break
+        time.sleep(2.0)
+        p.send_signal(signal.SIGINT)
+        err = "".join(seen) + p.stderr.read()
+        p.wait(60)
+    finally:
+        if p.poll() is None:
+            p.kill()
     assert p.returncode == ExitCode.INTERRUPTED, err
-    assert "interrupted; the vehicle is still" in err and "ground mode hold" in err, err
+    assert "interrupted: Ctrl-C; the vehicle is still" in err and "ground mode hold" in err, err
     ok(ground(s.api, "--json", "mode", "hold"), "mode hold")
     ok(ground(s.api, "--json", "land"), "land")
 

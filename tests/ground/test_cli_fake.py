@@ -719,7 +719,9 @@ def test_params(fake, capsys, tmp_path):
     rc, _, err = run(fake, "param", "set", "NTSM_K1", "99", capsys=capsys)
     assert rc == 4 and "out of range" in err and fake.params["NTSM_K1"][0] == 2.25
     rc, _, err = run(fake, "param", "get", "NOPE", capsys=capsys, timeout=1)
-    assert rc == 1 and "no parameter NOPE" in err
+    assert rc == 2 and "no parameter NOPE" in err  # a bad argument (protocol/exitcodes.py), found from the list
+    rc, _, err = run(fake, "param", "set", "NTSM_K", "1", capsys=capsys, timeout=1)
+    assert rc == 2 and "did you mean NTSM_K1?" in err
 
     saved = tmp_path / "p.params"
     rc, _, _ = run(fake, "param", "save", str(saved), capsys=capsys)
