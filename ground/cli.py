@@ -27,13 +27,16 @@ EXIT_CODES_HELP = """\
 exit codes:
   0    the vehicle acknowledged the command AND did it (reached the altitude, position, mode, force, ...)
   1    failed: accepted, but the vehicle did not do it (task failed, disarmed, left the mission, ...)
-  2    bad arguments (usage error, unknown command, unknown mode or trajectory)
+  2    bad arguments (usage error, unknown command, mode, trajectory or parameter name: the nearest names are
+       suggested), a connection string that is not one
   3    no connection: no heartbeat within --timeout, or the vehicle went silent
   4    denied: COMMAND_ACK / MISSION_ACK not accepted, or a parameter value refused (the vehicle's reason
        from its ACK and STATUSTEXT is printed)
   5    timed out: accepted, but not done within the time allowed (--wait-timeout), or a request unanswered
   6    bad file: a mission or parameter file that cannot be read or parsed (nothing is sent)
   130  interrupted (Ctrl-C)
+The same scheme as start_sitl.sh and `ground log` (protocol/exitcodes.py). After 130 or 5, when the vehicle
+goes on by itself (flying to a target, sliding, a mission), the reason says so and how to stop it.
 A one-line reason goes to stderr on every non-zero exit; --json prints a result object on stdout
 ({"ok", "outcome", "exit_code", "command", "message", ...}).
 """
@@ -544,7 +547,8 @@ def still_doing(vehicle: Vehicle) -> str | None:
         if math.isfinite(away) and away > 0.3:
             doing = f"flying to its target, {away:.1f} m away"
     if doing is None and lp is not None and math.hypot(lp.vx, lp.vy, lp.vz) > 0.2:
-        doing = f"moving at {math.hypot(lp.vx, lp.vy, lp.vz):.1f} m/s"
+        toward = " to its target" if mode in ("AUTO.LOITER", "POSCTL") else ""
+        doing = f"flying{toward} at {math.hypot(lp.vx, lp.vy, lp.vz):.1f} m/s"
     if doing is None:
         return None
     stop = "`ground contact retract` (or `ground mode hold`)" if mode == "CONTACT" else "`ground mode hold`"

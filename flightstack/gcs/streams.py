@@ -140,17 +140,16 @@ def heartbeat(v):
 # The modes of the standard modes protocol, in AVAILABLE_MODES order (mode_index = position + 1): the flight
 # mode, its MAV_STANDARD_MODE (0: none, then the name tells it), its name (sent for non-standard modes only, as
 # the protocol asks) and whether a user may select it (the scenarios' Trajectory is entered by command only).
-_SM = M
 MODE_TABLE = (
-    (cmdr.FlightMode.POSCTL, _SM.MAV_STANDARD_MODE_POSITION_HOLD, "Position", True),
-    (cmdr.FlightMode.HOLD, _SM.MAV_STANDARD_MODE_NON_STANDARD, "Hold", True),
-    (cmdr.FlightMode.TAKEOFF, _SM.MAV_STANDARD_MODE_TAKEOFF, "Takeoff", True),
-    (cmdr.FlightMode.LAND, _SM.MAV_STANDARD_MODE_LAND, "Land", True),
-    (cmdr.FlightMode.MISSION, _SM.MAV_STANDARD_MODE_MISSION, "Mission", True),
-    (cmdr.FlightMode.RTL, _SM.MAV_STANDARD_MODE_SAFE_RECOVERY, "Return", True),
-    (cmdr.FlightMode.OFFBOARD, _SM.MAV_STANDARD_MODE_NON_STANDARD, "Offboard", True),
-    (cmdr.FlightMode.CONTACT, _SM.MAV_STANDARD_MODE_NON_STANDARD, "Contact", False),
-    (cmdr.FlightMode.TRAJECTORY, _SM.MAV_STANDARD_MODE_NON_STANDARD, "Trajectory", False),
+    (cmdr.FlightMode.POSCTL, M.MAV_STANDARD_MODE_POSITION_HOLD, "Position", True),
+    (cmdr.FlightMode.HOLD, M.MAV_STANDARD_MODE_NON_STANDARD, "Hold", True),
+    (cmdr.FlightMode.TAKEOFF, M.MAV_STANDARD_MODE_TAKEOFF, "Takeoff", True),
+    (cmdr.FlightMode.LAND, M.MAV_STANDARD_MODE_LAND, "Land", True),
+    (cmdr.FlightMode.MISSION, M.MAV_STANDARD_MODE_MISSION, "Mission", True),
+    (cmdr.FlightMode.RTL, M.MAV_STANDARD_MODE_SAFE_RECOVERY, "Return", True),
+    (cmdr.FlightMode.OFFBOARD, M.MAV_STANDARD_MODE_NON_STANDARD, "Offboard", True),
+    (cmdr.FlightMode.CONTACT, M.MAV_STANDARD_MODE_NON_STANDARD, "Contact", False),
+    (cmdr.FlightMode.TRAJECTORY, M.MAV_STANDARD_MODE_NON_STANDARD, "Trajectory", False),
 )
 _NOT_USER_SELECTABLE = standard_modes.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE
 
@@ -166,7 +165,7 @@ def available_modes(v, index: int = 0) -> list:
         mode, std, name, selectable = MODE_TABLE[k - 1]
         out.append(standard_modes.MAVLink_available_modes_message(
             n, k, std, mode.custom_mode, 0 if selectable else _NOT_USER_SELECTABLE,
-            b"" if std != _SM.MAV_STANDARD_MODE_NON_STANDARD else name.encode("ascii"),
+            b"" if std != M.MAV_STANDARD_MODE_NON_STANDARD else name.encode("ascii"),
         ))
     return out
 
