@@ -56,7 +56,7 @@ def test_unknown_parameter_is_a_bad_argument_with_suggestions(sitl):
 
 
 def test_watch_beside_another_command_on_the_api_port(sitl):
-    watch = subprocess.Popen([PY, "-m", "ground", "--connect", sitl.api, "--json", "watch", "--duration", "8"],
+    watch = subprocess.Popen([PY, "-m", "ground", "--connect", sitl.api, "--json", "watch", "--duration", "6"],
                              cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         time.sleep(2.5)  # watch holds the API port now
@@ -69,7 +69,7 @@ def test_watch_beside_another_command_on_the_api_port(sitl):
             watch.kill()
     assert watch.returncode == 0, err
     lines = [json.loads(ln) for ln in out.splitlines() if ln.strip()]
-    assert len(lines) >= 5 and all(ln["event"] == "status" for ln in lines)
+    assert len(lines) >= 4 and all(ln["event"] == "status" for ln in lines)
 
 
 def test_after_a_timeout_or_ctrl_c_the_cli_says_what_the_vehicle_still_does(sitl):

@@ -6,6 +6,7 @@ GCS link where it says; instance 10's API port is not the GCS port. Real process
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import json
 import socket
 import subprocess
@@ -19,6 +20,9 @@ from protocol.mav import dialect, mavutil
 from tests.system.procs import ROOT, Procs, env, wait_exit
 
 START = ROOT / "scripts" / "start_sitl.sh"
+_spec = importlib.util.spec_from_file_location("launch_sitl", ROOT / "scripts" / "launch_sitl.py")
+LAUNCHER = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(LAUNCHER)
 
 
 def start_sitl(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess:
@@ -42,12 +46,26 @@ def start_sitl(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProce
         (["--no-such-option"], "unrecognized arguments"),
     ],
 )
-def test_bad_arguments_exit_2_before_anything_starts(tmp_path, args, says):
+def test_bad_arguments_exit_2_before_anything_starts(tmp_path, capsys, args, says):
+    """In-process (the launcher's own main), to keep the suite fast; two cases below go through the script."""
+    log_dir = tmp_path / "run"
+    with pytest.raises(SystemExit) as e:
+        LAUNCHER.main(["--log-dir", str(log_dir), "--instance", "41", *args])
+    out, err = capsys.readouterr()
+    assert e.value.code == ExitCode.BAD_ARGS, err
+    assert says in err, err
+    assert "[start_sitl]" not in out + err  # no banner: nothing was started
+    assert not log_dir.exists()
+
+
+@pytest.mark.parametrize(("args", "says"), [(["--param", "NOPE=1"], "unknown parameter 'NOPE'"),
+                                             (["--sim-set", "foo.bar=1"], "unknown config section 'foo'")])
+def test_bad_arguments_through_start_sitl_sh(tmp_path, args, says):
     log_dir = tmp_path / "run"
     r = start_sitl("--log-dir", str(log_dir), "--instance", "41", *args)
     assert r.returncode == ExitCode.BAD_ARGS, r.stderr
     assert says in r.stderr, r.stderr
-    assert "[start_sitl]" not in r.stdout + r.stderr  # no banner: nothing was started
+    assert "[start_sitl]" not in r.stdout + r.stderr
     assert not log_dir.exists()
 
 
