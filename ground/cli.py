@@ -421,6 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("file", metavar="FILE")
 
     _add_log_parser(sub)
+    from ground.campaign.cli import add_campaign_parser  # noqa: PLC0415 - campaigns (ground/campaign/)
+
+    add_campaign_parser(sub)
     return parser
 
 
@@ -519,6 +522,8 @@ def main(argv: list[str] | None = None) -> int:
         format="%(name)s: %(message)s",
         stream=sys.stderr,
     )
+    if args.command == "campaign":
+        return int(args.campaign_func(args))
     label = _command_label(args)
     if args.command == "log":
         func = getattr(args, "func", None)
