@@ -35,6 +35,7 @@ for _p in (ROOT, HERE):
 
 SENSOR_PROFILES = ("ideal",)  # the simulator's sensor profiles (design.md 9: lab/outdoor do not exist yet)
 _WARM = False
+_Z_INDEX = 0  # index of pos_ned_m[2] in the sensor vector (set on first use)
 
 
 def sim_overrides(sim: dict) -> list[str]:
@@ -122,33 +123,157 @@ def warm_up() -> None:
     _WARM = True
 
 
-def run(inputs: dict, log_dir: str) -> dict:
-    """One run; writes `log_dir/sim.tlog` and returns its metrics (flattened `log analyze` output)."""
-    os.makedirs(log_dir, exist_ok=True)
-    if inputs["kind"] == "mission":
-        end = _run_mission(inputs, log_dir)
-    else:
-        end = _run_scenario(inputs, log_dir)
-    from ground.logs.analyze import AnalysisConfig, analyze_file
+def run(inputs: dict, log_dir: str, keep_log=None) -> dict:
+    """One run; returns {"metrics": `log analyze` output (dict), "end": reason, "log": sim.tlog or ""}.
 
-    tlog = os.path.join(log_dir, "sim.tlog")
-    if not os.path.exists(tlog):
-        return {"metrics": {}, "end": end}
+    keep_log(metrics, end) -> bool decides, once the metrics are known, whether the run's sim.tlog is
+    written into log_dir (default: always). Mission runs always write theirs (the processes do)."""
+    from ground.logs.analyze import AnalysisConfig, analyze, analyze_file
+
     ft = inputs.get("force_target_n")
     cfg = AnalysisConfig(force_target_n=None if ft is None else float(ft))
-    res = analyze_file(tlog, cfg, keep_series=False).to_dict()
-    return {"metrics": res, "end": end}
+    tlog = os.path.join(log_dir, "sim.tlog")
+    if inputs["kind"] == "mission":
+        os.makedirs(log_dir, exist_ok=True)
+        end = _run_mission(inputs, log_dir)
+        if not os.path.exists(tlog):
+            return {"metrics": {}, "end": end, "log": ""}
+        return {"metrics": analyze_file(tlog, cfg, keep_series=False).to_dict(), "end": end, "log": tlog}
+    rec = simulate(inputs)
+    metrics = analyze(rec.tlog_data(tlog), cfg, keep_series=False).to_dict()
+    if keep_log is None or keep_log(metrics, rec.end):
+        os.makedirs(log_dir, exist_ok=True)
+        rec.write_tlog(tlog)
+        with open(os.path.join(log_dir, "run.json"), "w") as fh:
+            json.dump({"inputs": inputs, "end": rec.end}, fh, indent=1)
+        return {"metrics": metrics, "end": rec.end, "log": tlog}
+    return {"metrics": metrics, "end": rec.end, "log": ""}
 
 
-def _run_scenario(inputs: dict, log_dir: str) -> str:
-    """The closed loop of scripts/closed_loop.py, each step's sim-link messages packed into sim.tlog."""
+class Records:
+    """What crossed the sim link in each step of an in-process run: the simulator's sensor frames, the flight
+    stack's CONTROLLER_STATUS values (flightstack.status layout) and actuator frames, with the wall time."""
+
+    def __init__(self, n: int) -> None:
+        from flightstack.status import N_STATUS
+        from protocol.fastcodec import SENSOR_VECTOR_LEN
+        from protocol.simlink import N_CONTROLS
+
+        self.n = 0  # steps recorded
+        self.sensor = np.zeros((n, SENSOR_VECTOR_LEN))  # protocol.fastcodec sensor vectors (wire frames)
+        self.status = np.zeros((n, N_STATUS))  # flightstack.status CONTROLLER_STATUS values
+        self.controls = np.zeros((n, N_CONTROLS))  # HIL_ACTUATOR_CONTROLS.controls (float32 values)
+        self.act_time_us = np.zeros(n, dtype=np.uint64)
+        self.act_mode_flags = np.zeros((n, 2), dtype=np.int64)
+        self.wall_us = np.zeros(n, dtype=np.uint64)
+        self.end = "completed"
+
+    def tlog_data(self, path: str):
+        """The records as ground.logs.reader.TlogData: the columns the reader decodes from the sim.tlog that
+        write_tlog writes (message layouts from the reader's schemas, i.e. pymavlink's classes; the
+        frame-to-message map from protocol.codec.SENSOR_FRAME_FIELDS / SENSOR_FRAME_CONSTANTS, the tables
+        the sim link's own encoder is generated from). tests/campaign checks both give the same analysis."""
+        from ground.logs.reader import SCHEMA_BY_NAME, MessageColumns, ReadStats, TlogData
+        from protocol import codec, ids
+        from protocol.fastcodec import SENSOR_VECTOR_SLICES
+
+        n = self.n
+        sysid = ids.vehicle_sysid(0)
+        cols: dict[str, dict] = {m: {} for m in codec.SENSOR_FRAME_MESSAGES}
+        sv = self.sensor[:n]
+        t_us = sv[:, SENSOR_VECTOR_SLICES["time_usec"][0]].astype(np.uint64)
+        for name, (msg, fields) in codec.SENSOR_FRAME_FIELDS.items():
+            if name == "time_usec":
+                continue
+            o, w = SENSOR_VECTOR_SLICES[name]
+            v = sv[:, o : o + w] if w else sv[:, o]
+            if isinstance(fields, str):
+                cols[msg][fields] = v
+            else:
+                for j, fld in enumerate(fields):
+                    cols[msg][fld] = v[:, j]
+        for (msg, fld), k in codec.SENSOR_FRAME_CONSTANTS.items():
+            cols[msg][fld] = np.broadcast_to(np.asarray(k, dtype=np.float64), (n, *np.shape(k)))
+        for msg in codec.SENSOR_FRAME_MESSAGES:
+            cols[msg]["time_usec"] = t_us
+        # CONTROLLER_STATUS: the status vector is the message's fields in XML order, arrays flattened
+        st = self.status[:n]
+        cs, i = {}, 0
+        schema = SCHEMA_BY_NAME["CONTROLLER_STATUS"]
+        for fld in schema.fieldnames:
+            shape = schema.dtype[fld].shape
+            w = shape[0] if shape else 1
+            cs[fld] = st[:, i : i + w] if shape else st[:, i]
+            i += w
+        cs["time_usec"] = t_us
+        cols["CONTROLLER_STATUS"] = cs
+        cols["HIL_ACTUATOR_CONTROLS"] = {
+            "time_usec": self.act_time_us[:n],
+            "controls": self.controls[:n],
+            "mode": self.act_mode_flags[:n, 0],
+            "flags": self.act_mode_flags[:n, 1],
+        }
+        messages = {}
+        stats = ReadStats()
+        wall = self.wall_us[:n].copy()
+        for msg, fields in cols.items():
+            schema = SCHEMA_BY_NAME[msg]
+            typed = {k: np.ascontiguousarray(v, dtype=schema.dtype[k].base) for k, v in fields.items()}
+            compid = ids.SIM_COMPID if msg in codec.SENSOR_FRAME_MESSAGES else ids.VEHICLE_COMPID
+            messages[msg] = MessageColumns(schema, typed, wall, np.full(n, sysid, np.uint8),
+                                           np.full(n, compid, np.uint8))  # fmt: skip
+            stats.counts[msg] = n
+        stats.records = stats.decoded = n * len(messages)
+        return TlogData(path, stats, messages)
+
+    def write_tlog(self, path: str) -> None:
+        """The records as a real sim.tlog: the bytes the simulator and the flight stack send each other
+        (protocol.codec), one record per message, stamped with each step's wall time."""
+        import struct
+
+        from protocol import codec, ids
+        from protocol.fastcodec import sensor_frame_from_vector
+        from protocol.simlink import SimActuatorFrame
+
+        sysid = ids.vehicle_sysid(0)
+        ss_sim, ss_fs = codec.SeqState(sysid, ids.SIM_COMPID), codec.SeqState(sysid, ids.VEHICLE_COMPID)
+        ts = struct.Struct(">Q").pack
+        out = bytearray()
+        for k in range(self.n):
+            stamp = ts(int(self.wall_us[k]))
+            data = codec.encode_sensor_frame(sensor_frame_from_vector(self.sensor[k]), ss_sim)
+            i = 0
+            while i < len(data):  # one tlog record per message, as the simulator's bridge writes them
+                ln = data[i + 1] + 12  # unsigned MAVLink 2: header 10 + payload + crc 2
+                out += stamp + data[i : i + ln]
+                i += ln
+            v = self.status[k].tolist()
+            out += stamp + codec.pack_controller_status(ss_fs, int(v[0]), v[1:4], v[4:7], v[7:10], v[10:16],
+                                                        v[16:19], v[19:22], v[22:26], int(v[26]), int(v[27]))
+            act = SimActuatorFrame(int(self.act_time_us[k]), tuple(self.controls[k].tolist()),
+                                   int(self.act_mode_flags[k, 0]), int(self.act_mode_flags[k, 1]))  # fmt: skip
+            out += stamp + codec.encode_actuator_frame(act, ss_fs)
+        with open(path, "wb") as fh:
+            fh.write(out)
+
+
+def simulate(inputs: dict) -> Records:
+    """The closed loop of scripts/closed_loop.py for the inputs' duration, recording each step's sim-link
+    values (Records). Ends early, as "diverged", when the position stops being finite or leaves 10 km."""
+    global _Z_INDEX
+    import gc
+    import time
+
     import closed_loop
 
-    from flightstack.status import N_STATUS, YAW_INDEX, status_into
-    from protocol import codec, frames, ids
-    from protocol.tlog import TlogWriter
+    from flightstack.status import YAW_INDEX, status_into
+    from protocol import frames
+    from protocol.fastcodec import SENSOR_VECTOR_SLICES
     from sitl import wire
 
+    if inputs.get("sensors", "ideal") not in SENSOR_PROFILES:
+        raise ValueError(f"sensor profile {inputs['sensors']!r} does not exist")
+    _Z_INDEX = SENSOR_VECTOR_SLICES["pos_ned_m"][0] + 2
     warm_up()
     loop = closed_loop.build(
         inputs["scenario"],
@@ -159,47 +284,40 @@ def _run_scenario(inputs: dict, log_dir: str) -> str:
     )
     n = int(round(float(inputs["duration_s"]) * 1e6 / loop.plant.dt_us))
     p, sched = loop.plant, loop.scheduler
-    sysid = ids.vehicle_sysid(0)
-    ss_sim, ss_fs = codec.SeqState(sysid, ids.SIM_COMPID), codec.SeqState(sysid, ids.VEHICLE_COMPID)
-    cs = np.zeros(N_STATUS)
+    rec = Records(n)
+    sv, st, ctl, at, amf, wall = rec.sensor, rec.status, rec.controls, rec.act_time_us, rec.act_mode_flags, rec.wall_us
     no_out = np.zeros(1)
-    sensor_frame, on_frame, step_plant = wire.sensor_frame, sched.on_sensor_frame, wire.step_with_actuators
-    enc_sensor, enc_act, pack_cs = codec.encode_sensor_frame, codec.encode_actuator_frame, codec.pack_controller_status
-    tlog = TlogWriter(os.path.join(log_dir, "sim.tlog"))
-    buf: list[bytes] = []
-    end = "completed"
+    sensor_vec, on_vec, step_plant = wire.sensor_frame_vector, sched.on_sensor_vector, wire.step_with_actuators
+    wrap = frames.wrap_pi
+    now_ns = time.time_ns
+    gc_was = gc.isenabled()
+    gc.disable()  # nothing here makes cycles; the collector would walk the growing records for nothing
     try:
-        for _ in range(n):
-            frame = sensor_frame(p, True)
-            act = on_frame(frame)
+        for k in range(n):
+            v = sv[k]
+            sensor_vec(p, v, True)
+            act = on_vec(v)
             out = sched.last_output
+            t_us = act.time_usec
             if out is None:
-                status_into(frame.time_usec, sched.setpoint_vector, no_out, False, 0, cs)
+                status_into(t_us, sched.setpoint_vector, no_out, False, 0, st[k])
             else:
-                status_into(frame.time_usec, sched.setpoint_vector, out.vec, True, out.dob_enabled_mask, cs)
-                cs[YAW_INDEX] = frames.wrap_pi(cs[YAW_INDEX])
-            v = cs.tolist()
-            data = enc_sensor(frame, ss_sim)
-            i = 0
-            while i < len(data):  # one tlog record per message, as the simulator's bridge writes them
-                ln = data[i + 1] + 12  # unsigned MAVLink 2: header 10 + payload + crc 2
-                buf.append(data[i : i + ln])
-                i += ln
-            buf.append(pack_cs(ss_fs, int(v[0]), v[1:4], v[4:7], v[7:10], v[10:16], v[16:19], v[19:22], v[22:26],
-                               int(v[26]), int(v[27])))  # fmt: skip
-            buf.append(enc_act(act, ss_fs))
-            if len(buf) >= 3000:
-                tlog.write_many(buf)
-                buf.clear()
+                status_into(t_us, sched.setpoint_vector, out.vec, True, out.dob_enabled_mask, st[k])
+                st[k, YAW_INDEX] = wrap(st[k, YAW_INDEX])
+            ctl[k] = act.controls
+            at[k] = t_us
+            amf[k, 0] = act.mode
+            amf[k, 1] = act.flags
+            wall[k] = now_ns() // 1000
             step_plant(p, act)
-            if not np.isfinite(frame.pos_ned_m[2]) or abs(frame.pos_ned_m[2]) > 1e4:
-                end = "diverged"
+            rec.n = k + 1
+            if not abs(v[_Z_INDEX]) < 1e4:  # NaN too
+                rec.end = "diverged"
                 break
     finally:
-        if buf:
-            tlog.write_many(buf)
-        tlog.close()
-    return end
+        if gc_was:
+            gc.enable()
+    return rec
 
 
 def _run_mission(inputs: dict, log_dir: str) -> str:

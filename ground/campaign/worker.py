@@ -86,6 +86,10 @@ def pick_metrics(analysis: dict, metrics: dict[str, str]) -> dict[str, float]:
     return out
 
 
+def _holds(v: float, lo: float | None, hi: float | None) -> bool:
+    return math.isfinite(v) and (lo is None or v >= lo) and (hi is None or v <= hi)
+
+
 def execute(task: dict) -> dict:
     """Run one task and return its results row (never raises: a failure is a row with its reason).
 
@@ -97,21 +101,29 @@ def execute(task: dict) -> dict:
     inputs = dict(task["inputs"])
     if inputs.get("kind") == "mission":
         inputs["instance"] = instance()
+
+    def passes(m: dict, end_reason: str) -> bool:
+        return end_reason == "completed" and all(_holds(m.get(label, math.nan), lo, hi)
+                                                 for label, lo, hi in task["criteria"])  # fmt: skip
+
+    def keep_log(analysis: dict, end_reason: str) -> bool:
+        return task["keep"] == "all" or (task["keep"] == "failures" and
+                                         not passes(pick_metrics(analysis, task["metrics"]), end_reason))
+
+    log_path = ""
     try:
-        res = runner().run(inputs, log_dir)
+        res = runner().run(inputs, log_dir, keep_log)
         end = res["end"]
         metrics = pick_metrics(res["metrics"], task["metrics"])
+        log_path = res["log"]
     except Exception as exc:  # noqa: BLE001 - a run that raises is a failed run with its reason, not a lost campaign
         log.exception("run %s failed", task["run_id"])
         end = f"error: {type(exc).__name__}: {exc}"
-    ok = end == "completed"
-    for label, lo, hi in task["criteria"]:
-        v = metrics.get(label, math.nan)
-        if not math.isfinite(v) or (lo is not None and v < lo) or (hi is not None and v > hi):
-            ok = False
+    ok = passes(metrics, end)
     keep = task["keep"] == "all" or (task["keep"] == "failures" and not ok)
     if not keep:
         shutil.rmtree(log_dir, ignore_errors=True)
+        log_path = ""
     return {
         "run_id": task["run_id"],
         "seed": task["seed"],
@@ -120,6 +132,6 @@ def execute(task: dict) -> dict:
         "passed": ok,
         "end": end,
         "wall_s": time.perf_counter() - t0,
-        "log": log_dir if keep else "",
+        "log": os.path.dirname(log_path) if log_path else "",
         "worker": os.getpid(),
     }
