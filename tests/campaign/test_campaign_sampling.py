@@ -1,0 +1,70 @@
+"""Each run's inputs come from the spec alone: grids crossed, draws per grid point, Latin hypercube strata."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ground.campaign.sampling import build_runs, run_inputs
+from ground.campaign.spec import parse_spec
+
+SPEC = """\
+[campaign]
+scenario = "paper-sim3"
+runs = 50
+seed = 11
+sampler = "{sampler}"
+
+[vary]
+"sim.body.mass_kg" = {{ uniform = [-0.1, 0.1], relative = true }}
+"param.NTSM_X_LAM" = {{ loguniform = [1.0, 100.0] }}
+"sim.disturbance.gust_peak_w_m_s[1]" = {{ normal = [0.0, 1.0], clip = [-2.0, 2.0] }}
+"param.DOB_EN" = {{ grid = [0, 1] }}
+"""
+
+KNOWN_SIM = {"body.mass_kg": 2.05, "disturbance.gust_peak_w_m_s": [0.0, 0.0, 0.0]}
+KNOWN_PARAMS = {"NTSM_X_LAM": 5.0, "DOB_EN": 1}
+
+
+def _runs(sampler="lhs"):
+    return build_runs(parse_spec(SPEC.format(sampler=sampler), "s.toml", KNOWN_SIM, KNOWN_PARAMS))
+
+
+def test_grid_times_draws_and_deterministic():
+    a, b = _runs(), _runs()
+    assert len(a) == 100 and [r["run_id"] for r in a] == list(range(100))
+    assert a == b
+    assert {r["values"]["param.DOB_EN"] for r in a[:50]} == {0} and {r["values"]["param.DOB_EN"] for r in a[50:]} == {1}
+    assert len({r["seed"] for r in a}) == 100  # every run its own seed
+
+
+def test_ranges_and_relative_scaling():
+    for r in _runs("random"):
+        v = r["values"]
+        assert 2.05 * 0.9 <= v["sim.body.mass_kg"] <= 2.05 * 1.1
+        assert 1.0 <= v["param.NTSM_X_LAM"] <= 100.0
+        assert -2.0 <= v["sim.disturbance.gust_peak_w_m_s[1]"] <= 2.0
+
+
+def test_latin_hypercube_one_draw_per_stratum():
+    runs = _runs("lhs")[:50]
+    m = np.array([r["values"]["sim.body.mass_kg"] for r in runs])
+    u = (m / 2.05 - 0.9) / 0.2
+    assert sorted(np.floor(u * 50).astype(int).tolist()) == list(range(50))
+    lam = np.log10([r["values"]["param.NTSM_X_LAM"] for r in runs]) / 2.0
+    assert sorted(np.floor(lam * 50).astype(int).tolist()) == list(range(50))
+
+
+def test_seed_changes_draws():
+    s2 = SPEC.replace("seed = 11", "seed = 12")
+    a = _runs()
+    b = build_runs(parse_spec(s2.format(sampler="lhs"), "s.toml", KNOWN_SIM, KNOWN_PARAMS))
+    assert a[0]["values"] != b[0]["values"]
+
+
+def test_run_inputs_split_by_kind():
+    spec = parse_spec(SPEC.format(sampler="lhs"), "s.toml", KNOWN_SIM, KNOWN_PARAMS)
+    inp = run_inputs(spec, _runs()[0])
+    assert inp["kind"] == "scenario" and inp["scenario"] == "paper-sim3"
+    assert set(inp["sim"]) == {"body.mass_kg", "disturbance.gust_peak_w_m_s[1]"}
+    assert set(inp["param"]) == {"NTSM_X_LAM", "DOB_EN"}
+    assert inp["force_target_n"] == 4.0
