@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -211,6 +212,10 @@ def parse_spec(text: str, path: str = "<spec>", known_sim: dict | None = None, k
         kind, target = "mission", c["mission"]
         if not isinstance(target, str) or not target:
             raise err("campaign.mission", "campaign.mission must be a file name")
+        target = _find_mission(target, path)
+        if target is None:
+            raise err("campaign.mission", f"mission file {c['mission']!r} not found (looked beside the spec, in "
+                      "the current folder and in the checkout)")  # fmt: skip
     variant = c.get("variant", "NTSM+DOB")
     if variant not in VARIANTS:
         raise err("campaign.variant", f"unknown variant {variant!r} (known: {', '.join(VARIANTS)})")
@@ -268,6 +273,21 @@ def parse_spec(text: str, path: str = "<spec>", known_sim: dict | None = None, k
         duration_s=duration, runs=runs, seed=seed, sampler=sampler, force_target_n=ft,
         quantities=tuple(quantities), metrics=dict(metrics), criteria=tuple(criteria), tune=tune, lines=lines,
     )  # fmt: skip
+
+
+CHECKOUT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def _find_mission(name: str, spec_path: str) -> str | None:
+    """A mission file's absolute path: as given, else beside the spec, in the current folder, in the
+    checkout (so that the copy of the spec in a results folder finds the same file)."""
+    if os.path.isabs(name):
+        return name if os.path.isfile(name) else None
+    for base in (os.path.dirname(os.path.abspath(spec_path)), os.getcwd(), CHECKOUT):
+        p = os.path.join(base, name)
+        if os.path.isfile(p):
+            return os.path.abspath(p)
+    return None
 
 
 def _number(v, err, key: str) -> float:
