@@ -197,9 +197,10 @@ def open_engine(workers: int | None = None, scheduler: str | None = None, n_task
 
 def run_campaign(spec: CampaignSpec, out_dir: str, workers: int | None = None, scheduler: str | None = None,
                  keep: str = "failures", progress: bool = True, limit: int | None = None,
-                 on_row: Callable[[dict], None] | None = None) -> dict:  # fmt: skip
+                 on_row: Callable[[dict], None] | None = None, engine=None) -> dict:  # fmt: skip
     """Run (or resume) a campaign into out_dir. Returns {"runs", "done_before", "ran", "passed", "rows"}.
-    limit: run at most this many of the missing runs (for tests and partial runs)."""
+    limit: run at most this many of the missing runs (for tests and partial runs); engine: an open engine
+    (open_engine) to use and leave open, instead of one opened and closed here."""
     if keep not in KEEP:
         raise SpecError(f"keep-logs must be one of {', '.join(KEEP)}")
     runs = build_runs(spec)
@@ -216,7 +217,9 @@ def run_campaign(spec: CampaignSpec, out_dir: str, workers: int | None = None, s
     by_id = {t["run_id"]: t for t in tasks}
     try:
         if tasks:
-            engine = open_engine(workers, scheduler, len(tasks))
+            own = engine is None
+            if own:
+                engine = open_engine(workers, scheduler, len(tasks))
             try:
                 for row in engine.rows(tasks):
                     writer.write(row, by_id[row["run_id"]]["inputs"])
@@ -226,7 +229,8 @@ def run_campaign(spec: CampaignSpec, out_dir: str, workers: int | None = None, s
                     if on_row is not None:
                         on_row(row)
             finally:
-                engine.close()
+                if own:
+                    engine.close()
     finally:
         prog.finish()
         writer.close()
