@@ -24,6 +24,9 @@ def add_campaign_parser(sub) -> None:
         help="Monte Carlo campaigns, sweeps and gain tuning (run, replay, tune, summary)",
         description="Many runs from one TOML spec: scenarios in the in-process closed loop, missions through "
         "the real processes. The spec's format is in ground/campaign/spec.py (and README.md).",
+        epilog="Exit codes: 0 done (replay: the same metrics to the bit), 1 some runs failed their criteria or "
+        "are missing (run) or the replay differed, 2 bad spec or arguments (nothing ran), 6 bad results "
+        "folder, 130 interrupted.",
         formatter_class=fmt,
     )
     csub = p.add_subparsers(dest="action", metavar="ACTION", required=True)

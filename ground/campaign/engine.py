@@ -78,13 +78,17 @@ class Progress:
         self.stream = stream or sys.stderr
         self.enabled = enabled
         self.t0 = time.monotonic()
+        self.t_first: float | None = None  # the first row: the rate leaves out the pool's start
         self._last = 0.0
         self._last_decile = -1
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
 
     def line(self) -> str:
-        el = time.monotonic() - self.t0
-        rate = self.new / el if el > 0 else 0.0
+        now = time.monotonic()
+        if self.new >= 2 and self.t_first is not None and now > self.t_first:
+            rate = (self.new - 1) / (now - self.t_first)
+        else:
+            rate = self.new / (now - self.t0) if now > self.t0 else 0.0
         left = self.total - self.done
         eta = left / rate if rate > 0 else float("nan")
         frac = self.done / self.total if self.total else 1.0
@@ -95,6 +99,8 @@ class Progress:
                 f"ETA {eta_s}")  # fmt: skip
 
     def update(self, passed: bool) -> None:
+        if self.t_first is None:
+            self.t_first = time.monotonic()
         self.done += 1
         self.new += 1
         self.passed += bool(passed)
@@ -129,6 +135,9 @@ class LocalEngine:
     SITL instance number; kept for several batches (tuning)."""
 
     def __init__(self, workers: int) -> None:
+        # one thread per worker process: the workers are the parallelism (BLAS pools would oversubscribe)
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
         ctx = multiprocessing.get_context("spawn")
         self._slots = ctx.Queue()
         for i in range(workers):

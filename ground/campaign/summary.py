@@ -96,7 +96,8 @@ def write_summary(out_dir: str, spec: CampaignSpec, results: str | None = None) 
         "<!doctype html><html><head><meta charset='utf-8'><title>Campaign "
         f"{html.escape(spec.name)}</title><style>body{{font-family:sans-serif;margin:2em;max-width:1200px}}"
         "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}"
-        "th{background:#eee}.fail{color:#b00}.pass{color:#070}img{max-width:100%}</style></head><body>",
+        "th{background:#eee}.fail{color:#b00}.pass{color:#070}img{max-width:100%}"
+        "code.cmd{white-space:nowrap;font-size:85%}</style></head><body>",
         f"<h1>Campaign {html.escape(spec.name)}</h1>",
         f"<p>{html.escape(spec.kind)} <b>{html.escape(spec.target)}</b>"
         + (f" ({html.escape(spec.variant)})" if spec.kind == "scenario" else "")
@@ -170,11 +171,14 @@ def write_summary(out_dir: str, spec: CampaignSpec, results: str | None = None) 
             axes[0][0].set_ylabel(label, fontsize=8)
             parts.append(f"<img alt='scatter {html.escape(label)}' src='{_png(fig)}'>")
 
-    parts.append("<h2>Worst runs</h2><table id='worst'><tr><th>run</th><th>passed</th><th>end</th>"
+    parts.append("<h2>Worst runs</h2><div style='overflow-x:auto'><table id='worst'>"
+                 "<tr><th>run</th><th>passed</th><th>end</th>"
                  + "".join(f"<th>{html.escape(q.name)}</th>" for q in spec.quantities)
                  + "".join(f"<th>{html.escape(m)}</th>" for m in spec.metrics)
                  + "<th>log</th><th>replay</th></tr>")  # fmt: skip
-    res_arg = os.path.relpath(results, os.getcwd()) if os.path.isabs(results) else results
+    res_arg = os.path.dirname(results) or "."
+    if os.path.isabs(res_arg) and not os.path.relpath(res_arg).startswith(".."):
+        res_arg = os.path.relpath(res_arg)
     for i in worst_runs(spec, t):
         rid = t["run_id"][i]
         logd = t["log"][i]
@@ -182,15 +186,15 @@ def write_summary(out_dir: str, spec: CampaignSpec, results: str | None = None) 
         if tlog and os.path.exists(tlog):
             link = f"<a href='{html.escape(os.path.relpath(tlog, out_dir))}'>sim.tlog</a>"
         else:
-            link = "(not kept: replay writes it)"
+            link = "not kept"
         cmd = f"ground campaign replay {res_arg} {rid} --log-dir replay-{rid}"
         cls = "pass" if t["passed"][i] else "fail"
         parts.append(f"<tr><td>{rid}</td><td class='{cls}'>{'yes' if t['passed'][i] else 'no'}</td>"
                      f"<td>{html.escape(t['end'][i])}</td>"
                      + "".join(f"<td>{_fmt(t[f'in.{q.name}'][i])}</td>" for q in spec.quantities)
                      + "".join(f"<td>{_fmt(t[f'm.{m}'][i])}</td>" for m in spec.metrics)
-                     + f"<td>{link}</td><td><code>{html.escape(cmd)}</code></td></tr>")  # fmt: skip
-    parts.append("</table></body></html>")
+                     + f"<td>{link}</td><td><code class='cmd'>{html.escape(cmd)}</code></td></tr>")  # fmt: skip
+    parts.append("</table></div></body></html>")
     path = os.path.join(out_dir, SUMMARY_HTML)
     with open(path, "w", encoding="utf-8") as fh:
         fh.write("\n".join(parts))

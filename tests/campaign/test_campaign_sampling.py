@@ -68,3 +68,16 @@ def test_run_inputs_split_by_kind():
     assert set(inp["sim"]) == {"body.mass_kg", "disturbance.gust_peak_w_m_s[1]"}
     assert set(inp["param"]) == {"NTSM_X_LAM", "DOB_EN"}
     assert inp["force_target_n"] == 4.0
+
+
+def test_progress_line_has_eta_and_running_pass_rate():
+    import io
+
+    from ground.campaign.engine import Progress
+
+    s = io.StringIO()
+    p = Progress(10, already=2, stream=s)
+    for ok in (True, False, True, True):
+        p.update(ok)
+    text = s.getvalue()
+    assert "6/10" in text and "pass  75.0 %" in text and "ETA" in text
