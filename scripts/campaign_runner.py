@@ -35,22 +35,24 @@ for _p in (ROOT, HERE):
 
 SENSOR_PROFILES = ("ideal",)  # the simulator's sensor profiles (design.md 9: lab/outdoor do not exist yet)
 _WARM = False
+_DEFAULTS: dict | None = None  # the default simulator configuration as a dict (vector elements start from it)
 _Z_INDEX = 0  # index of pos_ned_m[2] in the sensor vector (set on first use)
 
 
 def sim_overrides(sim: dict) -> list[str]:
     """`section.key=value` strings (sitl.params.parse_override) of the varied simulator values. A key with an
     index, `section.key[i]`, sets one element of a vector over the default configuration's vector."""
+    global _DEFAULTS
     from sitl.params import load_sim_config, to_dict
 
-    base = None
+    base = _DEFAULTS
     vectors: dict[str, list] = {}
     out = []
     for key, value in sim.items():
         if key.endswith("]") and "[" in key:
             name, idx = key[:-1].split("[")
             if base is None:
-                base = to_dict(load_sim_config(None, []))
+                base = _DEFAULTS = to_dict(load_sim_config(None, []))
             sec, k = name.split(".")
             vec = vectors.setdefault(name, list(base[sec][k]))
             vec[int(idx)] = value

@@ -64,7 +64,7 @@ def build_runs(spec: CampaignSpec) -> list[dict]:
                 values[q.name] = v
             for j, q in enumerate(cont):
                 values[q.name] = float(cols[j][k])
-            seed = values.pop("seed", None)
+            seed = values.get("seed")  # the run's own seed when the spec varies it (kept as an input column)
             out.append({"run_id": rid, "seed": int(seed) if seed is not None else run_seed(spec.seed, rid),
                         "values": values})  # fmt: skip
     return out

@@ -81,3 +81,10 @@ def test_progress_line_has_eta_and_running_pass_rate():
         p.update(ok)
     text = s.getvalue()
     assert "6/10" in text and "pass  75.0 %" in text and "ETA" in text
+
+
+def test_seed_grid_is_the_runs_seed():
+    text = SPEC.format(sampler="random").replace('"param.DOB_EN" = { grid = [0, 1] }', '"seed" = { grid = [7, 8] }')
+    runs = build_runs(parse_spec(text, "s.toml", KNOWN_SIM, KNOWN_PARAMS))
+    assert [r["seed"] for r in runs[:50]] == [7] * 50 and [r["seed"] for r in runs[50:]] == [8] * 50
+    assert runs[0]["values"]["seed"] == 7
