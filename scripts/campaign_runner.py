@@ -114,15 +114,16 @@ def known_params() -> dict[str, float]:
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) the plant's and the controller's kernels once in this process:
-    one short closed-loop run."""
+    """Compile (or load from numba's cache) the kernels a run uses, once in this process: one 10-step run
+    through the same path as every run (simulate, then the analysis of its records)."""
     global _WARM
     if _WARM:
         return
-    import closed_loop
-
-    closed_loop.build("paper-sim3").run(0.01, record=False)
     _WARM = True
+    from ground.logs.analyze import analyze
+
+    rec = simulate({"kind": "scenario", "scenario": "paper-sim3", "duration_s": 0.01, "seed": 0})
+    analyze(rec.tlog_data("warm-up"), keep_series=False)
 
 
 def run(inputs: dict, log_dir: str, keep_log=None) -> dict:

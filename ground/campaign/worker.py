@@ -16,6 +16,8 @@ import shutil
 import sys
 import time
 
+from ground.campaign.spec import Criterion
+
 log = logging.getLogger(__name__)
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent.parent
@@ -86,10 +88,6 @@ def pick_metrics(analysis: dict, metrics: dict[str, str]) -> dict[str, float]:
     return out
 
 
-def _holds(v: float, lo: float | None, hi: float | None) -> bool:
-    return math.isfinite(v) and (lo is None or v >= lo) and (hi is None or v <= hi)
-
-
 def execute(task: dict) -> dict:
     """Run one task and return its results row (never raises: a failure is a row with its reason).
 
@@ -102,9 +100,10 @@ def execute(task: dict) -> dict:
     if inputs.get("kind") == "mission":
         inputs["instance"] = instance()
 
+    criteria = [Criterion(label, lo, hi) for label, lo, hi in task["criteria"]]
+
     def passes(m: dict, end_reason: str) -> bool:
-        return end_reason == "completed" and all(_holds(m.get(label, math.nan), lo, hi)
-                                                 for label, lo, hi in task["criteria"])  # fmt: skip
+        return end_reason == "completed" and all(c.holds(m.get(c.metric, math.nan)) for c in criteria)
 
     def keep_log(analysis: dict, end_reason: str) -> bool:
         return task["keep"] == "all" or (task["keep"] == "failures" and
