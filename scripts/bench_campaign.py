@@ -59,17 +59,17 @@ def campaign_wall(runs: int, workers: int, tmp: str, out_dir: str | None) -> dic
     return {"runs": res["ran"], "passed": res["passed"], "wall_s": wall, "run_wall_median_s": statistics.median(walls)}
 
 
-def throughput(engine, runs: int, seed: int, tmp: str) -> float:
-    """Wall seconds for `runs` runs on an open, warm engine."""
+def throughput(engine, runs: int, seed: int, tmp: str) -> tuple[float, float]:
+    """(wall seconds, the workers' CPU seconds) for `runs` runs on an open, warm engine."""
     from ground.campaign.engine import run_campaign
 
     spec = _spec(runs, seed, tmp)
     out = os.path.join(tmp, f"eff-{seed}")
     t0 = time.perf_counter()
-    run_campaign(spec, out, keep="none", progress=False, engine=engine)
+    res = run_campaign(spec, out, keep="none", progress=False, engine=engine)
     dt = time.perf_counter() - t0
     shutil.rmtree(out, ignore_errors=True)
-    return dt
+    return dt, sum(r["cpu_s"] for r in res["rows"])
 
 
 def main() -> int:
@@ -97,17 +97,28 @@ def main() -> int:
         try:
             throughput(e1, 2, 99, tmp)  # both pools started and warmed before timing
             throughput(e2, 4, 98, tmp)
-            t1, t2 = [], []
+            t1, t2, c1, c2 = [], [], [], []
             for k in range(args.repeats):
-                t1.append(throughput(e1, args.eff_runs, 100 + k, tmp))
-                t2.append(throughput(e2, args.eff_runs, 100 + k, tmp))
-                print(f"repeat {k}: 1 worker {t1[-1]:.2f} s, 2 workers {t2[-1]:.2f} s", file=sys.stderr)
+                w, c = throughput(e1, args.eff_runs, 100 + k, tmp)
+                t1.append(w)
+                c1.append(c)
+                w, c = throughput(e2, args.eff_runs, 100 + k, tmp)
+                t2.append(w)
+                c2.append(c)
+                print(f"repeat {k}: 1 worker {t1[-1]:.2f} s (CPU {c1[-1]:.2f} s), 2 workers {t2[-1]:.2f} s "
+                      f"(CPU {c2[-1]:.2f} s)", file=sys.stderr)  # fmt: skip
         finally:
             e1.close()
             e2.close()
         m1, m2 = statistics.median(t1), statistics.median(t2)
         out["efficiency"] = {"runs": args.eff_runs, "t1_s": t1, "t2_s": t2, "t1_median_s": m1, "t2_median_s": m2,
-                             "speedup": m1 / m2, "efficiency": m1 / (2 * m2)}  # fmt: skip
+                             "speedup": m1 / m2, "efficiency": m1 / (2 * m2),
+                             "cpu1_s": c1, "cpu2_s": c2,
+                             # CPU seconds the workers got per wall second (2.0 = both cores all the time)
+                             "cpu_share_1": statistics.median(c / t for c, t in zip(c1, t1, strict=True)),
+                             "cpu_share_2": statistics.median(c / t for c, t in zip(c2, t2, strict=True)),
+                             # CPU seconds per run on 2 workers over 1 (1.0 = no interference between them)
+                             "cpu_per_run_ratio": statistics.median(c2) / statistics.median(c1)}  # fmt: skip
     out["load_avg_at_end"] = os.getloadavg()
     if args.json:
         print(json.dumps(out, indent=2))
@@ -122,6 +133,8 @@ def main() -> int:
         print(f"parallel efficiency ({e['runs']} runs, medians of {args.repeats} alternated): 1 worker "
               f"{e['t1_median_s']:.2f} s, 2 workers {e['t2_median_s']:.2f} s: speedup {e['speedup']:.2f}, "
               f"efficiency {100 * e['efficiency']:.0f} % (target >= 85 %)")  # fmt: skip
+        print(f"  the workers got {e['cpu_share_1']:.2f} CPU (1 worker) and {e['cpu_share_2']:.2f} CPUs (2 workers) "
+              f"per wall second; CPU per run on 2 workers / on 1: {e['cpu_per_run_ratio']:.2f}")  # fmt: skip
         print(f"load average at start {out['load_avg_at_start'][0]:.1f}, at end {out['load_avg_at_end'][0]:.1f} "
               f"on {out['cpus']} CPUs (shared with other sessions)")  # fmt: skip
     return 0

@@ -94,6 +94,7 @@ def execute(task: dict) -> dict:
     task: run_id, seed, values, inputs (runner inputs), metrics {label: path}, criteria [(label, min, max)],
     log_dir, keep ("all" | "failures" | "none")."""
     t0 = time.perf_counter()
+    c0 = time.process_time()
     log_dir = task["log_dir"]
     end, metrics = "error", {k: math.nan for k in task["metrics"]}
     inputs = dict(task["inputs"])
@@ -131,6 +132,7 @@ def execute(task: dict) -> dict:
         "passed": ok,
         "end": end,
         "wall_s": time.perf_counter() - t0,
+        "cpu_s": time.process_time() - c0,  # this worker's CPU time for the run (not in the table)
         "log": os.path.dirname(log_path) if log_path else "",
         "worker": os.getpid(),
     }
