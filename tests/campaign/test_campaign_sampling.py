@@ -88,3 +88,21 @@ def test_seed_grid_is_the_runs_seed():
     runs = build_runs(parse_spec(text, "s.toml", KNOWN_SIM, KNOWN_PARAMS))
     assert [r["seed"] for r in runs[:50]] == [7] * 50 and [r["seed"] for r in runs[50:]] == [8] * 50
     assert runs[0]["values"]["seed"] == 7
+
+
+def test_wilson_interval_and_spearman():
+    import math
+
+    from ground.campaign.summary import spearman, wilson_interval
+
+    # Wilson score interval, z = 1.95996: (p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)
+    k, n, z = 8, 10, 1.959963984540054
+    p = k / n
+    c = (p + z * z / (2 * n)) / (1 + z * z / n)
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    lo, hi = wilson_interval(k, n)
+    assert abs(lo - (c - h)) < 1e-12 and abs(hi - (c + h)) < 1e-12
+    assert all(math.isnan(v) for v in wilson_interval(0, 0))  # no runs, no interval
+    x = np.arange(20.0)
+    assert spearman(x, x**3)[0] == 1.0 and spearman(x, -np.exp(x))[0] == -1.0
+    assert math.isnan(spearman(x, np.ones(20))[0])
