@@ -106,3 +106,9 @@ def test_toml_syntax_error_names_the_line(tmp_path):
 def test_missing_file():
     with pytest.raises(SpecError, match="cannot read"):
         load("/nonexistent/spec.toml")
+
+
+@pytest.mark.parametrize("name", ["sim3_robustness.toml", "sim3_tune.toml"])
+def test_shipped_specs_load(name):
+    spec = load(str(ROOT / "ground" / "campaign" / "specs" / name))
+    assert spec.kind == "scenario" and spec.target == "paper-sim3" and spec.metrics
