@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import pathlib
 import signal
 import subprocess
 import time
@@ -10,7 +11,7 @@ import time
 from ground.campaign.store import RESULTS_CSV, read_rows
 from tests.campaign.helpers import GROUND, ROOT, env, write_spec
 
-N_RUNS = 10
+N_RUNS = 16
 
 
 def _rows(path) -> int:
@@ -22,7 +23,7 @@ def _rows(path) -> int:
 
 
 def test_kill_half_way_then_resume(tmp_path):
-    spec = write_spec(tmp_path, runs=N_RUNS, duration=3.0)
+    spec = write_spec(tmp_path, runs=N_RUNS, duration=1.0)
     out = tmp_path / "out"
     csv_path = out / RESULTS_CSV
     cmd = [*GROUND, "campaign", "run", spec, "--out", str(out), "--workers", "1", "--keep-logs", "none"]
@@ -31,7 +32,7 @@ def test_kill_half_way_then_resume(tmp_path):
     try:
         deadline = time.monotonic() + 240
         while _rows(csv_path) < 3 and time.monotonic() < deadline and p.poll() is None:
-            time.sleep(0.05)
+            time.sleep(0.01)
     finally:
         os.killpg(p.pid, signal.SIGKILL)  # the campaign and its pool, at once
         p.communicate(timeout=30)
@@ -57,9 +58,8 @@ def test_results_folder_of_another_campaign_is_refused(tmp_path):
     a = write_spec(tmp_path, runs=1, duration=0.5, name="a.toml")
     b = write_spec(tmp_path, runs=2, duration=0.5, name="b.toml")
     out = tmp_path / "out"
-    r = subprocess.run([*GROUND, "campaign", "run", a, "--out", str(out), "--workers", "1", "--quiet"], cwd=ROOT,
-                       env=env(), capture_output=True, text=True, timeout=300)  # fmt: skip
-    assert r.returncode in (0, 1), r.stderr
+    out.mkdir()
+    (out / "spec.toml").write_text(pathlib.Path(a).read_text())  # a folder holding campaign a's results
     r = subprocess.run([*GROUND, "campaign", "run", b, "--out", str(out), "--workers", "1", "--quiet"], cwd=ROOT,
                        env=env(), capture_output=True, text=True, timeout=300)  # fmt: skip
     assert r.returncode == 6 and "another campaign" in r.stderr

@@ -12,7 +12,7 @@ SPEC = """\
 [campaign]
 name = "tiny-tune"
 scenario = "paper-sim3"
-duration_s = 3.0
+duration_s = 2.5
 seed = 4
 
 [vary]
