@@ -94,3 +94,12 @@ def quat_to_rot(q: Quat | list[float]) -> tuple[Vec3, Vec3, Vec3]:
         (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
         (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
     )
+
+
+FLIP_D = (1.0, -1.0, -1.0)  # the diagonal of D
+
+
+def flip_rows(a):
+    """Rows of 3-vectors, an (n, 3) numpy array (positions, velocities, forces, torques, or Euler angles as
+    (phi, -theta, -psi) without wrapping), between NWU/FLU and NED/FRD: a D. A new array; units unchanged."""
+    return a * FLIP_D

@@ -284,6 +284,14 @@ class GcsLink:
         self.transport.close()
 
 
+def _sent_key(frame: bytes) -> bytes:
+    """What makes a sent frame the same message on another link: source ids, message id and payload (not the
+    sequence number, CRC or signature, which are per link)."""
+    if frame[0] == 0xFD:  # MAVLink 2: len, incompat, compat, seq, sysid, compid, msgid[3], payload
+        return bytes(frame[5 : 10 + frame[1]])
+    return bytes(frame[3 : 6 + frame[1]])  # MAVLink 1: len, seq, sysid, compid, msgid, payload
+
+
 class GcsEndpoint:
     """All GCS links of the vehicle, the tlog of everything they carry, and signing."""
 
@@ -315,6 +323,7 @@ class GcsEndpoint:
             else:
                 self._other_links = True
         self._tlog_buf: list[bytes] = []
+        self._tlog_sent: dict[bytes, int] = {}  # _sent_key of each frame logged since the last flush -> its link
         self.decode_errors = 0
 
     def poll(
@@ -381,24 +390,34 @@ class GcsEndpoint:
                         st.rx_bad_frames += 1
                         continue
                     st.rx_frames += 1
-                    self._tlog_buf.append(fr)
                     if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
-                        continue  # our own echo (a loop in the network); never a peer
+                        continue  # our own echo (a loop in the network); never a peer, already logged as sent
+                    self._tlog_buf.append(fr)
                     link._note_peer(addr, msg.get_srcSystem())
                     out.append((msg, link))
         return out
 
     def send(self, msg, link: GcsLink | None = None) -> None:
-        """Queue a message on one link, or on every link when link is None. Flushed by flush()."""
+        """Queue a message on one link, or on every link when link is None. Flushed by flush().
+
+        gcs.tlog holds each message the vehicle sends once, however many links carry it: a frame whose
+        source, id and payload equal one another link logged since the last flush is that message's copy
+        (the links number their frames alike, each link's streams send the same messages on the same tick)
+        and is not logged again. Direction stays recoverable from the source ids: a frame from this
+        vehicle's (sysid, compid) was sent, any other was received (our own echoes are not logged)."""
         for lk in self.links if link is None else (link,):
             try:
                 buf = lk.queue(msg)
             except Exception as exc:  # noqa: BLE001 - a bad field value must not reach the control loop
                 log.error("GCS link: cannot pack %s: %s", msg.get_type(), exc)
                 continue
-            self._tlog_buf.append(buf)
+            key = _sent_key(buf)
+            first = self._tlog_sent.setdefault(key, lk.index)
+            if first == lk.index:  # not a copy of what another link sent since the last flush
+                self._tlog_buf.append(buf)
 
     def flush(self) -> None:
+        self._tlog_sent.clear()
         if self._closed:
             self._tlog_buf = []
             return

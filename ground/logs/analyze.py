@@ -25,13 +25,16 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from ground.logs import phases as ph
 from ground.logs.reader import TlogData, read_tlog
+from ground.logs.systems import enum_name as _enum_name
+from ground.logs.systems import select_vehicle
 from protocol import ids
+from protocol.frames import flip_rows
 from protocol.mav import dialect, mavutil
 
 AXES = ("x", "y", "z")
 ANGLES = ("roll", "pitch", "yaw")
-_FLIP = np.array([1.0, -1.0, -1.0])  # NED <-> NWU, FRD <-> FLU, Euler (phi, theta, psi) -> (phi, -theta, -psi)
 _EPS = 1e-9  # s: window edges are inclusive (as in scripts/paper_metrics.py)
 MAX_LIST = 200  # cap on listed events (STATUSTEXT, gaps, contact losses) in the result
 
@@ -44,11 +47,11 @@ NEEDED_COLUMNS: dict[str, list[str] | None] = {
     "CONTACT_STATUS": ["time_usec", "force_target", "force_measured", "in_contact", "state"],
     "FORCE_TARGET": ["time_usec", "force"],
     "HIL_SENSOR": ["time_usec"],
-    "HIL_ACTUATOR_CONTROLS": ["time_usec", "controls[0:6]"],
+    "HIL_ACTUATOR_CONTROLS": ["time_usec", "controls[0:6]", "mode"],
     "JOINT_STATE": ["time_usec", "position"],
     "HEARTBEAT": None,
     "STATUSTEXT": None,
-    "COMMAND_LONG": ["command"],
+    "COMMAND_LONG": ["command", "target_system"],
     "COMMAND_ACK": ["command", "result"],
     "LOCAL_POSITION_NED": ["time_boot_ms", "x", "y", "z"],
     "POSITION_TARGET_LOCAL_NED": ["time_boot_ms", "type_mask", "x", "y", "z"],
@@ -66,6 +69,9 @@ class AnalysisConfig:
     force_target_n: float | None = None  # used when the log carries no force target
     contact_loss_min_s: float = 0.0  # shorter losses of contact are not counted as events
     step_us: int | None = None  # expected loop step (default: the median step of HIL_SENSOR)
+    sysid: int | None = None  # the vehicle analysed (default: the log's own, ground.logs.systems)
+    compid: int | None = None
+    ground_height_m: float = 0.25  # "on the ground" below this CoM height above z = 0 (ground.logs.phases)
 
 
 @dataclass
@@ -79,6 +85,7 @@ class Analysis:
     contact: dict | None = None
     saturation: dict | None = None
     timing: dict | None = None
+    phases: dict | None = None
     unavailable: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     reader: dict = field(default_factory=dict)
@@ -160,14 +167,19 @@ def quat_to_euler(q: np.ndarray) -> np.ndarray:
     return np.stack([roll, pitch, yaw], axis=1)
 
 
-def axis_stats(t: np.ndarray, e: np.ndarray, window: tuple[float, float], ss_from: float, unit: str) -> dict:
+def axis_stats(
+    t: np.ndarray, e: np.ndarray, window: tuple[float, float], ss_from: float, unit: str, keep=None
+) -> dict:
     """Metrics of a 1-D error signal: max |e| and RMS over the window, mean and RMS over the steady state
-    [ss_from, end], max and RMS over the whole log."""
+    [ss_from, end], max and RMS over the whole log; only the samples where `keep` (a mask) is true."""
     u = unit
     out: dict = {}
     w = (t >= window[0] - _EPS) & (t <= window[1] + _EPS)
     ss = t >= ss_from - _EPS
-    for key, mask in (("window", w), ("steady_state", ss), ("all", slice(None))):
+    al = np.ones(t.shape, dtype=bool)
+    if keep is not None:
+        w, ss, al = w & keep, ss & keep, keep
+    for key, mask in (("window", w), ("steady_state", ss), ("all", al)):
         v = e[mask]
         v = v[np.isfinite(v)]
         if v.size == 0:
@@ -197,7 +209,31 @@ def _put(series: dict | None, key: str, **arrays) -> None:
     series[key] = {name: (v[::k] if isinstance(v, np.ndarray) else v) for name, v in arrays.items()}
 
 
-def _vector_section(t, e, names, t0, t_end, cfg, unit) -> dict:
+def phase_stats(e: np.ndarray, codes: np.ndarray, names, unit: str, which=range(len(ph.NAMES))) -> dict:
+    """Per flight phase (ground.logs.phases) and axis: max |e|, RMS, mean and samples over the whole log."""
+    out: dict = {}
+    for c in which:
+        m = codes == c
+        if not np.any(m):
+            continue
+        per = {}
+        for i, n in enumerate(names):
+            v = e[m, i]
+            v = v[np.isfinite(v)]
+            if v.size:
+                per[n] = {
+                    f"max_abs_{unit}": float(np.max(np.abs(v))),
+                    f"rms_{unit}": float(np.sqrt(np.mean(v * v))),
+                    f"mean_{unit}": float(np.mean(v)),
+                    "samples": int(v.size),
+                }
+        out[ph.NAMES[c]] = per
+    return out
+
+
+def _vector_section(t, e, names, t0, t_end, cfg, unit, phases: ph.Phases | None = None, keep_phases=None) -> dict:
+    """Window, steady-state and whole-log metrics per axis, and per flight phase. keep_phases: the phase
+    codes counted in the window/steady-state/whole-log metrics (default all)."""
     window, ss_from = _windows(t, t0, t_end, cfg)
     sec = {
         "window_s": [window[0] - t0, min(window[1], t_end) - t0],
@@ -206,7 +242,14 @@ def _vector_section(t, e, names, t0, t_end, cfg, unit) -> dict:
     }
     if t_end < window[1]:
         sec["note"] = f"log ends at {t_end - t0:.3f} s, before the end of the metrics window"
-    sec["axes"] = {n: axis_stats(t, e[:, i], window, ss_from, unit) for i, n in enumerate(names)}
+    codes = phases.at(t) if phases is not None else None
+    keep = None
+    if codes is not None and keep_phases is not None:
+        keep = np.isin(codes, keep_phases)
+        sec["phases_counted"] = [ph.NAMES[c] for c in keep_phases]
+    sec["axes"] = {n: axis_stats(t, e[:, i], window, ss_from, unit, keep) for i, n in enumerate(names)}
+    if codes is not None:
+        sec["phases"] = phase_stats(e, codes, names, unit, keep_phases if keep_phases is not None else range(4))
     return sec
 
 
@@ -257,25 +300,19 @@ def mode_name(autopilot: int, mav_type: int, base_mode: int, custom_mode: int) -
     return f"custom_mode {custom_mode}"
 
 
-def _enum_name(enum: str, value: int) -> str:
-    e = dialect.enums.get(enum, {})
-    entry = e.get(int(value))
-    return entry.name if entry is not None else str(int(value))
-
-
-def _vehicle_heartbeats(log: TlogData):
+def _vehicle_heartbeats(log: TlogData, vehicle: tuple[int, int] | None):
+    """The vehicle's HEARTBEATs that report a mode (base_mode or custom_mode set: the flight stack's one
+    sim-link heartbeat reports none), and their times; None without any."""
     hb = log.get("HEARTBEAT")
     if hb is None:
         return None
     mask = (hb["type"] != dialect.MAV_TYPE_GCS) & (hb["autopilot"] != dialect.MAV_AUTOPILOT_INVALID)
+    if vehicle is not None:
+        mask &= (hb.sysid == vehicle[0]) & (hb.compid == vehicle[1])
+    mask &= (hb["base_mode"] != 0) | (hb["custom_mode"] != 0)
     if not np.any(mask):
         return None
-    hbv = hb.select(mask)
-    key = hbv.sysid.astype(np.int64) * 256 + hbv.compid
-    vals, counts = np.unique(key, return_counts=True)
-    best = vals[np.argmax(counts)]
-    t = log.time_s("HEARTBEAT")[mask][key == best]
-    return hbv.select(key == best), t
+    return hb.select(mask), log.time_s("HEARTBEAT")[mask]
 
 
 def _changes(t: np.ndarray, values: list) -> list[tuple[float, object]]:
@@ -288,8 +325,20 @@ def _changes(t: np.ndarray, values: list) -> list[tuple[float, object]]:
     return out
 
 
-def summarize(log: TlogData, t0: float) -> dict:
+def _vehicle_ids(vinfo: dict) -> tuple[int, int] | None:
+    v = vinfo.get("vehicle")
+    if not v:
+        return None
+    a, b = v.split("/")
+    return int(a), int(b)
+
+
+def summarize(log: TlogData, t0: float, vinfo: dict | None = None, phases: ph.Phases | None = None) -> dict:
+    """Run summary. vinfo: ground.logs.systems.select_vehicle's info (which vehicle, what else the log holds);
+    phases: the arming signal (sim.tlog: every step) for the arming timeline."""
     s = log.stats
+    vinfo = vinfo or {}
+    vehicle = _vehicle_ids(vinfo)
     t_lo, t_hi = run_start(log), run_end(log)
     first_log_us = min((int(m.t_log_us.min()) for m in log.messages.values() if len(m)), default=0)
     out: dict = {
@@ -316,9 +365,15 @@ def summarize(log: TlogData, t0: float) -> dict:
                 "autopilot": _enum_name("MAV_AUTOPILOT", ap),
             }
     out["systems"] = systems
-    vh = _vehicle_heartbeats(log)
+    if vinfo.get("vehicle"):
+        out["vehicle"] = vinfo["vehicle"]
+    out["vehicle_selected_by"] = vinfo.get("selected_by")
+    out["other_systems"] = vinfo.get("other_systems", {})
+    out["other_records"] = vinfo.get("other_records", 0)
+    vh = _vehicle_heartbeats(log, vehicle)
     modes, arming, states = [], [], []
     failsafes: list[dict] = []
+    out["modes_source"] = None
     if vh is not None:
         hbv, t = vh
         names = [
@@ -332,23 +387,25 @@ def summarize(log: TlogData, t0: float) -> dict:
             )
         ]
         modes = [{"t_s": a - t0, "mode": b} for a, b in _changes(t, names)]
-        armed = ((hbv["base_mode"] & dialect.MAV_MODE_FLAG_SAFETY_ARMED) != 0).tolist()
-        arming = [{"t_s": a - t0, "armed": bool(b)} for a, b in _changes(t, armed)]
+        out["modes_source"] = "HEARTBEAT.custom_mode"
         st = [_enum_name("MAV_STATE", v) for v in hbv["system_status"].tolist()]
         states = [{"t_s": a - t0, "state": b} for a, b in _changes(t, st)]
         for e in states:
             if e["state"] in ("MAV_STATE_CRITICAL", "MAV_STATE_EMERGENCY", "MAV_STATE_FLIGHT_TERMINATION"):
                 failsafes.append({"t_s": e["t_s"], "source": "HEARTBEAT", "text": e["state"]})
-        out["vehicle"] = f"{int(hbv.sysid[0])}/{int(hbv.compid[0])}"
-    out["modes"] = modes
+    arm = phases.armed if phases is not None else ph.arming_signal(log, vehicle)
+    out["arming_source"] = arm.source if arm is not None else None
+    if arm is not None:
+        arming = [{"t_s": a - t0, "armed": bool(b)} for a, b in _changes(arm.t_s, arm.v.tolist())][:MAX_LIST]
+    out["modes"] = modes[:MAX_LIST]
     out["arming"] = arming
-    out["system_status"] = states
+    out["system_status"] = states[:MAX_LIST]
     texts = statustexts(log, t0)
     for e in texts:
         if re.search(r"fail[- ]?safe", e["text"], re.IGNORECASE):
             failsafes.append({"t_s": e["t_s"], "source": "STATUSTEXT", "text": e["text"]})
     failsafes.sort(key=lambda e: e["t_s"])
-    out["failsafes"] = failsafes
+    out["failsafes"] = failsafes[:MAX_LIST]
     out["statustext"] = texts[:MAX_LIST]
     if len(texts) > MAX_LIST:
         out["statustext_total"] = len(texts)
@@ -356,34 +413,61 @@ def summarize(log: TlogData, t0: float) -> dict:
     return out
 
 
+STATUSTEXT_CHUNK = 50  # characters of STATUSTEXT.text; a shorter chunk ends its message
+
+
 def statustexts(log: TlogData, t0: float) -> list[dict]:
+    """STATUSTEXT messages, chunks reassembled (MAVLink: a message longer than 50 characters is sent as chunks
+    with the same non-zero `id` and `chunk_seq` 0, 1, ...; the last chunk is shorter than 50 characters).
+    Chunks are joined per source (sysid, compid) and id, in chunk_seq order; a repeated chunk is dropped; a
+    chunk_seq 0 of an id still open starts a new message (the old one is kept, marked incomplete), as does a
+    message still open at the end of the log. Each message is stamped with its first chunk's time."""
     st = log.get("STATUSTEXT")
     if st is None:
         return []
     t = log.time_s("STATUSTEXT")
+    order = np.argsort(t, kind="stable")
     texts = st.text("text")
     out: list[dict] = []
-    open_chunks: dict[tuple[int, int], dict] = {}
-    for ti, sev, txt, tid, seq, sy in zip(
-        t.tolist(),
-        st["severity"].tolist(),
-        texts,
-        st["id"].tolist(),
-        st["chunk_seq"].tolist(),
-        st.sysid.tolist(),
-        strict=True,
-    ):
-        if tid:
-            key = (sy, tid)
-            e = open_chunks.get(key)
-            if e is not None and seq > 0:
-                e["text"] += txt
-                continue
-            e = {"t_s": ti - t0, "severity": _enum_name("MAV_SEVERITY", sev), "text": txt, "sysid": sy}
-            open_chunks[key] = e
-            out.append(e)
+    open_msgs: dict[tuple[int, int, int], dict] = {}
+
+    def close(key):
+        e = open_msgs.pop(key)
+        chunks = e.pop("_chunks")
+        seqs = sorted(chunks)
+        e["text"] = "".join(chunks[k] for k in seqs)
+        ended = e.pop("_ended")
+        if seqs != list(range(len(seqs))) or not ended:
+            e["incomplete"] = True
         else:
-            out.append({"t_s": ti - t0, "severity": _enum_name("MAV_SEVERITY", sev), "text": txt, "sysid": sy})
+            e.pop("incomplete", None)
+
+    sev_a, id_a, seq_a = st["severity"].tolist(), st["id"].tolist(), st["chunk_seq"].tolist()
+    sy_a, co_a, tl = st.sysid.tolist(), st.compid.tolist(), t.tolist()
+    for i in order.tolist():
+        txt, tid, seq, sy, co = texts[i], id_a[i], seq_a[i], sy_a[i], co_a[i]
+        e = {"t_s": tl[i] - t0, "severity": _enum_name("MAV_SEVERITY", sev_a[i]), "text": txt, "sysid": sy}
+        if not tid:
+            out.append(e)
+            continue
+        key = (sy, co, tid)
+        cur = open_msgs.get(key)
+        if cur is not None and (seq in cur["_chunks"] and cur["_chunks"][seq] == txt):
+            continue  # the same chunk again
+        if cur is not None and (seq == 0 or seq in cur["_chunks"]):
+            close(key)
+            cur = None
+        if cur is None:
+            e["_chunks"], e["_ended"] = {}, False
+            open_msgs[key] = cur = e
+            out.append(e)
+        cur["_chunks"][seq] = txt
+        if len(txt) < STATUSTEXT_CHUNK:
+            cur["_ended"] = True
+            if sorted(cur["_chunks"]) == list(range(len(cur["_chunks"]))):
+                close(key)
+    for key in list(open_msgs):
+        close(key)
     return out
 
 
@@ -452,7 +536,7 @@ def _align(t_ref, v_ref, t_act, v_act):
     return t_act[ok], r[ok], v_act[ok]
 
 
-def tracking_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig, series: dict):
+def tracking_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig, series: dict, phases=None):
     act = _pos_actual(log)
     ref = _pos_reference(log)
     if act is None:
@@ -462,13 +546,13 @@ def tracking_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig
     t, r, a = _align(ref[1], ref[2], act[1], act[2])
     if t.size == 0:
         return None, "tracking error: reference and actual position do not overlap in time"
-    e = (r - a) * _FLIP
-    sec = _vector_section(t, e, AXES, t0, t_end, cfg, "m")
+    e = flip_rows(r - a)
+    sec = _vector_section(t, e, AXES, t0, t_end, cfg, "m", phases)
     sec.update({"reference": ref[0], "actual": act[0], "frame": "world NWU (x north, y west, z up)"})
     if series is not None:
-        _put(series, "tracking", t=t - t0, ref_nwu=r * _FLIP, act_nwu=a * _FLIP, e_nwu=e)
+        _put(series, "tracking", t=t - t0, ref_nwu=flip_rows(r), act_nwu=flip_rows(a), e_nwu=e)
     if series is not None:
-        _put(series, "position", t=act[1] - t0, act_nwu=act[2] * _FLIP)
+        _put(series, "position", t=act[1] - t0, act_nwu=flip_rows(act[2]))
     return sec, None
 
 
@@ -500,7 +584,7 @@ def _att_reference(log: TlogData):
     return None
 
 
-def attitude_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig, series: dict):
+def attitude_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig, series: dict, phases=None):
     act = _att_actual(log)
     ref = _att_reference(log)
     if act is None:
@@ -510,15 +594,17 @@ def attitude_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig
     t, r, a = _align(ref[1], ref[2], act[1], act[2])
     if t.size == 0:
         return None, "attitude error: reference and attitude do not overlap in time"
-    e = wrap_pi(r - a) * _FLIP
-    sec = _vector_section(t, e, ANGLES, t0, t_end, cfg, "rad")
+    e = flip_rows(wrap_pi(r - a))
+    sec = _vector_section(t, e, ANGLES, t0, t_end, cfg, "rad", phases)
     sec.update({"reference": ref[0], "actual": act[0], "frame": "paper Euler (phi, theta, psi), body FLU"})
     if series is not None:
-        _put(series, "attitude", t=t - t0, ref=r * _FLIP, act=a * _FLIP, e=e)
+        _put(series, "attitude", t=t - t0, ref=flip_rows(r), act=flip_rows(a), e=e)
     return sec, None
 
 
-def observer_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig, series: dict):
+def observer_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig, series: dict, phases=None):
+    """DOB estimate - truth, counted only in the air and in contact (on the ground the ground reaction and
+    with the vehicle disarmed the idle controller make the lumped 'disturbance' no observer's business)."""
     cs = _series(log, "CONTROLLER_STATUS")
     dt = _series(log, "DISTURBANCE_TRUTH")
     if cs is None:
@@ -531,28 +617,34 @@ def observer_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig
         ("dob_force", "lumped_force", "force", "n"),
         ("dob_torque", "lumped_torque", "torque", "nm"),
     ):
-        est = log["CONTROLLER_STATUS"][est_name][cs[1]].astype(np.float64) * _FLIP
-        tru = log["DISTURBANCE_TRUTH"][truth_name][dt[1]].astype(np.float64) * _FLIP
+        est = flip_rows(log["CONTROLLER_STATUS"][est_name][cs[1]].astype(np.float64))
+        tru = flip_rows(log["DISTURBANCE_TRUTH"][truth_name][dt[1]].astype(np.float64))
         t, tr, es = _align(dt[0], tru, cs[0], est)
         if t.size == 0:
             return None, "observer vs truth: CONTROLLER_STATUS and DISTURBANCE_TRUTH do not overlap in time"
         err = es - tr
         axes = {}
         names = AXES if label == "force" else ANGLES
-        ss = t >= ss_from - _EPS
+        codes = phases.at(t) if phases is not None else None
+        fly = np.isin(codes, ph.FLYING) if codes is not None else np.ones(t.shape, dtype=bool)
+        ss = (t >= ss_from - _EPS) & fly
         for i, n in enumerate(names):
-            st = axis_stats(t, err[:, i], window, ss_from, unit)
+            st = axis_stats(t, err[:, i], window, ss_from, unit, fly)
             st["estimate_ss_mean_" + unit] = float(np.mean(es[ss, i])) if np.any(ss) else None
             st["truth_ss_mean_" + unit] = float(np.mean(tr[ss, i])) if np.any(ss) else None
             st["estimate_final_" + unit] = float(es[-1, i])
             axes[n] = st
         out[label] = {"error": "estimate - truth", "axes": axes}
+        if codes is not None:
+            out[label]["phases"] = phase_stats(err, codes, names, unit, ph.FLYING)
         _put(series, "observer_" + label, t=t - t0, est=es, truth=tr)
     out["window_s"] = [window[0] - t0, min(window[1], t_end) - t0]
+    out["steady_state_s"] = [ss_from - t0, t_end - t0]
+    out["phases_counted"] = [ph.NAMES[c] for c in ph.FLYING]
     return out, None
 
 
-def contact_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig, series: dict):
+def contact_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig, series: dict, phases=None):
     meas = None
     for name, fkey in (("CONTACT_WRENCH", "normal_force"), ("CONTACT_STATUS", "force_measured")):
         s = _series(log, name)
@@ -581,7 +673,9 @@ def contact_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig,
     out["time_in_contact_s"] = float(np.count_nonzero(inc) * period)
     in_w = (t >= t0 + cfg.window_s[0] - _EPS) & (t <= t0 + cfg.window_s[1] + _EPS)
     out["force_peak_n"] = float(np.max(f[in_w])) if np.any(in_w) else None  # in the metrics window
-    out["force_peak_all_n"] = float(np.max(f)) if f.size else None
+    out["force_peak_window_s"] = [cfg.window_s[0], min(t0 + cfg.window_s[1], t_end) - t0]
+    out["force_peak_all_n"] = float(np.max(f)) if f.size else None  # whole log
+    out["force_peak_in_contact_n"] = float(np.max(f[inc])) if np.any(inc) else None  # whole log, in contact
     if not np.any(inc):
         out["t_contact_s"] = None
         out["note"] = "no contact in the log"
@@ -739,27 +833,37 @@ def run_end(log: TlogData) -> float:
 def analyze(log: TlogData, cfg: AnalysisConfig = AnalysisConfig(), keep_series: bool = True) -> Analysis:
     """All metrics of a decoded log. keep_series: keep the time series the plots need (`Analysis.series`,
     at most MAX_SERIES_POINTS samples each); off for metrics only (less memory on long logs)."""
+    stats = log.stats
+    log, vinfo = select_vehicle(log, cfg.sysid, cfg.compid)
     t0 = run_start(log)
     t_end = run_end(log)
+    phases = ph.phases_of(log, _vehicle_ids(vinfo), cfg.ground_height_m)
     series: dict | None = {} if keep_series else None
     res = Analysis(
         path=log.path,
         config=_jsonable(asdict(cfg)),
-        summary=summarize(log, t0),
+        summary=summarize(log, t0, vinfo, phases),
         series=series if series is not None else {},
     )
-    res.reader = log.stats.to_dict()
+    res.reader = stats.to_dict()
     res.reader.pop("counts", None)
+    res.phases = ph.timeline(phases, t0, t_end, MAX_LIST)
+    if phases.armed is None:
+        res.unavailable.append("arming: no HIL_ACTUATOR_CONTROLS.mode or vehicle HEARTBEAT with a mode; "
+                               "phases count the whole log as armed")
+    if res.summary["modes_source"] is None:
+        res.unavailable.append("flight modes: no vehicle HEARTBEAT reporting a mode in the log "
+                               "(sim.tlog holds only the flight stack's start-up heartbeat)")
     for name, fn in (
         ("tracking", tracking_section),
         ("attitude", attitude_section),
         ("observer", observer_section),
     ):
-        sec, why = fn(log, t0, t_end, cfg, series)
+        sec, why = fn(log, t0, t_end, cfg, series, phases)
         setattr(res, name, sec)
         if why:
             res.unavailable.append(why)
-    sec, why = contact_section(log, t0, t_end, cfg, series)
+    sec, why = contact_section(log, t0, t_end, cfg, series, phases)
     res.contact = sec
     res.unavailable.extend(why)
     res.saturation, why = saturation_section(log, t0, series)
@@ -780,7 +884,12 @@ def analyze(log: TlogData, cfg: AnalysisConfig = AnalysisConfig(), keep_series: 
         res.unavailable.append("rotor speeds: no HIL_ACTUATOR_CONTROLS (sim link) in the log")
     if js is None:
         res.unavailable.append("joint angles: no JOINT_STATE (private dialect, sim link) in the log")
-    st = log.stats
+    st = stats
+    if vinfo.get("other_records"):
+        res.warnings.append(
+            f"{vinfo['other_records']} records of other systems not analysed: "
+            + ", ".join(f"{k} ({v['records']})" for k, v in vinfo["other_systems"].items())
+        )
     if st.truncated_bytes:
         res.warnings.append(f"last record truncated: {st.truncated_bytes} bytes ignored")
     if st.garbage_bytes or st.bad_crc:

@@ -3,9 +3,11 @@
 The ground CLI hooks this in with `add_log_parser(subparsers)`; after `parse_args()`, `args.func(args)`
 runs the command and returns the exit code. `python -m ground.logs analyze FILE` works on its own.
 
-Exit codes: 0 done; 1 bad input (missing file, a directory, an empty file, not a .tlog) or an output
-directory that cannot be written; 2 usage (argparse); 3 the log's last record is truncated (the results are
-still printed; --allow-truncated makes this 0). Errors are one line on stderr, never a traceback.
+Exit codes: the ground CLI's scheme (ground.commands.Outcome, EXIT_CODES_HELP in ground/cli.py): 0 done
+(a truncated last record, e.g. of a log still being written or of a killed run, is reported on stderr and
+the complete records are analysed); 1 failed (an internal error); 2 bad arguments (argparse); 6 bad file
+(missing, a directory, empty, not a .tlog, unreadable, or an output directory that cannot be written);
+130 interrupted. Errors are one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
@@ -25,12 +27,18 @@ if TYPE_CHECKING:  # the heavy modules (numba, the generated dialect) load only 
 
 log = logging.getLogger(__name__)
 
-EXIT_OK = 0
-EXIT_BAD_INPUT = 1
-EXIT_TRUNCATED = 3
-EXIT_INTERNAL = 70
+EXIT_OK = 0  # ground.commands.Outcome.OK
+EXIT_FAILED = 1  # Outcome.FAILED: an internal error
+EXIT_BAD_ARGS = 2  # Outcome.BAD_ARGS (argparse)
+EXIT_BAD_FILE = 6  # Outcome.BAD_FILE
+EXIT_INTERRUPTED = 130  # Outcome.INTERRUPTED
 
 PROG = "ground log"
+EXIT_HELP = (
+    "exit codes (the ground CLI's): 0 done (a truncated last record is a warning), 1 failed (internal error), "
+    "2 bad arguments, 6 bad file (missing, empty, not a .tlog, unreadable; output folder not writable), "
+    "130 interrupted"
+)
 
 
 def _err(msg: str) -> None:
@@ -53,6 +61,9 @@ def _config(args: argparse.Namespace | None) -> AnalysisConfig:
         force_target_n=getattr(args, "force_target", None),
         contact_loss_min_s=getattr(args, "contact_loss_min", 0.0),
         step_us=getattr(args, "step_us", None),
+        sysid=getattr(args, "sysid", None),
+        compid=getattr(args, "compid", None),
+        ground_height_m=getattr(args, "ground_height", 0.25),
     )
 
 
@@ -75,35 +86,31 @@ def _guard(fn):
             return EXIT_OK
         except TlogError as e:
             _err(str(e))
-            return EXIT_BAD_INPUT
-        except (OSError, ValueError) as e:
+            return EXIT_BAD_FILE
+        except OSError as e:
             _err(f"{type(e).__name__}: {e}")
-            return EXIT_BAD_INPUT
+            return EXIT_BAD_FILE
         except KeyboardInterrupt:
             _err("interrupted")
-            return 130
+            return EXIT_INTERRUPTED
         except Exception as e:  # noqa: BLE001 - the CLI never shows a traceback
             log.debug("internal error", exc_info=True)
             _err(f"internal error: {type(e).__name__}: {e}")
-            return EXIT_INTERNAL
+            return EXIT_FAILED
 
     wrapper.__name__ = fn.__name__
     wrapper.__doc__ = fn.__doc__
     return wrapper
 
 
-def _exit_for(res: Analysis, allow_truncated: bool) -> int:
+def _exit_for(res: Analysis, allow_truncated: bool = True) -> int:
+    """0, with a warning on stderr for a truncated last record (a log still being written, a killed run)."""
     st = res.reader
     if st.get("truncated_bytes"):
-        msg = (
+        _warn(
             f"{res.path}: truncated: last record incomplete ({st['truncated_bytes']} bytes ignored); "
             f"analysed the {st['records']} complete records"
         )
-        if allow_truncated:
-            _warn(msg)
-            return EXIT_OK
-        _err(msg)
-        return EXIT_TRUNCATED
     return EXIT_OK
 
 
@@ -128,6 +135,18 @@ def _metric_table(sec: dict, unit_key: str, scale: float, unit: str) -> list[str
     return lines
 
 
+def _phase_table(sec: dict, unit_key: str, scale: float, unit: str) -> list[str]:
+    """Per-phase e_max / RMS lines (whole log) of a section with 'phases'."""
+    lines = []
+    for name, axes in (sec.get("phases") or {}).items():
+        cells = ", ".join(
+            f"{a} {_f(st.get('max_abs_' + unit_key), scale)}/{_f(st.get('rms_' + unit_key), scale)}"
+            for a, st in axes.items()
+        )
+        lines.append(f"    {name.replace('_', ' ')} (whole log), e_max/RMS [{unit}]: {cells}")
+    return lines
+
+
 def format_text(res: Analysis) -> str:
     s = res.summary
     L: list[str] = []
@@ -137,13 +156,35 @@ def format_text(res: Analysis) -> str:
     )
     if s.get("vehicle"):
         v = s["systems"].get(s["vehicle"], {})
-        L.append(f"vehicle {s['vehicle']}: {v.get('type', '?')}, {v.get('autopilot', '?')}")
+        L.append(
+            f"vehicle {s['vehicle']}: {v.get('type', '?')}, {v.get('autopilot', '?')} ({s.get('vehicle_selected_by')})"
+        )
+    if s.get("other_systems"):
+        L.append(
+            "other systems in the log, not analysed (--sysid N to analyse one): "
+            + ", ".join(
+                f"{k} {e.get('type', 'no HEARTBEAT').replace('MAV_TYPE_', '')} {e['records']} records"
+                for k, e in s["other_systems"].items()
+            )
+        )
     if s["modes"]:
-        L.append("modes: " + ", ".join(f"{m['t_s']:.2f} s {m['mode']}" for m in s["modes"][:30]))
+        L.append(
+            f"modes ({s['modes_source']}): " + ", ".join(f"{m['t_s']:.2f} s {m['mode']}" for m in s["modes"][:30])
+        )
     if s["arming"]:
         L.append(
-            "arming: "
+            f"arming ({s['arming_source']}): "
             + ", ".join(f"{a['t_s']:.2f} s {'armed' if a['armed'] else 'disarmed'}" for a in s["arming"][:30])
+        )
+    p = res.phases
+    if p:
+        d = p["duration_s"]
+        L.append(
+            f"phases (whole log, to {p['resolution_s']:.3f} s): "
+            + ", ".join(f"{k.replace('_', ' ')} {v:.3f} s" for k, v in d.items())
+            + "; "
+            + ", ".join(f"{e['from_s']:.2f}-{e['to_s']:.2f} s {e['phase']}" for e in p["intervals"][:12])
+            + (" ..." if p["intervals_total"] > 12 else "")
         )
     if s["failsafes"]:
         L.append("failsafes:")
@@ -164,13 +205,23 @@ def format_text(res: Analysis) -> str:
         L.extend(_metric_table(tr, "m", 1000.0, "mm"))
         if tr.get("note"):
             L.append(f"    note: {tr['note']}")
+        L.extend(_phase_table(tr, "m", 1000.0, "mm"))
     at = res.attitude
     if at:
-        L.append(f"attitude error ({at['reference']} - {at['actual']}, {at['frame']}):")
+        L.append(
+            f"attitude error ({at['reference']} - {at['actual']}, {at['frame']}), window "
+            f"{at['window_s'][0]:.1f}-{at['window_s'][1]:.1f} s, steady state "
+            f"{at['steady_state_s'][0]:.1f}-{at['steady_state_s'][1]:.1f} s:"
+        )
         L.extend(_metric_table(at, "rad", 180.0 / math.pi, "deg"))
+        L.extend(_phase_table(at, "rad", 180.0 / math.pi, "deg"))
     ob = res.observer
     if ob:
-        L.append("observer estimate - truth (DOB vs DISTURBANCE_TRUTH lumped, paper frames):")
+        L.append(
+            "observer estimate - truth (DOB vs DISTURBANCE_TRUTH lumped, paper frames), in the air and in contact "
+            f"only; err over the window {ob['window_s'][0]:.1f}-{ob['window_s'][1]:.1f} s, ss = steady state "
+            f"{ob['steady_state_s'][0]:.1f}-{ob['steady_state_s'][1]:.1f} s:"
+        )
         for label, unit_key, unit in (("force", "n", "N"), ("torque", "nm", "N m")):
             L.append(f"    {label:<7}{'err RMS':>10}{'err max':>10}{'est ss':>10}{'truth ss':>10}   [{unit}]")
             for axis, st in ob[label]["axes"].items():
@@ -186,9 +237,11 @@ def format_text(res: Analysis) -> str:
         if c.get("t_contact_s") is None:
             L.append(f"contact ({c['measured']}): no contact")
         else:
+            w0, w1 = c["force_peak_window_s"]
             L.append(
-                f"contact ({c['measured']}): first contact {c['t_contact_s']:.3f} s, in contact "
-                f"{c['time_in_contact_s']:.3f} s, peak {c['force_peak_n']:.3f} N, "
+                f"contact ({c['measured']}, whole log): first contact {c['t_contact_s']:.3f} s, in contact "
+                f"{c['time_in_contact_s']:.3f} s, peak {_f(c['force_peak_in_contact_n'], fmt='{:.3f}')} N in contact, "
+                f"peak {_f(c['force_peak_n'], fmt='{:.3f}')} N in the window {w0:.1f}-{w1:.1f} s, "
                 f"{c['loss_of_contact_events']} loss-of-contact events"
             )
             for e in c.get("losses", [])[:10]:
@@ -205,14 +258,14 @@ def format_text(res: Analysis) -> str:
     sa = res.saturation
     if sa:
         L.append(
-            f"rotor saturation ({sa['source']}): any rotor {sa['any_rotor_s']:.3f} s "
+            f"rotor saturation ({sa['source']}, whole log): any rotor {sa['any_rotor_s']:.3f} s "
             f"({100 * sa['fraction']:.2f} %), {sa['episodes']} episodes; "
             + ", ".join(f"{k} {v:.3f} s" for k, v in sa["rotor_s"].items())
         )
     ti = res.timing
     if ti:
         line = (
-            f"loop timing ({ti['clock']}): {ti['steps']} steps of {ti['step_us']} us, "
+            f"loop timing ({ti['clock']}, whole log): {ti['steps']} steps of {ti['step_us']} us, "
             f"{ti.get('gaps', 0)} gaps ({ti.get('missing_steps', 0)} missing steps, max "
             f"{ti.get('max_gap_us', 0) / 1000:.1f} ms), {ti['repeated_records']} repeated, "
             f"{ti['backward_jumps']} backward"
@@ -331,8 +384,36 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--allow-truncated",
         action="store_true",
-        help="exit 0 (with a warning) when the last record is truncated, e.g. a run that was killed",
+        help="accepted for compatibility: a truncated last record (a killed run, a log still being written) "
+        "is always a warning, the complete records are analysed, exit 0",
     )
+    p.add_argument(
+        "--sysid",
+        type=_byte_id,
+        default=None,
+        metavar="N",
+        help="analyse system N (default: the log's own vehicle: the vehicle HEARTBEAT whose system has the "
+        "most records); other systems are listed, never mixed in",
+    )
+    p.add_argument("--compid", type=_byte_id, default=None, metavar="N",
+                   help="the vehicle's component whose HEARTBEAT gives modes and arming (default: its autopilot)")
+    p.add_argument(
+        "--ground-height",
+        type=float,
+        default=0.25,
+        metavar="M",
+        help="phase 'on the ground': armed, not in contact, CoM below M metres above z = 0 (default 0.25)",
+    )
+
+
+def _byte_id(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 1 <= v <= 255:
+        raise argparse.ArgumentTypeError(f"{v} is not a MAVLink id (1-255)")
+    return v
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -352,20 +433,25 @@ def add_log_parser(subparsers) -> argparse.ArgumentParser:
         help="analyse MAVLink .tlog files: metrics, plots, HTML report",
         description="Analyse a MAVLink .tlog (metrics as in the paper: e = reference - actual; "
         "window 0-20 s; steady state the last 5 s; force metrics from first contact + 2 s).",
+        epilog=EXIT_HELP,
     )
     sub = p.add_subparsers(dest="log_command", metavar="{analyze,plot,report}", required=True)
     a = sub.add_parser(
         "analyze",
         help="print the metrics of a log (text or --json)",
         description="Run summary, tracking/attitude error (mm, deg), observer vs truth (N, N m), "
-        "contact force (N), rotor saturation (s), loop timing (us).",
+        "contact force (N), rotor saturation (s), loop timing (us); each figure names its window, and "
+        "the flight's phases (disarmed, on the ground, in the air, in contact) get their own metrics.",
+        epilog=EXIT_HELP,
     )
     _common(a)
     a.add_argument("--json", dest="log_json", action="store_true", help="print JSON (SI units, keys name the unit)")
-    pl = sub.add_parser("plot", help="write PNG figures (trajectory, errors, observer, force, joints, rotors)")
+    pl = sub.add_parser("plot", help="write PNG figures (trajectory, errors, observer, force, joints, rotors)",
+                        epilog=EXIT_HELP)
     _common(pl)
     pl.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
-    r = sub.add_parser("report", help="write one self-contained HTML page with the metrics and figures")
+    r = sub.add_parser("report", help="write one self-contained HTML page with the metrics and figures",
+                       epilog=EXIT_HELP)
     _common(r)
     r.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
     for sp in (a, pl, r):
@@ -378,7 +464,7 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m ground.logs",
         description="MAVLink .tlog analysis: python -m ground.logs analyze FILE [--json] | plot FILE --out DIR "
         "| report FILE --out DIR (the same as `ground log ...`).",
-        epilog="Exit codes: 0 done, 1 bad input, 2 usage, 3 truncated log (results still printed).",
+        epilog=EXIT_HELP,
     )
     sub = parser.add_subparsers(dest="cmd", required=True)
     add_log_parser(sub)

@@ -124,6 +124,7 @@ class ReadStats:
     mavlink1: int = 0
     signed: int = 0
     counts: dict[str, int] = field(default_factory=dict)  # message name -> good records
+    systems: dict[tuple[int, int], int] = field(default_factory=dict)  # (sysid, compid) -> good records
 
     @property
     def truncated(self) -> bool:
@@ -147,6 +148,7 @@ class ReadStats:
             "mavlink1": self.mavlink1,
             "signed": self.signed,
             "counts": dict(sorted(self.counts.items())),
+            "systems": {f"{a}/{b}": n for (a, b), n in sorted(self.systems.items())},
         }
 
 
@@ -350,6 +352,7 @@ def read_tlog(
     parts: dict[int, _Growing] = {}
     progress = [0, size]  # bytes read so far, file size: to size the column buffers
     total_counts: dict[int, int] = {}
+    sys_counts = np.zeros(1 << 16, dtype=np.int64)  # records per (sysid << 8 | compid)
 
     # one reusable buffer: the bytes carried over from the last chunk (an incomplete record, at most
     # MAX_RECORD + 8 bytes) go to its front, the next chunk is read in after them
@@ -383,6 +386,8 @@ def read_tlog(
                 extra,
             )
             if k:
+                src = (sysid[:k].astype(np.int32) << 8) | compid[:k]
+                sys_counts += np.bincount(src, minlength=1 << 16)
                 _decode_chunk(
                     buf,
                     k,
@@ -418,6 +423,7 @@ def read_tlog(
     if counters[_scan.C_UNKNOWN_HIGH]:
         stats.unknown_ids[-1] = int(counters[_scan.C_UNKNOWN_HIGH])
     stats.counts = {SCHEMAS[mid].name: c for mid, c in total_counts.items()}
+    stats.systems = {(int(i) >> 8, int(i) & 0xFF): int(sys_counts[i]) for i in np.nonzero(sys_counts)[0]}
 
     out: dict[str, MessageColumns] = {}
     for mid in list(parts):

@@ -35,6 +35,12 @@ T0_UNIX_US = 1_760_000_000_000_000  # wall-clock start of the synthetic runs (20
 _BE_Q = struct.Struct(">Q")
 
 
+# the flight stack's HIL_ACTUATOR_CONTROLS.mode while armed (flightstack/scheduler.py ARMED_MODE)
+ARMED_MODE = (
+    dialect.MAV_MODE_FLAG_HIL_ENABLED | dialect.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | dialect.MAV_MODE_FLAG_SAFETY_ARMED
+)
+
+
 @dataclass(frozen=True)
 class SynthSpec:
     duration_s: float = 25.0
@@ -283,7 +289,7 @@ def write_sim_tlog(path: str | os.PathLike, spec: SynthSpec = SynthSpec()) -> Sy
                 dialect.MAVLink_hil_actuator_controls_message(
                     t_us,
                     rotors + [0.3 * math.sin(t) / 300, 0.0] + [0.0] * 10,
-                    dialect.MAV_MODE_FLAG_SAFETY_ARMED,
+                    ARMED_MODE if t >= 0.5 else dialect.MAV_MODE_FLAG_HIL_ENABLED,  # armed at 0.5 s, as the HEARTBEAT
                     1,
                 ),
             )

@@ -59,20 +59,25 @@ def test_cli_subprocess_bad_input(logs):
             "text": ["analyze", f"{d}/text.tlog"],
             "dir": ["analyze", d],
             "truncated": ["log", "analyze", f"{d}/truncated.tlog"],
+            "bad_sysid": ["analyze", f"{d}/sim.tlog", "--sysid", "300"],
+            "bad_option": ["analyze", f"{d}/sim.tlog", "--no-such-option"],
         }
     )
     for k, p in r.items():
         assert "Traceback" not in p.stderr, (k, p.stderr)
-    for k in ("missing", "empty", "text", "dir"):
-        assert r[k].returncode == 1, (k, r[k].returncode, r[k].stderr)
+    for k in ("missing", "empty", "text", "dir"):  # the ground CLI's code 6: bad file
+        assert r[k].returncode == 6, (k, r[k].returncode, r[k].stderr)
         lines = r[k].stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("ground log: error: "), (k, r[k].stderr)
     assert "no such file" in r["missing"].stderr
     assert "empty file" in r["empty"].stderr
     assert "not a MAVLink .tlog" in r["text"].stderr
     assert "is a directory" in r["dir"].stderr
-    # truncated: the results are still printed, with a clear message and a non-zero exit
-    assert r["truncated"].returncode == 3 and "truncated" in r["truncated"].stderr
+    for k in ("bad_sysid", "bad_option"):  # code 2: bad arguments
+        assert r[k].returncode == 2 and "usage" in r[k].stderr, (k, r[k].returncode, r[k].stderr)
+    assert "not a MAVLink id" in r["bad_sysid"].stderr
+    # truncated (a killed run, a log still being written): the complete records are analysed, a warning says so
+    assert r["truncated"].returncode == 0 and "warning" in r["truncated"].stderr and "truncated" in r["truncated"].stderr
     assert len(r["truncated"].stderr.strip().splitlines()) == 1
     assert "tracking error" in r["truncated"].stdout
 
@@ -87,7 +92,7 @@ def _main(argv, capsys):
 def test_cli_in_process_cases(logs, capsys):
     d = str(logs)
     rc, out, err = _main(["analyze", f"{d}/tiny.tlog", "--json"], capsys)
-    assert rc == 1 and err.startswith("ground log: error: ") and len(err.strip().splitlines()) == 1
+    assert rc == 6 and err.startswith("ground log: error: ") and len(err.strip().splitlines()) == 1
     rc, out, err = _main(["log", "analyze", f"{d}/truncated.tlog", "--allow-truncated", "--json"], capsys)
     assert rc == 0 and "warning" in err and json.loads(out)["reader"]["truncated_bytes"] > 0
     rc, out, err = _main(["analyze", f"{d}/sim.tlog", "--json", "--window", "0", "2", "--force-target", "4"], capsys)
@@ -99,7 +104,7 @@ def test_cli_in_process_cases(logs, capsys):
     rc, out, err = _main(["analyze", f"{d}/other.tlog"], capsys)
     assert rc == 0 and "unavailable:" in out
     rc, out, err = _main(["plot", f"{d}/sim.tlog", "--out", f"{d}/sim.tlog"], capsys)
-    assert rc == 1 and "not a directory" in err
+    assert rc == 6 and "not a directory" in err
     with pytest.raises(SystemExit) as e:
         cli.main(["analyze"])
     assert e.value.code == 2
@@ -115,7 +120,7 @@ def test_add_log_parser_in_process(logs, capsys):
     assert args.func(args) == 0
     out = json.loads(capsys.readouterr().out)  # the global --json counts too
     assert out["summary"]["duration_s"] == pytest.approx(3.0)
-    assert cli.cmd_analyze(str(logs / "nope.tlog"), json_out=False) == 1
+    assert cli.cmd_analyze(str(logs / "nope.tlog"), json_out=False) == 6
     assert "no such file" in capsys.readouterr().err
 
 
@@ -142,3 +147,32 @@ def test_plot_and_report(logs, tmp_path, capsys):
     html = (rep / "report.html").read_text()
     assert html.startswith("<!DOCTYPE html>") and "data:image/png;base64," in html
     assert "Not available in this log" in html and "POSITION_TARGET_LOCAL_NED" in html
+
+
+def test_ground_entry_point_uses_the_ground_codes(logs):
+    """`ground log ...` (python -m ground) exits with the ground CLI's codes: 6 bad file, 2 bad arguments."""
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    run = [PY, "-m", "ground", "log", "analyze"]
+    p = subprocess.run([*run, str(logs / "nope.tlog")], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 6 and "no such file" in p.stderr and "Traceback" not in p.stderr
+    p = subprocess.run([*run, str(logs / "sim.tlog"), "--compid", "x"], cwd=ROOT, env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 2 and "--compid" in p.stderr
+
+
+def test_internal_error_and_interrupt_codes(logs, capsys, monkeypatch):
+    from ground.logs import analyze
+
+    def boom(*a, **k):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(analyze, "analyze_file", boom)
+    assert cli.main(["analyze", str(logs / "sim.tlog")]) == 1
+    assert "internal error: RuntimeError: boom" in capsys.readouterr().err
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(analyze, "analyze_file", interrupted)
+    assert cli.main(["analyze", str(logs / "sim.tlog")]) == 130
+    assert "interrupted" in capsys.readouterr().err
