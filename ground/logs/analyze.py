@@ -209,7 +209,7 @@ def _put(series: dict | None, key: str, **arrays) -> None:
     series[key] = {name: (v[::k] if isinstance(v, np.ndarray) else v) for name, v in arrays.items()}
 
 
-def phase_stats(e: np.ndarray, codes: np.ndarray, names, unit: str, which=range(len(ph.NAMES))) -> dict:
+def phase_stats(e: np.ndarray, codes: np.ndarray, names, unit: str, which=(0, 1, 2, 3)) -> dict:
     """Per flight phase (ground.logs.phases) and axis: max |e|, RMS, mean and samples over the whole log."""
     out: dict = {}
     for c in which:

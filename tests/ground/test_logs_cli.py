@@ -77,7 +77,8 @@ def test_cli_subprocess_bad_input(logs):
         assert r[k].returncode == 2 and "usage" in r[k].stderr, (k, r[k].returncode, r[k].stderr)
     assert "not a MAVLink id" in r["bad_sysid"].stderr
     # truncated (a killed run, a log still being written): the complete records are analysed, a warning says so
-    assert r["truncated"].returncode == 0 and "warning" in r["truncated"].stderr and "truncated" in r["truncated"].stderr
+    tr = r["truncated"]
+    assert tr.returncode == 0 and "warning" in tr.stderr and "truncated" in tr.stderr
     assert len(r["truncated"].stderr.strip().splitlines()) == 1
     assert "tracking error" in r["truncated"].stdout
 
