@@ -339,3 +339,10 @@ def parse_sensor_packed(buf, n, tab, hdr, vals, fvec):
     for i in range(index.shape[0]):
         fvec[i] = vals[index[i]]
     return k
+
+
+@njit
+def crc_frame(buf, start, end, extra):
+    """The MAVLink CRC of a frame: buf[start:end] (from the length byte to the payload's end) then the
+    message's CRC extra byte."""
+    return _crc_byte(crc_accumulate(buf, start, end, 0xFFFF), extra)

@@ -76,7 +76,7 @@ def _packets(name: str, sysid: int, compid: int, payload: np.ndarray, t_log_us: 
     rec[:, 17] = schema.msgid >> 16
     rec[:, 18 : 18 + L] = raw
     crc = np.empty(n, dtype=np.int64)
-    _scan.crc_rows(rec, 9, 18 + L, schema.crc_extra, _scan.CRC_TABLE, crc)
+    _scan.crc_rows(rec, 9, 18 + L, schema.crc_extra, crc)
     rec[:, 18 + L] = crc & 0xFF
     rec[:, 19 + L] = crc >> 8
     return rec

@@ -6,7 +6,9 @@ check out (bad magic, bad CRC) it slides forward one byte at a time until it fin
 record (8 bytes, a magic byte, a packet whose CRC checks out, or for an id we do not know a timestamp close
 to the last good one followed by another magic byte), counting every byte it skipped.
 
-The kernels are compiled with numba (cache=True); with NUMBA_DISABLE_JIT=1 they run as plain Python
+The CRC is protocol.wirekernel's (`crc_frame`); the framing here is of .tlog records (a timestamp, then a
+MAVLink 1 or 2 packet, with resync over garbage and unknown ids), which the sim link's and the GCS link's
+parsers do not do. The kernels are compiled with numba (cache=True); with NUMBA_DISABLE_JIT=1 they run as plain Python
 (slowly) and give the same results.
 """
 
@@ -14,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from protocol.wirekernel import crc_frame
 
 MAGIC_V1 = 0xFE
 MAGIC_V2 = 0xFD
@@ -34,38 +38,6 @@ C_V1 = 6  # MAVLink 1 packets among the known records
 C_SIGNED = 7  # signed MAVLink 2 packets among the known records
 C_UNKNOWN_HIGH = 8  # unknown records with an id >= 65536
 N_COUNTERS = 9
-
-
-def crc_table() -> np.ndarray:
-    """The 256-entry table of MAVLink's CRC-16/MCRF4XX (X.25), reflected polynomial 0x8408."""
-    tab = np.zeros(256, dtype=np.uint16)
-    for i in range(256):
-        c = i
-        for _ in range(8):
-            c = (c >> 1) ^ 0x8408 if c & 1 else c >> 1
-        tab[i] = c
-    return tab
-
-
-CRC_TABLE = crc_table()
-
-
-def crc_table2(t0: np.ndarray) -> np.ndarray:
-    """Table for two bytes per step (slicing by 2): the CRC is linear, so after c ^= b0 | b1 << 8,
-    c = T1[c & 0xFF] ^ T0[c >> 8] with T1[i] = (T0[i] >> 8) ^ T0[T0[i] & 0xFF]."""
-    return ((t0 >> 8) ^ t0[t0 & 0xFF]).astype(np.uint16)
-
-
-CRC_TABLE2 = crc_table2(CRC_TABLE)
-
-
-@njit(cache=True)
-def _crc(buf, start, stop, extra, table):
-    crc = np.int64(0xFFFF)
-    for i in range(start, stop):
-        crc = (crc >> 8) ^ np.int64(table[(crc ^ np.int64(buf[i])) & 0xFF])
-    crc = (crc >> 8) ^ np.int64(table[(crc ^ np.int64(extra)) & 0xFF])
-    return crc & 0xFFFF
 
 
 @njit(cache=True)
@@ -92,7 +64,6 @@ def scan_records(
     state,
     counters,
     unknown_counts,
-    table,
     out_poff,
     out_plen,
     out_msgid,
@@ -150,7 +121,7 @@ def scan_records(
                     if msgid < N_IDS:
                         extra = crc_extra[msgid]
                     if extra >= 0:
-                        crc = _crc(buf, p + 9, p + 8 + hdr + plen, extra, table)
+                        crc = crc_frame(buf, p + 9, p + 8 + hdr + plen, extra)
                         got = np.int64(buf[p + 8 + hdr + plen]) | (np.int64(buf[p + 9 + hdr + plen]) << 8)
                         if crc == got:
                             ok = True
@@ -253,15 +224,11 @@ def gather_payloads(buf, poff, plen, idx, width, out):
 
 
 @njit(cache=True)
-def crc_rows(rows, start, stop, extra, table, out):
+def crc_rows(rows, start, stop, extra, out):
     """out[r] = MAVLink CRC of rows[r, start:stop] followed by the CRC extra byte (for writing packets in
     bulk: rows hold equal-length packets, start = 1 skips the magic byte)."""
     for r in range(rows.shape[0]):
-        crc = np.int64(0xFFFF)
-        for i in range(start, stop):
-            crc = (crc >> 8) ^ np.int64(table[(crc ^ np.int64(rows[r, i])) & 0xFF])
-        crc = (crc >> 8) ^ np.int64(table[(crc ^ np.int64(extra)) & 0xFF])
-        out[r] = crc & 0xFFFF
+        out[r] = crc_frame(rows[r], start, stop, extra)
 
 
 @njit(cache=True)
@@ -359,82 +326,15 @@ def frame_records(
 
 
 @njit(cache=True)
-def _step(c, b, table):
-    return (c >> 8) ^ np.int64(table[(c ^ np.int64(b)) & 0xFF])
-
-
-@njit(cache=True)
-def check_crcs(buf, start, poff, plen, extra, k, table, table2):
+def check_crcs(buf, start, poff, plen, extra, k):
     """Number of the first k records whose CRC fails. The CRC of record i covers buf[start[i] : poff[i] +
-    plen[i]] plus its extra byte; four records are computed interleaved (independent chains overlap in
-    the CPU, the table-driven CRC is otherwise latency-bound), two bytes per step (`CRC_TABLE2`)."""
+    plen[i]] plus its extra byte (protocol.wirekernel's CRC, the one of the whole project's compiled code)."""
     bad = 0
-    i = 0
-    while i < k:
-        m = min(4, k - i)
-        c0 = np.int64(0xFFFF)
-        c1 = np.int64(0xFFFF)
-        c2 = np.int64(0xFFFF)
-        c3 = np.int64(0xFFFF)
-        s0 = start[i]
-        e0 = poff[i] + plen[i]
-        s1 = start[i + 1] if m > 1 else 0
-        e1 = poff[i + 1] + plen[i + 1] if m > 1 else 0
-        s2 = start[i + 2] if m > 2 else 0
-        e2 = poff[i + 2] + plen[i + 2] if m > 2 else 0
-        s3 = start[i + 3] if m > 3 else 0
-        e3 = poff[i + 3] + plen[i + 3] if m > 3 else 0
-        common = e0 - s0
-        if m > 1:
-            common = min(common, e1 - s1)
-        if m > 2:
-            common = min(common, e2 - s2)
-        if m > 3:
-            common = min(common, e3 - s3)
-        if m == 4:
-            half = common // 2
-            for h in range(half):
-                j = 2 * h
-                x0 = c0 ^ (np.int64(buf[s0 + j]) | (np.int64(buf[s0 + j + 1]) << 8))
-                x1 = c1 ^ (np.int64(buf[s1 + j]) | (np.int64(buf[s1 + j + 1]) << 8))
-                x2 = c2 ^ (np.int64(buf[s2 + j]) | (np.int64(buf[s2 + j + 1]) << 8))
-                x3 = c3 ^ (np.int64(buf[s3 + j]) | (np.int64(buf[s3 + j + 1]) << 8))
-                c0 = np.int64(table2[x0 & 0xFF]) ^ np.int64(table[x0 >> 8])
-                c1 = np.int64(table2[x1 & 0xFF]) ^ np.int64(table[x1 >> 8])
-                c2 = np.int64(table2[x2 & 0xFF]) ^ np.int64(table[x2 >> 8])
-                c3 = np.int64(table2[x3 & 0xFF]) ^ np.int64(table[x3 >> 8])
-            done = 2 * half
-        else:
-            done = 0
-        for j in range(s0 + done, e0):
-            c0 = _step(c0, buf[j], table)
-        if m > 1:
-            for j in range(s1 + done, e1):
-                c1 = _step(c1, buf[j], table)
-        if m > 2:
-            for j in range(s2 + done, e2):
-                c2 = _step(c2, buf[j], table)
-        if m > 3:
-            for j in range(s3 + done, e3):
-                c3 = _step(c3, buf[j], table)
-        for q in range(m):
-            if q == 0:
-                c = c0
-                e = e0
-            elif q == 1:
-                c = c1
-                e = e1
-            elif q == 2:
-                c = c2
-                e = e2
-            else:
-                c = c3
-                e = e3
-            c = _step(c, extra[i + q], table) & 0xFFFF
-            got = np.int64(buf[e]) | (np.int64(buf[e + 1]) << 8)
-            if c != got:
-                bad += 1
-        i += m
+    for i in range(k):
+        e = poff[i] + plen[i]
+        got = np.int64(buf[e]) | (np.int64(buf[e + 1]) << 8)
+        if crc_frame(buf, start[i], e, extra[i]) != got:
+            bad += 1
     return bad
 
 

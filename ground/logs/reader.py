@@ -452,7 +452,7 @@ def _scan_chunk(
             buf, n, final, _CRC_EXTRA, st, cnt, unk, poff, plen, msgid, ts, sysid, compid, start, extra
         )
         if clean and k:
-            clean = _scan.check_crcs(buf, start, poff, plen, extra, k, _scan.CRC_TABLE, _scan.CRC_TABLE2) == 0
+            clean = _scan.check_crcs(buf, start, poff, plen, extra, k) == 0
         if clean:
             state[:] = st
             counters += cnt
@@ -470,7 +470,6 @@ def _scan_chunk(
         state,
         counters,
         unknown_counts,
-        _scan.CRC_TABLE,
         poff,
         plen,
         msgid,
