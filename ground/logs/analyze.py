@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from ground.logs import phases as ph
-from ground.logs.reader import TlogData, read_tlog
+from ground.logs.reader import TlogData
 from ground.logs.systems import enum_name as _enum_name
 from ground.logs.systems import select_vehicle
 from protocol import ids
@@ -86,6 +86,7 @@ class Analysis:
     saturation: dict | None = None
     timing: dict | None = None
     phases: dict | None = None
+    cache: str = ""  # what the columnar cache did (ground.logs.cache), "" when not used
     unavailable: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     reader: dict = field(default_factory=dict)
@@ -904,7 +905,24 @@ def analyze(log: TlogData, cfg: AnalysisConfig = AnalysisConfig(), keep_series: 
     return res
 
 
-def analyze_file(path: str | os.PathLike, cfg: AnalysisConfig = AnalysisConfig(), keep_series: bool = True) -> Analysis:
-    """Read only what the analysis needs from a .tlog and analyse it."""
-    log = read_tlog(path, messages=list(NEEDED_COLUMNS), columns={k: v for k, v in NEEDED_COLUMNS.items() if v})
-    return analyze(log, cfg, keep_series=keep_series)
+def analyze_file(
+    path: str | os.PathLike,
+    cfg: AnalysisConfig = AnalysisConfig(),
+    keep_series: bool = True,
+    cache_dir: str | None = None,
+    use_cache: bool = True,
+) -> Analysis:
+    """Read only what the analysis needs from a .tlog (through the columnar cache, ground.logs.cache, unless
+    use_cache is False) and analyse it. `Analysis.cache` says what the cache did."""
+    from ground.logs.cache import read_cached  # noqa: PLC0415 - cache imports reader, as this module does
+
+    log, note = read_cached(
+        os.fspath(path),
+        messages=list(NEEDED_COLUMNS),
+        columns={k: v for k, v in NEEDED_COLUMNS.items() if v},
+        cache_dir=cache_dir,
+        use_cache=use_cache,
+    )
+    res = analyze(log, cfg, keep_series=keep_series)
+    res.cache = note
+    return res

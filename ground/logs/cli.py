@@ -45,6 +45,10 @@ def _err(msg: str) -> None:
     print(f"{PROG}: error: {msg}", file=sys.stderr)
 
 
+def _note(msg: str) -> None:
+    print(f"{PROG}: {msg}", file=sys.stderr)
+
+
 def _warn(msg: str) -> None:
     print(f"{PROG}: warning: {msg}", file=sys.stderr)
 
@@ -71,7 +75,16 @@ def _load(path: str, args: argparse.Namespace | None, keep_series: bool = True) 
     check_path(path)
     from ground.logs.analyze import analyze_file
 
-    return analyze_file(path, _config(args), keep_series=keep_series)
+    res = analyze_file(
+        path,
+        _config(args),
+        keep_series=keep_series,
+        cache_dir=getattr(args, "cache_dir", None),
+        use_cache=not getattr(args, "no_cache", False),
+    )
+    if res.cache and not res.cache.startswith(("cache: used", "cache: built")):
+        _note(res.cache)  # rebuilt (the log changed, an older cache) or not kept: say why
+    return res
 
 
 def _guard(fn):
@@ -332,6 +345,25 @@ def cmd_report(path: str, out_dir: str, args: argparse.Namespace | None = None) 
     return _exit_for(res, getattr(args, "allow_truncated", False))
 
 
+@_guard
+def cmd_cache_clear(files: list[str], all_dir: str | None, cache_dir: str | None = None) -> int:
+    """Remove the columnar caches of the given logs, or every cache under all_dir. Returns the exit code."""
+    from ground.logs import cache
+
+    if all_dir is not None:
+        if not os.path.isdir(all_dir):
+            raise TlogError(f"{all_dir}: no such folder")
+        for f in cache.clear_all(all_dir):
+            print(f"removed {f}")
+        return EXIT_OK
+    for path in files:
+        removed = cache.clear(path, cache_dir)
+        if removed is None and not os.path.exists(path):
+            raise TlogError(f"{path}: no such file, and no cache of it")
+        print(f"removed {removed}" if removed else f"{path}: no cache")
+    return EXIT_OK
+
+
 # ----------------------------------------------------------------------------------------------------
 # argparse
 
@@ -398,6 +430,14 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--compid", type=_byte_id, default=None, metavar="N",
                    help="the vehicle's component whose HEARTBEAT gives modes and arming (default: its autopilot)")
     p.add_argument(
+        "--cache-dir",
+        default=None,
+        metavar="DIR",
+        help="folder for the columnar cache of decoded columns (default: $AM_LOG_CACHE, else beside the log "
+        "as FILE.cache/); built on the first read, used later, rebuilt when the log changes",
+    )
+    p.add_argument("--no-cache", action="store_true", help="decode the log without reading or writing a cache")
+    p.add_argument(
         "--ground-height",
         type=float,
         default=0.25,
@@ -423,6 +463,10 @@ def _run(args: argparse.Namespace) -> int:
         return cmd_plot(args.file, args.out, args)
     if args.log_command == "report":
         return cmd_report(args.file, args.out, args)
+    if args.log_command == "cache":
+        if bool(args.files) == bool(args.all is not None):
+            args.cache_parser.error("give FILE... or --all DIR")
+        return cmd_cache_clear(args.files, args.all, args.cache_dir)
     raise AssertionError(args.log_command)
 
 
@@ -435,7 +479,7 @@ def add_log_parser(subparsers) -> argparse.ArgumentParser:
         "window 0-20 s; steady state the last 5 s; force metrics from first contact + 2 s).",
         epilog=EXIT_HELP,
     )
-    sub = p.add_subparsers(dest="log_command", metavar="{analyze,plot,report}", required=True)
+    sub = p.add_subparsers(dest="log_command", metavar="{analyze,plot,report,cache}", required=True)
     a = sub.add_parser(
         "analyze",
         help="print the metrics of a log (text or --json)",
@@ -454,7 +498,21 @@ def add_log_parser(subparsers) -> argparse.ArgumentParser:
                        epilog=EXIT_HELP)
     _common(r)
     r.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
-    for sp in (a, pl, r):
+    c = sub.add_parser(
+        "cache",
+        help="remove columnar caches: cache clear FILE... | cache clear --all DIR",
+        description="The columnar cache (FILE.cache/ beside the log, or under --cache-dir / $AM_LOG_CACHE) is "
+        "built on the first analyze/plot/report of a log and rebuilt when the log changes; this removes it.",
+        epilog=EXIT_HELP,
+    )
+    csub = c.add_subparsers(dest="cache_command", metavar="{clear}", required=True)
+    cc = csub.add_parser("clear", help="remove the caches of the given logs, or all caches under a folder",
+                         epilog=EXIT_HELP)
+    cc.add_argument("files", nargs="*", metavar="FILE", help="logs whose caches to remove")
+    cc.add_argument("--all", metavar="DIR", default=None, help="remove every *.cache folder under DIR (4 levels)")
+    cc.add_argument("--cache-dir", default=None, metavar="DIR", help="the cache folder the caches were put in")
+    cc.set_defaults(cache_parser=cc)
+    for sp in (a, pl, r, cc):
         sp.set_defaults(func=_run, log_json=False)
     return p
 
@@ -470,7 +528,7 @@ def main(argv: list[str] | None = None) -> int:
     add_log_parser(sub)
     # also accept `python -m ground.logs analyze FILE` (without the `log` word)
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] in ("analyze", "plot", "report"):
+    if argv and argv[0] in ("analyze", "plot", "report", "cache"):
         argv = ["log", *argv]
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")

@@ -1,0 +1,155 @@
+"""The columnar cache of `ground log`: built once, used later, rebuilt when the log changes (a log still being
+written, a truncated log completed, a cache of an older version), and removable; results equal the uncached
+path's."""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import subprocess
+
+import pytest
+
+from ground.logs import analyze as an
+from ground.logs import cache, synth
+from ground.logs.cli import main
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+PY = os.path.join(ROOT, ".venv", "bin", "python")
+
+
+@pytest.fixture(scope="module")
+def src(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cache_src")
+    p = d / "sim.tlog"
+    synth.write_sim_tlog(p, synth.SynthSpec(duration_s=4.0, rate_hz=500))
+    return p.read_bytes()
+
+
+def _fresh(path) -> dict:
+    return an.analyze_file(path, keep_series=False, use_cache=False).to_dict()
+
+
+def _cached(path, **kw):
+    res = an.analyze_file(path, keep_series=False, **kw)
+    d = res.to_dict()
+    d.pop("cache")
+    return d, res.cache
+
+
+def _same(a: dict, b: dict) -> None:
+    a = dict(a, cache="")
+    b = dict(b, cache="")
+    assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+
+
+def test_built_then_used_with_equal_results(tmp_path, src):
+    p = tmp_path / "sim.tlog"
+    p.write_bytes(src)
+    ref = _fresh(p)
+    assert not os.path.exists(str(p) + ".cache")
+    d1, n1 = _cached(p)
+    assert n1.startswith("cache: built") and os.path.exists(str(p) + ".cache/meta.json")
+    d2, n2 = _cached(p)
+    assert n2.startswith("cache: used")
+    _same(ref, d1)
+    _same(ref, d2)
+    data, _ = cache.read_cached(str(p), list(an.NEEDED_COLUMNS), {k: v for k, v in an.NEEDED_COLUMNS.items() if v})
+    assert type(data["ODOMETRY"]["x"]).__name__ == "memmap"  # columns mapped, not decoded
+
+
+def test_log_still_being_written_and_truncated(tmp_path, src):
+    p = tmp_path / "sim.tlog"
+    cut = len(src) // 2 + 7  # mid-record: what a reader sees of a log being written
+    p.write_bytes(src[:cut])
+    d1, n1 = _cached(p)
+    assert n1.startswith("cache: built") and d1["reader"]["truncated_bytes"] > 0
+    _same(_fresh(p), d1)
+    with open(p, "ab") as f:  # the run goes on
+        f.write(src[cut:])
+    d2, n2 = _cached(p)
+    assert n2.startswith("cache: rebuilt") and "the log changed" in n2 and "size" in n2, n2
+    assert d2["reader"]["truncated_bytes"] == 0
+    _same(_fresh(p), d2)
+    assert d2["summary"]["duration_s"] == pytest.approx(4.0) and d1["summary"]["duration_s"] < 3.0
+
+
+def test_log_growing_while_read_keeps_no_cache(tmp_path, src, monkeypatch):
+    p = tmp_path / "sim.tlog"
+    cut = len(src) // 2
+    p.write_bytes(src[:cut])
+    real = cache.read_tlog
+
+    def read_while_written(*a, **k):
+        out = real(*a, **k)
+        with open(p, "ab") as f:  # the writer appends while we read
+            f.write(src[cut : cut + 1000])
+        return out
+
+    monkeypatch.setattr(cache, "read_tlog", read_while_written)
+    _, note = _cached(p)
+    assert note.startswith("cache: not kept") and "still being written" in note
+    assert not os.path.exists(str(p) + ".cache")
+
+
+def test_cache_of_an_older_version_is_rebuilt(tmp_path, src):
+    p = tmp_path / "sim.tlog"
+    p.write_bytes(src)
+    _cached(p)
+    meta_p = pathlib.Path(str(p) + ".cache/meta.json")
+    meta = json.loads(meta_p.read_text())
+    meta["version"] = cache.CACHE_VERSION - 1
+    meta_p.write_text(json.dumps(meta))
+    d, note = _cached(p)
+    assert note.startswith("cache: rebuilt") and "another version" in note, note
+    _same(_fresh(p), d)
+    assert json.loads(meta_p.read_text())["version"] == cache.CACHE_VERSION
+    # a damaged cache is rebuilt too
+    os.remove(str(p) + ".cache/ODOMETRY.x.npy")
+    d, note = _cached(p)
+    assert note.startswith("cache: rebuilt") and "unreadable" in note, note
+    _same(_fresh(p), d)
+
+
+def test_cache_location_and_clear_commands(tmp_path, src, monkeypatch, capsys):
+    p = tmp_path / "logs" / "sim.tlog"
+    p.parent.mkdir()
+    p.write_bytes(src)
+    where = tmp_path / "caches"
+    monkeypatch.setenv(cache.ENV, str(where))
+    _, note = _cached(p)
+    folder = cache.cache_path(str(p))
+    assert folder.startswith(str(where)) and os.path.exists(folder) and not os.path.exists(str(p) + ".cache")
+    # the CLI: analyze says when it rebuilds; cache clear FILE; cache clear --all DIR; the codes
+    os.utime(p, ns=(1, 1))
+    assert main(["analyze", str(p)]) == 0
+    assert "cache: rebuilt" in capsys.readouterr().err
+    assert main(["cache", "clear", str(p)]) == 0
+    assert f"removed {folder}" in capsys.readouterr().out and not os.path.exists(folder)
+    assert main(["cache", "clear", str(p)]) == 0 and "no cache" in capsys.readouterr().out
+    assert main(["analyze", str(p), "--cache-dir", str(tmp_path / "other")]) == 0
+    assert main(["analyze", str(p)]) == 0
+    capsys.readouterr()
+    assert main(["cache", "clear", "--all", str(tmp_path)]) == 0
+    assert capsys.readouterr().out.count("removed") == 2
+    assert not any(n.endswith(".cache") for _, dirs, _ in os.walk(tmp_path) for n in dirs)
+    assert main(["cache", "clear", str(tmp_path / "nope.tlog")]) == 6
+    assert main(["cache", "clear", "--all", str(tmp_path / "nope")]) == 6
+    with pytest.raises(SystemExit) as e:
+        main(["cache", "clear"])
+    assert e.value.code == 2
+    capsys.readouterr()
+
+
+def test_unwritable_cache_folder_is_not_an_error(tmp_path, src):
+    p = tmp_path / "sim.tlog"
+    p.write_bytes(src)
+    blocker = tmp_path / "file"
+    blocker.write_text("a file where the cache folder would go")
+    d, note = _cached(p, cache_dir=str(blocker))
+    assert note.startswith("cache: not kept") and "cannot write" in note
+    _same(_fresh(p), d)
+    r = subprocess.run([PY, "-m", "ground", "log", "analyze", str(p), "--cache-dir", str(blocker)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert r.returncode == 0 and "cache: not kept" in r.stderr and "tracking error" in r.stdout
