@@ -2,9 +2,10 @@
 """Benchmark the .tlog reader against pymavlink, and `log analyze` on a one-hour 1 kHz sim.tlog.
 
 Writes (or reuses, cached in /tmp) a sim.tlog-like file of DURATION simulated seconds at 1 kHz with the
-sim link's mix: every step HIL_SENSOR, ODOMETRY, JOINT_STATE, CONTACT_WRENCH, DISTURBANCE_TRUTH (simulator)
-and HIL_ACTUATOR_CONTROLS, CONTROLLER_STATUS (flight stack); HIL_STATE_QUATERNION at 50 Hz, HIL_GPS at
-10 Hz, two HEARTBEATs at 1 Hz. The file is generated in bulk: per message type a numpy structured array of
+sim link's mix as a real sim.tlog holds it: every step HIL_SENSOR, ODOMETRY, JOINT_STATE, CONTACT_WRENCH,
+DISTURBANCE_TRUTH (simulator) and HIL_ACTUATOR_CONTROLS, CONTROLLER_STATUS (flight stack); HIL_STATE_QUATERNION
+at 50 Hz, HIL_GPS at 10 Hz, FORCE_TARGET at 1 Hz, and the flight stack's one HEARTBEAT at the start.
+The file is generated in bulk: per message type a numpy structured array of
 payloads, header bytes, and CRCs computed by a compiled kernel (full-length MAVLink 2 packets).
 
 Then prints:
@@ -14,12 +15,14 @@ Then prints:
   out of reach: pymavlink's mmap log reader indexes the file when it opens it, ~50 us per message
   here), and their ratio;
 - that both decoded the same values on that prefix file (every field of every message);
-- wall time and peak RSS of `python -m ground.logs analyze FILE --json` on the full file (a child process,
-  measured with resource.getrusage(RUSAGE_CHILDREN)).
+- wall time, CPU and peak RSS (os.wait4 of each child) of `log analyze`, `log plot` and `log report` on the
+  file, each cold (its columnar cache removed first) and warm (the cache the cold run built).
 
-Targets: ratio >= 20; analyze of one hour < 60 s and < 2 GB.
+Targets: ratio >= 20; one-hour file: analyze cold <= 10 s, warm <= 2 s, peak RSS <= 500 MB for every
+command (issue 23); run with --duration 14400 for the four-hour file (peak RSS within 10 % of one hour's).
 
-    python scripts/bench_log.py [--duration 3600] [--file FILE] [--repeat 3] [--pymavlink-messages 50000] [--json]
+    python scripts/bench_log.py [--duration 3600] [--file FILE] [--repeat 3] [--pymavlink-messages 50000]
+                                [--commands-only] [--json]
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -89,7 +93,7 @@ def _payloads(step0: int, n: int, rng: np.random.Generator) -> dict[str, np.ndar
     t = t_us * 1e-6
     out = {}
     z = lambda name: np.zeros(n, dtype=SCHEMA_BY_NAME[name].dtype)  # noqa: E731
-    ref = np.stack([np.sin(0.5 * t), -np.cos(0.5 * t), -0.01 * t], axis=1)
+    ref = np.stack([np.sin(0.5 * t), -np.cos(0.5 * t), -2.0 - 0.01 * t], axis=1)  # NED: 2 m up, climbing
     err = np.stack([0.01 * np.sin(2 * np.pi * t), 0.005 * np.cos(2 * np.pi * t), 0.002 + 0 * t], axis=1)
     hs = z("HIL_SENSOR")
     hs["time_usec"] = t_us
@@ -170,10 +174,12 @@ def _low_rate(step0: int, n_steps: int, period: int, name: str) -> np.ndarray:
         m["lat"], m["lon"], m["alt"] = 473977420, 85455940, 488000
         m["eph"] = m["epv"] = 100
         m["satellites_visible"] = 10
-    elif name == "HEARTBEAT":
-        m["type"], m["autopilot"], m["base_mode"] = 2, 12, 128 | 1
-        m["custom_mode"] = 6 << 16
+    elif name == "HEARTBEAT":  # the flight stack's one sim-link heartbeat: no mode (flightstack/sim_link.py)
+        m["type"], m["autopilot"], m["base_mode"] = 2, 12, 0
         m["system_status"], m["mavlink_version"] = 4, 3
+    elif name == "FORCE_TARGET":  # the flight stack's force target, once a second (flightstack/sim_link.py)
+        m["time_usec"] = t_us
+        m["force"] = np.where(t_us >= 1_000_000, 4.0, 0.0)
     return m
 
 
@@ -185,6 +191,8 @@ def write_bench_log(path: str, duration_s: float, seed: int = 0) -> int:
     count = 0
     tmp = path + ".part"
     with open(tmp, "wb") as f:
+        f.write(_packets("HEARTBEAT", 1, 1, _low_rate(0, 1, 1, "HEARTBEAT"), np.array([T0_UNIX_US]), 0).tobytes())
+        count += 1
         for step0 in range(0, n_total, BLOCK_STEPS):
             n = min(BLOCK_STEPS, n_total - step0)
             t_log = T0_UNIX_US + (step0 + np.arange(n)) * 1000
@@ -198,7 +206,7 @@ def write_bench_log(path: str, duration_s: float, seed: int = 0) -> int:
             for name, period, sy, co in (
                 ("HIL_STATE_QUATERNION", 20, 1, 51),
                 ("HIL_GPS", 100, 1, 51),
-                ("HEARTBEAT", 1000, 1, 1),
+                ("FORCE_TARGET", 1000, 1, 1),
             ):
                 if n % period:
                     break
@@ -263,31 +271,46 @@ def _time_pymavlink(path: str, repeat: int) -> tuple[list[float], crosscheck.Pym
     return times, ref
 
 
-def _time_analyze(path: str) -> dict:
+def _time_command(args: list[str]) -> dict:
+    """Wall time, CPU and peak RSS of one `python -m ground.logs ...` child (os.wait4: this child's own
+    rusage), its exit code and the load average at the end."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    t0 = time.perf_counter()
-    p = subprocess.run(
-        [sys.executable, "-m", "ground.logs", "analyze", path, "--json"],
-        cwd=str(ROOT),
-        env=env,
-        capture_output=True,
-        text=True,
-    )
-    wall = time.perf_counter() - t0
-    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
-    out = {
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        t0 = time.perf_counter()
+        p = subprocess.Popen([sys.executable, "-m", "ground.logs", *args], cwd=str(ROOT), env=env, stdout=out,
+                             stderr=err)  # fmt: skip
+        _, status, ru = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t0
+        p.returncode = os.waitstatus_to_exitcode(status)
+        err.seek(0)
+        stderr = err.read().decode(errors="replace")
+    return {
         "wall_s": wall,
         "cpu_s": ru.ru_utime + ru.ru_stime,
         "peak_rss_mb": ru.ru_maxrss / 1024.0,
         "exit": p.returncode,
         "load_avg_1min": os.getloadavg()[0],
+        "stderr": stderr.strip()[-300:],
     }
-    if p.returncode == 0:
-        j = json.loads(p.stdout)
-        out["duration_s"] = j["summary"]["duration_s"]
-        out["messages"] = j["summary"]["messages"]
-    else:
-        out["stderr"] = p.stderr.strip()[-500:]
+
+
+def time_log_commands(path: str, commands=("analyze", "plot", "report")) -> dict:
+    """Each log command on `path`, cold (its columnar cache removed first) and warm (the cache the cold run
+    built), in child processes; the cache folder is removed at the end."""
+    from ground.logs import cache  # noqa: PLC0415
+
+    out: dict = {}
+    with tempfile.TemporaryDirectory(prefix="bench_log_out") as d:
+        for cmd in commands:
+            args = [cmd, path] + (["--json"] if cmd == "analyze" else ["--out", os.path.join(d, cmd)])
+            for kind in ("cold", "warm"):
+                if kind == "cold":
+                    cache.clear(path)
+                r = _time_command(args)
+                out[f"{cmd}_{kind}"] = r
+                print(f"{cmd} {kind}: {r['wall_s']:.1f} s, peak RSS {r['peak_rss_mb']:.0f} MB, exit {r['exit']}",
+                      file=sys.stderr)  # fmt: skip
+    cache.clear(path)
     return out
 
 
@@ -303,7 +326,8 @@ def main(argv: list[str] | None = None) -> int:
         default=100_000,
         help="messages pymavlink decodes per run (a prefix of the file; its rate is extrapolated)",
     )
-    ap.add_argument("--no-analyze", action="store_true", help="skip timing `log analyze`")
+    ap.add_argument("--no-analyze", action="store_true", help="skip timing the log commands")
+    ap.add_argument("--commands-only", action="store_true", help="time only the log commands (not the reader)")
     ap.add_argument("--json", action="store_true", help="print the results as JSON")
     args = ap.parse_args(argv)
 
@@ -323,10 +347,11 @@ def main(argv: list[str] | None = None) -> int:
     res["file"] = path
     res["file_gb"] = os.path.getsize(path) / 1e9
 
-    # analyze first, in a child process, so that its peak RSS is its own
+    # the log commands first, each in a child process whose peak RSS is its own
     if not args.no_analyze:
-        res["analyze"] = _time_analyze(path)
-        print(f"log analyze: {res['analyze']}", file=sys.stderr)
+        res["commands"] = time_log_commands(path)
+    if args.commands_only:
+        return _report_commands(res, args.json)
 
     prefix = path + f".prefix{args.pymavlink_messages}.tlog"
     n_prefix = write_prefix(path, args.pymavlink_messages, prefix)
@@ -357,9 +382,8 @@ def main(argv: list[str] | None = None) -> int:
     res["bench_peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
     ok = res["ratio"] >= 20 and res["identical_on_prefix"]
-    if "analyze" in res:
-        a = res["analyze"]
-        ok = ok and a["exit"] == 0 and a["wall_s"] < 60 and a["peak_rss_mb"] < 2048
+    if "commands" in res:
+        ok = ok and _command_targets(res)
     res["targets_met"] = ok
     if args.json:
         print(json.dumps(res, indent=2))
@@ -379,13 +403,42 @@ def main(argv: list[str] | None = None) -> int:
             f"decoded values identical on the prefix: {res['identical_on_prefix']}"
             + ("" if not problems else f" ({problems[:3]})")
         )
-        if "analyze" in res:
-            a = res["analyze"]
-            print(
-                f"log analyze: {a['wall_s']:.1f} s wall ({a['cpu_s']:.1f} s CPU, load average "
-                f"{a['load_avg_1min']:.1f} on {os.cpu_count()} cores), peak RSS {a['peak_rss_mb']:.0f} MB, "
-                f"exit {a['exit']} (targets < 60 s, < 2048 MB)"
-            )
+        if "commands" in res:
+            _print_commands(res)
+        print("targets met" if ok else "TARGETS NOT MET")
+    return 0 if ok else 1
+
+
+TARGET_COLD_S, TARGET_WARM_S, TARGET_RSS_MB = 10.0, 2.0, 500.0  # issue 23, for the one-hour file
+
+
+def _command_targets(res: dict) -> bool:
+    """Targets of issue 23 (one-hour file): analyze cold <= 10 s, warm <= 2 s; every command <= 500 MB."""
+    c = res["commands"]
+    ok = all(r["exit"] == 0 and r["peak_rss_mb"] <= TARGET_RSS_MB for r in c.values())
+    if "analyze_cold" in c:
+        ok = ok and c["analyze_cold"]["wall_s"] <= TARGET_COLD_S and c["analyze_warm"]["wall_s"] <= TARGET_WARM_S
+    return ok
+
+
+def _print_commands(res: dict) -> None:
+    print(f"log commands on {res['file']} ({res['file_gb']:.2f} GB; this machine's {os.cpu_count()} cores shared "
+          f"with other sessions):")  # fmt: skip
+    for k, r in res["commands"].items():
+        print(f"  {k:<14} {r['wall_s']:7.1f} s wall {r['cpu_s']:7.1f} s CPU  peak RSS {r['peak_rss_mb']:6.0f} MB  "
+              f"exit {r['exit']}  load {r['load_avg_1min']:.1f}")  # fmt: skip
+    print(f"  targets (one-hour file): analyze cold <= {TARGET_COLD_S:.0f} s, warm <= {TARGET_WARM_S:.0f} s, "
+          f"peak RSS <= {TARGET_RSS_MB:.0f} MB for every command")  # fmt: skip
+
+
+def _report_commands(res: dict, as_json: bool) -> int:
+    ok = _command_targets(res) if "commands" in res else True
+    res["targets_met"] = ok
+    if as_json:
+        print(json.dumps(res, indent=2))
+    else:
+        if "commands" in res:
+            _print_commands(res)
         print("targets met" if ok else "TARGETS NOT MET")
     return 0 if ok else 1
 
