@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from ground.logs import phases as ph
+from ground.logs.decimate import envelope_indices
 from ground.logs.reader import TlogData
 from ground.logs.systems import enum_name as _enum_name
 from ground.logs.systems import select_vehicle
@@ -202,12 +203,13 @@ MAX_SERIES_POINTS = 400_000  # per series kept for plots (every k-th sample beyo
 
 
 def _put(series: dict | None, key: str, **arrays) -> None:
-    """Keep a time series for the plots (nothing when series is None), at most MAX_SERIES_POINTS."""
+    """Keep a time series for the plots (nothing when series is None), at most MAX_SERIES_POINTS samples:
+    the min/max envelope of every column (ground.logs.decimate), so that spikes survive."""
     if series is None:
         return
-    n = len(arrays["t"])
-    k = max(1, -(-n // MAX_SERIES_POINTS))
-    series[key] = {name: (v[::k] if isinstance(v, np.ndarray) else v) for name, v in arrays.items()}
+    cols = [v for name, v in arrays.items() if name != "t" and isinstance(v, np.ndarray)]
+    idx = envelope_indices([c.astype(np.float64) if c.dtype == bool else c for c in cols], MAX_SERIES_POINTS)
+    series[key] = {name: (v[idx] if isinstance(v, np.ndarray) else v) for name, v in arrays.items()}
 
 
 def phase_stats(e: np.ndarray, codes: np.ndarray, names, unit: str, which=(0, 1, 2, 3)) -> dict:

@@ -40,6 +40,8 @@ class Signal:
     v: np.ndarray
 
     def at(self, t_s: np.ndarray, default) -> np.ndarray:
+        if t_s.size == self.t_s.size and np.array_equal(t_s, self.t_s):  # sampled on its own clock
+            return self.v
         idx = np.searchsorted(self.t_s, t_s, side="right") - 1
         out = self.v[np.clip(idx, 0, max(self.v.size - 1, 0))] if self.v.size else np.zeros(t_s.shape, self.v.dtype)
         return np.where(idx >= 0, out, default)
@@ -98,9 +100,17 @@ class Phases:
     contact: Signal | None
     height: Signal | None
     ground_height_m: float
+    _last: tuple[np.ndarray, np.ndarray] | None = None  # the last query and its answer (sections share clocks)
 
     def at(self, t_s: np.ndarray) -> np.ndarray:
         t_s = np.asarray(t_s, dtype=np.float64)
+        if self._last is not None and self._last[0].size == t_s.size and np.array_equal(self._last[0], t_s):
+            return self._last[1]
+        out = self._at(t_s)
+        self._last = (t_s, out)
+        return out
+
+    def _at(self, t_s: np.ndarray) -> np.ndarray:
         out = np.full(t_s.shape, AIR, dtype=np.int8)
         if self.height is not None:
             h = self.height.at(t_s, np.inf)

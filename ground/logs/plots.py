@@ -17,6 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ground.logs.analyze import Analysis  # noqa: E402
+from ground.logs.decimate import envelope_indices  # noqa: E402
 from protocol import ids  # noqa: E402
 
 MAX_POINTS = 4000  # per line
@@ -25,26 +26,10 @@ _AXIS_COLORS = ("tab:blue", "tab:orange", "tab:green")
 
 
 def decimate(t: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS):
-    """(t, y) with at most about max_points samples: min and max of each bucket for 1-D y (keeps the peaks),
-    every k-th sample for 2-D y."""
-    n = t.size
-    if n <= max_points:
-        return t, y
-    if y.ndim == 1:
-        k = int(np.ceil(2 * n / max_points))
-        m = n // k
-        tb = t[: m * k].reshape(m, k)
-        yb = y[: m * k].reshape(m, k)
-        i_min = np.argmin(yb, axis=1)
-        i_max = np.argmax(yb, axis=1)
-        first = np.minimum(i_min, i_max)
-        second = np.maximum(i_min, i_max)
-        rows = np.arange(m)
-        tt = np.stack([tb[rows, first], tb[rows, second]], axis=1).ravel()
-        yy = np.stack([yb[rows, first], yb[rows, second]], axis=1).ravel()
-        return tt, yy
-    k = int(np.ceil(n / max_points))
-    return t[::k], y[::k]
+    """(t, y) with at most about max_points samples: the min/max envelope of each column of y
+    (ground.logs.decimate), so that the peaks survive."""
+    idx = envelope_indices([y], max_points)
+    return t[idx], y[idx]
 
 
 def _finish(fig, title: str):
