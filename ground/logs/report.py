@@ -102,6 +102,16 @@ def render_html(res: Analysis, figures: bool = True) -> str:
     if res.warnings:
         P.extend(f'<p class="warn">warning: {_e(w)}</p>' for w in res.warnings)
 
+    p = res.phases
+    if p:
+        P.append("<h2>Flight phases</h2>")
+        src = p["sources"]
+        P.append(
+            f'<p class="note">armed from {_e(src["armed"] or "-")}, contact from {_e(src["contact"] or "-")}, '
+            f'height from {_e(src["height"] or "-")} (on the ground below {src["ground_height_m"]:.2f} m); '
+            f"boundaries to {p['resolution_s']:.3f} s; whole log.</p>"
+        )
+        P.append(_table(["phase", "time [s]"], [[_e(k), f"{v:.3f}"] for k, v in p["duration_s"].items()], left_cols=2))
     tr = res.tracking
     if tr:
         P.append("<h2>Position tracking error</h2>")
@@ -121,7 +131,9 @@ def render_html(res: Analysis, figures: bool = True) -> str:
     if at:
         P.append("<h2>Attitude error</h2>")
         P.append(
-            f'<p class="note">{_e(at["reference"])} - {_e(at["actual"])}, {_e(at["frame"])}. Values in degrees.</p>'
+            f'<p class="note">{_e(at["reference"])} - {_e(at["actual"])}, {_e(at["frame"])}; window '
+            f"{at['window_s'][0]:.1f}-{at['window_s'][1]:.1f} s, steady state "
+            f"{at['steady_state_s'][0]:.1f}-{at['steady_state_s'][1]:.1f} s. Values in degrees.</p>"
         )
         P.append(
             _table(
@@ -132,7 +144,12 @@ def render_html(res: Analysis, figures: bool = True) -> str:
     ob = res.observer
     if ob:
         P.append("<h2>Disturbance observer vs truth</h2>")
-        P.append(f'<p class="note">estimate - truth (lumped disturbance of the design model), {_e(ob["frame"])}.</p>')
+        P.append(
+            f'<p class="note">estimate - truth (lumped disturbance of the design model), {_e(ob["frame"])}; in the '
+            f"air and in contact only (not on the ground, not disarmed); error over the window "
+            f"{ob['window_s'][0]:.1f}-{ob['window_s'][1]:.1f} s, ss = steady state "
+            f"{ob['steady_state_s'][0]:.1f}-{ob['steady_state_s'][1]:.1f} s.</p>"
+        )
         rows = []
         for label, key, unit in (("force", "n", "N"), ("torque", "nm", "N m")):
             for axis, st in ob[label]["axes"].items():
@@ -155,7 +172,11 @@ def render_html(res: Analysis, figures: bool = True) -> str:
             ["target", _e(c.get("target", "–"))],
             ["first contact", _n(c.get("t_contact_s"), fmt="{:.3f} s")],
             ["time in contact", _n(c.get("time_in_contact_s"), fmt="{:.3f} s")],
-            ["peak force", _n(c.get("force_peak_n"), fmt="{:.3f} N")],
+            ["peak force in contact (whole log)", _n(c.get("force_peak_in_contact_n"), fmt="{:.3f} N")],
+            [
+                "peak force in the window {:.1f}-{:.1f} s".format(*c["force_peak_window_s"]),
+                _n(c.get("force_peak_n"), fmt="{:.3f} N"),
+            ],
             ["loss-of-contact events", _e(c.get("loss_of_contact_events", 0))],
         ]
         w = c.get("after_transient")
