@@ -72,7 +72,7 @@ def fig_position_errors(res: Analysis):
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time [s]")
     src = f"{res.tracking['reference']} - {res.tracking['actual']}" if res.tracking else ""
-    return _finish(fig, f"Position tracking error e = reference - actual ({src}, whole log)")
+    return _finish(fig, f"Position tracking error e = reference - actual\n({src}, whole log)")
 
 
 def fig_attitude_errors(res: Analysis):
@@ -87,7 +87,7 @@ def fig_attitude_errors(res: Analysis):
         ax.set_ylabel(f"e_{name} [deg]")
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time [s]")
-    return _finish(fig, "Attitude error e = reference - actual (paper Euler angles, whole log)")
+    return _finish(fig, "Attitude error e = reference - actual\n(paper Euler angles, whole log)")
 
 
 def fig_observer(res: Analysis):
@@ -110,7 +110,7 @@ def fig_observer(res: Analysis):
             if i == 0:
                 ax.legend(loc="best", fontsize=8)
         axes[-1, col].set_xlabel("time [s]")
-    return _finish(fig, "Disturbance observer estimate vs truth (paper Fig. 7; force NWU, torque FLU; whole log)")
+    return _finish(fig, "Disturbance observer estimate vs truth\n(paper Fig. 7; force NWU, torque FLU; whole log)")
 
 
 def fig_contact_force(res: Analysis):
@@ -158,7 +158,7 @@ def fig_joints(res: Analysis):
     ax.set_ylabel("joint angle [deg]")
     ax.grid(alpha=0.3)
     ax.legend(loc="best")
-    return _finish(fig, "Arm joint angles (0 = straight down, positive toward forward; whole log)")
+    return _finish(fig, "Arm joint angles\n(0 = straight down, positive toward forward; whole log)")
 
 
 def fig_rotors(res: Analysis):
@@ -181,7 +181,7 @@ def fig_rotors(res: Analysis):
     ax.set_ylabel("rotor speed command [rad/s]")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8, ncol=2)
-    return _finish(fig, "Rotor speed commands (HIL_ACTUATOR_CONTROLS x 1100 rad/s, whole log)")
+    return _finish(fig, "Rotor speed commands\n(HIL_ACTUATOR_CONTROLS x 1100 rad/s, whole log)")
 
 
 FIGURES = (
