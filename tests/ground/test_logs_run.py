@@ -1,4 +1,5 @@
-"""Logs of a real run (scripts/start_sitl.sh, hover scenario), with a foreign vehicle and a foreign ground
+"""Logs of a real run (scripts/start_sitl.sh --mission ground/missions/contact_task.plan: armed on the
+ground, take-off, contact at 4 N, slide, retract, land, disarm), with a foreign vehicle and a foreign ground
 station talking to the flight stack's GCS link the whole time:
 
 - gcs.tlog holds each frame once (no frame repeated within one write), both directions recoverable from the
@@ -33,7 +34,7 @@ from tests.ground.cli_env import ENV, PY, ROOT
 pytestmark = pytest.mark.slow
 
 INSTANCE = 77
-DURATION_S = 12.0
+DURATION_S = 36.0  # the mission disarms at about 29 s
 FOREIGN = 42  # a second vehicle heard on the shared GCS port
 LONG_TEXT = "Foreign vehicle: kept the old mission because the upload was refused by the range check"  # 2 chunks
 
@@ -85,8 +86,9 @@ def run(tmp_path_factory):
     d = tmp_path_factory.mktemp("logrun")
     out = open(d / "start_sitl.out", "w")  # noqa: SIM115 - closed below
     proc = subprocess.Popen(
-        ["bash", str(ROOT / "scripts" / "start_sitl.sh"), "--instance", str(INSTANCE), "--speed", "2",
-         "--scenario", "hover", "--duration", str(DURATION_S), "--headless", "--log-dir", str(d / "run")],
+        ["bash", str(ROOT / "scripts" / "start_sitl.sh"), "--instance", str(INSTANCE), "--speed", "0",
+         "--mission", str(ROOT / "ground" / "missions" / "contact_task.plan"), "--duration", str(DURATION_S),
+         "--headless", "--log-dir", str(d / "run")],
         cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, start_new_session=True, env=ENV)  # fmt: skip
     stop = threading.Event()
     th = threading.Thread(target=_foreign_sender, args=(stop, ids.gcs_local_port(INSTANCE)), daemon=True)
@@ -148,9 +150,10 @@ def test_analysis_takes_its_own_vehicle_and_lists_the_others(run):
     assert any("other systems not analysed" in w for w in a["warnings"])
     # the foreign vehicle sits 1 km away: mixed in, it would be a 1000 m error
     for axis in ("x", "y", "z"):
-        assert a["tracking"]["axes"][axis]["all"]["max_abs_m"] < 0.5
+        assert a["tracking"]["axes"][axis]["all"]["max_abs_m"] < 1.0
     assert all(e["sysid"] == me for e in s["statustext"]) and s["statustext"], s["statustext"]
-    assert s["modes"] and s["arming"][0]["armed"] is True and s["arming_source"] == "HEARTBEAT.base_mode"
+    assert s["modes"] and s["arming_source"] == "HEARTBEAT.base_mode"
+    assert [x["armed"] for x in s["arming"]] == [True, False]
     # the foreign vehicle, chosen: its chunked text exactly, once per second it was sent
     f = _analyze(run / "gcs.tlog", "--sysid", str(FOREIGN))
     texts = [e for e in f["summary"]["statustext"] if e["text"].startswith("Foreign")]
@@ -159,29 +162,39 @@ def test_analysis_takes_its_own_vehicle_and_lists_the_others(run):
 
 
 def test_gcs_and_sim_logs_agree(run):
+    """Every figure both logs give, to the GCS streams' sample periods: arming from the 1 Hz HEARTBEAT (sim.tlog:
+    every step), positions, references and contact at 10 Hz (sim.tlog: 1 kHz)."""
     g = _analyze(run / "gcs.tlog")
     m = _analyze(run / "sim.tlog")
     assert g["summary"]["vehicle"] == m["summary"]["vehicle"]
-    res = g["phases"]["resolution_s"]  # the GCS streams' coarsest sample period (heartbeat: 1 s)
+    res = g["phases"]["resolution_s"]  # the coarsest period of the phase signals in gcs.tlog (heartbeat: 1 s)
     assert res <= 1.01 and m["phases"]["resolution_s"] <= 0.0011
     assert g["summary"]["duration_s"] == pytest.approx(m["summary"]["duration_s"], abs=0.2)
-    assert [x["armed"] for x in g["summary"]["arming"]] == [x["armed"] for x in m["summary"]["arming"]]
+    assert [x["armed"] for x in g["summary"]["arming"]] == [x["armed"] for x in m["summary"]["arming"]] == [True, False]
     for a, b in zip(g["summary"]["arming"], m["summary"]["arming"], strict=True):
         assert a["t_s"] == pytest.approx(b["t_s"], abs=res)
-    for k, v in m["phases"]["duration_s"].items():  # the height streams at 10 Hz: boundaries to 0.1 s
-        assert g["phases"]["duration_s"][k] == pytest.approx(v, abs=0.25), k
-    assert m["phases"]["duration_s"]["on_ground"] > 0.5 and m["phases"]["duration_s"]["in_air"] > 5
+    assert [e["phase"] for e in g["phases"]["intervals"]] == [e["phase"] for e in m["phases"]["intervals"]] == [
+        "on_ground", "in_air", "in_contact", "in_air", "on_ground", "disarmed"]  # fmt: skip
+    for k, v in m["phases"]["duration_s"].items():
+        # in the air and in contact: bounded by 10 Hz samples; the others also by the 1 Hz arming
+        tol = 0.25 if k in ("in_air", "in_contact") else res + 0.25
+        assert g["phases"]["duration_s"][k] == pytest.approx(v, abs=tol), k
     for sec, unit, tol in (("tracking", "m", 0.002), ("attitude", "rad", 0.002)):
         assert g[sec]["window_s"] == pytest.approx(m[sec]["window_s"], abs=0.2)
         for axis, st in m[sec]["axes"].items():
             gs = g[sec]["axes"][axis]
             for part in ("window", "steady_state"):
-                for key in (f"max_abs_{unit}", f"rms_{unit}", f"mean_{unit}"):
-                    # e_max of a 1 kHz signal seen at 10 Hz: within 5 % plus tol
-                    assert gs[part][key] == pytest.approx(st[part][key], rel=0.05, abs=tol), (sec, axis, part, key)
-            for phase in ("on_ground", "in_air"):
-                assert g[sec]["phases"][phase][axis][f"rms_{unit}"] == pytest.approx(
-                    m[sec]["phases"][phase][axis][f"rms_{unit}"], rel=0.1, abs=tol
-                ), (sec, axis, phase)
-    assert g["saturation"]["fraction"] == pytest.approx(m["saturation"]["fraction"], abs=0.01)
-    assert (g["contact"]["t_contact_s"] is None) == (m["contact"]["t_contact_s"] is None)
+                for key in (f"rms_{unit}", f"mean_{unit}"):
+                    assert gs[part][key] == pytest.approx(st[part][key], rel=0.1, abs=tol), (sec, axis, part, key)
+            for phase in ("in_air", "in_contact"):
+                for key in (f"rms_{unit}", f"mean_{unit}"):
+                    assert g[sec]["phases"][phase][axis][key] == pytest.approx(
+                        m[sec]["phases"][phase][axis][key], rel=0.1, abs=tol
+                    ), (sec, axis, phase, key)
+    gc, mc = g["contact"], m["contact"]
+    assert gc["t_contact_s"] == pytest.approx(mc["t_contact_s"], abs=0.15)
+    assert gc["time_in_contact_s"] == pytest.approx(mc["time_in_contact_s"], abs=0.25)
+    assert gc["force_peak_in_contact_n"] == pytest.approx(mc["force_peak_in_contact_n"], rel=0.02)
+    for key in ("rms_n", "mean_force_n", "mean_target_n"):
+        assert gc["after_transient"][key] == pytest.approx(mc["after_transient"][key], rel=0.05, abs=0.01), key
+    assert g["saturation"]["any_rotor_s"] == pytest.approx(m["saturation"]["any_rotor_s"], abs=0.5)
