@@ -399,7 +399,8 @@ def summarize(log: TlogData, t0: float, vinfo: dict | None = None, phases: ph.Ph
     arm = phases.armed if phases is not None else ph.arming_signal(log, vehicle)
     out["arming_source"] = arm.source if arm is not None else None
     if arm is not None:
-        arming = [{"t_s": a - t0, "armed": bool(b)} for a, b in _changes(arm.t_s, arm.v.tolist())][:MAX_LIST]
+        at = np.concatenate([[0], np.nonzero(arm.v[1:] != arm.v[:-1])[0] + 1]) if arm.v.size else []
+        arming = [{"t_s": float(arm.t_s[i]) - t0, "armed": bool(arm.v[i])} for i in at[:MAX_LIST]]
     out["modes"] = modes[:MAX_LIST]
     out["arming"] = arming
     out["system_status"] = states[:MAX_LIST]
