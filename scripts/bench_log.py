@@ -328,6 +328,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--no-analyze", action="store_true", help="skip timing the log commands")
     ap.add_argument("--commands-only", action="store_true", help="time only the log commands (not the reader)")
+    ap.add_argument("--commands", default="analyze,plot,report", help="the log commands to time (default: all)")
     ap.add_argument("--json", action="store_true", help="print the results as JSON")
     args = ap.parse_args(argv)
 
@@ -349,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
 
     # the log commands first, each in a child process whose peak RSS is its own
     if not args.no_analyze:
-        res["commands"] = time_log_commands(path)
+        res["commands"] = time_log_commands(path, tuple(c for c in args.commands.split(",") if c))
     if args.commands_only:
         return _report_commands(res, args.json)
 
