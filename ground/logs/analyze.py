@@ -72,7 +72,8 @@ class AnalysisConfig:
     step_us: int | None = None  # expected loop step (default: the median step of HIL_SENSOR)
     sysid: int | None = None  # the vehicle analysed (default: the log's own, ground.logs.systems)
     compid: int | None = None
-    ground_height_m: float = 0.25  # "on the ground" below this CoM height above z = 0 (ground.logs.phases)
+    ground_height_m: float = 0.25  # "on the ground" below this CoM height above the ground (ground.logs.phases)
+    ground_z_m: float | None = None  # ground plane height (world z up), m; None: the run's (run.json), else 0
 
 
 @dataclass
@@ -834,14 +835,24 @@ def run_end(log: TlogData) -> float:
     return max(x[1] for x in b) if b else log.log_time_span_s()
 
 
-def analyze(log: TlogData, cfg: AnalysisConfig = AnalysisConfig(), keep_series: bool = True) -> Analysis:
-    """All metrics of a decoded log. keep_series: keep the time series the plots need (`Analysis.series`,
+def analyze(
+    log: TlogData,
+    cfg: AnalysisConfig = AnalysisConfig(),
+    keep_series: bool = True,
+    ground_plane: tuple[float, str] | None = None,
+) -> Analysis:
+    """All metrics of a decoded log. ground_plane: (height, source) of the run's ground plane when known
+    (ground.logs.phases.run_ground_plane); cfg.ground_z_m overrides it. keep_series: keep the time series the
+    plots need (`Analysis.series`,
     at most MAX_SERIES_POINTS samples each); off for metrics only (less memory on long logs)."""
     stats = log.stats
     log, vinfo = select_vehicle(log, cfg.sysid, cfg.compid)
     t0 = run_start(log)
     t_end = run_end(log)
-    phases = ph.phases_of(log, _vehicle_ids(vinfo), cfg.ground_height_m)
+    gz, gfrom = (0.0, "default (z = 0)") if cfg.ground_z_m is None else (cfg.ground_z_m, "--ground-z")
+    if cfg.ground_z_m is None and ground_plane is not None:
+        gz, gfrom = ground_plane
+    phases = ph.phases_of(log, _vehicle_ids(vinfo), cfg.ground_height_m, gz, gfrom)
     series: dict | None = {} if keep_series else None
     res = Analysis(
         path=log.path,
@@ -926,6 +937,6 @@ def analyze_file(
         cache_dir=cache_dir,
         use_cache=use_cache,
     )
-    res = analyze(log, cfg, keep_series=keep_series)
+    res = analyze(log, cfg, keep_series=keep_series, ground_plane=ph.run_ground_plane(os.fspath(path)))
     res.cache = note
     return res

@@ -68,6 +68,7 @@ def _config(args: argparse.Namespace | None) -> AnalysisConfig:
         sysid=getattr(args, "sysid", None),
         compid=getattr(args, "compid", None),
         ground_height_m=getattr(args, "ground_height", 0.25),
+        ground_z_m=getattr(args, "ground_z", None),
     )
 
 
@@ -442,7 +443,15 @@ def _common(p: argparse.ArgumentParser) -> None:
         type=float,
         default=0.25,
         metavar="M",
-        help="phase 'on the ground': armed, not in contact, CoM below M metres above z = 0 (default 0.25)",
+        help="phase 'on the ground': armed, not in contact, CoM below M metres above the ground (default 0.25)",
+    )
+    p.add_argument(
+        "--ground-z",
+        type=float,
+        default=None,
+        metavar="Z",
+        help="the ground plane's height in metres, world z up (default: the run's, from run.json beside the log "
+        "(-100 m in the paper scenarios), else 0)",
     )
 
 

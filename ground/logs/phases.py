@@ -8,7 +8,9 @@ A phase holds from one change of its signals to the next (zero-order hold of eac
 - in contact: armed and the tip in contact (CONTACT_WRENCH.in_contact in sim.tlog, CONTACT_STATUS.in_contact
   in gcs.tlog).
 - on the ground: armed, not in contact, the body's centre of mass less than `ground_height_m` above the
-  ground plane z = 0 (the vehicle rests on its gear with its CoM 0.15 m up).
+  ground plane (the vehicle rests on its gear with its CoM 0.15 m up). The plane's height is the run's
+  (run.json beside the log: sim_config ground.height_w_m, -100 m in the paper scenarios; no ground phase
+  when the run's ground is disabled), else `--ground-z`, else z = 0.
 - in the air: armed, not in contact, higher than that.
 Before a signal's first sample its value is unknown; the phase is then taken from the signals known (a log
 without any arming source counts as armed, and says so).
@@ -17,6 +19,9 @@ All times in seconds on the analysis clock (`TlogData.time_s`).
 
 from __future__ import annotations
 
+import json
+import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,7 +93,7 @@ def height_signal(log: TlogData) -> Signal | None:
     for name in ("ODOMETRY", "LOCAL_POSITION_NED"):
         m = log.get(name)
         if m is not None and "z" in m:
-            return _sorted(log, name, -m["z"].astype(np.float64), f"{name}.z (height above z = 0)")
+            return _sorted(log, name, -m["z"].astype(np.float64), f"{name}.z")
     return None
 
 
@@ -100,6 +105,8 @@ class Phases:
     contact: Signal | None
     height: Signal | None
     ground_height_m: float
+    ground_z_m: float = 0.0  # the ground plane's height (world z up), m; NaN: no ground
+    ground_from: str = "default (z = 0)"
     _last: tuple[np.ndarray, np.ndarray] | None = None  # the last query and its answer (sections share clocks)
 
     def at(self, t_s: np.ndarray) -> np.ndarray:
@@ -113,7 +120,7 @@ class Phases:
     def _at(self, t_s: np.ndarray) -> np.ndarray:
         out = np.full(t_s.shape, AIR, dtype=np.int8)
         if self.height is not None:
-            h = self.height.at(t_s, np.inf)
+            h = self.height.at(t_s, np.inf) - self.ground_z_m  # NaN plane: never below, no ground phase
             out[h < self.ground_height_m] = GROUND
         if self.contact is not None:
             out[self.contact.at(t_s, False).astype(bool)] = CONTACT
@@ -127,6 +134,8 @@ class Phases:
             "contact": self.contact.source if self.contact else None,
             "height": self.height.source if self.height else None,
             "ground_height_m": self.ground_height_m,
+            "ground_plane_z_m": None if np.isnan(self.ground_z_m) else self.ground_z_m,
+            "ground_plane_from": self.ground_from,
         }
 
     def resolution_s(self) -> float:
@@ -134,8 +143,28 @@ class Phases:
         return max((s.period_s() for s in (self.armed, self.contact, self.height) if s is not None), default=0.0)
 
 
-def phases_of(log: TlogData, vehicle: tuple[int, int] | None, ground_height_m: float) -> Phases:
-    return Phases(arming_signal(log, vehicle), contact_signal(log), height_signal(log), ground_height_m)
+def phases_of(
+    log: TlogData,
+    vehicle: tuple[int, int] | None,
+    ground_height_m: float,
+    ground_z_m: float = 0.0,
+    ground_from: str = "default (z = 0)",
+) -> Phases:
+    return Phases(arming_signal(log, vehicle), contact_signal(log), height_signal(log), ground_height_m,
+                  ground_z_m, ground_from)  # fmt: skip
+
+
+def run_ground_plane(log_path: str) -> tuple[float, str] | None:
+    """(ground plane height in m, world z up, or NaN when the run had no ground; where it came from) from the
+    run.json beside a log, or None when there is none or it does not say."""
+    p = os.path.join(os.path.dirname(os.path.abspath(log_path)), "run.json")
+    try:
+        with open(p) as f:
+            g = json.load(f)["sim_config"]["config"]["ground"]
+        z = float(g["height_w_m"]) if g.get("enabled", True) else math.nan
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return z, f"{p} (sim_config ground)"
 
 
 def timeline(ph: Phases, t0: float, t_end: float, max_list: int) -> dict:

@@ -212,3 +212,34 @@ def test_same_definitions_as_paper_metrics(clean):
     assert w["mean_force_n"] == pytest.approx(fm["force_mean_n"], rel=1e-12)
     assert res.contact["t_contact_s"] == pytest.approx(fm["t_contact_s"])
     assert res.contact["force_peak_n"] == pytest.approx(fm["force_peak_n"])
+
+
+def test_ground_plane_from_the_runs_json(tmp_path):
+    """The synthetic flight (armed at 0.5 s, contact from 2 s) climbs at 1 m/s from z = 0: over a plane at 1 m it
+    is on the ground until its CoM is 0.25 m above it (1.26 s: it flies 1 cm below its reference); over the
+    paper scenarios' plane at -100 m, or with no ground, never. The plane comes from run.json beside the log,
+    --ground-z overrides it."""
+    import json as _json
+
+    p = tmp_path / "sim.tlog"
+    synth.write_sim_tlog(p, synth.SynthSpec(duration_s=3.0, rate_hz=500, gcs_messages=False))
+    d = an.analyze_file(p, use_cache=False).phases
+    assert d["duration_s"]["on_ground"] == 0.0 and d["sources"]["ground_plane_from"].startswith("default")
+
+    def run_json(ground: dict) -> None:
+        (tmp_path / "run.json").write_text(_json.dumps({"sim_config": {"config": {"ground": ground}}}))
+
+    run_json({"enabled": True, "height_w_m": 1.0})
+    d = an.analyze_file(p, use_cache=False).phases
+    assert d["duration_s"]["on_ground"] == pytest.approx(0.76, abs=0.003)
+    assert d["sources"]["ground_plane_z_m"] == 1.0
+    assert d["sources"]["ground_plane_from"].endswith("run.json (sim_config ground)")
+    assert [e["phase"] for e in d["intervals"]] == ["disarmed", "on_ground", "in_air", "in_contact"]
+    run_json({"enabled": True, "height_w_m": -100.0})
+    assert an.analyze_file(p, use_cache=False).phases["duration_s"]["on_ground"] == 0.0
+    d = an.analyze_file(p, an.AnalysisConfig(ground_z_m=1.0), use_cache=False).phases
+    assert d["duration_s"]["on_ground"] == pytest.approx(0.76, abs=0.003)
+    assert d["sources"]["ground_plane_from"] == "--ground-z"
+    run_json({"enabled": False, "height_w_m": 1.0})
+    d = an.analyze_file(p, use_cache=False).phases
+    assert d["duration_s"]["on_ground"] == 0.0 and d["sources"]["ground_plane_z_m"] is None

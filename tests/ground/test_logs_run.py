@@ -10,6 +10,7 @@ station talking to the flight stack's GCS link the whole time:
 - the gcs.tlog and the sim.tlog of the run agree on every figure both can compute, to the GCS streams'
   sample period.
 
+At --speed 4 (9 s of wall time in flight, whatever the machine's load: the foreign sender runs on wall time).
 Instance 77 (sim 4637, API 14617, local ports 14657 and 18647); every process started here is stopped.
 """
 
@@ -86,7 +87,7 @@ def run(tmp_path_factory):
     d = tmp_path_factory.mktemp("logrun")
     out = open(d / "start_sitl.out", "w")  # noqa: SIM115 - closed below
     proc = subprocess.Popen(
-        ["bash", str(ROOT / "scripts" / "start_sitl.sh"), "--instance", str(INSTANCE), "--speed", "0",
+        ["bash", str(ROOT / "scripts" / "start_sitl.sh"), "--instance", str(INSTANCE), "--speed", "4",
          "--mission", str(ROOT / "ground" / "missions" / "contact_task.plan"), "--duration", str(DURATION_S),
          "--headless", "--log-dir", str(d / "run")],
         cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, start_new_session=True, env=ENV)  # fmt: skip
@@ -132,7 +133,7 @@ def test_gcs_tlog_holds_each_frame_once_and_both_directions(run):
         else:
             n_recv += 1
         p += 8 + n
-    assert p == len(data) and repeats == 0 and n_sent > 500 and n_recv > 100
+    assert p == len(data) and repeats == 0 and n_sent > 500 and n_recv > 60
     log = read_tlog(run / "gcs.tlog", messages=["HEARTBEAT"])
     hb = log["HEARTBEAT"]
     mine = int(((hb.sysid == me) & (hb.compid == 1)).sum())
@@ -146,7 +147,7 @@ def test_analysis_takes_its_own_vehicle_and_lists_the_others(run):
     s = a["summary"]
     assert s["vehicle"] == f"{me}/1"
     assert s["other_systems"][f"{FOREIGN}/1"]["type"] == "MAV_TYPE_QUADROTOR"
-    assert s["other_systems"][f"{FOREIGN}/1"]["records"] > 100 and s["other_systems"]["254/190"]["records"] > 100
+    assert s["other_systems"][f"{FOREIGN}/1"]["records"] > 30 and s["other_systems"]["254/190"]["records"] > 30
     assert any("other systems not analysed" in w for w in a["warnings"])
     # the foreign vehicle sits 1 km away: mixed in, it would be a 1000 m error
     for axis in ("x", "y", "z"):
