@@ -17,6 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ground.logs.analyze import Analysis  # noqa: E402
+from ground.logs.decimate import envelope_indices  # noqa: E402
 from protocol import ids  # noqa: E402
 
 MAX_POINTS = 4000  # per line
@@ -25,26 +26,10 @@ _AXIS_COLORS = ("tab:blue", "tab:orange", "tab:green")
 
 
 def decimate(t: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS):
-    """(t, y) with at most about max_points samples: min and max of each bucket for 1-D y (keeps the peaks),
-    every k-th sample for 2-D y."""
-    n = t.size
-    if n <= max_points:
-        return t, y
-    if y.ndim == 1:
-        k = int(np.ceil(2 * n / max_points))
-        m = n // k
-        tb = t[: m * k].reshape(m, k)
-        yb = y[: m * k].reshape(m, k)
-        i_min = np.argmin(yb, axis=1)
-        i_max = np.argmax(yb, axis=1)
-        first = np.minimum(i_min, i_max)
-        second = np.maximum(i_min, i_max)
-        rows = np.arange(m)
-        tt = np.stack([tb[rows, first], tb[rows, second]], axis=1).ravel()
-        yy = np.stack([yb[rows, first], yb[rows, second]], axis=1).ravel()
-        return tt, yy
-    k = int(np.ceil(n / max_points))
-    return t[::k], y[::k]
+    """(t, y) with at most about max_points samples: the min/max envelope of each column of y
+    (ground.logs.decimate), so that the peaks survive."""
+    idx = envelope_indices([y], max_points)
+    return t[idx], y[idx]
 
 
 def _finish(fig, title: str):
@@ -71,7 +56,7 @@ def fig_trajectory_3d(res: Analysis):
     ax.set_ylabel("y west [m]")
     ax.set_zlabel("z up [m]")
     ax.legend(loc="upper left")
-    return _finish(fig, "3-D trajectory (world NWU)")
+    return _finish(fig, "3-D trajectory (world NWU, whole log)")
 
 
 def fig_position_errors(res: Analysis):
@@ -87,7 +72,7 @@ def fig_position_errors(res: Analysis):
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time [s]")
     src = f"{res.tracking['reference']} - {res.tracking['actual']}" if res.tracking else ""
-    return _finish(fig, f"Position tracking error e = reference - actual ({src})")
+    return _finish(fig, f"Position tracking error e = reference - actual\n({src}, whole log)")
 
 
 def fig_attitude_errors(res: Analysis):
@@ -102,7 +87,7 @@ def fig_attitude_errors(res: Analysis):
         ax.set_ylabel(f"e_{name} [deg]")
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time [s]")
-    return _finish(fig, "Attitude error e = reference - actual (paper Euler angles)")
+    return _finish(fig, "Attitude error e = reference - actual\n(paper Euler angles, whole log)")
 
 
 def fig_observer(res: Analysis):
@@ -125,7 +110,7 @@ def fig_observer(res: Analysis):
             if i == 0:
                 ax.legend(loc="best", fontsize=8)
         axes[-1, col].set_xlabel("time [s]")
-    return _finish(fig, "Disturbance observer estimate vs truth (paper Fig. 7; force NWU, torque FLU)")
+    return _finish(fig, "Disturbance observer estimate vs truth\n(paper Fig. 7; force NWU, torque FLU; whole log)")
 
 
 def fig_contact_force(res: Analysis):
@@ -158,7 +143,7 @@ def fig_contact_force(res: Analysis):
     ax.set_ylabel("force [N]")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    return _finish(fig, "Desired vs actual contact force (paper Fig. 11)")
+    return _finish(fig, "Desired vs actual contact force (paper Fig. 11, whole log)")
 
 
 def fig_joints(res: Analysis):
@@ -173,7 +158,7 @@ def fig_joints(res: Analysis):
     ax.set_ylabel("joint angle [deg]")
     ax.grid(alpha=0.3)
     ax.legend(loc="best")
-    return _finish(fig, "Arm joint angles (0 = straight down, positive toward forward)")
+    return _finish(fig, "Arm joint angles\n(0 = straight down, positive toward forward; whole log)")
 
 
 def fig_rotors(res: Analysis):
@@ -196,7 +181,7 @@ def fig_rotors(res: Analysis):
     ax.set_ylabel("rotor speed command [rad/s]")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8, ncol=2)
-    return _finish(fig, "Rotor speed commands (HIL_ACTUATOR_CONTROLS x 1100 rad/s)")
+    return _finish(fig, "Rotor speed commands\n(HIL_ACTUATOR_CONTROLS x 1100 rad/s, whole log)")
 
 
 FIGURES = (
