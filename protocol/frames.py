@@ -94,3 +94,22 @@ def quat_to_rot(q: Quat | list[float]) -> tuple[Vec3, Vec3, Vec3]:
         (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
         (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
     )
+
+
+# --- arrays (log analysis, views, exports): the same flip D on (n, 3) vectors and (n, 4) quaternions ---------
+_D_VEC3 = (1.0, -1.0, -1.0)
+_D_QUAT = (1.0, 1.0, -1.0, -1.0)
+
+
+def flip_vec3_array(v):
+    """`flip_vec3` on an (n, 3) numpy array (NED <-> NWU, FRD <-> FLU); returns a new float64 array."""
+    import numpy as np  # noqa: PLC0415 - the 1 kHz tuple path above stays free of numpy
+
+    return np.asarray(v, dtype=np.float64) * np.asarray(_D_VEC3)
+
+
+def flip_quat_array(q):
+    """`flip_quat` on an (n, 4) numpy array of (w, x, y, z) quaternions (R_ned_frd <-> R_nwu_flu)."""
+    import numpy as np  # noqa: PLC0415
+
+    return np.asarray(q, dtype=np.float64) * np.asarray(_D_QUAT)

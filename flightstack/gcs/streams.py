@@ -400,3 +400,51 @@ BUILDERS = {
     M.MAVLINK_MSG_ID_CONTROLLER_STATUS: controller_status,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
 }
+
+
+# --- the arm and contact for ground stations (issue 20) ----------------------------------------------------
+# JOINT_STATE (encoders), CONTACT_WRENCH (tip force/torque sensor), FORCE_TARGET and CONTACT_STATUS at 25 Hz of
+# simulated time by default (the services run at 100 Hz, so intervals are multiples of 10 ms); a ground station
+# changes them per link with MAV_CMD_SET_MESSAGE_INTERVAL like any other stream.
+ARM_CONTACT_INTERVAL_US = 40_000
+
+
+def joint_state(v):
+    f = v.frame
+    if f is None:
+        return None
+    return M.MAVLink_joint_state_message(
+        v.now_us, [_f(x) for x in f.q_rad], [_f(x) for x in f.qd_rad_s], [_f(x) for x in f.joint_torque_nm]
+    )
+
+
+def contact_wrench(v):
+    f = v.frame
+    if f is None:
+        return None
+    return M.MAVLink_contact_wrench_message(
+        v.now_us, [_f(x) for x in f.force_ee_ned_n], _f(float(f.normal_force_n)), int(bool(f.in_contact))
+    )
+
+
+def force_target(v):
+    sp = v.navigator.last_setpoint
+    # broadcast (target 0/0): the vehicle reports the target it flies to, it does not command anyone
+    return M.MAVLink_force_target_message(v.now_us, 0, 0, _f(sp.force_target_n if sp is not None else 0.0))
+
+
+DEFAULT_INTERVAL_US.update(
+    {
+        M.MAVLINK_MSG_ID_JOINT_STATE: ARM_CONTACT_INTERVAL_US,
+        M.MAVLINK_MSG_ID_CONTACT_WRENCH: ARM_CONTACT_INTERVAL_US,
+        M.MAVLINK_MSG_ID_FORCE_TARGET: ARM_CONTACT_INTERVAL_US,
+        M.MAVLINK_MSG_ID_CONTACT_STATUS: ARM_CONTACT_INTERVAL_US,
+    }
+)
+BUILDERS.update(
+    {
+        M.MAVLINK_MSG_ID_JOINT_STATE: joint_state,
+        M.MAVLINK_MSG_ID_CONTACT_WRENCH: contact_wrench,
+        M.MAVLINK_MSG_ID_FORCE_TARGET: force_target,
+    }
+)
