@@ -421,6 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("file", metavar="FILE")
 
     _add_log_parser(sub)
+    from ground.view.cli import add_view_parser  # noqa: PLC0415 - the 3-D view (issue 20)
+
+    add_view_parser(sub, parents=[common])
     return parser
 
 
@@ -520,6 +523,8 @@ def main(argv: list[str] | None = None) -> int:
         stream=sys.stderr,
     )
     label = _command_label(args)
+    if args.command == "view":  # the live 3-D view: its own link and server (ground/view/cli.py)
+        return int(args.func(args) or 0)
     if args.command == "log":
         func = getattr(args, "func", None)
         if func is None:

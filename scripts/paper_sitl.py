@@ -8,7 +8,6 @@ analysis of `ground log analyze` (ground/logs), not from the processes' memory. 
 
 from __future__ import annotations
 
-import math
 import pathlib
 import subprocess
 import sys
@@ -22,30 +21,7 @@ for _p in (ROOT, ROOT / "scripts"):
 SIMS = {"sim1": "paper-sim1", "sim2": "paper-sim2", "sim3": "paper-sim3"}
 VARIANT_PARAMS = {"NTSM": ["--param", "DOB_EN=0"], "NTSM+DOB": []}
 
-
-def metrics_from_analysis(an) -> dict[str, float]:
-    """The paper-table metrics (mm, N) of a ground.logs Analysis of a sim.tlog."""
-    nan = math.nan
-    out = {k: nan for k in ("ex_max_mm", "ex_rms_mm", "ey_max_mm", "ey_rms_mm", "ez_ss_mm", "ex_rms_ss_mm",
-                            "force_rms_err_n", "force_max_err_n", "t_contact_s", "force_mean_n", "force_peak_n")}
-    ax = (an.tracking or {}).get("axes", {})
-    if ax:
-        out["ex_max_mm"] = 1e3 * ax["x"]["window"]["max_abs_m"]
-        out["ex_rms_mm"] = 1e3 * ax["x"]["window"]["rms_m"]
-        out["ey_max_mm"] = 1e3 * ax["y"]["window"]["max_abs_m"]
-        out["ey_rms_mm"] = 1e3 * ax["y"]["window"]["rms_m"]
-        out["ez_ss_mm"] = 1e3 * ax["z"]["steady_state"]["mean_m"]
-        out["ex_rms_ss_mm"] = 1e3 * ax["x"]["steady_state"]["rms_m"]
-    c = an.contact or {}
-    w = c.get("after_transient")
-    if w:
-        out["force_rms_err_n"] = w["rms_n"]
-        out["force_max_err_n"] = w["max_abs_n"]
-        out["force_mean_n"] = w["mean_force_n"]
-    if c.get("t_contact_s") is not None:
-        out["t_contact_s"] = c["t_contact_s"]
-        out["force_peak_n"] = c.get("force_peak_n", nan)
-    return out
+from ground.logs.paper import metrics_from_analysis  # noqa: E402 - the paper-table metrics of an analysed log
 
 
 def run_sitl_one(sim: str, variant: str, duration_s: float, instance: int, log_dir: pathlib.Path) -> dict:

@@ -353,7 +353,7 @@ def add_log_parser(subparsers) -> argparse.ArgumentParser:
         description="Analyse a MAVLink .tlog (metrics as in the paper: e = reference - actual; "
         "window 0-20 s; steady state the last 5 s; force metrics from first contact + 2 s).",
     )
-    sub = p.add_subparsers(dest="log_command", metavar="{analyze,plot,report}", required=True)
+    sub = p.add_subparsers(dest="log_command", metavar="{analyze,plot,report,view,export}", required=True)
     a = sub.add_parser(
         "analyze",
         help="print the metrics of a log (text or --json)",
@@ -370,6 +370,12 @@ def add_log_parser(subparsers) -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
     for sp in (a, pl, r):
         sp.set_defaults(func=_run, log_json=False)
+    from ground.view.cli import add_log_view_parser  # noqa: PLC0415 - issue 20: replay in the browser
+
+    add_log_view_parser(sub)
+    from ground.logs.export import add_export_parser  # noqa: PLC0415 - issue 20: MCAP and CSV
+
+    add_export_parser(sub)
     return p
 
 

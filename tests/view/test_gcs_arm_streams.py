@@ -7,11 +7,11 @@ from __future__ import annotations
 import time
 
 from protocol import ids
-from protocol.mav import dialect as M
-from protocol.mav import mavutil
+from protocol.mav import dialect, mavutil
 from tests.system.procs import Procs
 
 INSTANCE = 61
+M = dialect
 STREAMS = ("JOINT_STATE", "CONTACT_WRENCH", "FORCE_TARGET", "CONTACT_STATUS")
 
 
