@@ -24,4 +24,11 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   "$VENV/bin/python" "$ROOT/scripts/gen_dialect.py" --install-only >&2
   echo "$want" > "$stamp"
 fi
+# Headless chromium for the browser tests of the 3-D view (tests/view): Debian's package, installed as root
+# when missing (a fresh CI machine), so that those tests run instead of failing for want of a browser.
+if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+  echo "[setup] installing chromium (apt-get)" >&2
+  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; } >&2 \
+    || echo "[setup] warning: chromium could not be installed; the browser tests will fail" >&2
+fi
 export PATH="$VENV/bin:$PATH"

@@ -255,16 +255,24 @@ def _out_dir(out_dir: str) -> str:
 
 
 @_guard
-def cmd_plot(path: str, out_dir: str, args: argparse.Namespace | None = None) -> int:
-    """Write the PNG figures of a .tlog into out_dir. Returns the exit code."""
-    from ground.logs import plots
+def cmd_plot(path, out_dir: str, args: argparse.Namespace | None = None) -> int:
+    """Write the figures of one .tlog, or of several overlaid (ground.logs.compare), into out_dir, as PNG (and
+    SVG/PDF with --format). Returns the exit code."""
+    from ground.logs import compare
 
+    paths = [path] if isinstance(path, str) else list(path)
+    formats = list(dict.fromkeys(getattr(args, "format", None) or ["png"]))
     out_dir = _out_dir(out_dir)
-    res = _load(path, args)
-    files = plots.write_all(res, out_dir)
+    results = [_load(p, args) for p in paths]
+    infos = [compare.run_info(p) for p in paths]
+    if len(results) == 1:
+        files = compare.write_single(results[0], infos[0], out_dir, formats)
+    else:
+        files = compare.write_overlays(results, infos, out_dir, formats)
     for f in files:
         print(f)
-    return _exit_for(res, getattr(args, "allow_truncated", False))
+    rc = [_exit_for(r, getattr(args, "allow_truncated", False)) for r in results]
+    return max(rc)
 
 
 @_guard
@@ -362,9 +370,21 @@ def add_log_parser(subparsers) -> argparse.ArgumentParser:
     )
     _common(a)
     a.add_argument("--json", dest="log_json", action="store_true", help="print JSON (SI units, keys name the unit)")
-    pl = sub.add_parser("plot", help="write PNG figures (trajectory, errors, observer, force, joints, rotors)")
+    pl = sub.add_parser(
+        "plot",
+        help="write figures (trajectory, errors, observer, force, joints, rotors); several FILEs: overlaid",
+        description="Figures of one log, or of several overlaid one colour per run (e.g. NTSM against NTSM+DOB, "
+        "the paper's Figs. 5-11); titles and captions name each run's scenario, seed and key parameters "
+        "(run.json beside the log); 3-D plots keep equal aspect.",
+    )
     _common(pl)
+    for act in pl._actions:  # several logs to overlay (the other log commands take one)
+        if act.dest == "file":
+            act.nargs = "+"
+            act.help = "one or more .tlog files (sim.tlog of runs); several are overlaid"
     pl.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
+    pl.add_argument("--format", action="append", choices=("png", "svg", "pdf"), default=None,
+                    help="figure format; repeat for several (default png)")
     r = sub.add_parser("report", help="write one self-contained HTML page with the metrics and figures")
     _common(r)
     r.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")

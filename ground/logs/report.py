@@ -99,6 +99,9 @@ def render_html(res: Analysis, figures: bool = True) -> str:
             left_cols=2,
         )
     )
+    from ground.logs.compare import run_report_html  # the run's identity and the paper's values (issue 20)
+
+    P.append(run_report_html(res))
     if res.warnings:
         P.extend(f'<p class="warn">warning: {_e(w)}</p>' for w in res.warnings)
 
