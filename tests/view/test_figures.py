@@ -96,10 +96,12 @@ def test_arm_points_agree_with_the_flight_stack_and_simulator_kinematics():
 def test_track_holds_the_last_value_and_reads_the_runs_geometry(recorded_run):
     logd = read_view_log(recorded_run)
     tr = track_from_log(logd, companion=read_companion(recorded_run), max_samples=500)
-    assert len(tr) == 500 and tr.sources["pose"] == "ODOMETRY" and tr.sources.get("events") == "gcs.tlog"
+    # 8 s at the view's 50 Hz: under the 500-sample cap; a smaller cap lowers the rate
+    assert len(tr) == 400 and tr.sources["pose"] == "ODOMETRY" and tr.sources.get("events") == "gcs.tlog"
+    assert len(track_from_log(logd, max_samples=100)) == 100
     odo = logd["ODOMETRY"]
     t_odo = logd.time_s("ODOMETRY") - (logd.time_s("ODOMETRY")[0] - tr.t_s[0])
-    for i in (0, 137, 499):
+    for i in (0, 137, 399):
         k = np.searchsorted(t_odo, tr.t_s[i], side="right") - 1  # the last record at or before the sample
         assert np.allclose(tr.pos_w_m[i], [odo["x"][k], -odo["y"][k], -odo["z"][k]])
     assert "AUTO.TRAJECTORY" in tr.mode_names and tr.armed[-1]
