@@ -3,8 +3,9 @@
 
 1. Replay: writes a one-hour 1 kHz sim.tlog with scripts/bench_log.py's generator under /tmp (deleted
    afterwards unless --keep), then, median of --repeat runs:
-   - `ground log view FILE` as a user runs it (a child process): wall time from the command's start to its
-     "serving" line (the page is up, the track in memory);
+   - `ground log view FILE --no-cache` as a user runs it the first time (a child process): wall time from the
+     command's start to its "serving" line (the page is up, the track in memory); and the same opening again
+     from the view's track cache;
    - in one process: reading the view's messages (read_view_log) and resampling them (track_from_log);
    - scrubbing: a jump to a random time and its redraw (Replay.seek + render), median over 200 jumps, the
      file never read again.
@@ -50,9 +51,10 @@ def _env() -> dict:
     return e
 
 
-def _time_to_serve(path: str, port: int) -> float:
+def _time_to_serve(path: str, port: int, cache: bool = False) -> float:
     t0 = time.monotonic()
-    p = subprocess.Popen([PY, "-m", "ground", "log", "view", path, "--port", str(port), "--duration", "0.5"],
+    extra = [] if cache else ["--no-cache"]
+    p = subprocess.Popen([PY, "-m", "ground", "log", "view", path, "--port", str(port), "--duration", "0.5", *extra],
                          cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     dt = None
     for line in p.stdout:
@@ -90,6 +92,8 @@ def bench_replay(args) -> dict:
             del logd
             read.append(t1 - t0)
             resample.append(t2 - t1)
+        _time_to_serve(path, 8184, cache=True)  # fills the cache
+        cached = [_time_to_serve(path, 8185 + k, cache=True) for k in range(args.repeat)]
         r = replay.Replay(track, Geometry(), "bench", port=8190)
         rng = np.random.default_rng(0)
         jumps = []
@@ -104,6 +108,7 @@ def bench_replay(args) -> dict:
             "file_mb": size / 1e6, "messages": n_msgs, "simulated_s": args.duration_s, "generate_s": gen_s,
             "samples": len(track), "view_hz": (len(track) - 1) / track.duration_s,
             "open_to_serving_s": statistics.median(serve), "open_runs_s": serve,
+            "cached_open_to_serving_s": statistics.median(cached),
             "read_s": statistics.median(read), "resample_s": statistics.median(resample),
             "scrub_ms": 1e3 * statistics.median(jumps), "scrub_max_ms": 1e3 * max(jumps),
         }
@@ -194,6 +199,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r['samples']} view samples at {r['view_hz']:.1f} Hz), medians of {args.repeat}:")
             print(f"  ground log view: {r['open_to_serving_s']:.2f} s to serving (target <= 10 s; runs "
                   + ", ".join(f"{x:.2f}" for x in r["open_runs_s"]) + ")")
+            print(f"  again, from the view's track cache: {r['cached_open_to_serving_s']:.2f} s to serving")
             print(f"  in one process: read {r['read_s']:.2f} s, resample {r['resample_s']:.2f} s")
             print(f"  scrub (seek + redraw, no reload): {r['scrub_ms']:.1f} ms median, {r['scrub_max_ms']:.1f} ms max")
     if not args.skip_live:

@@ -46,7 +46,8 @@ def cmd_log_view(args: argparse.Namespace) -> int:
         check_path(args.file)
         from ground.view.replay import open_replay  # noqa: PLC0415 - viser loads only for this command
 
-        r = open_replay(args.file, host=args.host, port=args.port, max_samples=args.max_samples, play=args.play)
+        r = open_replay(args.file, host=args.host, port=args.port, max_samples=args.max_samples, play=args.play,
+                        use_cache=not args.no_cache)
     except (TlogError, ValueError, OSError) as e:
         print(f"ground log view: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -70,6 +71,8 @@ def add_log_view_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--play", action="store_true", help="start playing at once (default: paused at t = 0)")
     p.add_argument("--max-samples", type=int, default=None, metavar="N",
                    help="at most N view samples (default 200000; a one-hour 1 kHz log is shown at 50 Hz)")
+    p.add_argument("--no-cache", action="store_true",
+                   help="read the log even if an earlier view cached its track (~/.cache/aerial-manipulator/view)")
     p.set_defaults(func=cmd_log_view)
     return p
 

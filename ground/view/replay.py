@@ -19,7 +19,15 @@ import viser
 
 from ground.view.geometry import geometry_for_log
 from ground.view.scene import Scene
-from ground.view.track import Track, read_companion, read_view_log, track_from_log
+from ground.view.track import (
+    DEFAULT_MAX_SAMPLES,
+    Track,
+    load_cached_track,
+    read_companion,
+    read_view_log,
+    save_cached_track,
+    track_from_log,
+)
 
 log = logging.getLogger(__name__)
 
@@ -153,12 +161,19 @@ class Replay:
 
 
 def open_replay(path: str | os.PathLike, host: str = "127.0.0.1", port: int = 8080, max_samples: int | None = None,
-                play: bool = False) -> Replay:
-    """Read a .tlog and serve its replay (TlogError for a bad file, ValueError when it has no pose)."""
+                play: bool = False, use_cache: bool = True) -> Replay:
+    """Read a .tlog and serve its replay (TlogError for a bad file, ValueError when it has no pose). The resampled
+    track is cached (track.cache_dir(), keyed by the file's path, size and modification time): a second opening
+    of the same file skips the reading."""
     t0 = time.monotonic()
-    logd = read_view_log(path)
-    kw = {} if max_samples is None else {"max_samples": max_samples}
-    track = track_from_log(logd, companion=read_companion(path), **kw)
+    n_max = DEFAULT_MAX_SAMPLES if max_samples is None else max_samples
+    track = load_cached_track(path, n_max) if use_cache else None
+    if track is None:
+        logd = read_view_log(path)
+        track = track_from_log(logd, companion=read_companion(path), max_samples=n_max)
+        del logd
+        if use_cache:
+            save_cached_track(path, track, n_max)
     geom = geometry_for_log(path)
     title = f"replay: {os.path.basename(os.path.dirname(os.path.abspath(path)))}/{os.path.basename(path)}"
     r = Replay(track, geom, title, host=host, port=port).start(play=play)

@@ -305,3 +305,60 @@ def track_from_log(
         sources=sources,
         has_ref=has_ref,
     )
+
+
+# --- a cache of resampled tracks: a second `ground log view` of the same file loads in well under a second --
+TRACK_CACHE_VERSION = 1
+_ARRAYS = ("t_s", "pos_w_m", "quat_w_b", "q_rad", "force_tip_w_n", "normal_force_n", "in_contact", "force_target_n",
+           "dob_force_w_n", "pos_ref_w_m", "mode_idx", "armed", "contact_state")
+
+
+def cache_dir() -> str:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "aerial-manipulator", "view")
+
+
+def _cache_key(path: str | os.PathLike, max_samples: int) -> str:
+    import hashlib  # noqa: PLC0415
+
+    parts = [str(TRACK_CACHE_VERSION), str(max_samples)]
+    p = os.path.abspath(os.fspath(path))
+    for f in (p, os.path.join(os.path.dirname(p), "gcs.tlog")):
+        try:
+            st = os.stat(f)
+            parts += [f, str(st.st_size), str(st.st_mtime_ns)]
+        except OSError:
+            parts.append("-")
+    return hashlib.sha256("|".join(parts).encode()).hexdigest()[:32]
+
+
+def load_cached_track(path: str | os.PathLike, max_samples: int = DEFAULT_MAX_SAMPLES) -> Track | None:
+    """The track of this file (same size and modification time) if an earlier view cached it, else None."""
+    import json  # noqa: PLC0415
+
+    f = os.path.join(cache_dir(), _cache_key(path, max_samples) + ".npz")
+    try:
+        with np.load(f, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            arrays = {k: z[k] for k in _ARRAYS}
+    except (OSError, KeyError, ValueError):
+        return None
+    return Track(**arrays, mode_names=meta["mode_names"], events=[tuple(e) for e in meta["events"]],
+                 sources=meta["sources"], has_ref=meta["has_ref"])
+
+
+def save_cached_track(path: str | os.PathLike, track: Track, max_samples: int = DEFAULT_MAX_SAMPLES) -> None:
+    """Cache a track (best effort: a cache that cannot be written is only logged)."""
+    import json  # noqa: PLC0415
+
+    d = cache_dir()
+    f = os.path.join(d, _cache_key(path, max_samples) + ".npz")
+    meta = json.dumps({"mode_names": track.mode_names, "events": track.events, "sources": track.sources,
+                       "has_ref": track.has_ref})
+    try:
+        os.makedirs(d, exist_ok=True)
+        tmp = f + f".{os.getpid()}.part.npz"
+        np.savez(tmp, meta=np.array(meta), **{k: getattr(track, k) for k in _ARRAYS})
+        os.replace(tmp, f)
+    except OSError as exc:
+        log.warning("view cache not written (%s)", exc)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 
@@ -13,7 +14,13 @@ import numpy as np
 from ground.logs import compare, paper
 from ground.logs.analyze import analyze_file
 from ground.view.geometry import Geometry, arm_points_b_m, geometry_for_log
-from ground.view.track import read_companion, read_view_log, track_from_log
+from ground.view.track import (
+    load_cached_track,
+    read_companion,
+    read_view_log,
+    save_cached_track,
+    track_from_log,
+)
 from tests.system.procs import ROOT, env
 
 
@@ -93,7 +100,7 @@ def test_arm_points_agree_with_the_flight_stack_and_simulator_kinematics():
         assert np.allclose(pts[i, 2], r_tip, atol=1e-12)
 
 
-def test_track_holds_the_last_value_and_reads_the_runs_geometry(recorded_run):
+def test_track_holds_the_last_value_and_reads_the_runs_geometry(recorded_run, tmp_path):
     logd = read_view_log(recorded_run)
     tr = track_from_log(logd, companion=read_companion(recorded_run), max_samples=500)
     # 8 s at the view's 50 Hz: under the 500-sample cap; a smaller cap lowers the rate
@@ -106,6 +113,20 @@ def test_track_holds_the_last_value_and_reads_the_runs_geometry(recorded_run):
         assert np.allclose(tr.pos_w_m[i], [odo["x"][k], -odo["y"][k], -odo["z"][k]])
     assert "AUTO.TRAJECTORY" in tr.mode_names and tr.armed[-1]
     assert any(label == "contact" for _, label in tr.events)
+    # the cache gives the same track back, and none for a file that changed since
+    cache = tmp_path / "cache"
+    os.environ["XDG_CACHE_HOME"] = str(cache)
+    try:
+        save_cached_track(recorded_run, tr, 500)
+        back = load_cached_track(recorded_run, 500)
+        assert back is not None and back.events == tr.events and back.mode_names == tr.mode_names
+        assert all(np.array_equal(getattr(back, k), getattr(tr, k)) for k in ("t_s", "pos_w_m", "quat_w_b", "armed"))
+        assert load_cached_track(recorded_run, 400) is None
+        copy = tmp_path / "sim.tlog"
+        copy.write_bytes(recorded_run.read_bytes())
+        assert load_cached_track(copy, 500) is None
+    finally:
+        del os.environ["XDG_CACHE_HOME"]
     g = geometry_for_log(recorded_run)
     cfg = json.loads((recorded_run.parent / "sim_config.json").read_text())["config"]
     assert g.plane_point_w_m == tuple(cfg["contact"]["plane_point_w_m"])
