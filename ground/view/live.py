@@ -58,6 +58,7 @@ class LiveState:
         self.force_target_n = 0.0
         self.dob_force_w_n = np.zeros(3)
         self.pos_ref_w_m: np.ndarray | None = None
+        self._ref_from_controller = False
         self.mode = "?"
         self.armed = False
         self.contact_state = "?"
@@ -91,8 +92,10 @@ class LiveState:
             elif t == "CONTROLLER_STATUS":
                 self.dob_force_w_n = np.array(frames.ned_to_nwu(tuple(m.dob_force)))
                 self.pos_ref_w_m = np.array(frames.ned_to_nwu(tuple(m.pos_ref)))
-            elif t == "POSITION_TARGET_LOCAL_NED" and self.pos_ref_w_m is None:
-                self._ref_from_target = np.array(frames.ned_to_nwu((m.x, m.y, m.z)))
+                self._ref_from_controller = True
+            elif t == "POSITION_TARGET_LOCAL_NED" and not self._ref_from_controller:
+                if (m.type_mask & 0b111) == 0:  # a position setpoint: the reference without CONTROLLER_STATUS
+                    self.pos_ref_w_m = np.array(frames.ned_to_nwu((m.x, m.y, m.z)))
             elif t == "HEARTBEAT" and m.type != M.MAV_TYPE_GCS:
                 self.mode = mode_name(m.autopilot, m.type, m.base_mode, m.custom_mode)
                 self.armed = bool(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)

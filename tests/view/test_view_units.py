@@ -1,0 +1,45 @@
+"""Pure parts of the view: the live bookkeeping from pymavlink messages (frames converted by protocol.frames),
+and the array forms of the NED/NWU flip against the tuple forms."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ground.view.live import LiveState
+from protocol import frames
+from protocol.mav import dialect as M  # noqa: N812
+
+
+def test_live_state_converts_to_the_spec_frames_and_keeps_history():
+    s = LiveState(history=3)
+    s.on_message(M.MAVLink_position_target_local_ned_message(0, 1, 0, 1.0, 2.0, -3.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    s.on_message(M.MAVLink_attitude_quaternion_message(0, 0.9, 0.1, 0.3, 0.3, 0, 0, 0, [0, 0, 0, 0]))
+    s.on_message(M.MAVLink_joint_state_message(0, [0.4, -0.7], [0, 0], [0, 0]))
+    s.on_message(M.MAVLink_contact_wrench_message(0, [0.5, 0.25, -4.0], 4.0, 1))
+    s.on_message(M.MAVLink_contact_status_message(0, 5.0, 4.0, 0.0, [0, 0], M.AM_CONTACT_STATE_SLIDE, 1))
+    s.on_message(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4,
+                                             M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                             0, 4, 3))
+    for k in range(5):
+        s.on_message(M.MAVLink_local_position_ned_message(1000 + 100 * k, 1.0, 2.0, -3.0 - k, 0, 0, 0))
+    x = s.sample()
+    assert np.allclose(x.pos_w_m, [1.0, -2.0, 7.0]) and abs(x.t_s - 1.4) < 1e-9
+    assert np.allclose(x.pos_ref_w_m, [1.0, -2.0, 3.0])  # the position setpoint, no CONTROLLER_STATUS yet
+    assert np.allclose(x.quat_w_b, frames.quat_ned_to_nwu((0.9, 0.1, 0.3, 0.3)), atol=1e-6)
+    assert np.allclose(x.force_tip_w_n, [0.5, -0.25, 4.0]) and x.in_contact and x.normal_force_n == 4.0
+    assert x.force_target_n == 5.0 and x.contact_state == "SLIDE" and x.armed
+    assert np.allclose(x.q_rad, [0.4, -0.7], atol=1e-6)
+    s.on_message(M.MAVLink_controller_status_message(0, [9.0, 8.0, -7.0], [0, 0, 0], [0, 0, 0], [0] * 6,
+                                                     [1.0, 2.0, 3.0], [0, 0, 0], [0] * 4, 0, 63))
+    x = s.sample()
+    assert np.allclose(x.pos_ref_w_m, [9.0, -8.0, 7.0]) and np.allclose(x.dob_force_w_n, [1.0, -2.0, -3.0])
+    h = s.history()
+    assert h.shape == (3, 9) and np.allclose(h[:, 0], [1.2, 1.3, 1.4])  # bounded: the last 3 positions
+
+
+def test_array_flips_match_the_tuple_flips():
+    rng = np.random.default_rng(1)
+    v = rng.normal(size=(5, 3))
+    q = rng.normal(size=(5, 4))
+    assert np.array_equal(frames.flip_vec3_array(v), np.array([frames.flip_vec3(r) for r in v]))
+    assert np.array_equal(frames.flip_quat_array(q), np.array([frames.flip_quat(r) for r in q]))
