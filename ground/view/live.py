@@ -178,7 +178,8 @@ class LiveView:
         s = self.state.sample()
         if not self._framed and self.state.n_pose:
             self._framed = True
-            self.scene.frame_camera(s.pos_w_m, 2.0)
+            self.scene.frame_camera(s.pos_w_m, 1.0)
+            self.scene.place_plane(s.pos_w_m, 2.4)
         self.scene.show(s)
         now = time.monotonic()
         if now - self._slow_at < 1.0 / SLOW_HZ:

@@ -86,6 +86,7 @@ class Replay:
 
         lo, hi = track.pos_w_m.min(axis=0), track.pos_w_m.max(axis=0)
         self.scene.frame_camera((lo + hi) / 2.0, float(np.max(hi - lo)) / 2.0 + 0.5)
+        self.scene.place_plane((lo + hi) / 2.0, float(np.max(hi - lo)) + 0.8)
         ref = _decimated(track.pos_ref_w_m, 0, len(track), PATH_POINTS) if track.has_ref else None
         self.scene.set_paths(track.pos_w_m[:2], ref)
         self._thread = threading.Thread(target=self._loop, name="replay", daemon=True)

@@ -26,7 +26,8 @@ log = logging.getLogger(__name__)
 
 FORCE_SCALE_M_PER_N = 0.05
 MIN_ARROW_N = 0.02  # shorter arrows are hidden
-PLAN_SIZE_M = 3.0
+PLANE_SIZE_M = 1.6  # side of the square patch of the contact plane that is drawn (a large transparent plane
+# is what costs most with software WebGL)
 BLUE, GREY, RED, GREEN, ORANGE = (30, 90, 220), (120, 120, 120), (220, 30, 30), (20, 170, 60), (245, 140, 0)
 
 
@@ -78,15 +79,7 @@ class Scene:
         sc.configure_environment_map(None)
         sc.add_grid("/ground", width=20.0, height=20.0, plane="xy", cell_size=0.5, section_size=2.0,
                     position=(0.0, 0.0, geom.ground_height_w_m))
-        n = np.asarray(geom.plane_normal_w, dtype=np.float64)
-        sc.add_box(
-            "/contact_plane",
-            color=(170, 200, 230),
-            dimensions=(PLAN_SIZE_M, PLAN_SIZE_M, 0.004),
-            opacity=0.45,
-            position=tuple(np.asarray(geom.plane_point_w_m) - 0.002 * n / max(np.linalg.norm(n), 1e-12)),
-            wxyz=_quat_from_z(n),
-        )
+        self.place_plane(np.asarray(geom.plane_point_w_m, dtype=np.float64), PLANE_SIZE_M)
         self.vehicle = sc.add_frame("/vehicle", show_axes=True, axes_length=0.12, axes_radius=0.006)
         sc.add_box("/vehicle/body", color=(60, 60, 70), dimensions=(0.16, 0.16, 0.05))
         rotors = geom.rotor_positions_b_m()
@@ -146,6 +139,17 @@ class Scene:
              uplot.Series(label="e_z [mm]", stroke="#2ca02c", width=1.2)),
             title="tracking error ref - actual (NWU)", aspect=1.8, scales=x_not_time, order=22,
         )
+
+    def place_plane(self, near_w_m: np.ndarray, size_m: float) -> None:
+        """Draw the contact plane as a square patch of side size_m around the point of the plane nearest to
+        near_w_m (world NWU, m), slightly transparent so that the force arrows below it show."""
+        n = np.asarray(self.geom.plane_normal_w, dtype=np.float64)
+        n = n / max(np.linalg.norm(n), 1e-12)
+        p0 = np.asarray(self.geom.plane_point_w_m, dtype=np.float64)
+        c = np.asarray(near_w_m, dtype=np.float64)
+        c = c - np.dot(c - p0, n) * n - 0.002 * n
+        self.server.scene.add_box("/contact_plane", color=(170, 200, 230), dimensions=(size_m, size_m, 0.004),
+                                  opacity=0.45, position=tuple(c), wxyz=_quat_from_z(n))
 
     def frame_camera(self, center_w_m: np.ndarray, radius_m: float) -> None:
         """Point the initial camera of new clients at a region (centre and radius, world NWU, m)."""

@@ -19,7 +19,7 @@ from protocol.mav import mavutil
 from tests.system.procs import ROOT, Procs, env
 from tests.view.browser import Browser
 
-PANEL_X = 600  # the viser panel (about 320 px wide) is right of this; the 3-D canvas left of it
+PANEL_X = 600  # the viser panel (about 320 px wide) is right of this in the page of 960 px
 TOAST = (330, 160)  # viser's "software WebGL" notice at the top left
 
 
@@ -51,6 +51,16 @@ def _moved(a: np.ndarray, b: np.ndarray) -> float:
     ca = np.array(np.nonzero(ma)).mean(axis=1)
     cb = np.array(np.nonzero(mb)).mean(axis=1)
     return float(np.linalg.norm(ca - cb))
+
+
+OBSERVE_T = """
+window.__seen = [];
+new MutationObserver(() => {
+  const m = document.body.textContent.match(/t = ([0-9.]+) s/);
+  const s = window.__seen;
+  if (m && (s.length === 0 || s[s.length - 1][0] !== m[1])) s.push([m[1], Date.now()]);
+}).observe(document.body, {subtree: true, childList: true, characterData: true});
+"""
 
 
 def _page_t(b: Browser) -> float | None:
@@ -96,35 +106,47 @@ def test_live_view_in_chromium_follows_the_vehicle_within_half_a_second(tmp_path
         # the reference: a ground station on the GCS port sees the vehicle's own clock
         gcs = mavutil.mavlink_connection("udpin:127.0.0.1:14550", dialect="aerial_manipulator")
         assert gcs.wait_heartbeat(timeout=120) is not None, (tmp_path / "run.out").read_text()
+        # its position at 50 Hz, so that its clock is a fine reference (the default is 10 Hz)
+        gcs.mav.command_long_send(ids.vehicle_sysid(inst), 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                  mavutil.mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20_000, 0, 0, 0, 0, 0)
         _p, url = _serve(procs, ["--connect", f"udpin:127.0.0.1:{ids.api_port(inst)}", "--timeout", "30", "view",
                                  "--port", "8091", "--run-dir", str(tmp_path / "run")], tmp_path / "srv.err")
         b = Browser()
         b.goto(url)
         b.wait_for("document.body && /t = [0-9.]*[1-9][0-9.]* s/.test(document.body.innerText)", 90)
         b.wait_for("document.querySelector('canvas') !== null", 30)
-        b.pump(1.0)
+        b.pump(3.0)  # past the page's start (its first frames compile the shaders)
 
-        def vehicle_t() -> float:
-            t = None
-            while (m := gcs.recv_match(type="LOCAL_POSITION_NED", blocking=False)) is not None:
-                t = m.time_boot_ms * 1e-3
-            return t
-
-        lags = []
-        for _ in range(8):
-            tv = vehicle_t()
-            tp = _page_t(b)
-            if tv is not None and tp is not None:
-                lags.append(tv - tp)
-            b.pump(0.3)
         a = b.screenshot(tmp_path / "view_live_1.png")
         b.pump(4.0)
         c = b.screenshot(tmp_path / "view_live_2.png")
-        assert len(lags) >= 5, lags
-        # tv is the newest position the GCS port had received before the page was read, so tv - tp is the
-        # page's lag behind the vehicle (less the GCS port's own 10 Hz spacing); simulated s = wall s here
-        assert max(lags) < 0.5, lags
         assert _moved(a, c) > 5.0, _moved(a, c)
+        # the lag is the view's data path, not its pixel count: a small page, so that software WebGL on a loaded
+        # machine still draws several frames a second
+        b.call("Emulation.setDeviceMetricsOverride", width=480, height=320, deviceScaleFactor=1, mobile=False)
+        b.pump(1.0)
+        while gcs.recv_match(blocking=False) is not None:  # what queued up before: its arrival times are unknown
+            pass
+        # the page notes the wall time at which each new `t = ...` reaches its DOM (a MutationObserver, on the
+        # machine's clock); the GCS port's station notes when each position of the vehicle arrived there
+        b.eval(OBSERVE_T)
+        got = []
+        t_end = time.monotonic() + 6.0
+        while time.monotonic() < t_end:
+            while (m := gcs.recv_match(type="LOCAL_POSITION_NED", blocking=False)) is not None:
+                got.append((m.time_boot_ms * 1e-3, time.time()))
+            b.pump(0.01)
+        seen = b.eval("window.__seen")
+        tv = np.array(got)
+        assert len(tv) > 100 and len(seen) > 10, (len(tv), len(seen))
+        # lag = when the page showed the vehicle's state of time t - when the vehicle's state of time t was on the
+        # link (interpolated between the GCS port's 50 Hz positions)
+        lags = [w_ms * 1e-3 - float(np.interp(float(t), tv[:, 0], tv[:, 1])) for t, w_ms in seen
+                if tv[0, 0] <= float(t) <= tv[-1, 0]]
+        assert len(lags) > 10, lags
+        print(f"live view lag behind the vehicle: median {np.median(lags):.3f} s, max {max(lags):.3f} s, "
+              f"{len(lags)} page updates in 6 s")
+        assert max(lags) < 0.5, sorted(lags)
         assert b.errors == [], b.errors
     finally:
         if b is not None:
