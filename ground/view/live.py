@@ -17,12 +17,11 @@ import threading
 import time
 
 import numpy as np
-import viser
 
 from ground.link import Vehicle, open_transport
 from ground.logs.analyze import mode_name
 from ground.view.geometry import Geometry
-from ground.view.scene import Scene
+from ground.view.scene import Scene, make_server, stop_server
 from ground.view.track import CONTACT_STATE_NAMES, Sample
 from protocol import frames
 from protocol.mav import dialect
@@ -128,7 +127,7 @@ class LiveView:
         self.timeout_s = timeout_s
         self.state = LiveState()
         self.vehicle = Vehicle(open_transport(url, timeout_s), target_sysid=sysid, signing_key=signing_key)
-        self.server = viser.ViserServer(host=host, port=port, label="aerial manipulator live", verbose=False)
+        self.server = make_server(host, port, "aerial manipulator live")
         self.scene = Scene(self.server, geom or Geometry(), f"live: {url}")
         self.scene.frame_camera(np.array([0.0, 0.0, 1.5]), 2.0)
         self._stop = threading.Event()
@@ -205,5 +204,5 @@ class LiveView:
         for t in self._threads:
             if t.is_alive():
                 t.join(timeout=5)
-        self.server.stop()
+        stop_server(self.server)
         self.vehicle.close()

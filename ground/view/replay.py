@@ -15,10 +15,9 @@ import threading
 import time
 
 import numpy as np
-import viser
 
 from ground.view.geometry import geometry_for_log
-from ground.view.scene import Scene
+from ground.view.scene import Scene, make_server, stop_server
 from ground.view.track import (
     DEFAULT_MAX_SAMPLES,
     Track,
@@ -49,7 +48,7 @@ class Replay:
 
     def __init__(self, track: Track, geom, title: str, host: str = "127.0.0.1", port: int = 8080) -> None:
         self.track = track
-        self.server = viser.ViserServer(host=host, port=port, label="aerial manipulator replay", verbose=False)
+        self.server = make_server(host, port, "aerial manipulator replay")
         self.scene = Scene(self.server, geom, title)
         gui = self.server.gui
         self.t_s = 0.0
@@ -158,7 +157,7 @@ class Replay:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=5)
-        self.server.stop()
+        stop_server(self.server)
 
 
 def open_replay(path: str | os.PathLike, host: str = "127.0.0.1", port: int = 8080, max_samples: int | None = None,

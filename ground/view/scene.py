@@ -12,7 +12,9 @@ The status line starts with `t = <seconds> s`; tests read it from the page.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import sys
 import threading
 
 import numpy as np
@@ -29,6 +31,17 @@ MIN_ARROW_N = 0.02  # shorter arrows are hidden
 PLANE_SIZE_M = 1.6  # side of the square patch of the contact plane that is drawn (a large transparent plane
 # is what costs most with software WebGL)
 BLUE, GREY, RED, GREEN, ORANGE = (30, 90, 220), (120, 120, 120), (220, 30, 30), (20, 170, 60), (245, 140, 0)
+
+
+def make_server(host: str, port: int, label: str) -> viser.ViserServer:
+    """A viser server whose banner goes to stderr (stdout carries the commands' own `serving URL` line)."""
+    with contextlib.redirect_stdout(sys.stderr):
+        return viser.ViserServer(host=host, port=port, label=label, verbose=False)
+
+
+def stop_server(server: viser.ViserServer) -> None:
+    with contextlib.redirect_stdout(sys.stderr):
+        server.stop()
 
 
 def _segments(p: np.ndarray) -> np.ndarray:
