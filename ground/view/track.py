@@ -309,6 +309,7 @@ def track_from_log(
 
 # --- a cache of resampled tracks: a second `ground log view` of the same file loads in well under a second --
 TRACK_CACHE_VERSION = 1
+CACHE_KEEP = 8
 _ARRAYS = ("t_s", "pos_w_m", "quat_w_b", "q_rad", "force_tip_w_n", "normal_force_n", "in_contact", "force_target_n",
            "dob_force_w_n", "pos_ref_w_m", "mode_idx", "armed", "contact_state")
 
@@ -360,5 +361,13 @@ def save_cached_track(path: str | os.PathLike, track: Track, max_samples: int = 
         tmp = f + f".{os.getpid()}.part.npz"
         np.savez(tmp, meta=np.array(meta), **{k: getattr(track, k) for k in _ARRAYS})
         os.replace(tmp, f)
+        _prune(d)
     except OSError as exc:
         log.warning("view cache not written (%s)", exc)
+
+
+def _prune(d: str, keep: int = CACHE_KEEP) -> None:
+    """Keep the `keep` most recently written tracks (a one-hour run's track is about 40 MB)."""
+    files = sorted((os.path.join(d, f) for f in os.listdir(d) if f.endswith(".npz")), key=os.path.getmtime)
+    for f in files[:-keep]:
+        os.remove(f)

@@ -15,6 +15,7 @@ from ground.logs import compare, paper
 from ground.logs.analyze import analyze_file
 from ground.view.geometry import Geometry, arm_points_b_m, geometry_for_log
 from ground.view.track import (
+    _prune,
     load_cached_track,
     read_companion,
     read_view_log,
@@ -125,6 +126,10 @@ def test_track_holds_the_last_value_and_reads_the_runs_geometry(recorded_run, tm
         copy = tmp_path / "sim.tlog"
         copy.write_bytes(recorded_run.read_bytes())
         assert load_cached_track(copy, 500) is None
+        save_cached_track(copy, tr, 500)
+        assert len(list((cache / "aerial-manipulator" / "view").glob("*.npz"))) == 2
+        _prune(str(cache / "aerial-manipulator" / "view"), keep=1)  # the oldest goes
+        assert load_cached_track(copy, 500) is not None and load_cached_track(recorded_run, 500) is None
     finally:
         del os.environ["XDG_CACHE_HOME"]
     g = geometry_for_log(recorded_run)
