@@ -96,10 +96,20 @@ def quat_to_rot(q: Quat | list[float]) -> tuple[Vec3, Vec3, Vec3]:
     )
 
 
-FLIP_D = (1.0, -1.0, -1.0)  # the diagonal of D
+# --- arrays (log analysis, views, exports): the same flip D on (n, 3) vectors and (n, 4) quaternions ---------
+_D_VEC3 = (1.0, -1.0, -1.0)
+_D_QUAT = (1.0, 1.0, -1.0, -1.0)
 
 
-def flip_rows(a):
-    """Rows of 3-vectors, an (n, 3) numpy array (positions, velocities, forces, torques, or Euler angles as
-    (phi, -theta, -psi) without wrapping), between NWU/FLU and NED/FRD: a D. A new array; units unchanged."""
-    return a * FLIP_D
+def flip_vec3_array(v):
+    """`flip_vec3` on an (n, 3) numpy array (NED <-> NWU, FRD <-> FLU); returns a new float64 array."""
+    import numpy as np  # noqa: PLC0415 - the 1 kHz tuple path above stays free of numpy
+
+    return np.asarray(v, dtype=np.float64) * np.asarray(_D_VEC3)
+
+
+def flip_quat_array(q):
+    """`flip_quat` on an (n, 4) numpy array of (w, x, y, z) quaternions (R_ned_frd <-> R_nwu_flu)."""
+    import numpy as np  # noqa: PLC0415
+
+    return np.asarray(q, dtype=np.float64) * np.asarray(_D_QUAT)

@@ -31,7 +31,7 @@ from ground.logs.reader import TlogData
 from ground.logs.systems import enum_name as _enum_name
 from ground.logs.systems import select_vehicle
 from protocol import ids
-from protocol.frames import flip_rows
+from protocol.frames import flip_vec3_array
 from protocol.mav import dialect, mavutil
 
 AXES = ("x", "y", "z")
@@ -551,13 +551,13 @@ def tracking_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig
     t, r, a = _align(ref[1], ref[2], act[1], act[2])
     if t.size == 0:
         return None, "tracking error: reference and actual position do not overlap in time"
-    e = flip_rows(r - a)
+    e = flip_vec3_array(r - a)
     sec = _vector_section(t, e, AXES, t0, t_end, cfg, "m", phases)
     sec.update({"reference": ref[0], "actual": act[0], "frame": "world NWU (x north, y west, z up)"})
     if series is not None:
-        _put(series, "tracking", t=t - t0, ref_nwu=flip_rows(r), act_nwu=flip_rows(a), e_nwu=e)
+        _put(series, "tracking", t=t - t0, ref_nwu=flip_vec3_array(r), act_nwu=flip_vec3_array(a), e_nwu=e)
     if series is not None:
-        _put(series, "position", t=act[1] - t0, act_nwu=flip_rows(act[2]))
+        _put(series, "position", t=act[1] - t0, act_nwu=flip_vec3_array(act[2]))
     return sec, None
 
 
@@ -599,11 +599,11 @@ def attitude_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig
     t, r, a = _align(ref[1], ref[2], act[1], act[2])
     if t.size == 0:
         return None, "attitude error: reference and attitude do not overlap in time"
-    e = flip_rows(wrap_pi(r - a))
+    e = flip_vec3_array(wrap_pi(r - a))
     sec = _vector_section(t, e, ANGLES, t0, t_end, cfg, "rad", phases)
     sec.update({"reference": ref[0], "actual": act[0], "frame": "paper Euler (phi, theta, psi), body FLU"})
     if series is not None:
-        _put(series, "attitude", t=t - t0, ref=flip_rows(r), act=flip_rows(a), e=e)
+        _put(series, "attitude", t=t - t0, ref=flip_vec3_array(r), act=flip_vec3_array(a), e=e)
     return sec, None
 
 
@@ -622,8 +622,8 @@ def observer_section(log: TlogData, t0: float, t_end: float, cfg: AnalysisConfig
         ("dob_force", "lumped_force", "force", "n"),
         ("dob_torque", "lumped_torque", "torque", "nm"),
     ):
-        est = flip_rows(log["CONTROLLER_STATUS"][est_name][cs[1]].astype(np.float64))
-        tru = flip_rows(log["DISTURBANCE_TRUTH"][truth_name][dt[1]].astype(np.float64))
+        est = flip_vec3_array(log["CONTROLLER_STATUS"][est_name][cs[1]].astype(np.float64))
+        tru = flip_vec3_array(log["DISTURBANCE_TRUTH"][truth_name][dt[1]].astype(np.float64))
         t, tr, es = _align(dt[0], tru, cs[0], est)
         if t.size == 0:
             return None, "observer vs truth: CONTROLLER_STATUS and DISTURBANCE_TRUTH do not overlap in time"

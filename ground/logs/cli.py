@@ -322,16 +322,24 @@ def _out_dir(out_dir: str) -> str:
 
 
 @_guard
-def cmd_plot(path: str, out_dir: str, args: argparse.Namespace | None = None) -> int:
-    """Write the PNG figures of a .tlog into out_dir. Returns the exit code."""
-    from ground.logs import plots
+def cmd_plot(path, out_dir: str, args: argparse.Namespace | None = None) -> int:
+    """Write the figures of one .tlog, or of several overlaid (ground.logs.compare), into out_dir, as PNG (and
+    SVG/PDF with --format). Returns the exit code."""
+    from ground.logs import compare
 
+    paths = [path] if isinstance(path, str) else list(path)
+    formats = list(dict.fromkeys(getattr(args, "format", None) or ["png"]))
     out_dir = _out_dir(out_dir)
-    res = _load(path, args)
-    files = plots.write_all(res, out_dir)
+    results = [_load(p, args) for p in paths]
+    infos = [compare.run_info(p) for p in paths]
+    if len(results) == 1:
+        files = compare.write_single(results[0], infos[0], out_dir, formats)
+    else:
+        files = compare.write_overlays(results, infos, out_dir, formats)
     for f in files:
         print(f)
-    return _exit_for(res, getattr(args, "allow_truncated", False))
+    rc = [_exit_for(r, getattr(args, "allow_truncated", False)) for r in results]
+    return max(rc)
 
 
 @_guard
@@ -488,7 +496,7 @@ def add_log_parser(subparsers) -> argparse.ArgumentParser:
         "window 0-20 s; steady state the last 5 s; force metrics from first contact + 2 s).",
         epilog=EXIT_HELP,
     )
-    sub = p.add_subparsers(dest="log_command", metavar="{analyze,plot,report,cache}", required=True)
+    sub = p.add_subparsers(dest="log_command", metavar="{analyze,plot,report,view,export,cache}", required=True)
     a = sub.add_parser(
         "analyze",
         help="print the metrics of a log (text or --json)",
@@ -499,10 +507,22 @@ def add_log_parser(subparsers) -> argparse.ArgumentParser:
     )
     _common(a)
     a.add_argument("--json", dest="log_json", action="store_true", help="print JSON (SI units, keys name the unit)")
-    pl = sub.add_parser("plot", help="write PNG figures (trajectory, errors, observer, force, joints, rotors)",
-                        epilog=EXIT_HELP)
+    pl = sub.add_parser(
+        "plot",
+        help="write figures (trajectory, errors, observer, force, joints, rotors); several FILEs: overlaid",
+        description="Figures of one log, or of several overlaid one colour per run (e.g. NTSM against NTSM+DOB, "
+        "the paper's Figs. 5-11); titles and captions name each run's scenario, seed and key parameters "
+        "(run.json beside the log); 3-D plots keep equal aspect.",
+        epilog=EXIT_HELP,
+    )
     _common(pl)
+    for act in pl._actions:  # several logs to overlay (the other log commands take one)
+        if act.dest == "file":
+            act.nargs = "+"
+            act.help = "one or more .tlog files (sim.tlog of runs); several are overlaid"
     pl.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
+    pl.add_argument("--format", action="append", choices=("png", "svg", "pdf"), default=None,
+                    help="figure format; repeat for several (default png)")
     r = sub.add_parser("report", help="write one self-contained HTML page with the metrics and figures",
                        epilog=EXIT_HELP)
     _common(r)
@@ -523,6 +543,12 @@ def add_log_parser(subparsers) -> argparse.ArgumentParser:
     cc.set_defaults(cache_parser=cc)
     for sp in (a, pl, r, cc):
         sp.set_defaults(func=_run, log_json=False)
+    from ground.view.cli import add_log_view_parser  # noqa: PLC0415 - issue 20: replay in the browser
+
+    add_log_view_parser(sub)
+    from ground.logs.export import add_export_parser  # noqa: PLC0415 - issue 20: MCAP and CSV
+
+    add_export_parser(sub)
     return p
 
 
