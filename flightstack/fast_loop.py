@@ -35,6 +35,7 @@ from flightstack.scenarios import trajectory_vector
 from protocol import fastcodec
 from protocol import syscalls as sc
 from protocol import wirekernel as wk
+from protocol.ids import SIM_STEP_US
 
 DONE, HANDOFF_RX, TICK_FOR_PYTHON, WAIT, SENT_PARTIAL, FINISHED, SERVICE_FRAME = range(7)
 
@@ -127,7 +128,7 @@ def run_ticks(n_max, then_frame, fd, poll_ms, ws, last_t, end_us, force_sent, ki
         seq = seq2
         if sent < nb:
             return SENT_PARTIAL, done, 0, last_t, seq, nb, seq2, True, 0, new, m, sent
-        if end_us >= 0 and t + 1000 >= end_us:
+        if end_us >= 0 and t + SIM_STEP_US >= end_us:
             return FINISHED, done, 0, last_t, seq, 0, seq, True, 0, new, m, 0
     return DONE, done, 0, last_t, seq, 0, seq, True, 0, False, m, 0
 

@@ -31,6 +31,7 @@ from flightstack.control.types import ControllerOutput, Setpoint, check_setpoint
 from flightstack.estimator import Measurement, measure_kernel
 from flightstack.params import ParamStore
 from protocol.fastcodec import SENSOR_VECTOR_SLICES
+from protocol.ids import SIM_STEP_US
 from protocol.simlink import LOCKSTEP_FLAG, N_CONTROLS, SimActuatorFrame, SimSensorFrame
 
 log = logging.getLogger(__name__)
@@ -39,6 +40,19 @@ MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_MODE_FLAG_HIL_ENABLED = 32
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 ARMED_MODE = MAV_MODE_FLAG_HIL_ENABLED | MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_SAFETY_ARMED
+
+class StepPeriodError(Exception):
+    """The simulator's step is not the flight stack's control period (protocol.ids.SIM_STEP_US)."""
+
+
+def check_step_period(dt_us: int) -> None:
+    """Raise StepPeriodError unless `dt_us` (the simulator's step, us) is the system's SIM_STEP_US."""
+    if dt_us != SIM_STEP_US:
+        raise StepPeriodError(
+            f"the simulator steps every {dt_us} us, the flight stack's control laws run at {SIM_STEP_US} us "
+            f"(protocol.ids.SIM_STEP_US): refusing to fly at the wrong period (integrator.dt_us must be {SIM_STEP_US})"
+        )
+
 
 _ZERO_CONTROLS = (0.0,) * N_CONTROLS
 _SP_SHAPE = (L.NS,)

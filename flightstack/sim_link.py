@@ -6,9 +6,12 @@ exactly one tick of the vehicle and answers CONTROLLER_STATUS + HIL_ACTUATOR_CON
 flags bit 0) in one write. Frames whose time_usec is not after the last one ticked (the simulator's
 start-up re-sends, replays) are counted and dropped; so are malformed bytes and unknown messages.
 
+The step period is protocol.ids.SIM_STEP_US on both sides: the first two frames ticked must be that far
+apart, else the loop ends (STEP_MISMATCH) before a tick runs at the wrong period (the laws integrate at it).
+
 The loop ends with a typed reason: the run's duration reached, the simulator lost (link closed) or
-stalled (no frame for `stall_timeout_s` of wall time: simulated time cannot advance without it), or a
-stop request (signal).
+stalled (no frame for `stall_timeout_s` of wall time: simulated time cannot advance without it), a
+simulator stepping at another period, or a stop request (signal).
 """
 
 from __future__ import annotations
@@ -25,11 +28,12 @@ from flightstack.control import layout as L  # noqa: N812
 from flightstack.control.layout import S_FD
 from flightstack.fast_tick import CompiledTick
 from flightstack.scenarios import FlightScenario
-from flightstack.scheduler import ARMED_MODE
+from flightstack.scheduler import ARMED_MODE, StepPeriodError, check_step_period
 from flightstack.vehicle import SERVICE_EVERY_TICKS
 from protocol import codec, fastcodec
 from protocol import syscalls as sc
 from protocol.codec import FrameParser, SensorFrameAssembler, SeqState
+from protocol.ids import SIM_STEP_US
 from protocol.links import RECV_CHUNK, LinkClosed
 from protocol.mav import dialect
 from protocol.simlink import SimSensorFrame
@@ -51,6 +55,7 @@ class SimEndReason(enum.Enum):
     SIM_LOST = "simulator lost"
     SIM_STALLED = "simulator stalled"
     SIM_NEVER_SEEN = "simulator never answered"
+    STEP_MISMATCH = "simulator steps at another period"
     INTERRUPTED = "interrupted"
 
 
@@ -119,6 +124,14 @@ class SimLinkLoop:
         )
 
     def run(self) -> SimEndReason:
+        try:
+            return self._run()
+        except StepPeriodError as exc:
+            log.error("%s", exc)
+            self.app.on_sim_link_lost("simulator step period mismatch")
+            return SimEndReason.STEP_MISMATCH
+
+    def _run(self) -> SimEndReason:
         self.link.send(self._heartbeat())
         last_rx = time.monotonic()
         while not self.stop_requested:
@@ -212,8 +225,8 @@ class SimLinkLoop:
         """How many ticks the compiled loop may take now (0: none), and its setpoint kind (_loop_kind): the
         armed ticks before the next service tick, once in lockstep, with nothing half-parsed, on a TCP link."""
         app = self.app
-        if self._compiled is None or self.last_t_us is None or not app.scheduler.armed:
-            return 0, -1
+        if self._compiled is None or self.ticks < 2 or not app.scheduler.armed:
+            return 0, -1  # (the second tick checks the step period, in _tick)
         n = (SERVICE_EVERY_TICKS - app.ticks % SERVICE_EVERY_TICKS) % SERVICE_EVERY_TICKS
         if n == 0 or self.parser.pending or not self.asm.idle:
             return 0, -1
@@ -328,6 +341,8 @@ class SimLinkLoop:
         if self.last_t_us is not None and t <= self.last_t_us:
             self.duplicates += 1
             return False
+        if self.ticks == 1:
+            check_step_period(t - self.last_t_us)
         if (p[0] + p[1] + p[2]) * 0.0 != 0.0 and not all(math.isfinite(x) for x in p):  # (the sum: one test)
             log.warning("sensor frame at t = %d us has a non-finite position", t)
         t0 = time.perf_counter()
@@ -389,7 +404,7 @@ class SimLinkLoop:
         self.ticks += 1
         if self.ticks == 1:
             log.info("first sensor frame at t = %d us: in lockstep", t)
-        return self.duration_us is not None and t + 1000 >= self.duration_us
+        return self.duration_us is not None and t + SIM_STEP_US >= self.duration_us
 
     def _encode_answer(self, act) -> bytes:
         """CONTROLLER_STATUS + HIL_ACTUATOR_CONTROLS in one compiled call (protocol.fastcodec); by the struct

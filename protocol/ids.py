@@ -46,7 +46,9 @@ SIM_COMPID = 51  # the simulator's component id on the sim link (arbitrary, not 
 # --- sim link scalings (dialect XML documents the channel map) ----------------------------------------
 ROTOR_OMEGA_MAX_RAD_S = 1100.0  # controls[0..3] = omega_cmd / ROTOR_OMEGA_MAX_RAD_S
 JOINT_QDD_MAX_RAD_S2 = 300.0  # controls[4..5] = qdd_cmd / JOINT_QDD_MAX_RAD_S2
-SIM_STEP_US = 1000  # 1 kHz lockstep
+SIM_STEP_US = 1000  # the step period of the whole system (1 kHz lockstep), us: its one definition
+# (the simulator's default integrator.dt_us, the flight stack's control period; a flight stack refuses a
+# simulator that steps at another period)
 HIL_GPS_PERIOD_US = 100_000  # 10 Hz
 HIL_STATE_PERIOD_US = 20_000  # 50 Hz
 

@@ -33,7 +33,7 @@ from flightstack.control import layout as L  # noqa: E402, N812
 from flightstack.control.types import Setpoint  # noqa: E402
 from flightstack.params import ParamStore  # noqa: E402
 from flightstack.scenarios import CONTROLLER_VARIANTS, get_scenario  # noqa: E402
-from flightstack.scheduler import Scheduler  # noqa: E402
+from flightstack.scheduler import Scheduler, check_step_period  # noqa: E402
 from sitl import scenarios as sitl_scenarios  # noqa: E402
 from sitl import wire  # noqa: E402
 from sitl.params import load_sim_config  # noqa: E402
@@ -82,6 +82,7 @@ class ClosedLoop:
     """Plant + scheduler in lockstep; `step()` is one sim-link exchange."""
 
     def __init__(self, plant: Plant, scheduler: Scheduler, with_truth: bool = True) -> None:
+        check_step_period(plant.dt_us)  # (StepPeriodError: the laws run at protocol.ids.SIM_STEP_US)
         self.plant = plant
         self.scheduler = scheduler
         self.with_truth = with_truth

@@ -19,6 +19,8 @@ import tomllib
 import typing
 from dataclasses import dataclass, field
 
+from protocol.ids import SIM_STEP_US
+
 DEFAULT_CONFIG_PATH = pathlib.Path(__file__).resolve().parent / "config" / "default.toml"
 
 Vec2 = tuple[float, float]
@@ -146,7 +148,7 @@ class IntegratorParams:
     """Fixed-step integration."""
 
     method: str = field(metadata={"choices": ("rk4", "euler")})
-    dt_us: int = field(metadata={"min_exclusive": 0})
+    dt_us: int = field(metadata={"min_exclusive": 0})  # default protocol.ids.SIM_STEP_US (load_sim_config)
 
 
 @dataclass(frozen=True)
@@ -339,6 +341,7 @@ def load_sim_config(path: str | pathlib.Path | None = None, overrides: typing.Se
     """
     with DEFAULT_CONFIG_PATH.open("rb") as fh:
         raw = tomllib.load(fh)
+    raw["integrator"]["dt_us"] = SIM_STEP_US  # the system's step period, defined once (protocol.ids)
     if path is not None:
         try:
             with open(path, "rb") as fh:

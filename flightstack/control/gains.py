@@ -20,9 +20,9 @@ from flightstack.control.ntsm import NtsmGains
 from flightstack.control.position import CommandFilterGains
 from flightstack.control.types import SetpointLimits
 from flightstack.params import AXES, ParamStore, ParamView
-from protocol.ids import JOINT_QDD_MAX_RAD_S2, ROTOR_OMEGA_MAX_RAD_S
+from protocol.ids import JOINT_QDD_MAX_RAD_S2, ROTOR_OMEGA_MAX_RAD_S, SIM_STEP_US
 
-TS_S = 0.001  # control period (the sim link's 1 kHz lockstep step), s
+TS_S = SIM_STEP_US / 1e6  # control period: the sim link's lockstep step (protocol.ids.SIM_STEP_US), s
 
 
 @dataclass(frozen=True, slots=True)

@@ -192,8 +192,11 @@ def test_a_new_force_target_hands_the_tick_to_python_and_goes_first():
         first = parser.feed(theirs.recv(65536))
         assert first[0][0] == MSG_FORCE_TARGET and loop.last_t_us == 0
         wire.step_with_actuators(plant, codec.actuator_frame_from_payload(first[-1][4]))
+        assert loop._loop_ticks_ahead() == (0, -1)  # the second tick checks the step period, in Python
+        assert loop._handle(codec.encode_sensor_frame(wire.sensor_frame(plant), ss)) is False  # t = 1000 us
+        wire.step_with_actuators(plant, codec.actuator_frame_from_payload(parser.feed(theirs.recv(65536))[-1][4]))
         n, kind = loop._loop_ticks_ahead()
-        assert (n, kind) == (SERVICE_EVERY_TICKS - 1, app._scenario.kind)  # the scenario's reference
+        assert (n, kind) == (SERVICE_EVERY_TICKS - 2, app._scenario.kind)  # the scenario's reference
         loop._force_sent = 1.0  # as if another target had been sent: the next tick's 4 N is new
         theirs.sendall(codec.encode_sensor_frame(wire.sensor_frame(plant), ss))
         reason, left, received = loop._run_loop(3, kind)
@@ -203,13 +206,13 @@ def test_a_new_force_target_hands_the_tick_to_python_and_goes_first():
                                        codec.MSG_HIL_ACTUATOR_CONTROLS]  # fmt: skip
         assert [(f[3] - got[0][3]) % 256 for f in got] == [0, 1, 2]
         assert codec.decode(got[0][0], got[0][4])[-1] == pytest.approx(4.0)
-        assert loop.last_t_us == 1000 and loop.ticks == 2 and loop.loop_ticks == 0 and loop.compiled_ticks == 1
+        assert loop.last_t_us == 2000 and loop.ticks == 3 and loop.loop_ticks == 0 and loop.compiled_ticks == 2
         # and the next tick, with nothing new, runs whole in the loop
         wire.step_with_actuators(plant, codec.actuator_frame_from_payload(got[-1][4]))
         theirs.sendall(codec.encode_sensor_frame(wire.sensor_frame(plant), ss))
         theirs.setblocking(True)
         reason, _, _ = loop._run_loop(1, kind)
-        assert reason == fl.DONE and loop.loop_ticks == 1 and loop.last_t_us == 2000
+        assert reason == fl.DONE and loop.loop_ticks == 1 and loop.last_t_us == 3000
         assert [f[0] for f in parser.feed(theirs.recv(65536))][-1] == codec.MSG_HIL_ACTUATOR_CONTROLS
     finally:
         ours.close()

@@ -137,7 +137,7 @@ def test_a_time_float64_cannot_hold_is_answered_exactly():
     link = _Capture()
     loop = SimLinkLoop(link, app, sysid=ids.vehicle_sysid(INST), compid=1)
     try:
-        for t in (1000, 2**53 + 1):
+        for t in (1000, 2000, 2**53 + 1):  # (the first two a step apart: the period check)
             link.sent = b""
             loop._tick(SimSensorFrame(t, quat_ned_frd=(1.0, 0.0, 0.0, 0.0)))
             frames = codec.FrameParser().feed(link.sent)
