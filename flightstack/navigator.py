@@ -31,38 +31,17 @@ from flightstack.control.ik import ik_solve
 from flightstack.control.types import ArmMode, Setpoint
 from flightstack.params import ParamStore
 from protocol import frames
+from protocol.geodetic import LocalProjection
 from protocol.mav import dialect
 
 log = logging.getLogger(__name__)
 
 Vec3 = tuple[float, float, float]
-EARTH_RADIUS_M = 6_371_000.0
 
 # MAV_SEVERITY
 SEV_EMERGENCY, SEV_ALERT, SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = 0, 1, 2, 3, 4, 5, 6
 
 CS = dialect  # AM_CONTACT_STATE_* constants live in the generated dialect
-
-
-# --- geography ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class LocalProjection:
-    """Local NED metres around an origin (lat, lon deg; alt m AMSL) by an equirectangular projection
-    (PX4 uses an azimuthal equidistant one; both agree to millimetres within a few hundred metres)."""
-
-    lat0_deg: float
-    lon0_deg: float
-    alt0_m: float
-
-    def to_ned(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> Vec3:
-        n = math.radians(lat_deg - self.lat0_deg) * EARTH_RADIUS_M
-        e = math.radians(lon_deg - self.lon0_deg) * EARTH_RADIUS_M * math.cos(math.radians(self.lat0_deg))
-        return (n, e, self.alt0_m - alt_amsl_m)
-
-    def to_global(self, ned: Vec3) -> tuple[float, float, float]:
-        lat = self.lat0_deg + math.degrees(ned[0] / EARTH_RADIUS_M)
-        lon = self.lon0_deg + math.degrees(ned[1] / (EARTH_RADIUS_M * math.cos(math.radians(self.lat0_deg))))
-        return lat, lon, self.alt0_m - ned[2]
 
 
 # --- per-tick view of the vehicle ----------------------------------------------------------------------

@@ -37,11 +37,12 @@ from flightstack.gcs.endpoint import GcsEndpoint, default_gcs_urls
 from flightstack.gcs.missions_service import MissionService
 from flightstack.gcs.offboard import Offboard
 from flightstack.gcs.params_service import ParamService
-from flightstack.navigator import LocalProjection, Navigator, Scenario, nav_state_from_frame
+from flightstack.navigator import Navigator, Scenario, nav_state_from_frame
 from flightstack.params import ParamStore
 from flightstack.scheduler import Scheduler
 from flightstack.status import N_STATUS, YAW_INDEX, status_into
 from protocol import fastcodec, frames, ids
+from protocol.geodetic import LocalProjection
 from protocol.mav import dialect
 from protocol.simlink import SimActuatorFrame, SimSensorFrame
 

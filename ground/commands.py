@@ -25,9 +25,9 @@ from collections.abc import Callable
 from ground import status
 from ground.link import CommandResult, Vehicle, command_name
 from protocol import ids, missionfiles
+from protocol.geodetic import LocalProjection
 from protocol.mav import dialect
 
-EARTH_RADIUS_M = 6371000.0  # PX4's CONSTANTS_RADIUS_OF_EARTH, for its azimuthal-equidistant local projection
 FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
 CRASH_TILT_RAD = math.radians(75.0)  # an armed vehicle tilted beyond this is treated as crashed
 
@@ -319,26 +319,14 @@ def land(ctx: Context) -> Result:
 
 
 def local_to_global(home: Home, origin: tuple[float, float, float] | None, n: float, e: float, d: float):
-    """Local NED metres -> (lat deg, lon deg, alt m AMSL), with PX4's azimuthal equidistant projection.
+    """Local NED metres -> (lat deg, lon deg, alt m AMSL), by the system's projection (protocol.geodetic).
 
     origin: GPS_GLOBAL_ORIGIN (lat, lon, alt AMSL) = local (0, 0, 0); without it, home and its local position.
     """
     if origin is not None:
-        lat0, lon0, alt0 = origin
-        dn, de, dd = n, e, d
-    else:
-        lat0, lon0, alt0 = home.lat_deg, home.lon_deg, home.alt_amsl_m
-        dn, de, dd = n - home.local_ned_m[0], e - home.local_ned_m[1], d - home.local_ned_m[2]
-    la0, lo0 = math.radians(lat0), math.radians(lon0)
-    xr, yr = dn / EARTH_RADIUS_M, de / EARTH_RADIUS_M
-    c = math.hypot(xr, yr)
-    if c == 0.0:
-        lat, lon = la0, lo0
-    else:
-        sc, cc = math.sin(c), math.cos(c)
-        lat = math.asin(cc * math.sin(la0) + xr * sc * math.cos(la0) / c)
-        lon = lo0 + math.atan2(yr * sc, c * math.cos(la0) * cc - xr * math.sin(la0) * sc)
-    return math.degrees(lat), math.degrees(lon), alt0 - dd
+        return LocalProjection(*origin).to_global((n, e, d))
+    h = home.local_ned_m
+    return LocalProjection(home.lat_deg, home.lon_deg, home.alt_amsl_m).to_global((n - h[0], e - h[1], d - h[2]))
 
 
 def goto(

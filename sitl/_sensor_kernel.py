@@ -26,13 +26,12 @@ from array import array
 
 import numpy as np
 
-from protocol import frames
+from protocol import frames, geodetic
 from sitl import dynamics as dyn
 from sitl.dynamics import _eval
 from sitl.state import I_OMEGA, I_POS, I_Q, I_QD, I_QUAT, I_VEL
 from sitl.vec import jit, matTvec, matvec, quat_to_rot, refresh_stale_caches
 
-EARTH_RADIUS_M = 6_378_137.0
 P0_HPA = 1013.25  # ISA sea-level pressure
 
 # noise draws per sample, in this order (one standard-normal vector per sample)
@@ -51,7 +50,7 @@ S_HOME_ALT = 4  # home altitude AMSL, m
 S_TEMP = 5  # ambient temperature at home, degC
 S_HOME_LAT = 6  # deg
 S_HOME_LON = 7  # deg
-S_LON_DEN = 8  # EARTH_RADIUS_M * cos(home latitude), m
+S_LON_DEN = 8  # metres per radian of longitude at home (protocol.geodetic.lon_radius_m), m
 S_M_NOM = 9  # design-model mass, kg
 S_K_NOM = 10  # design-model translational drag (3), N s/m
 S_I_NOM = 13  # design-model inertia diagonal (3), kg m^2
@@ -71,12 +70,11 @@ _A_IN_CONTACT = dyn.A_IN_CONTACT
 _A_F_ARM = dyn.A_F_ARM
 _A_U = dyn.A_U
 
-_RAD2DEG = 180.0 / math.pi  # what math.degrees multiplies by (CPython and numba alike)
-
 # The frame conversions and Euler angles, compiled from the one implementation in protocol/frames.py.
 flip_vec3 = jit(frames.flip_vec3)
 flip_quat = jit(frames.flip_quat)
 quat_to_euler = jit(frames.quat_to_euler)
+ned_to_global_deg = jit(geodetic.ned_to_global_deg)  # the system's one projection (protocol/geodetic.py)
 
 
 def noise_std(cfg) -> np.ndarray:
@@ -113,7 +111,7 @@ def pack_sensor_params(cfg) -> np.ndarray:
     sp[S_TEMP] = w.temperature_c
     sp[S_HOME_LAT] = w.home_lat_deg
     sp[S_HOME_LON] = w.home_lon_deg
-    sp[S_LON_DEN] = EARTH_RADIUS_M * math.cos(math.radians(w.home_lat_deg))
+    sp[S_LON_DEN] = geodetic.lon_radius_m(w.home_lat_deg)
     sp[S_M_NOM] = tr.mass_nominal_kg
     sp[S_K_NOM : S_K_NOM + 3] = tr.drag_trans_nominal_n_s_m
     sp[S_I_NOM : S_I_NOM + 3] = tr.inertia_nominal_kg_m2
@@ -195,9 +193,8 @@ def _gps(x, z, sp):
     north = float(x[I_POS]) + _n(z, sp, 31)
     east = -(float(x[I_POS + 1]) + _n(z, sp, 32))
     up = float(x[I_POS + 2]) + _n(z, sp, 33)
-    lat = float(sp[S_HOME_LAT]) + north / EARTH_RADIUS_M * _RAD2DEG
-    lon = float(sp[S_HOME_LON]) + east / float(sp[S_LON_DEN]) * _RAD2DEG
-    return lat, lon, float(sp[S_HOME_ALT]) + up
+    return ned_to_global_deg(float(sp[S_HOME_LAT]), float(sp[S_HOME_LON]), float(sp[S_HOME_ALT]),
+                             float(sp[S_LON_DEN]), north, east, -up)
 
 
 @jit

@@ -21,8 +21,6 @@ from sitl.params import SimConfig
 
 Vec3 = tuple[float, float, float]
 
-EARTH_RADIUS_M = kern.EARTH_RADIUS_M
-
 # ZYX Euler angles, rates W omega and accelerations W_dot omega + W omega_dot (compiled; see the kernel)
 euler_rates_and_accels = kern.euler_rates_and_accels
 

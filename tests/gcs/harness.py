@@ -278,8 +278,8 @@ def _ll_of(home_lat_e7: int, home_lon_e7: int, n_m: float, e_m: float) -> tuple[
     import math
 
     lat0 = home_lat_e7 * 1e-7
-    lat = lat0 + math.degrees(n_m / 6_371_000.0)
-    lon = home_lon_e7 * 1e-7 + math.degrees(e_m / (6_371_000.0 * math.cos(math.radians(lat0))))
+    lat = lat0 + math.degrees(n_m / 6_378_137.0)
+    lon = home_lon_e7 * 1e-7 + math.degrees(e_m / (6_378_137.0 * math.cos(math.radians(lat0))))
     return int(round(lat * 1e7)), int(round(lon * 1e7))
 
 

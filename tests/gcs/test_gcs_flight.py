@@ -14,8 +14,8 @@ LAT0, LON0 = 47.397742, 8.545594
 
 
 def _ll(n_m: float, e_m: float) -> tuple[int, int]:
-    lat = LAT0 + math.degrees(n_m / 6_371_000.0)
-    lon = LON0 + math.degrees(e_m / (6_371_000.0 * math.cos(math.radians(LAT0))))
+    lat = LAT0 + math.degrees(n_m / 6_378_137.0)
+    lon = LON0 + math.degrees(e_m / (6_378_137.0 * math.cos(math.radians(LAT0))))
     return int(round(lat * 1e7)), int(round(lon * 1e7))
 
 

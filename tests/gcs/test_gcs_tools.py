@@ -54,8 +54,8 @@ def test_mavsdk_connect_health_params_arm_takeoff_mission_land():
             break
         items = []
         for n, e in [(2, 0), (2, 2), (0, 0)]:
-            lat = home.latitude_deg + math.degrees(n / 6371000)
-            lon = home.longitude_deg + math.degrees(e / (6371000 * math.cos(math.radians(home.latitude_deg))))
+            lat = home.latitude_deg + math.degrees(n / 6378137)
+            lon = home.longitude_deg + math.degrees(e / (6378137 * math.cos(math.radians(home.latitude_deg))))
             nan = float("nan")
             items.append(
                 MissionItem(

@@ -27,7 +27,7 @@ from tests.ground.cli_env import ENV, PY, ROOT
 
 HOME = (47.397742, 8.545594, 488.0)  # lat deg, lon deg, alt m AMSL
 SYSID = 21  # as instance 20
-R_EARTH = 6371000.0
+R_EARTH = 6378137.0  # WGS-84, as protocol.geodetic
 
 
 def local_from_global(lat: float, lon: float) -> tuple[float, float]:
