@@ -12,8 +12,8 @@ import math
 import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
-from flightstack.control._jit import njit, refresh_stale_caches
 from protocol import frames
+from protocol.jitcache import njit, refresh_stale_caches
 from protocol.simlink import SimSensorFrame
 
 Vec2 = tuple[float, float]

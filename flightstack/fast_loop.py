@@ -29,13 +29,13 @@ import math
 import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
-from flightstack.control._jit import njit, refresh_stale_caches
 from flightstack.fast_tick import control_tick, encode_answer
 from flightstack.scenarios import trajectory_vector
 from protocol import fastcodec
 from protocol import syscalls as sc
 from protocol import wirekernel as wk
 from protocol.ids import SIM_STEP_US
+from protocol.jitcache import njit, refresh_stale_caches
 
 DONE, HANDOFF_RX, TICK_FOR_PYTHON, WAIT, SENT_PARTIAL, FINISHED, SERVICE_FRAME = range(7)
 

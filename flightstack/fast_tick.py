@@ -18,30 +18,22 @@ that names the field) come back as an actuator frame for the general encoder.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
-from flightstack.control._jit import njit, refresh_stale_caches
 from flightstack.scheduler import ARMED_MODE, Scheduler, _vector_tick
 from flightstack.status import N_STATUS, YAW_INDEX, status_into
-from protocol import fastcodec
+from protocol import fastcodec, frames
 from protocol import wirekernel as wk
 from protocol.codec import SeqState
+from protocol.jitcache import njit, refresh_stale_caches
 from protocol.simlink import LOCKSTEP_FLAG, N_CONTROLS
 
 _A_TIME, _A_CTRL, _A_MODE, _A_FLAGS = fastcodec.ANSWER_ACTUATOR_SLOTS
 assert fastcodec.ANSWER_STATUS_LEN == N_STATUS
 
 
-@njit
-def wrap_pi(a_rad):
-    """protocol.frames.wrap_pi, compiled (numba has no math.fmod; np.fmod is C's fmod, exact either way)."""
-    w = np.fmod(a_rad + math.pi, 2.0 * math.pi)
-    if w <= 0.0:
-        w += 2.0 * math.pi
-    return w - math.pi
+wrap_pi = njit(frames.wrap_pi)  # the one wrap_pi (protocol.frames), compiled
 
 
 @njit
@@ -120,4 +112,4 @@ class CompiledTick:
         return None, act
 
 
-refresh_stale_caches(globals(), "fast_tick")
+refresh_stale_caches(globals(), "fast_tick", extra=(wrap_pi,))

@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
-from flightstack.control._jit import njit, refresh_stale_caches
 from flightstack.control.types import ArmMode, Setpoint
+from protocol.jitcache import njit, refresh_stale_caches
 
 HOVER, SIM1, SIM2, SIM3 = 0, 1, 2, 3
 HOVER_ALT_M = 2.0

@@ -24,7 +24,6 @@ from collections.abc import Callable
 import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
-from flightstack.control._jit import njit, refresh_stale_caches
 from flightstack.control.controller import Controller, control_tick
 from flightstack.control.gains import ControllerGains
 from flightstack.control.types import ControllerOutput, Setpoint, check_setpoint_vector, validate_setpoint_vector
@@ -32,6 +31,7 @@ from flightstack.estimator import Measurement, measure_kernel
 from flightstack.params import ParamStore
 from protocol.fastcodec import SENSOR_VECTOR_SLICES
 from protocol.ids import SIM_STEP_US
+from protocol.jitcache import njit, refresh_stale_caches
 from protocol.simlink import LOCKSTEP_FLAG, N_CONTROLS, SimActuatorFrame, SimSensorFrame
 
 log = logging.getLogger(__name__)

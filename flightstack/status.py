@@ -7,7 +7,7 @@ and the GCS stream reuses it. Values in the message's XML field order, arrays fl
     wrench (4: thrust N, torques FRD N m), saturated (bits), dob_enabled (bits).
 A value of the controller's output that float32 cannot carry (NaN, inf, beyond +-3.4e38) is sent as 0.
 Frame flips through protocol.frames; the caller wraps the yaw reference (YAW_INDEX) with
-protocol.frames.wrap_pi (numba has no math.fmod).
+protocol.frames.wrap_pi.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from __future__ import annotations
 import math
 
 from flightstack.control import layout as L  # noqa: N812
-from flightstack.control._jit import njit, refresh_stale_caches
 from protocol import frames
+from protocol.jitcache import njit, refresh_stale_caches
 
 N_STATUS = 28
 _F32_MAX = 3.4028234663852886e38

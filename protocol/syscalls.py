@@ -16,7 +16,7 @@ import time
 import numpy as np
 from numba import types
 
-from protocol.wirekernel import njit
+from protocol.jitcache import njit, refresh_stale_caches
 
 send = types.ExternalFunction("send", types.intp(types.int32, types.voidptr, types.uintp, types.int32))
 recv = types.ExternalFunction("recv", types.intp(types.int32, types.voidptr, types.uintp, types.int32))
@@ -101,3 +101,6 @@ def send_all_or_some(fd, buf, n):
     """One non-blocking send of buf[:n]; returns the bytes sent (0 on EAGAIN or an error)."""
     sent = send(fd, buf.ctypes.data, n, MSG_DONTWAIT | MSG_NOSIGNAL)
     return sent if sent > 0 else 0
+
+
+refresh_stale_caches(globals(), "syscalls")

@@ -19,7 +19,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit as _numba_njit
+
+from protocol.jitcache import njit, refresh_stale_caches
 
 T_U8, T_I8, T_U16, T_I16, T_U32, T_I32, T_U64, T_I64, T_F32, T_F64 = range(10)
 STRUCT_TYPE = {
@@ -39,10 +40,6 @@ _EXACT_INT_MAX = 9007199254740992.0  # 2**53: integers below are exact in float6
 
 # parse() results other than a frame count
 NOT_SIMPLE = -1  # something the fast path does not handle (MAVLink 1, signed, partial, unknown id, bad CRC)
-
-
-def njit(fn):
-    return _numba_njit(cache=True, nogil=True)(fn)
 
 
 _U8 = np.uint32(0xFF)
@@ -339,3 +336,6 @@ def parse_sensor_packed(buf, n, tab, hdr, vals, fvec):
     for i in range(index.shape[0]):
         fvec[i] = vals[index[i]]
     return k
+
+
+refresh_stale_caches(globals(), "wirekernel")

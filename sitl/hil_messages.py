@@ -98,4 +98,4 @@ def hil_gps_vector(vec, lat_deg, lon_deg, alt_m, out):
     out[14] = 0.0
 
 
-refresh_stale_caches(globals(), "hil_messages", sources=("sitl/hil_messages.py",))
+refresh_stale_caches(globals(), "hil_messages")

@@ -21,11 +21,11 @@ non-finite controls (BAD_CONTROLS, after the step, for Python to log) and a stat
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from protocol import ids
 from protocol import syscalls as sc
 from protocol import wirekernel as wk
+from protocol.jitcache import njit
 from sitl import _sensor_kernel as sensor_kernel
 from sitl import hil_messages, wire
 from sitl.integrator import euler_step, rk4_step
@@ -113,7 +113,7 @@ def _stamp_and_write(fd, buf, n, ts, istats):
     istats[I_TLOG_RECORDS] += records
 
 
-@njit(cache=True, nogil=True)  # the GIL released: other threads (a peer in a test) run while it waits
+@njit  # the GIL released: other threads (a peer in a test) run while it waits
 def run_steps(n_max, sock_fd, tlog_fd, poll_ms, ws, slow_s,
               t_us, dt_us, use_rk4, x, x_next, u, p, xdot, aux, z_block, noisy, sp, vec,
               enc_tab, enc_consts, seq, sysid, compid, tx, hs_tab, hs_consts, hs, gps_tab, gps_consts, hg,
@@ -227,8 +227,4 @@ def run_steps(n_max, sock_fd, tlog_fd, poll_ms, ws, slow_s,
     return DONE, n_max, r, seq, 0, 0, 0
 
 
-refresh_stale_caches(
-    globals(), "lockstep_kernel",
-    sources=("sitl/_sensor_kernel.py", "sitl/wire.py", "sitl/lockstep_kernel.py", "sitl/hil_messages.py",
-             "protocol/wirekernel.py", "protocol/syscalls.py"),
-)  # fmt: skip
+refresh_stale_caches(globals(), "lockstep_kernel")

@@ -6,67 +6,11 @@ plain Python under NUMBA_DISABLE_JIT=1. Frame-agnostic; the callers name the fra
 
 from __future__ import annotations
 
-import hashlib
-import logging
 import math
-import os
-import pathlib
-
-from numba import njit
 
 from protocol import frames
-
-log = logging.getLogger(__name__)
-
-jit = njit(cache=True)
-
-# Every source file whose code ends up inside the compiled plant kernel.
-_ROOT = pathlib.Path(__file__).resolve().parent.parent
-KERNEL_SOURCES = tuple(
-    _ROOT / f
-    for f in (
-        "protocol/frames.py", "sitl/vec.py", "sitl/state.py", "sitl/rotors.py", "sitl/contact.py",
-        "sitl/disturbances.py", "sitl/arm.py", "sitl/dynamics.py", "sitl/integrator.py",
-    )
-)  # fmt: skip
-
-
-def refresh_stale_caches(namespace: dict, tag: str, extra: tuple = (), sources: tuple[str, ...] = ()) -> None:
-    """Drop numba's on-disk cache of the jitted functions in `namespace` when any kernel source changed.
-
-    numba invalidates a cached function only when its *own* file changes, not when a function it calls
-    (in another file) or a constant it imports does. The kernel spans several files, so each kernel module
-    calls this at the end of its import: a hash of all KERNEL_SOURCES is kept next to the cache; when it
-    differs, every cache index of the module is emptied (numba then recompiles once and re-caches).
-    `sources`: more files (relative to the repository) whose code the module's kernels also take in.
-    """
-    mod = namespace["__name__"]
-    disps = [
-        v
-        for v in namespace.values()
-        if hasattr(v, "_cache") and (getattr(v, "py_func", None) is not None and v.py_func.__module__ == mod)
-    ]
-    disps += [v for v in extra if hasattr(v, "_cache")]
-    if not disps:
-        return  # NUMBA_DISABLE_JIT=1: plain functions, nothing cached
-    h = hashlib.sha256()
-    for f in (*KERNEL_SOURCES, *(_ROOT / s for s in sources)):
-        h.update(f.read_bytes())
-    digest = h.hexdigest()
-    try:
-        cache_dir = pathlib.Path(disps[0]._cache.cache_path)
-        stamp = cache_dir / f"{tag}.kernel-sources.sha256"
-        if stamp.exists() and stamp.read_text().strip() == digest:
-            return
-        for d in disps:
-            d._cache.flush()
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        tmp = stamp.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(digest)
-        os.replace(tmp, stamp)
-    except (OSError, AttributeError) as exc:  # read-only tree or another numba layout: just recompile
-        log.debug("numba cache check for %s skipped: %s", tag, exc)
-
+from protocol.jitcache import njit as jit
+from protocol.jitcache import refresh_stale_caches
 
 # The rotation of a unit quaternion, compiled from the one implementation in protocol/frames.py.
 quat_to_rot = jit(frames.quat_to_rot)

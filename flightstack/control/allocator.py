@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightstack.control._jit import njit, refresh_stale_caches
+from protocol.jitcache import njit, refresh_stale_caches
 
 S2 = (1.0, -1.0, -1.0, 1.0)
 S3 = (1.0, 1.0, -1.0, -1.0)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from flightstack.control._jit import njit, refresh_stale_caches
+from protocol.jitcache import njit, refresh_stale_caches
 
 
 @njit

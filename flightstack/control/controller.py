@@ -18,7 +18,6 @@ import math
 import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
-from flightstack.control._jit import njit, refresh_stale_caches
 from flightstack.control.admittance import admittance_step
 from flightstack.control.allocator import allocate
 from flightstack.control.attitude import attitude_torques, wrap_angle
@@ -30,6 +29,7 @@ from flightstack.control.ntsm import ntsm_law
 from flightstack.control.position import command_filter_step, thrust_attitude, translational_force
 from flightstack.control.types import ArmMode, ControllerOutput, Setpoint
 from flightstack.params import ParamStore
+from protocol.jitcache import njit, refresh_stale_caches
 
 _CONTACT = int(ArmMode.CONTACT)
 _STOW = int(ArmMode.STOW)

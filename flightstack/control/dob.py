@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from flightstack.control._jit import njit, refresh_stale_caches
+from protocol.jitcache import njit, refresh_stale_caches
 
 
 @njit

@@ -12,7 +12,7 @@ from enum import IntEnum
 import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
-from flightstack.control._jit import njit, refresh_stale_caches
+from protocol.jitcache import njit, refresh_stale_caches
 
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
