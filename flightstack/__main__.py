@@ -64,24 +64,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
-def load_param_file(path: str) -> list[tuple[str, str, int]]:
-    """(name, value text, line number) of a MAVProxy/QGC parameter file. Lines: `NAME VALUE` (MAVProxy),
-    or QGC's tab-separated `sysid compid NAME VALUE [type]`; `#` starts a comment."""
-    out = []
-    with open(path) as f:
-        for n, line in enumerate(f, 1):
-            line = line.split("#", 1)[0].strip()
-            if not line:
-                continue
-            parts = line.replace(",", " ").split()
-            if len(parts) >= 4 and parts[0].isdigit() and parts[1].isdigit():
-                parts = parts[2:4]
-            if len(parts) < 2:
-                raise ValueError(f"{path}:{n}: expected NAME VALUE, got {line!r}")
-            out.append((parts[0], parts[1], n))
-    return out
-
-
 def _warm_up() -> None:
     """Compile (or load from numba's cache) the control kernels before the sim link opens, on a throwaway
     scheduler, so that no tick of the run waits on the compiler."""
@@ -116,22 +98,26 @@ def load_params(args: argparse.Namespace):
     import flightstack.px4_params  # noqa: F401, PLC0415 - registers the PX4 parameter names
     from flightstack.params import ParamStore  # noqa: PLC0415
     from flightstack.scenarios import get_scenario  # noqa: PLC0415
+    from protocol.paramfile import parse_param_file  # noqa: PLC0415
 
     params = ParamStore()
     if args.scenario is not None:
         get_scenario(args.scenario).apply_params(params)
-    sets = load_param_file(args.params) if args.params else []
+    sets: list[tuple[str, str, float]] = []  # (where, name, value)
+    if args.params:
+        with open(args.params) as f:
+            text = f.read()
+        sets = [(f"{args.params}: line {n}: ", name, v) for n, name, v in parse_param_file(text, args.params)]
     for kv in args.param:
         if "=" not in kv:
             raise ValueError(f"--param {kv!r}: expected NAME=VALUE")
         name, value = kv.split("=", 1)
-        sets.append((name.strip(), value.strip(), 0))
-    for name, value, line in sets:
-        where = f"{args.params}:{line}: " if line else "--param: "
         try:
             v = float(value)
         except ValueError:
-            raise ValueError(f"{where}{name}: value {value!r} is not a number") from None
+            raise ValueError(f"--param: {name.strip()}: value {value.strip()!r} is not a number") from None
+        sets.append(("--param: ", name.strip(), v))
+    for where, name, v in sets:
         reason = params.set(name, v)
         if reason:
             raise ValueError(f"{where}{reason}")

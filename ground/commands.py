@@ -27,6 +27,7 @@ from ground.link import CommandResult, Vehicle, command_name
 from protocol import ids, missionfiles
 from protocol.geodetic import LocalProjection
 from protocol.mav import dialect
+from protocol.paramfile import ParamFileError, parse_param_file  # noqa: F401 - the CLI's param load
 
 FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
 CRASH_TILT_RAD = math.radians(75.0)  # an armed vehicle tilted beyond this is treated as crashed
@@ -1138,35 +1139,6 @@ def fmt_value(v: float | int, ptype: int = dialect.MAV_PARAM_TYPE_REAL32) -> str
         if struct.pack("<f", float(s)) == struct.pack("<f", f32):
             return s
     return repr(f32)
-
-
-class ParamFileError(ValueError):
-    pass
-
-
-def parse_param_file(text: str, name: str = "<params>") -> list[tuple[int, str, float]]:
-    """MAVProxy `NAME VALUE` (also `NAME,VALUE`) and QGC `sysid compid NAME VALUE type` lines; # comments."""
-    out = []
-    for i, raw in enumerate(text.splitlines(), start=1):
-        ln = raw.split("#", 1)[0].strip()
-        if not ln:
-            continue
-        fields = [f for f in ln.replace(",", " ").split() if f]
-        if len(fields) == 5 and fields[0].isdigit() and fields[1].isdigit():
-            fields = fields[2:4]
-        if len(fields) != 2:
-            raise ParamFileError(f"{name}: line {i}: expected NAME VALUE, got {raw.strip()!r}")
-        pname, sval = fields
-        if len(pname) > 16:
-            raise ParamFileError(f"{name}: line {i}: parameter name {pname!r} is longer than 16 characters")
-        try:
-            val = float(sval)
-        except ValueError:
-            raise ParamFileError(f"{name}: line {i}: value {sval!r} of {pname} is not a number") from None
-        if not math.isfinite(val):
-            raise ParamFileError(f"{name}: line {i}: value {sval!r} of {pname} is not finite")
-        out.append((i, pname, val))
-    return out
 
 
 def format_param_file(params: dict[str, Param]) -> str:

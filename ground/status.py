@@ -12,23 +12,7 @@ import math
 from protocol import ids
 from protocol.mav import dialect
 
-# PX4 mode names (as QGroundControl and MAVSDK show them) -> (main mode, sub mode)
-MODES: dict[str, tuple[int, int]] = {
-    "MANUAL": (ids.PX4_MAIN_MANUAL, 0),
-    "STABILIZED": (ids.PX4_MAIN_STABILIZED, 0),
-    "ACRO": (ids.PX4_MAIN_ACRO, 0),
-    "ALTCTL": (ids.PX4_MAIN_ALTCTL, 0),
-    "POSCTL": (ids.PX4_MAIN_POSCTL, 0),
-    "OFFBOARD": (ids.PX4_MAIN_OFFBOARD, 0),
-    "AUTO.READY": (ids.PX4_MAIN_AUTO, ids.PX4_AUTO_READY),
-    "AUTO.TAKEOFF": (ids.PX4_MAIN_AUTO, ids.PX4_AUTO_TAKEOFF),
-    "AUTO.LOITER": (ids.PX4_MAIN_AUTO, ids.PX4_AUTO_LOITER),
-    "AUTO.MISSION": (ids.PX4_MAIN_AUTO, ids.PX4_AUTO_MISSION),
-    "AUTO.RTL": (ids.PX4_MAIN_AUTO, ids.PX4_AUTO_RTL),
-    "AUTO.LAND": (ids.PX4_MAIN_AUTO, ids.PX4_AUTO_LAND),
-    "CONTACT": (ids.PX4_MAIN_AUTO, ids.PX4_AUTO_CONTACT),
-    "AUTO.TRAJECTORY": (ids.PX4_MAIN_AUTO, getattr(ids, "PX4_AUTO_TRAJECTORY", 21)),
-}
+MODES = ids.PX4_MODES  # PX4 mode names -> (main mode, sub mode), protocol.ids
 ALIASES = {
     "POSITION": "POSCTL",
     "POS": "POSCTL",
@@ -82,17 +66,7 @@ def mode_lookup(name: str) -> tuple[str, int, int] | None:
     return None
 
 
-def mode_names() -> list[str]:
-    return list(MODES) + sorted(a.lower() for a in ALIASES)
-
-
-def mode_name(custom_mode: int) -> str:
-    """PX4 name of a HEARTBEAT custom_mode."""
-    main, sub = ids.px4_mode_split(custom_mode)
-    for name, (m, s) in MODES.items():
-        if m == main and (s == sub or (main != ids.PX4_MAIN_AUTO and sub == 0)):
-            return name
-    return f"main={main},sub={sub}"
+mode_name = ids.px4_mode_name  # the one PX4 mode decoder (protocol.ids)
 
 
 def heartbeat_mode(hb) -> str | None:

@@ -78,6 +78,35 @@ def px4_custom_mode(main: int, sub: int = 0) -> int:
 def px4_mode_split(custom_mode: int) -> tuple[int, int]:
     return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
 
+
+# PX4 mode names (as QGroundControl and MAVSDK show them) -> (main mode, sub mode)
+PX4_MODES: dict[str, tuple[int, int]] = {
+    "MANUAL": (PX4_MAIN_MANUAL, 0),
+    "STABILIZED": (PX4_MAIN_STABILIZED, 0),
+    "ACRO": (PX4_MAIN_ACRO, 0),
+    "ALTCTL": (PX4_MAIN_ALTCTL, 0),
+    "POSCTL": (PX4_MAIN_POSCTL, 0),
+    "OFFBOARD": (PX4_MAIN_OFFBOARD, 0),
+    "AUTO.READY": (PX4_MAIN_AUTO, PX4_AUTO_READY),
+    "AUTO.TAKEOFF": (PX4_MAIN_AUTO, PX4_AUTO_TAKEOFF),
+    "AUTO.LOITER": (PX4_MAIN_AUTO, PX4_AUTO_LOITER),
+    "AUTO.MISSION": (PX4_MAIN_AUTO, PX4_AUTO_MISSION),
+    "AUTO.RTL": (PX4_MAIN_AUTO, PX4_AUTO_RTL),
+    "AUTO.LAND": (PX4_MAIN_AUTO, PX4_AUTO_LAND),
+    "CONTACT": (PX4_MAIN_AUTO, PX4_AUTO_CONTACT),
+    "AUTO.TRAJECTORY": (PX4_MAIN_AUTO, PX4_AUTO_TRAJECTORY),
+}
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    """The PX4 mode decoder, the one of the system: the name (PX4_MODES) of a HEARTBEAT custom_mode; a main
+    mode other than AUTO matches with any sub mode 0; unknown modes as `main=M,sub=S`."""
+    main, sub = px4_mode_split(int(custom_mode))
+    for name, (m, s) in PX4_MODES.items():
+        if m == main and (s == sub or (main != PX4_MAIN_AUTO and sub == 0)):
+            return name
+    return f"main={main},sub={sub}"
+
 # --- scenarios (design.md section 6): armed and started at simulated time 0, ended after their duration --
 SCENARIO_DURATION_S = {
     "hover": 20.0,
