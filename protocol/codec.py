@@ -83,30 +83,24 @@ _V2_HEADER_LEN = 10
 _V1_HEADER_LEN = 6
 
 # --- CRC-16/MCRF4XX (MAVLink's x25) -----------------------------------------------------------------------
-# Measured here for an 80-byte frame: fastcrc (the C extension pymavlink itself uses) 0.25 us, a
-# table-driven pure-Python loop 10 us.
+# The project's one implementation is the compiled protocol.wirekernel.crc_accumulate (the compiled loops and
+# the log scanner use it). Python callers take fastcrc, the C extension that pymavlink itself depends on
+# (0.25 us for an 80-byte frame), when it is installed, else that compiled function.
 try:
     from fastcrc.crc16 import mcrf4xx as _mcrf4xx
 
     _mcrf4xx(b"123456789", 0xFFFF)
     _FAST_CRC = True
-except Exception:  # pragma: no cover - the pure-Python fallback (about 10 us a frame)
+except Exception:  # pragma: no cover - without fastcrc
     _FAST_CRC = False
 
-    def _make_table() -> list[int]:
-        table = []
-        for i in range(256):
-            tmp = (i ^ (i << 4)) & 0xFF
-            table.append(((tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF)
-        return table
-
-    _CRC_TABLE = _make_table()
-
     def _mcrf4xx(data, crc: int = 0xFFFF) -> int:
-        tab = _CRC_TABLE
-        for b in data:
-            crc = (crc >> 8) ^ tab[(crc ^ b) & 0xFF]
-        return crc
+        import numpy as np  # noqa: PLC0415
+
+        from protocol.wirekernel import crc_accumulate  # noqa: PLC0415
+
+        buf = np.frombuffer(bytes(data), np.uint8)
+        return crc_accumulate(buf, 0, buf.shape[0], crc)
 
 
 def x25crc(data: bytes | bytearray, crc: int = 0xFFFF) -> int:
