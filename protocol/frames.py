@@ -33,6 +33,16 @@ flu_to_frd = flip_vec3
 frd_to_flu = flip_vec3
 
 
+def flip_vec3_partial(v) -> list:
+    """flip_vec3 of a vector whose components may be unset (None, kept as None): an offboard setpoint's."""
+    return [None if x is None else (x if k == 0 else -x) for k, x in enumerate(v)]
+
+
+def flip_vec3_rows(a):
+    """flip_vec3 of every row of an (N, 3) numpy array (a log's vectors); a new array."""
+    return a * (1.0, -1.0, -1.0)
+
+
 def flip_euler(e: Vec3 | list[float]) -> Vec3:
     """Map ZYX Euler angles (roll, pitch, yaw) in rad between the NWU/FLU and NED/FRD conventions."""
     return (e[0], -e[1], wrap_pi(-e[2]))

@@ -34,6 +34,7 @@ from flightstack.control.types import Setpoint  # noqa: E402
 from flightstack.params import ParamStore  # noqa: E402
 from flightstack.scenarios import CONTROLLER_VARIANTS, get_scenario  # noqa: E402
 from flightstack.scheduler import Scheduler, check_step_period  # noqa: E402
+from protocol import frames  # noqa: E402
 from sitl import scenarios as sitl_scenarios  # noqa: E402
 from sitl import wire  # noqa: E402
 from sitl.params import load_sim_config  # noqa: E402
@@ -123,8 +124,8 @@ def _make_log(frames_, outs, sps, wall) -> RunLog:
     n = len(frames_)
     zero = np.zeros(L.NO)
     out = np.stack([o.vec if o is not None else zero for o in outs]) if n else np.zeros((0, L.NO))
-    pos = np.array([f.pos_ned_m for f in frames_]) * (1.0, -1.0, -1.0)
-    lump = np.array([f.lumped_force_ned_n for f in frames_]) * (1.0, -1.0, -1.0)
+    pos = frames.flip_vec3_rows(np.array([f.pos_ned_m for f in frames_]).reshape(-1, 3))
+    lump = frames.flip_vec3_rows(np.array([f.lumped_force_ned_n for f in frames_]).reshape(-1, 3))
     sp = np.stack(sps) if n else np.zeros((0, L.NS))
     return RunLog(
         t_s=np.array([f.time_usec for f in frames_]) * 1e-6,

@@ -147,11 +147,7 @@ class Offboard:
             pos = rot(pos)
         if fr in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_OFFSET_NED):
             pos = [None if p is None else p + cur[k] for k, p in enumerate(pos)]
-        # NED -> NWU per axis (None kept)
-        flip = (1.0, -1.0, -1.0)
-        pos_w = [None if p is None else p * f for p, f in zip(pos, flip, strict=True)]
-        vel_w = [None if p is None else p * f for p, f in zip(vel, flip, strict=True)]
-        acc_w = [None if p is None else p * f for p, f in zip(acc, flip, strict=True)]
+        pos_w, vel_w, acc_w = (frames.flip_vec3_partial(x) for x in (pos, vel, acc))  # NED -> NWU, None kept
         lim_p = self.params.get("POS_SP_MAX")
         if any(p is not None and abs(p) > lim_p for p in pos_w):
             self._warn(v, "range", "Offboard: position beyond POS_SP_MAX ignored")
