@@ -12,20 +12,12 @@ Thrust T_i = c_f w_i^2 along +z_B; a CW rotor's drag torque pushes the body CCW 
 
 from __future__ import annotations
 
-import math
-
 from sitl.vec import jit, refresh_stale_caches
 
 SPIN_DIRECTIONS = ("CW", "CCW", "CW", "CCW")  # rotors 1..4
 S2 = (1.0, -1.0, -1.0, 1.0)  # roll row signs of M
 S3 = (1.0, 1.0, -1.0, -1.0)  # pitch row signs of M
 S4 = (1.0, -1.0, 1.0, -1.0)  # yaw row signs of M
-
-
-def rotor_positions_b_m(arm_length_m: float) -> tuple[tuple[float, float, float], ...]:
-    """Rotor hub positions 1..4 in B (m)."""
-    a = arm_length_m / math.sqrt(2.0)
-    return ((-a, a, 0.0), (-a, -a, 0.0), (a, -a, 0.0), (a, a, 0.0))
 
 
 @jit

@@ -145,11 +145,3 @@ class SensorModel:
         """(lat deg, lon deg, alt AMSL m) of a fresh GPS fix: the (lat_deg, lon_deg, alt_amsl_m) of
         `sample()` at state x, with the same noise draw (the generator advances exactly as for a sample)."""
         return kern.gps_values(x, self.draw(), self.params)
-
-
-def disturbance_truth(cfg: SimConfig, t_us: int, x: np.ndarray, aux: np.ndarray) -> DisturbanceTruth:
-    """The lumped disturbance of the controller's design model (spec 2) and the external/arm forces.
-    (Packs the parameters on each call; Plant.truth uses its SensorModel's packed copy.)"""
-    d_f, d_t, f_arm = kern.truth_values(x, aux, kern.pack_sensor_params(cfg))
-    d = cfg.disturbance
-    return DisturbanceTruth(int(t_us), d_f, d_t, tuple(d.force_w_n), tuple(d.torque_b_nm), f_arm)
