@@ -167,3 +167,22 @@ def test_admittance_stiffness_leaves_the_predicted_force_error():
     k_e, g0, kd = 500.0, 0.010, 50.0
     predicted = kd * (4.0 + k_e * g0) / (k_e + kd)
     assert 4.0 - np.mean(log.force_n[-2000:]) == pytest.approx(predicted, abs=0.01)
+
+
+def test_every_arm_mode_moves_the_joints_where_it_says():
+    """HOLD (to q_target, at rest), then STOW (to ARM_STOW_Q1/Q2, whatever q_target says), in flight: the
+    joints settle on each mode's target and the vehicle holds its position. (JOINT_TRAJ and CONTACT: the
+    tests above.)"""
+    loop = closed_loop.build("paper-sim1", "NTSM+DOB", setpoint=HOLD_SP,
+                             params={"ARM_STOW_Q1": 1.2, "ARM_STOW_Q2": 2.0})  # fmt: skip
+    hold = Setpoint(pos_w_m=(0.0, 1.0, 0.0), arm_mode=ArmMode.HOLD, q_target_rad=(0.6, -0.5))
+    stow = Setpoint(pos_w_m=(0.0, 1.0, 0.0), arm_mode=ArmMode.STOW, q_target_rad=(0.6, -0.5))
+    loop.scheduler.setpoint_source = lambda t_us: hold if t_us < 3_000_000 else stow
+    log = loop.run(6.0)
+    assert np.all(np.isfinite(log.out))
+    at = np.searchsorted(log.t_s, [2.9, 5.9])
+    assert log.q_rad[at[0]] == pytest.approx((0.6, -0.5), abs=0.01)  # HOLD
+    assert log.q_rad[at[1]] == pytest.approx((1.2, 2.0), abs=0.01)  # STOW: the parameters, not q_target
+    assert np.abs(log.out[at[0] - 100 : at[0], L.O_QREF : L.O_QREF + 2] - (0.6, -0.5)).max() == 0.0
+    # the vehicle holds its position while the arm swings (2.5 rad to stow: its reaction pushes the body 5 cm)
+    assert np.max(np.abs(log.err_w_m[log.t_s > 1.0])) < 0.08
