@@ -35,9 +35,6 @@ log = logging.getLogger(__name__)
 _NAME_RE = re.compile(r"^[A-Z][A-Z0-9_]{0,15}$")
 
 Subscriber = Callable[[str, float], None]
-#: A cross-parameter check: called with a view of the store in which the candidate values are already
-#: set (get / get_int like the store); returns None or the reason the combination is invalid.
-Validator = Callable[["ParamView"], "str | None"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,6 +48,8 @@ class ParamDef:
     max: float
     unit: str
     description: str
+    below: str | None = None  # the name of a parameter this one must stay strictly below (cross-check)
+    values: tuple[float, ...] = ()  # the only values accepted, when not empty (e.g. -1 or 1)
 
     def __post_init__(self) -> None:
         if not _NAME_RE.match(self.name):
@@ -79,15 +78,17 @@ class ParamDef:
             return f"{self.name}: value {v} is not an integer"
         if v < self.min or v > self.max:
             return f"{self.name}: value {v:g} outside [{self.min:g}, {self.max:g}] {self.unit}".rstrip()
+        if self.values and v not in self.values:
+            return f"{self.name}: value {v:g} is not one of {', '.join(f'{x:g}' for x in self.values)}"
         return None
 
 
-def _f(name: str, default: float, lo: float, hi: float, unit: str, desc: str) -> ParamDef:
-    return ParamDef(name, "float", float(default), float(lo), float(hi), unit, desc)
+def _f(name: str, default: float, lo: float, hi: float, unit: str, desc: str, **meta) -> ParamDef:
+    return ParamDef(name, "float", float(default), float(lo), float(hi), unit, desc, **meta)
 
 
-def _i(name: str, default: int, lo: int, hi: int, unit: str, desc: str) -> ParamDef:
-    return ParamDef(name, "int", float(default), float(lo), float(hi), unit, desc)
+def _i(name: str, default: int, lo: int, hi: int, unit: str, desc: str, **meta) -> ParamDef:
+    return ParamDef(name, "int", float(default), float(lo), float(hi), unit, desc, **meta)
 
 
 #: Axis tags of the six NTSM/DOB axes, in the controller's axis order.
@@ -151,7 +152,7 @@ def _control_params() -> list[ParamDef]:
         ),
         _f("MIX_CF", 1.5e-5, 1e-8, 1e-2, "N/(rad/s)^2", "Rotor thrust coefficient c_f"),
         _f("MIX_CM", 2.5e-7, 1e-10, 1e-3, "N m/(rad/s)^2", "Rotor drag-torque coefficient c_M"),
-        _f("MIX_W_MIN", 100.0, 0.0, 5000.0, "rad/s", "Lowest rotor speed command while armed"),
+        _f("MIX_W_MIN", 100.0, 0.0, 5000.0, "rad/s", "Lowest rotor speed command while armed", below="MIX_W_MAX"),
         _f("MIX_W_MAX", 1100.0, 1.0, 5000.0, "rad/s", "Highest rotor speed command"),
         _i("MIX_MODE", 1, 0, 1, "", "Saturation: 1 roll/pitch, then thrust, then yaw (PX4); 0 clip each rotor (spec)"),
         _f("ADM_MD", 1.0, 1e-3, 100.0, "kg", "Admittance virtual mass M_d"),
@@ -162,7 +163,7 @@ def _control_params() -> list[ParamDef]:
         _f("IK_L1", 0.20, 0.01, 2.0, "m", "Link 1 length known to the IK"),
         _f("IK_L2", 0.15, 0.01, 2.0, "m", "Link 2 length known to the IK"),
         _f("IK_REACH", 0.98, 0.5, 1.0, "", "Reach clamp as a fraction of L1 + L2"),
-        _i("IK_ELBOW", 1, -1, 1, "", "Elbow choice: +1 q2 in [0, pi] (spec), -1 q2 in [-pi, 0]"),
+        _i("IK_ELBOW", 1, -1, 1, "", "Elbow choice: +1 q2 in [0, pi] (spec), -1 q2 in [-pi, 0]", values=(-1.0, 1.0)),
         _f("IK_P_X", 0.25, -1.0, 1.0, "m", "Default contact tip target P, x_A (down)"),
         _f("IK_P_Y", 0.0, -1.0, 1.0, "m", "Default contact tip target P, y_A (forward)"),
         _f("ARM_KP", 1200.0, 0.0, 1e5, "1/s^2", "Joint PID proportional gain k_p"),
@@ -206,22 +207,6 @@ def all_param_defs() -> tuple[ParamDef, ...]:
     return tuple(_REGISTRY)
 
 
-class ParamView:
-    """Read-only view of a store with some values replaced (what a validator sees)."""
-
-    def __init__(self, store: ParamStore, overrides: dict[str, float]) -> None:
-        self._store = store
-        self._over = overrides
-
-    def get(self, name: str) -> float:
-        if name in self._over:
-            return self._over[name]
-        return self._store.get(name)
-
-    def get_int(self, name: str) -> int:
-        return int(self.get(name))
-
-
 class ParamStore:
     """Validated parameter values with change notification.
 
@@ -236,7 +221,8 @@ class ParamStore:
             raise ValueError("duplicate parameter names")
         self._values = [d.default for d in self._defs]
         self._subs: list[Subscriber] = []
-        self._validators: list[Validator] = []
+        # the cross-parameter checks, from the definitions' metadata: (lower, upper) name pairs
+        self._below = [(d.name, d.below) for d in self._defs if d.below is not None and d.below in self._index]
 
     # --- lookup -----------------------------------------------------------------------------------
     def __len__(self) -> int:
@@ -282,12 +268,12 @@ class ParamStore:
             reason = self._defs[i].check(value)
             if reason is not None:
                 return reason
-        if self._validators:
-            view = ParamView(self, {k: float(v) for k, v in values.items()})
-            for fn in self._validators:
-                reason = fn(view)
-                if reason is not None:
-                    return reason
+        for lo, hi in self._below:
+            if lo in values or hi in values:
+                a = float(values.get(lo, self.get(lo)))
+                b = float(values.get(hi, self.get(hi)))
+                if not a < b:
+                    return f"{lo} ({a:g}) must be below {hi} ({b:g})"
         return None
 
     def set(self, name: str, value: float) -> str | None:
@@ -311,16 +297,6 @@ class ParamStore:
             for cb in list(self._subs):
                 cb(k, fv)
         return None
-
-    def add_validator(self, fn: Validator) -> Callable[[], None]:
-        """Register a cross-parameter check run before every set; returns a function that removes it."""
-        self._validators.append(fn)
-
-        def _remove() -> None:
-            if fn in self._validators:
-                self._validators.remove(fn)
-
-        return _remove
 
     def reset_defaults(self) -> None:
         self.set_many({d.name: d.default for d in self._defs})

@@ -25,7 +25,7 @@ import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
 from flightstack.control.controller import Controller, control_tick
-from flightstack.control.gains import ControllerGains
+from flightstack.control.gains import limits_from_params
 from flightstack.control.types import ControllerOutput, Setpoint, check_setpoint_vector, validate_setpoint_vector
 from flightstack.estimator import Measurement, measure_kernel
 from flightstack.params import ParamStore
@@ -124,7 +124,7 @@ class Scheduler:
         self.last_measurement: Measurement | None = None
         self.last_output: ControllerOutput | None = None
         self.bad_measurement_count = 0
-        self._lim_vec = ControllerGains.from_params(params).limits.to_vector()
+        self._lim_vec = limits_from_params(params).to_vector()
         params.subscribe(self._on_param)
         self._setpoint = Setpoint()
         self._sp_vec = self._setpoint.to_vector()
@@ -134,7 +134,7 @@ class Scheduler:
                 raise ValueError(f"initial setpoint rejected: {reason}")
 
     def _on_param(self, name: str, value: float) -> None:
-        self._lim_vec = ControllerGains.from_params(self.params).limits.to_vector()
+        self._lim_vec = limits_from_params(self.params).to_vector()
 
     # --- commands ---------------------------------------------------------------------------------------
     def arm(self) -> None:

@@ -311,18 +311,8 @@ class Controller:
         self._x = np.zeros(L.NX)
         self._sp_obj: Setpoint | None = None
         self._sp_vec = np.zeros(L.NS)
-        self._unsub = params.subscribe(self._on_param)
-        self._unvalidate = params.add_validator(self._validate)
+        self._unsub = params.subscribe(self._on_param)  # (the store validates sets from its metadata)
         self._stale = False
-
-    @staticmethod
-    def _validate(view) -> str | None:
-        """Reject parameter combinations the laws cannot use (e.g. MIX_W_MIN >= MIX_W_MAX)."""
-        try:
-            ControllerGains.from_params(view)
-        except ValueError as exc:
-            return f"inconsistent control parameters: {exc}"
-        return None
 
     def _on_param(self, name: str, value: float) -> None:
         self._stale = True
@@ -340,7 +330,6 @@ class Controller:
 
     def close(self) -> None:
         self._unsub()
-        self._unvalidate()
 
     def update(self, setpoint: Setpoint, meas) -> ControllerOutput:
         """One tick. `meas` is a flightstack.estimator.Measurement (its `vec`, layout M_*)."""

@@ -19,7 +19,7 @@ from flightstack.control.joint_pid import JointPidGains
 from flightstack.control.ntsm import NtsmGains
 from flightstack.control.position import CommandFilterGains
 from flightstack.control.types import SetpointLimits
-from flightstack.params import AXES, ParamStore, ParamView
+from flightstack.params import AXES, ParamStore
 from protocol.ids import JOINT_QDD_MAX_RAD_S2, ROTOR_OMEGA_MAX_RAD_S, SIM_STEP_US
 
 TS_S = SIM_STEP_US / 1e6  # control period: the sim link's lockstep step (protocol.ids.SIM_STEP_US), s
@@ -67,7 +67,7 @@ class ControllerGains:
     Ts: float = TS_S
 
     @staticmethod
-    def from_params(p: ParamStore | ParamView) -> ControllerGains:
+    def from_params(p: ParamStore) -> ControllerGains:
         g = p.get
         ntsm = tuple(
             NtsmGains(
@@ -92,17 +92,7 @@ class ControllerGains:
             g("MIX_CF"), g("MIX_CM"), g("MIX_D"), g("MIX_W_MIN"), g("MIX_W_MAX"), p.get_int("MIX_MODE")
         )
         ik = IkGains(g("IK_L1"), g("IK_L2"), g("IK_REACH"), p.get_int("IK_ELBOW"))
-        limits = SetpointLimits(
-            pos_max_m=g("POS_SP_MAX"),
-            vel_max_m_s=g("POS_SP_VMAX"),
-            acc_max_m_s2=g("POS_SP_AMAX"),
-            yaw_rate_max_rad_s=g("ATT_YR_MAX"),
-            force_max_n=g("ADM_F_MAX"),
-            q_max_rad=(g("ARM_Q1_MAX"), g("ARM_Q2_MAX")),
-            qd_max_rad_s=g("ARM_QD_MAX"),
-            qdd_max_rad_s2=g("ARM_QDD_MAX"),
-            tip_max_m=ik.L1 + ik.L2 + 0.5,
-        )
+        limits = limits_from_params(p)
         return ControllerGains(
             ntsm=ntsm,
             dob=dob,
@@ -161,3 +151,20 @@ class ControllerGains:
         v[L.G_WSCALE] = 1.0 / ROTOR_OMEGA_MAX_RAD_S
         v[L.G_QSCALE] = 1.0 / JOINT_QDD_MAX_RAD_S2
         return v
+
+
+def limits_from_params(p: ParamStore) -> SetpointLimits:
+    """The setpoint limits (what the scheduler accepts) from the store, alone: the scheduler rebuilds only
+    these when a parameter changes."""
+    g = p.get
+    return SetpointLimits(
+        pos_max_m=g("POS_SP_MAX"),
+        vel_max_m_s=g("POS_SP_VMAX"),
+        acc_max_m_s2=g("POS_SP_AMAX"),
+        yaw_rate_max_rad_s=g("ATT_YR_MAX"),
+        force_max_n=g("ADM_F_MAX"),
+        q_max_rad=(g("ARM_Q1_MAX"), g("ARM_Q2_MAX")),
+        qd_max_rad_s=g("ARM_QD_MAX"),
+        qdd_max_rad_s2=g("ARM_QDD_MAX"),
+        tip_max_m=g("IK_L1") + g("IK_L2") + 0.5,
+    )

@@ -7,6 +7,7 @@ import re
 
 import pytest
 
+from flightstack.control import layout as L  # noqa: N812
 from flightstack.params import ParamDef, ParamStore, all_param_defs, register_params
 
 
@@ -89,18 +90,26 @@ def test_bad_definitions_rejected():
         ParamDef("OK_NAME", "float", 2, 0, 1, "", "default out of range")
 
 
-def test_cross_parameter_validation_by_the_controller():
+def test_cross_parameter_validation_from_the_metadata():
+    """The store validates a set from its definitions' metadata alone (no gain set is built): MIX_W_MIN must
+    stay below MIX_W_MAX (`below`), IK_ELBOW is -1 or 1 (`values`); the controller sees the change at its
+    next tick."""
     from flightstack.control.controller import Controller
 
     p = ParamStore()
     c = Controller(p)
     reason = p.set("MIX_W_MIN", 2000.0)  # in its own range, but above MIX_W_MAX
-    assert reason is not None and "inconsistent" in reason
+    assert reason == "MIX_W_MIN (2000) must be below MIX_W_MAX (1100)"
     assert p.get("MIX_W_MIN") == 100.0
+    assert p.set("MIX_W_MAX", 50.0) == "MIX_W_MIN (100) must be below MIX_W_MAX (50)"  # from the other side
     assert p.set_many({"MIX_W_MIN": 2000.0, "MIX_W_MAX": 3000.0}) is None  # together they are fine
     assert c.gains.rotors.w_min == 100.0  # rebuilt only at the next tick
+    assert c.kernel_args()[0][L.G_WMIN] == 2000.0 and c.gains.rotors.w_min == 2000.0
+    assert p.set("IK_ELBOW", 0) == "IK_ELBOW: value 0 is not one of -1, 1"
+    assert p.set("IK_ELBOW", -1) is None
     c.close()
-    assert p.set("MIX_W_MIN", 4000.0) is None  # no validator left
+    store = ParamStore([d for d in ParamStore() if d.name != "MIX_W_MAX"])  # a store without the partner
+    assert store.set("MIX_W_MIN", 4000.0) is None
 
 
 def test_run_parameters_scenario_overrides_then_the_users(tmp_path):
