@@ -30,11 +30,11 @@ import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
 from flightstack.fast_tick import control_tick, encode_answer
+from flightstack.link_rules import force_target_due_c, run_ends_c
 from flightstack.scenarios import trajectory_vector
 from protocol import fastcodec
 from protocol import syscalls as sc
 from protocol import wirekernel as wk
-from protocol.ids import SIM_STEP_US
 from protocol.jitcache import njit, refresh_stale_caches
 
 DONE, HANDOFF_RX, TICK_FOR_PYTHON, WAIT, SENT_PARTIAL, FINISHED, SERVICE_FRAME = range(7)
@@ -48,7 +48,6 @@ N_FSTATS = 6
 
 _V_T = fastcodec.SENSOR_VECTOR_SLICES["time_usec"][0]
 _V_POS = fastcodec.SENSOR_VECTOR_SLICES["pos_ned_m"][0]
-_FORCE_PERIOD_US = 1_000_000  # the FORCE_TARGET also goes once a second (sim_link.SimLinkLoop._tick)
 
 
 @njit
@@ -101,7 +100,7 @@ def run_ticks(n_max, then_frame, fd, poll_ms, ws, last_t, end_us, force_sent, ki
         nb, seq2 = encode_answer(ans, etab, econsts, seq, sysid, compid, obuf) if finite else (0, seq)
         accepted = new and code == 0
         force = cand[L.S_FD] if accepted else cur[L.S_FD]
-        plain = finite and nb > 0 and (code == 0 or not new) and force == force_sent and t % _FORCE_PERIOD_US != 0
+        plain = finite and nb > 0 and (code == 0 or not new) and not force_target_due_c(force, force_sent, t)
         if not plain:
             return TICK_FOR_PYTHON, done, 0, last_t, seq, nb, seq2, finite, code, new, m, 0
         if accepted:
@@ -128,7 +127,7 @@ def run_ticks(n_max, then_frame, fd, poll_ms, ws, last_t, end_us, force_sent, ki
         seq = seq2
         if sent < nb:
             return SENT_PARTIAL, done, 0, last_t, seq, nb, seq2, True, 0, new, m, sent
-        if end_us >= 0 and t + SIM_STEP_US >= end_us:
+        if run_ends_c(t, end_us):
             return FINISHED, done, 0, last_t, seq, 0, seq, True, 0, new, m, 0
     return DONE, done, 0, last_t, seq, 0, seq, True, 0, False, m, 0
 

@@ -27,13 +27,13 @@ from flightstack import fast_loop as fl
 from flightstack.control import layout as L  # noqa: N812
 from flightstack.control.layout import S_FD
 from flightstack.fast_tick import CompiledTick
+from flightstack.link_rules import force_target_due, run_ends
 from flightstack.scenarios import FlightScenario
 from flightstack.scheduler import ARMED_MODE, StepPeriodError, check_step_period
 from flightstack.vehicle import SERVICE_EVERY_TICKS
 from protocol import codec, fastcodec
 from protocol import syscalls as sc
 from protocol.codec import FrameParser, SensorFrameAssembler, SeqState
-from protocol.ids import SIM_STEP_US
 from protocol.links import RECV_CHUNK, LinkClosed
 from protocol.mav import dialect
 from protocol.simlink import SimSensorFrame
@@ -365,7 +365,7 @@ class SimLinkLoop:
         t1 = time.perf_counter()
         data = b""
         force = float(app.scheduler.setpoint_vector[S_FD])  # (not .setpoint: an object built per tick)
-        if force != self._force_sent or t % 1_000_000 == 0:
+        if force_target_due(force, math.nan if self._force_sent is None else self._force_sent, t):
             # the contact-force target, whenever it changes and once a second, so that sim.tlog alone
             # holds everything the force metrics need; it goes first, as its sequence number says
             if answer is not None:
@@ -404,7 +404,7 @@ class SimLinkLoop:
         self.ticks += 1
         if self.ticks == 1:
             log.info("first sensor frame at t = %d us: in lockstep", t)
-        return self.duration_us is not None and t + SIM_STEP_US >= self.duration_us
+        return run_ends(t, -1 if self.duration_us is None else self.duration_us)
 
     def _encode_answer(self, act) -> bytes:
         """CONTROLLER_STATUS + HIL_ACTUATOR_CONTROLS in one compiled call (protocol.fastcodec); by the struct
