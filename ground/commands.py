@@ -26,9 +26,10 @@ from ground import status
 from ground.link import CommandResult, Vehicle, command_name
 from protocol import ids, missionfiles
 from protocol.exitcodes import ExitCode, did_you_mean, nearest_names
+from protocol.geodetic import LocalProjection
 from protocol.mav import dialect
+from protocol.paramfile import ParamFileError, parse_param_file  # noqa: F401 - the CLI's param load
 
-EARTH_RADIUS_M = 6371000.0  # PX4's CONSTANTS_RADIUS_OF_EARTH, for its azimuthal-equidistant local projection
 FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
 CRASH_TILT_RAD = math.radians(75.0)  # an armed vehicle tilted beyond this is treated as crashed
 
@@ -321,26 +322,14 @@ def land(ctx: Context) -> Result:
 
 
 def local_to_global(home: Home, origin: tuple[float, float, float] | None, n: float, e: float, d: float):
-    """Local NED metres -> (lat deg, lon deg, alt m AMSL), with PX4's azimuthal equidistant projection.
+    """Local NED metres -> (lat deg, lon deg, alt m AMSL), by the system's projection (protocol.geodetic).
 
     origin: GPS_GLOBAL_ORIGIN (lat, lon, alt AMSL) = local (0, 0, 0); without it, home and its local position.
     """
     if origin is not None:
-        lat0, lon0, alt0 = origin
-        dn, de, dd = n, e, d
-    else:
-        lat0, lon0, alt0 = home.lat_deg, home.lon_deg, home.alt_amsl_m
-        dn, de, dd = n - home.local_ned_m[0], e - home.local_ned_m[1], d - home.local_ned_m[2]
-    la0, lo0 = math.radians(lat0), math.radians(lon0)
-    xr, yr = dn / EARTH_RADIUS_M, de / EARTH_RADIUS_M
-    c = math.hypot(xr, yr)
-    if c == 0.0:
-        lat, lon = la0, lo0
-    else:
-        sc, cc = math.sin(c), math.cos(c)
-        lat = math.asin(cc * math.sin(la0) + xr * sc * math.cos(la0) / c)
-        lon = lo0 + math.atan2(yr * sc, c * math.cos(la0) * cc - xr * math.sin(la0) * sc)
-    return math.degrees(lat), math.degrees(lon), alt0 - dd
+        return LocalProjection(*origin).to_global((n, e, d))
+    h = home.local_ned_m
+    return LocalProjection(home.lat_deg, home.lon_deg, home.alt_amsl_m).to_global((n - h[0], e - h[1], d - h[2]))
 
 
 def goto(
@@ -1173,35 +1162,6 @@ def fmt_value(v: float | int, ptype: int = dialect.MAV_PARAM_TYPE_REAL32) -> str
         if struct.pack("<f", float(s)) == struct.pack("<f", f32):
             return s
     return repr(f32)
-
-
-class ParamFileError(ValueError):
-    pass
-
-
-def parse_param_file(text: str, name: str = "<params>") -> list[tuple[int, str, float]]:
-    """MAVProxy `NAME VALUE` (also `NAME,VALUE`) and QGC `sysid compid NAME VALUE type` lines; # comments."""
-    out = []
-    for i, raw in enumerate(text.splitlines(), start=1):
-        ln = raw.split("#", 1)[0].strip()
-        if not ln:
-            continue
-        fields = [f for f in ln.replace(",", " ").split() if f]
-        if len(fields) == 5 and fields[0].isdigit() and fields[1].isdigit():
-            fields = fields[2:4]
-        if len(fields) != 2:
-            raise ParamFileError(f"{name}: line {i}: expected NAME VALUE, got {raw.strip()!r}")
-        pname, sval = fields
-        if len(pname) > 16:
-            raise ParamFileError(f"{name}: line {i}: parameter name {pname!r} is longer than 16 characters")
-        try:
-            val = float(sval)
-        except ValueError:
-            raise ParamFileError(f"{name}: line {i}: value {sval!r} of {pname} is not a number") from None
-        if not math.isfinite(val):
-            raise ParamFileError(f"{name}: line {i}: value {sval!r} of {pname} is not finite")
-        out.append((i, pname, val))
-    return out
 
 
 def format_param_file(params: dict[str, Param]) -> str:

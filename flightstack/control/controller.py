@@ -18,7 +18,6 @@ import math
 import numpy as np
 
 from flightstack.control import layout as L  # noqa: N812
-from flightstack.control._jit import njit, refresh_stale_caches
 from flightstack.control.admittance import admittance_step
 from flightstack.control.allocator import allocate
 from flightstack.control.attitude import attitude_torques, wrap_angle
@@ -30,6 +29,7 @@ from flightstack.control.ntsm import ntsm_law
 from flightstack.control.position import command_filter_step, thrust_attitude, translational_force
 from flightstack.control.types import ArmMode, ControllerOutput, Setpoint
 from flightstack.params import ParamStore
+from protocol.jitcache import njit, refresh_stale_caches
 
 _CONTACT = int(ArmMode.CONTACT)
 _STOW = int(ArmMode.STOW)
@@ -311,18 +311,8 @@ class Controller:
         self._x = np.zeros(L.NX)
         self._sp_obj: Setpoint | None = None
         self._sp_vec = np.zeros(L.NS)
-        self._unsub = params.subscribe(self._on_param)
-        self._unvalidate = params.add_validator(self._validate)
+        self._unsub = params.subscribe(self._on_param)  # (the store validates sets from its metadata)
         self._stale = False
-
-    @staticmethod
-    def _validate(view) -> str | None:
-        """Reject parameter combinations the laws cannot use (e.g. MIX_W_MIN >= MIX_W_MAX)."""
-        try:
-            ControllerGains.from_params(view)
-        except ValueError as exc:
-            return f"inconsistent control parameters: {exc}"
-        return None
 
     def _on_param(self, name: str, value: float) -> None:
         self._stale = True
@@ -340,7 +330,6 @@ class Controller:
 
     def close(self) -> None:
         self._unsub()
-        self._unvalidate()
 
     def update(self, setpoint: Setpoint, meas) -> ControllerOutput:
         """One tick. `meas` is a flightstack.estimator.Measurement (its `vec`, layout M_*)."""

@@ -15,8 +15,7 @@ parsers do not do. The kernels are compiled with numba (cache=True); with NUMBA_
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
-
+from protocol.jitcache import njit, refresh_stale_caches
 from protocol.wirekernel import crc_frame
 
 MAGIC_V1 = 0xFE
@@ -40,7 +39,7 @@ C_UNKNOWN_HIGH = 8  # unknown records with an id >= 65536
 N_COUNTERS = 9
 
 
-@njit(cache=True)
+@njit
 def _ts(buf, p):
     t = np.uint64(0)
     for k in range(8):
@@ -48,14 +47,14 @@ def _ts(buf, p):
     return t
 
 
-@njit(cache=True)
+@njit
 def _close(a, b, window):
     if a >= b:
         return a - b <= window
     return b - a <= window
 
 
-@njit(cache=True)
+@njit
 def scan_records(
     buf,
     n,
@@ -192,7 +191,7 @@ def scan_records(
     return k, p
 
 
-@njit(cache=True)
+@njit
 def gather_segments(buf, poff, plen, idx, seg_src, seg_dst, seg_len, out):
     """Like gather_payloads, but copies only byte segments of the payload (the fields asked for):
     out[r, seg_dst[s] : seg_dst[s] + seg_len[s]] = payload[seg_src[s] : ...], zero past the payload's end."""
@@ -210,7 +209,7 @@ def gather_segments(buf, poff, plen, idx, seg_src, seg_dst, seg_len, out):
                 out[r, d : d + cnt] = buf[o + a : o + a + cnt]
 
 
-@njit(cache=True)
+@njit
 def gather_payloads(buf, poff, plen, idx, width, out):
     """out[r, :] = payload of record idx[r], zero-padded (MAVLink 2 truncates trailing zeros) or cut to
     `width` bytes (pymavlink ignores bytes past the message's length)."""
@@ -223,7 +222,7 @@ def gather_payloads(buf, poff, plen, idx, width, out):
         out[r, :m] = buf[o : o + m]
 
 
-@njit(cache=True)
+@njit
 def crc_rows(rows, start, stop, extra, out):
     """out[r] = MAVLink CRC of rows[r, start:stop] followed by the CRC extra byte (for writing packets in
     bulk: rows hold equal-length packets, start = 1 skips the magic byte)."""
@@ -231,7 +230,7 @@ def crc_rows(rows, start, stop, extra, out):
         out[r] = crc_frame(rows[r], start, stop, extra)
 
 
-@njit(cache=True)
+@njit
 def frame_records(
     buf,
     n,
@@ -325,7 +324,7 @@ def frame_records(
     return k, p, True, n_unknown
 
 
-@njit(cache=True)
+@njit
 def check_crcs(buf, start, poff, plen, extra, k):
     """Number of the first k records whose CRC fails. The CRC of record i covers buf[start[i] : poff[i] +
     plen[i]] plus its extra byte (protocol.wirekernel's CRC, the one of the whole project's compiled code)."""
@@ -338,7 +337,7 @@ def check_crcs(buf, start, poff, plen, extra, k):
     return bad
 
 
-@njit(cache=True)
+@njit
 def group_by_id(msgid, k, counts):
     """Counting sort of the first k ids (all < N_IDS): returns the row order grouped by id, stable.
     `counts` (int64[N_IDS], zero on entry) holds each id's count on return."""
@@ -355,3 +354,6 @@ def group_by_id(msgid, k, counts):
         order[starts[m]] = i
         starts[m] += 1
     return order
+
+
+refresh_stale_caches(globals(), "scan")  # its cache follows protocol.wirekernel's CRC
