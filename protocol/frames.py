@@ -38,11 +38,6 @@ def flip_vec3_partial(v) -> list:
     return [None if x is None else (x if k == 0 else -x) for k, x in enumerate(v)]
 
 
-def flip_vec3_rows(a):
-    """flip_vec3 of every row of an (N, 3) numpy array (a log's vectors); a new array."""
-    return a * (1.0, -1.0, -1.0)
-
-
 def flip_euler(e: Vec3 | list[float]) -> Vec3:
     """Map ZYX Euler angles (roll, pitch, yaw) in rad between the NWU/FLU and NED/FRD conventions."""
     return (e[0], -e[1], wrap_pi(-e[2]))

@@ -124,8 +124,8 @@ def _make_log(frames_, outs, sps, wall) -> RunLog:
     n = len(frames_)
     zero = np.zeros(L.NO)
     out = np.stack([o.vec if o is not None else zero for o in outs]) if n else np.zeros((0, L.NO))
-    pos = frames.flip_vec3_rows(np.array([f.pos_ned_m for f in frames_]).reshape(-1, 3))
-    lump = frames.flip_vec3_rows(np.array([f.lumped_force_ned_n for f in frames_]).reshape(-1, 3))
+    pos = frames.flip_vec3_array(np.array([f.pos_ned_m for f in frames_]).reshape(-1, 3))
+    lump = frames.flip_vec3_array(np.array([f.lumped_force_ned_n for f in frames_]).reshape(-1, 3))
     sp = np.stack(sps) if n else np.zeros((0, L.NS))
     return RunLog(
         t_s=np.array([f.time_usec for f in frames_]) * 1e-6,
