@@ -15,6 +15,7 @@ parsers do not do. The kernels are compiled with numba (cache=True); with NUMBA_
 from __future__ import annotations
 
 import numpy as np
+
 from protocol.jitcache import njit, refresh_stale_caches
 from protocol.wirekernel import crc_frame
 
