@@ -37,8 +37,9 @@ PX4_PARAMS: tuple[ParamDef, ...] = (
     _f("MPC_XY_VEL_MAX", 5.0, 0.1, 20.0, "m/s", "Largest horizontal speed (PX4 12 m/s)"),
     _f("MPC_Z_V_AUTO_UP", 1.5, 0.1, 8.0, "m/s", "Climb speed in auto modes (PX4 3 m/s)"),
     _f("MPC_Z_V_AUTO_DN", 1.0, 0.1, 4.0, "m/s", "Descent speed in auto modes (PX4 1.5 m/s)"),
-    # 1 m/s^2: the NTSM+DOB loop diverged in closed-loop runs with 2 m/s^2 on two axes at once (2.8 m/s^2)
-    _f("MPC_ACC_HOR", 1.0, 0.2, 15.0, "m/s^2", "Acceleration of generated paths (PX4 3; kept low, see note)"),
+    # PX4's 3 m/s^2 since issue 22 (the prioritised allocator and the bounded command filter,
+    # POS_FILT_AMAX/RMAX, fly it: scripts/bench_aggressive.py)
+    _f("MPC_ACC_HOR", 3.0, 0.2, 15.0, "m/s^2", "Acceleration of generated paths (PX4 3 m/s^2)"),
     _f("MPC_TKO_SPEED", 1.0, 0.1, 5.0, "m/s", "Takeoff climb speed (PX4 1.5 m/s)"),
     _f("MPC_LAND_SPEED", 0.5, 0.1, 3.0, "m/s", "Landing descent speed (PX4 0.7 m/s)"),
     _f("RTL_RETURN_ALT", 10.0, 0.0, 150.0, "m", "Return altitude above home (PX4 60 m)"),

@@ -112,7 +112,8 @@ class FlightScenario:
 
 # The paper's scenarios fly the spec's mixer (per-rotor clipping, spec section 3): Sim 1 and 2 clip in their
 # first ~30 ticks, and the prioritised allocator (the flight stack's default) would move them by up to 4 mm.
-_SPEC_MIXER = {"MIX_MODE": 0}
+# They also keep the spec's unbounded command filter (section 8): their start transient asks 140 rad/s^2.
+_SPEC_MIXER = {"MIX_MODE": 0, "POS_FILT_AMAX": 0.0, "POS_FILT_RMAX": 0.0}
 
 SCENARIOS: dict[str, FlightScenario] = {
     "hover": FlightScenario("hover", HOVER, 20.0, {}, "take off from home, hover 2 m above it"),

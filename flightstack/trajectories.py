@@ -162,3 +162,38 @@ def line_toward(start_w_m: Vec3, disp_w_m: Vec3, speed_m_s: float, ramp_s: float
     if n < 1e-9:
         return Line(tuple(start_w_m), (1.0, 0.0, 0.0), 0.0, max(speed_m_s, 1e-3), ramp_s)
     return Line(tuple(start_w_m), tuple(x / n for x in disp_w_m), n, speed_m_s, ramp_s)
+
+
+@dataclass(frozen=True)
+class FigureEight:
+    """Lemniscate of Gerono started at `start_w_m` (NWU): x = cx + a sin(phase), y = cy + (a/2) sin(2 phase),
+    z constant, with the phase rate ramping in and out over `ramp_s` (smoothstep) inside `duration_s`.
+    The centre is the start point (phase 0). The steady peak acceleration is about 2.1 a w^2 (near the lobes'
+    tips); `for_peak_acc` picks w for a wanted peak in m/s^2."""
+
+    start_w_m: Vec3
+    half_width_m: float
+    rate_rad_s: float
+    duration_s: float
+    ramp_s: float = 1.0
+
+    @classmethod
+    def for_peak_acc(cls, start: Vec3, half_width_m: float, peak_acc_m_s2: float, duration_s: float, ramp_s=1.0):
+        """A figure-eight whose peak |acceleration| (ramps included, sampled at 10 ms) is peak_acc_m_s2."""
+        w = math.sqrt(peak_acc_m_s2 / (2.2 * half_width_m))
+        for _ in range(8):  # peak ~ w^2 (steady) or ~ w / ramp (ramps): a fixed point in a few steps
+            f = cls(tuple(start), half_width_m, w, duration_s, ramp_s)
+            n = int(min(duration_s, 2.0 * ramp_s + 2.0 * math.pi / w) * 100.0)
+            peak = max(math.hypot(*f.sample(0.01 * i)[2][:2]) for i in range(n + 1))
+            w *= math.sqrt(peak_acc_m_s2 / peak)
+        return cls(tuple(start), half_width_m, w, duration_s, ramp_s)
+
+    def sample(self, t_s: float) -> Sample:
+        th, thd, thdd = _ramp_in_out(t_s, self.rate_rad_s, self.ramp_s, self.duration_s)
+        a, b = self.half_width_m, 0.5 * self.half_width_m
+        s1, c1, s2, c2 = math.sin(th), math.cos(th), math.sin(2 * th), math.cos(2 * th)
+        x0, y0, z0 = self.start_w_m
+        pos = (x0 + a * s1, y0 + b * s2, z0)
+        vel = (a * c1 * thd, 2 * b * c2 * thd, 0.0)
+        acc = (a * (c1 * thdd - s1 * thd * thd), 2 * b * (c2 * thdd - 2 * s2 * thd * thd), 0.0)
+        return pos, vel, acc

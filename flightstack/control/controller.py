@@ -98,10 +98,12 @@ def control_tick(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
     out[L.O_ATTRAW + 1] = th_d
     wf = g[L.G_WF]
     zeta = g[L.G_ZETA]
-    phc, phcd, phcdd = command_filter_step(x[L.X_FPHI], x[L.X_FPHI + 1], phi_d, wf, zeta, Ts)
+    famax = g[L.G_FILT_AMAX]
+    frmax = g[L.G_FILT_RMAX]
+    phc, phcd, phcdd = command_filter_step(x[L.X_FPHI], x[L.X_FPHI + 1], phi_d, wf, zeta, Ts, famax, frmax)
     x[L.X_FPHI] = phc
     x[L.X_FPHI + 1] = phcd
-    thc, thcd, thcdd = command_filter_step(x[L.X_FTH], x[L.X_FTH + 1], th_d, wf, zeta, Ts)
+    thc, thcd, thcdd = command_filter_step(x[L.X_FTH], x[L.X_FTH + 1], th_d, wf, zeta, Ts, famax, frmax)
     x[L.X_FTH] = thc
     x[L.X_FTH + 1] = thcd
     psi_r = sp[L.S_YAW]

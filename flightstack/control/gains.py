@@ -108,7 +108,9 @@ class ControllerGains:
             dob=dob,
             model=model,
             position=PositionGains(g("POS_TILT_MAX"), g("POS_UZ_MIN")),
-            cmd_filter=CommandFilterGains(g("POS_FILT_WF"), g("POS_FILT_ZETA"), TS_S),
+            cmd_filter=CommandFilterGains(
+                g("POS_FILT_WF"), g("POS_FILT_ZETA"), TS_S, g("POS_FILT_AMAX"), g("POS_FILT_RMAX")
+            ),
             rotors=rotors,
             admittance=AdmittanceGains(g("ADM_MD"), g("ADM_DD"), g("ADM_KD"), g("ADM_DX_MAX"), TS_S),
             ik=ik,
@@ -142,6 +144,8 @@ class ControllerGains:
         v[L.G_UZ_MIN] = self.position.uz_min_frac
         v[L.G_WF] = self.cmd_filter.wf
         v[L.G_ZETA] = self.cmd_filter.zeta
+        v[L.G_FILT_AMAX] = self.cmd_filter.acc_max
+        v[L.G_FILT_RMAX] = self.cmd_filter.rate_max
         r = self.rotors
         v[L.G_CF], v[L.G_CM], v[L.G_D], v[L.G_WMIN], v[L.G_WMAX] = r.cf, r.cm, r.d, r.w_min, r.w_max
         a = self.admittance

@@ -67,7 +67,9 @@ G_TS = 83
 G_WSCALE = 84  # 1 / ROTOR_OMEGA_MAX (wire scaling of controls[0..3])
 G_QSCALE = 85  # 1 / JOINT_QDD_MAX (wire scaling of controls[4..5])
 G_MIXMODE = 86  # allocator mode (0 spec clipping, 1 prioritised desaturation)
-NG = 87
+G_FILT_AMAX = 87  # command filter acceleration bound, rad/s^2 (0: none)
+G_FILT_RMAX = 88  # command filter rate bound, rad/s (0: none)
+NG = 89
 
 # --- Controller state vector ------------------------------------------------------------------------------
 X_L = 0  # 6: observer states L

@@ -6,7 +6,9 @@
 then u1z >= floor m g, the tilt limit |(u1x, u1y)| <= u1z tan(tilt_max), u1 = |U|,
     phi_d = asin((u1x s_psi - u1y c_psi) / u1),   theta_d = atan2(u1x c_psi + u1y s_psi, u1z),
 and each of phi_d, theta_d passes through the command filter xc_dd = w_f^2 (r - xc) - 2 zeta w_f xc_dot
-(semi-implicit Euler), whose (xc, xc_dot, xc_dd) is the attitude reference, rate and feed-forward.
+(semi-implicit Euler), whose (xc, xc_dot, xc_dd) is the attitude reference, rate and feed-forward; the flight
+stack bounds xc_dd and xc_dot (POS_FILT_AMAX, POS_FILT_RMAX; the paper scenarios keep the spec's unbounded
+filter).
 """
 
 from __future__ import annotations
@@ -54,11 +56,29 @@ def thrust_attitude(
 
 @njit
 def command_filter_step(
-    xc: float, xc_dot: float, r: float, wf: float, zeta: float, Ts: float
+    xc: float, xc_dot: float, r: float, wf: float, zeta: float, Ts: float, acc_max: float = 0.0, rate_max: float = 0.0
 ) -> tuple[float, float, float]:
-    """One semi-implicit Euler step; returns the new (xc, xc_dot) and the xc_dd used."""
+    """One semi-implicit Euler step; returns the new (xc, xc_dot) and the xc_dd used.
+
+    acc_max (rad/s^2) and rate_max (rad/s), when > 0, bound the reference to what the rotors can fly (the
+    spec's linear filter, both 0, asks w_f^2 * step: 160 rad/s^2 for a 23 deg step, five times the roll
+    authority): the filter then chases the rate w_f/(2 zeta) (r - xc) capped by sqrt(2 acc_max |r - xc|)
+    (so it can still stop at r) and rate_max, with |xc_dd| <= acc_max. Inside the caps it is the linear
+    filter, to the bit."""
     xc_dd = wf * wf * (r - xc) - 2.0 * zeta * wf * xc_dot
-    xc_dot = xc_dot + Ts * xc_dd
+    if acc_max > 0.0:
+        e = r - xc
+        v_cap = math.sqrt(2.0 * acc_max * abs(e))
+        if rate_max > 0.0 and v_cap > rate_max:
+            v_cap = rate_max
+        if abs(wf / (2.0 * zeta) * e) > v_cap:
+            xc_dd = 2.0 * zeta * wf * ((v_cap if e > 0.0 else -v_cap) - xc_dot)
+        xc_dd = acc_max if xc_dd > acc_max else (-acc_max if xc_dd < -acc_max else xc_dd)
+    v_new = xc_dot + Ts * xc_dd
+    if rate_max > 0.0 and abs(v_new) > rate_max:
+        v_new = rate_max if v_new > 0.0 else -rate_max
+        xc_dd = (v_new - xc_dot) / Ts
+    xc_dot = v_new
     xc = xc + Ts * xc_dot
     return xc, xc_dot, xc_dd
 
@@ -68,6 +88,8 @@ class CommandFilterGains:
     wf: float = 20.0  # rad/s
     zeta: float = 1.0
     Ts: float = 0.001  # s
+    acc_max: float = 0.0  # rad/s^2, 0: unbounded (the spec's linear filter)
+    rate_max: float = 0.0  # rad/s, 0: unbounded
 
 
 class CommandFilter:
@@ -83,7 +105,9 @@ class CommandFilter:
 
     def update(self, r: float) -> tuple[float, float, float]:
         g = self.gains
-        self.xc, self.xc_dot, xc_dd = command_filter_step(self.xc, self.xc_dot, r, g.wf, g.zeta, g.Ts)
+        self.xc, self.xc_dot, xc_dd = command_filter_step(
+            self.xc, self.xc_dot, r, g.wf, g.zeta, g.Ts, g.acc_max, g.rate_max
+        )
         return self.xc, self.xc_dot, xc_dd
 
 
