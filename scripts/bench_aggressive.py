@@ -171,8 +171,9 @@ def main(argv: list[str] | None = None) -> int:
     f, m = res["figure_eight"], res["monte_carlo"]
     print(f"params {params}")
     print(
-        f"figure-eight {f['duration_s']:.0f} s at {f['peak_acc_m_s2']:.2f} m/s^2 peak: position RMS {f['rms_mm']:.1f} mm, "
-        f"max {f['max_mm']:.1f} mm, tilt max {f['max_tilt_deg']:.1f} deg, yaw error max {f['max_yaw_err_deg']:.2f} deg, "
+        f"figure-eight {f['duration_s']:.0f} s at {f['peak_acc_m_s2']:.2f} m/s^2 peak: "
+        f"position RMS {f['rms_mm']:.1f} mm, max {f['max_mm']:.1f} mm, tilt max {f['max_tilt_deg']:.1f} deg, "
+        f"yaw error max {f['max_yaw_err_deg']:.2f} deg, "
         f"rotors saturated {100 * f['rotor_sat_share']:.1f} % of ticks, diverged {f['diverged']}"
     )
     print(
