@@ -98,3 +98,37 @@ def test_figure_eight_at_3_m_s2_tracks_within_50_mm():
     assert not f["diverged"]
     assert f["rms_mm"] <= 50.0
     assert f["max_tilt_deg"] < 35.0 + 1.0
+
+
+def _circle_log(params, duration_s):
+    """The reproducer: a 1 m circle whose steady acceleration is 2 m/s^2 on each horizontal axis at once."""
+    from flightstack import trajectories as tj
+
+    traj = tj.circle(ba.START_W_M, 1.0, math.sqrt(2.0 * math.sqrt(2.0)), 30.0)
+    return ba.fly(traj, duration_s, params)
+
+
+def test_spec_mixer_runaway_starts_with_the_yaw_demand():
+    """With the spec's laws (per-rotor clipping, unbounded filter) the reproducer's first rotor clip comes from
+    yaw: holding psi = 0 while the tilt cones asks a yaw torque (the Euler-rate kinematics the design model
+    leaves to the yaw observer) larger than the roll and pitch terms, and soon above the 0.38 N m of yaw the
+    rotors give at hover thrust; each clipped rotor then takes roll/pitch torque away and the attitude runs off
+    (over 1 deg at 0.7 s, over 30 deg by 1.4 s). The prioritised allocator gives up yaw instead."""
+    g = ControllerGains.from_params(ParamStore())
+    r, m = g.rotors, g.model
+    u1 = m.mass_kg * m.g_m_s2
+    yaw_auth = 4.0 * r.cm * min(u1 / (4.0 * r.cf) - r.w_min**2, r.w_max**2 - u1 / (4.0 * r.cf))
+    assert yaw_auth == pytest.approx(0.382, abs=0.005)
+    log = _circle_log({"MIX_MODE": 0, "POS_FILT_AMAX": 0.0}, 1.5)
+    o = log.out
+    sat = o[:, 43].astype(np.int64)  # O_SAT
+    k = int(np.argmax((sat & 0xF) != 0))
+    assert 0.4 < log.t_s[k] < 0.8
+    a = 0.5 * math.sqrt(2.0) * r.d * r.cf
+    _, u2, u3, u4 = o[k, 28:32]  # O_WRENCH_CMD
+    yaw_w2, roll_w2, pitch_w2 = abs(u4) / (4 * r.cm), abs(u2) / (4 * a), abs(u3) / (4 * a)
+    assert yaw_w2 > roll_w2 + pitch_w2
+    assert np.max(np.abs(o[: k + 300, 31])) > yaw_auth  # within 0.3 s the yaw command exceeds the authority
+    assert _att_err_max_deg(log) > 30.0
+    ok = _circle_log(ba.flight_params(), 1.5)
+    assert _att_err_max_deg(ok) < 3.0
