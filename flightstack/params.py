@@ -138,9 +138,10 @@ def _control_params() -> list[ParamDef]:
         _f("POS_FILT_WF", 20.0, 1.0, 500.0, "rad/s", "Attitude command filter natural frequency w_f"),
         _f("POS_FILT_ZETA", 1.0, 0.1, 5.0, "", "Attitude command filter damping zeta"),
         # the rotors give about 34 rad/s^2 of roll or pitch at hover thrust (4.46 N m / 0.13 kg m^2), half of it
-        # on both axes at once; the unbounded filter asks w_f^2 * step (issue 22). 25: the best of 15..50 on
-        # acceleration reversals (15 lags so much that the position loop limit-cycles on one axis)
-        _f("POS_FILT_AMAX", 25.0, 0.0, 1000.0, "rad/s^2", "Attitude command filter acceleration bound (0: none)"),
+        # on both axes at once; the unbounded filter asks w_f^2 * step (issue 22). 25 rad/s^2 cuts the errors of
+        # 3 m/s^2 acceleration reversals by 2-3x, but the position loop, which does not know the bound, can then
+        # limit-cycle after large position steps (a reposition after contact: +-0.3 m), so it is off by default
+        _f("POS_FILT_AMAX", 0.0, 0.0, 1000.0, "rad/s^2", "Attitude command filter acceleration bound (0: none)"),
         _f("POS_FILT_RMAX", 0.0, 0.0, 100.0, "rad/s", "Attitude command filter rate bound (0: none)"),
         _f("POS_SP_MAX", 10000.0, 1.0, 1e6, "m", "Largest accepted |position setpoint| component"),
         _f("POS_SP_VMAX", 20.0, 0.1, 100.0, "m/s", "Largest accepted |velocity setpoint| component"),

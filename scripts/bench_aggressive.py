@@ -1,14 +1,15 @@
 """Aggressive flight at PX4's acceleration limit (issue 22), in the in-process closed loop (plant + scheduler,
 the sim link's bits, no sockets), with the flight stack's default parameters (prioritised allocator,
-bounded command filter) unless --spec-filter / --spec-mixer select the spec's laws for comparison.
+command filter as POS_FILT_AMAX says) unless --filter-amax / --spec-mixer select others for comparison.
 
 1. Figure-eight (lemniscate, half-width 2 m) at MPC_ACC_HOR peak acceleration for 60 s: position RMS and max.
-2. Monte Carlo: N runs, each from hover at rest: an acceleration step of random magnitude in (0, MPC_ACC_HOR]
-   along a random heading for 1 s, the opposite step for 1 s (a 2 |a| reversal, jerk unlimited, as the
-   offboard follower makes), then hold; a few seconds each. A run diverges when the position error passes
-   1 m, the tilt 60 deg, or a controller state turns non-finite.
+2. Monte Carlo: N runs, each from hover at rest: an acceleration of random magnitude in (0, MPC_ACC_HOR]
+   along a random heading for 1 s, the opposite one for 1 s (a 2 |a| reversal), then hold; 3.5 s each. The
+   changes are steps (jerk unlimited, as the offboard follower makes them), or with --jerk J ramps at J m/s^3
+   (PX4's MPC_JERK_AUTO is 4). A run counts as diverged when the position error passes 1 m, the tilt 60 deg,
+   or a controller state turns non-finite.
 
-    .venv/bin/python scripts/bench_aggressive.py [--runs 100] [--seed 22] [--fig8-s 60] [--json]
+    .venv/bin/python scripts/bench_aggressive.py [--runs 100] [--seed 22] [--fig8-s 60] [--jerk J] [--json]
 Prints the figures (no thresholds are asserted here).
 """
 
@@ -40,13 +41,13 @@ DIVERGED_ERR_M = 1.0
 DIVERGED_TILT_RAD = math.radians(60.0)
 
 
-def flight_params(spec_filter: bool = False, spec_mixer: bool = False) -> dict[str, float]:
+def flight_params(filter_amax: float | None = None, spec_mixer: bool = False) -> dict[str, float]:
     """The flight stack's defaults for the laws the paper scenarios override (closed_loop builds on
-    paper-sim1's plant, whose scenario sets the spec's mixer and filter)."""
+    paper-sim1's plant, whose scenario sets the spec's mixer and filter); filter_amax overrides POS_FILT_AMAX."""
     d = ParamStore()
     p = {k: d.get(k) for k in ("MIX_MODE", "POS_FILT_AMAX", "POS_FILT_RMAX")}
-    if spec_filter:
-        p.update(POS_FILT_AMAX=0.0, POS_FILT_RMAX=0.0)
+    if filter_amax is not None:
+        p["POS_FILT_AMAX"] = filter_amax
     if spec_mixer:
         p["MIX_MODE"] = 0
     return p
@@ -67,14 +68,37 @@ def _vector_source(traj):
 
 
 class AccelerationReversal:
-    """From rest at start: acceleration a_w (NWU, m/s^2) from t0 for t_acc, then -a_w for t_acc, then hold."""
+    """From rest at start: acceleration a_w (NWU, m/s^2) from t0 for t_acc, then -a_w for t_acc, then hold.
+    jerk_m_s3 > 0: the acceleration changes as ramps of that jerk (integrated at 1 ms), else as steps."""
 
-    def __init__(self, start, a_w, t0_s: float = 0.2, t_acc_s: float = 1.0) -> None:
+    def __init__(self, start, a_w, t0_s: float = 0.2, t_acc_s: float = 1.0, jerk_m_s3: float = 0.0) -> None:
         self.p0 = np.array(start, dtype=float)
         self.a = np.array(a_w, dtype=float)
         self.t0, self.ta = t0_s, t_acc_s
+        self.table = None
+        if jerk_m_s3 > 0.0:
+            dt = 1e-3
+            n = int((t0_s + 2.0 * t_acc_s + 2.0) / dt)
+            na = float(np.linalg.norm(self.a))
+            u = self.a / na if na > 0 else self.a
+            target = np.array([self._step_acc(i * dt) for i in range(n)])  # scalar along u
+            acc = np.zeros(n)
+            for i in range(1, n):  # bounded: n steps
+                acc[i] = acc[i - 1] + np.clip(target[i] - acc[i - 1], -jerk_m_s3 * dt, jerk_m_s3 * dt)
+            vel = np.cumsum(acc) * dt
+            pos = np.cumsum(vel) * dt
+            self.table = (u, pos, vel, acc, dt)
+
+    def _step_acc(self, t_s: float) -> float:
+        t = t_s - self.t0
+        na = float(np.linalg.norm(self.a))
+        return na if 0.0 < t < self.ta else (-na if self.ta <= t < 2.0 * self.ta else 0.0)
 
     def sample(self, t_s: float):
+        if self.table is not None:
+            u, pos, vel, acc, dt = self.table
+            i = min(max(int(round(t_s / dt)), 0), len(pos) - 1)
+            return tuple(self.p0 + u * pos[i]), tuple(u * vel[i]), tuple(u * acc[i])
         t, a, ta, p0 = t_s - self.t0, self.a, self.ta, self.p0
         if t <= 0.0:
             p, v, acc = p0, 0.0 * a, 0.0 * a
@@ -123,13 +147,13 @@ def figure_eight(acc_m_s2: float, duration_s: float, params) -> dict:
     return f
 
 
-def monte_carlo(runs: int, acc_max: float, seed: int, params, duration_s: float = 3.5) -> dict:
+def monte_carlo(runs: int, acc_max: float, seed: int, params, duration_s: float = 3.5, jerk: float = 0.0) -> dict:
     rng = np.random.default_rng(seed)
     rows = []
     for i in range(runs):
         hdg = float(rng.uniform(0.0, 2.0 * math.pi))
         amag = float(rng.uniform(0.0, acc_max))
-        traj = AccelerationReversal(START_W_M, (amag * math.cos(hdg), amag * math.sin(hdg), 0.0))
+        traj = AccelerationReversal(START_W_M, (amag * math.cos(hdg), amag * math.sin(hdg), 0.0), jerk_m_s3=jerk)
         f = run_figures(fly(traj, duration_s, params, seed=seed + i))
         f.update(heading_deg=math.degrees(hdg), acc_m_s2=amag)
         rows.append(f)
@@ -152,18 +176,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=100)
     ap.add_argument("--seed", type=int, default=22)
     ap.add_argument("--fig8-s", type=float, default=60.0)
-    ap.add_argument("--spec-filter", action="store_true", help="the spec's unbounded command filter")
+    ap.add_argument("--filter-amax", type=float, default=None, help="POS_FILT_AMAX, rad/s^2 (0: spec filter)")
+    ap.add_argument("--jerk", type=float, default=0.0, help="Monte Carlo jerk, m/s^3 (default 0: steps)")
     ap.add_argument("--spec-mixer", action="store_true", help="the spec's per-rotor clipping (MIX_MODE 0)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    if not (1 <= a.runs <= 10000 and 1.0 <= a.fig8_s <= 600.0):
-        ap.error("--runs must be in 1..10000 and --fig8-s in 1..600")
+    if not (1 <= a.runs <= 10000 and 1.0 <= a.fig8_s <= 600.0 and 0.0 <= a.jerk <= 1000.0):
+        ap.error("--runs must be in 1..10000, --fig8-s in 1..600 and --jerk in 0..1000")
     acc = a.acc if a.acc is not None else ParamStore().get("MPC_ACC_HOR")
-    params = flight_params(a.spec_filter, a.spec_mixer)
+    params = flight_params(a.filter_amax, a.spec_mixer)
     res = {
         "params": params,
         "figure_eight": figure_eight(acc, a.fig8_s, params),
-        "monte_carlo": monte_carlo(a.runs, acc, a.seed, params),
+        "monte_carlo": monte_carlo(a.runs, acc, a.seed, params, jerk=a.jerk),
     }
     if a.json:
         print(json.dumps(res, indent=2))
@@ -177,7 +202,8 @@ def main(argv: list[str] | None = None) -> int:
         f"rotors saturated {100 * f['rotor_sat_share']:.1f} % of ticks, diverged {f['diverged']}"
     )
     print(
-        f"monte carlo {m['runs']} runs (|a| <= {acc:.2f} m/s^2 reversals, random headings): diverged {m['diverged']}, "
+        f"monte carlo {m['runs']} runs (|a| <= {acc:.2f} m/s^2 reversals, jerk {a.jerk or 'unlimited'}, random "
+        f"headings): diverged {m['diverged']}, "
         f"max error median {m['max_err_mm_median']:.1f} mm, p95 {m['max_err_mm_p95']:.1f} mm, "
         f"worst {m['max_err_mm_worst']:.1f} mm, worst tilt {m['max_tilt_deg_worst']:.1f} deg"
     )

@@ -3,8 +3,10 @@
 The spec's command filter (section 8) is linear and unbounded: an attitude-reference step of d rad asks
 w_f^2 d rad/s^2 at once (160 rad/s^2 for 23 deg), about five times what the rotors give, so the attitude falls
 behind its own reference while the rotors saturate, and the NTSM's sliding surface (e_dot = -(e/beta)^(1/alpha)
-on it) brings a 16 deg attitude error back only slowly. The flight stack bounds the filter (POS_FILT_AMAX);
-the paper scenarios keep the spec's filter. Figures: scripts/bench_aggressive.py."""
+on it) brings a 16 deg attitude error back only slowly. POS_FILT_AMAX bounds the filter;
+the paper scenarios keep the spec's filter. Bounded, the position loop (which does not know the bound) can
+limit-cycle after large position steps, so the bound is off by default (POS_FILT_AMAX = 0).
+Figures: scripts/bench_aggressive.py."""
 
 from __future__ import annotations
 
@@ -44,8 +46,8 @@ def test_unbounded_filter_asks_several_times_the_rotor_authority():
     spec = CommandFilter(CommandFilterGains(20.0, 1.0, 1e-3))
     assert spec.update(0.4)[2] == pytest.approx(160.0)
     assert 4.0 * auth < 160.0
-    amax = ParamStore().get("POS_FILT_AMAX")
-    assert 0.0 < amax < auth
+    amax = 25.0  # a POS_FILT_AMAX below the authority (the default, 0, is the spec's filter)
+    assert amax < auth
     bounded = CommandFilter(CommandFilterGains(20.0, 1.0, 1e-3, amax, 0.0))
     ys = [bounded.update(0.4) for _ in range(2000)]
     assert max(abs(y[2]) for y in ys) <= amax + 1e-9
@@ -83,8 +85,8 @@ def test_reversal_at_3_m_s2_on_both_axes_keeps_the_attitude_on_its_reference():
     """3 m/s^2 on a 45 deg heading, then the opposite (a jerk-unlimited 6 m/s^2 change, as the offboard follower
     makes). Spec filter: the attitude falls 16 deg behind its reference and the position error nears 1 m;
     bounded: under 3 deg and under 0.5 m (measured 1.1 deg, 0.35 m)."""
-    spec = _reversal(ba.flight_params(spec_filter=True))
-    ours = _reversal(ba.flight_params())
+    spec = _reversal(ba.flight_params(filter_amax=0.0))
+    ours = _reversal(ba.flight_params(filter_amax=25.0))
     fs, fo = ba.run_figures(spec), ba.run_figures(ours)
     assert _att_err_max_deg(spec) > 10.0
     assert fs["max_mm"] > 700.0
