@@ -29,6 +29,7 @@ import numpy as np
 
 from ground.logs.reader import MessageColumns, TlogData, read_tlog
 from protocol import frames
+from protocol.exitcodes import ExitCode
 
 log = logging.getLogger(__name__)
 
@@ -342,7 +343,7 @@ def cmd_export(args) -> int:
             print(f"{out}: {len(files)} CSV files")
     except (TlogError, OSError, ValueError) as e:
         print(f"ground log export: error: {e}", file=sys.stderr)
-        return 1
+        return ExitCode.BAD_FILE
     return 0
 
 

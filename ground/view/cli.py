@@ -13,9 +13,10 @@ import os
 import sys
 import time
 
+from protocol.exitcodes import ExitCode  # the one scheme of every command (ground --help)
+
 log = logging.getLogger(__name__)
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_NO_CONNECTION, EXIT_INTERRUPTED = 0, 1, 3, 130
 
 
 def _server_options(p: argparse.ArgumentParser) -> None:
@@ -32,9 +33,9 @@ def _serve(obj, what: str, duration_s: float | None) -> int:
         t_end = None if duration_s is None else time.monotonic() + duration_s
         while t_end is None or time.monotonic() < t_end:
             time.sleep(0.2 if t_end is None else max(0.0, min(0.2, t_end - time.monotonic())))
-        return EXIT_OK
+        return ExitCode.OK
     except KeyboardInterrupt:
-        return EXIT_INTERRUPTED
+        return ExitCode.INTERRUPTED
     finally:
         obj.stop()
 
@@ -50,7 +51,7 @@ def cmd_log_view(args: argparse.Namespace) -> int:
                         use_cache=not args.no_cache)
     except (TlogError, ValueError, OSError) as e:
         print(f"ground log view: error: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return ExitCode.BAD_FILE
     tr = r.track
     print(f"ground log view: {len(tr)} samples over {tr.duration_s:.1f} s, {len(tr.events)} events", flush=True)
     return _serve(r, "ground log view", args.duration)
@@ -88,7 +89,7 @@ def cmd_view(args: argparse.Namespace) -> int:
             key = load_signing_key(args.signing_key)
         except (OSError, ValueError) as e:
             print(f"ground view: error: signing key: {e}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+            return ExitCode.BAD_FILE
     from ground.view.geometry import Geometry, geometry_for_log  # noqa: PLC0415
     from ground.view.live import LiveView  # noqa: PLC0415
 
@@ -96,14 +97,14 @@ def cmd_view(args: argparse.Namespace) -> int:
     if args.run_dir:
         if not os.path.isdir(args.run_dir):
             print(f"ground view: error: {args.run_dir}: not a folder", file=sys.stderr)
-            return EXIT_BAD_INPUT
+            return ExitCode.BAD_FILE
         geom = geometry_for_log(os.path.join(args.run_dir, "sim.tlog"))
     try:
         v = LiveView(args.connect, host=args.host, port=args.port, sysid=args.sysid, rate_hz=args.rate,
                      timeout_s=args.timeout, signing_key=key, geom=geom).start()
     except LinkError as e:
         print(f"ground view: error: {e}", file=sys.stderr)
-        return EXIT_NO_CONNECTION
+        return ExitCode.NO_CONNECTION
     return _serve(v, "ground view", args.duration)
 
 

@@ -46,9 +46,8 @@ def test_tune_writes_a_parameter_file(tmp_path):
     assert all(0.0 < c < 10.0 for c in costs)  # every draw gave the metric (no penalty)
     assert f"cost {min(costs):.6g}" in r.stdout  # the best evaluation is the one written
     # the flight stack loads the file (start_sitl.sh --params)
-    from flightstack.__main__ import load_param_file
-
-    assert {n for n, _, _ in load_param_file(str(out / TUNED_PARAMS))} == {"DOB_Z_K", "ADM_DD"}
+    path = out / TUNED_PARAMS
+    assert {n for _, n, _ in parse_param_file(path.read_text(), str(path))} == {"DOB_Z_K", "ADM_DD"}
 
 
 def test_tune_without_tune_table_is_a_bad_spec(tmp_path):

@@ -92,7 +92,7 @@ def test_export_bad_input_is_a_clear_error(tmp_path):
     junk.write_bytes(b"not a tlog" * 100)
     for f in (tmp_path / "missing.tlog", empty, junk, tmp_path):
         r = _ground("log", "export", str(f), "--format", "mcap")
-        assert r.returncode == 1, (f, r.returncode, r.stderr)
+        assert r.returncode == 6, (f, r.returncode, r.stderr)
         assert r.stderr.startswith("ground log export: error:") and "Traceback" not in r.stderr
     r = _ground("log", "export", str(junk), "--format", "xml")
     assert r.returncode == 2 and "invalid choice" in r.stderr

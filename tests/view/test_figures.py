@@ -53,7 +53,7 @@ def test_plot_overlays_runs_in_png_svg_pdf_with_captions_from_run_json(recorded_
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "one" / "trajectory_3d.svg").exists() and not (tmp_path / "one" / "trajectory_3d.png").exists()
     r = _ground("log", "plot", str(recorded_run), str(tmp_path / "missing.tlog"), "--out", str(tmp_path / "x"))
-    assert r.returncode == 1 and "missing.tlog" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 6 and "missing.tlog" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_3d_axes_keep_equal_aspect():

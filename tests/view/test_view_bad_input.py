@@ -20,7 +20,7 @@ def test_log_view_of_a_bad_file_is_a_clear_error(tmp_path):
     junk.write_bytes(bytes(range(256)) * 40)
     for f in (tmp_path / "missing.tlog", empty, junk, tmp_path):
         r = _ground("log", "view", str(f), "--duration", "1")
-        assert r.returncode == 1, (f, r.returncode, r.stdout, r.stderr)
+        assert r.returncode == 6, (f, r.returncode, r.stdout, r.stderr)
         assert r.stderr.startswith("ground log view: error:") and "Traceback" not in r.stderr, r.stderr
 
 
@@ -36,11 +36,11 @@ def test_log_view_of_a_log_without_a_pose_says_so(tmp_path):
         w.write(bytes(hb.pack(mav)))
     w.close()
     r = _ground("log", "view", str(p), "--duration", "1")
-    assert r.returncode == 1 and "no vehicle pose" in r.stderr, r.stderr
+    assert r.returncode == 6 and "no vehicle pose" in r.stderr, r.stderr
 
 
 def test_live_view_without_a_vehicle_exits_3(tmp_path):
     r = _ground("--connect", "udpin:127.0.0.1:14599", "--timeout", "1", "view", "--duration", "1")
     assert r.returncode == 3 and "no heartbeat" in r.stderr and "Traceback" not in r.stderr, r.stderr
     r = _ground("view", "--run-dir", str(tmp_path / "nope"), "--duration", "1")
-    assert r.returncode == 1 and "not a folder" in r.stderr
+    assert r.returncode == 6 and "not a folder" in r.stderr
