@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 
 from ground.campaign.engine import run_campaign
 from ground.campaign.store import RESULTS_CSV, load_table
@@ -47,3 +49,7 @@ def test_two_mission_runs_side_by_side(tmp_path):
     a, b = runs
     assert a["started_unix_s"] < b["ended_unix_s"] and b["started_unix_s"] < a["ended_unix_s"]
     assert {a["instance"], b["instance"]} == {1, 2}
+    # a mission run replays bit for bit through the real processes (ground campaign replay)
+    r = subprocess.run([sys.executable, "-m", "ground", "campaign", "replay", str(out), str(t["run_id"][0])],
+                       capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert r.returncode == 0 and "identical to the bit" in r.stdout, (r.returncode, r.stdout, r.stderr)
