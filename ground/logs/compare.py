@@ -240,11 +240,7 @@ def write_overlays(runs, infos: list[RunInfo], out_dir: str, formats=("png",)) -
         fig = fn(runs, infos)
         if fig is None:
             continue
-        for fmt in formats:
-            p = os.path.join(out_dir, f"compare_{name}.{fmt}")
-            fig.savefig(p, dpi=DPI, format=fmt)
-            paths.append(p)
-        plt.close(fig)
+        paths += _save(fig, os.path.join(out_dir, f"compare_{name}"), formats)
     return paths
 
 
@@ -264,11 +260,18 @@ def write_single(res, info: RunInfo, out_dir: str, formats=("png",)) -> list[str
         st = fig._suptitle.get_text() if fig._suptitle is not None else name
         fig.suptitle(f"{st}\n{info.describe()}", fontsize=9)
         fig.tight_layout()
-        for fmt in formats:
-            p = os.path.join(out_dir, f"{name}.{fmt}")
-            fig.savefig(p, dpi=DPI, format=fmt)
-            paths.append(p)
-        plt.close(fig)
+        paths += _save(fig, os.path.join(out_dir, name), formats)
+    return paths
+
+
+def _save(fig, stem: str, formats) -> list[str]:
+    """Write `fig` as stem.FMT for each format, close it; returns the paths."""
+    paths = []
+    for fmt in formats:
+        p = f"{stem}.{fmt}"
+        fig.savefig(p, dpi=DPI, format=fmt)
+        paths.append(p)
+    plt.close(fig)
     return paths
 
 
