@@ -3,6 +3,12 @@
 # Extra arguments go to pytest (e.g. scripts/test.sh -k physics).
 # The session compiles the project's byte code and numba's kernels once before its first test that starts
 # the processes (tests/conftest.py says why).
+# Workers: the tests run in AM_TEST_WORKERS pytest-xdist workers (default: the CPUs this process may use,
+# at least 2, at most 4). Where this user may create network namespaces (root, with unshare and ip), each
+# worker runs in a namespace of its own (scripts/netns_python.sh) and the tests spread freely over the
+# workers; elsewhere every test that starts processes or binds their fixed ports runs in one worker
+# (tests/conftest.py, group "processes") and the others beside it. AM_TEST_WORKERS=1, or a -n / --tx /
+# -p no:xdist of your own in the arguments, runs as you say.
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 source "$ROOT/scripts/_venv.sh"
@@ -12,4 +18,20 @@ echo "[test] ruff check" >&2
 ruff check --quiet .
 # Tests marked flaky (known intermittent failures, each with its reason) are left out of the default run;
 # `scripts/test.sh -m flaky` runs just them, `scripts/test.sh -m ""` runs everything.
-exec python -m pytest -q -m "not flaky" "$@"
+workers=${AM_TEST_WORKERS:-$(python -c 'import os; print(min(4, max(2, len(os.sched_getaffinity(0)))))')}
+dist=()
+case " $* " in
+  *" -n "*|*" -n="*|*" --numprocesses"*|*" --tx"*|*"no:xdist"*|*" --pdb"*) workers=1 ;;
+esac
+if [ "$workers" -gt 1 ]; then
+  if unshare --net -- sh -c 'ip link set lo up' >/dev/null 2>&1; then
+    export AM_TEST_PYTHON="$ROOT/.venv/bin/python" AM_TEST_ISOLATION=netns
+    dist=(--tx "${workers}*popen//python=$ROOT/scripts/netns_python.sh" --dist worksteal)
+    echo "[test] $workers workers, each in a network namespace of its own" >&2
+  else
+    export AM_TEST_ISOLATION=group
+    dist=(-n "$workers" --dist loadgroup)
+    echo "[test] $workers workers; the tests of the processes in one of them (no network namespaces here)" >&2
+  fi
+fi
+exec python -m pytest -q -m "not flaky" "${dist[@]}" "$@"

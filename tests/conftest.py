@@ -14,14 +14,22 @@ test to start the processes would pay it inside its own timeouts, several proces
 kernels at once (a campaign's two workers and their two process pairs: six). When the session holds a test
 that starts processes, `warm_kernels` first runs both processes once for a few steps (each compiles its
 kernels before its link opens, the two in parallel), then the in-process closed loop and the log analysis
-(scripts/campaign_runner.py's warm-up). With the cache warm this costs a few seconds.
+(scripts/campaign_runner.py's warm-up). With the cache warm this costs a few seconds. Under pytest-xdist the
+first worker to get the lock warms up, the others wait for it (`_warm_once`).
+
+Workers (scripts/test.sh): with AM_TEST_ISOLATION=netns each pytest-xdist worker is in a network namespace of
+its own, so tests that use the processes' fixed ports can run side by side. Otherwise (AM_TEST_ISOLATION=group,
+or xdist started by hand) every test in PROCESS_DIRS and PROCESS_FILES joins the xdist group "processes" and
+they run one after another in one worker (`--dist loadgroup`), the others beside them.
 """
 
 from __future__ import annotations
 
 import compileall
+import fcntl
 import os
 import pathlib
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -34,6 +42,12 @@ for p in (ROOT, ROOT / "scripts"):
 PACKAGES = ("protocol", "sitl", "flightstack", "ground", "scripts", "tests")
 # test folders whose tests start the simulator or the flight stack as processes (or a campaign's workers)
 PROCESS_DIRS = ("campaign", "gcs", "ground", "robustness", "system", "view")
+# test files elsewhere that bind an instance's fixed ports themselves (the sim link's TCP port)
+PROCESS_FILES = (
+    "flightstack/test_fast_loop.py",
+    "flightstack/test_fs_sim_link_fast.py",
+    "sitl/test_sitl_lockstep_kernel.py",
+)
 WARM_INSTANCE = 199  # ports 4759, 14999, 14779, 18769: no test uses them
 WARM_TIMEOUT_S = 1800.0  # a cold compile on a loaded 2-core machine
 
@@ -72,19 +86,59 @@ def pytest_configure(config) -> None:
     sys.dont_write_bytecode = False
     if not hasattr(config, "workerinput"):  # once per session, not in each pytest-xdist worker
         compile_sources()
+        # the workers' warm-up lock and stamp (_warm_once), removed with the session
+        os.environ["AM_TEST_WARM_DIR"] = config._am_warm_dir = tempfile.mkdtemp(prefix="am-tests-warm-")
+
+
+def pytest_unconfigure(config) -> None:
+    d = getattr(config, "_am_warm_dir", None)
+    if d is not None:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def _test_relpath(item) -> pathlib.PurePath | None:
+    path = pathlib.Path(item.path).resolve()
+    tests = ROOT / "tests"
+    return path.relative_to(tests) if path.is_relative_to(tests) else None
+
+
+def is_process_test(item) -> bool:
+    """Whether the test starts the processes or binds an instance's fixed ports (PROCESS_DIRS, PROCESS_FILES)."""
+    rel = _test_relpath(item)
+    return rel is not None and (rel.parts[0] in PROCESS_DIRS or rel.as_posix() in PROCESS_FILES)
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    if not hasattr(config, "workerinput") or os.environ.get("AM_TEST_ISOLATION") == "netns":
+        return
+    import pytest
+
+    for item in items:  # no namespace per worker: the tests of the processes share one worker
+        if is_process_test(item):
+            item.add_marker(pytest.mark.xdist_group("processes"))
+
+
+def _warm_once(config, tr) -> None:
+    """warm_kernels once per session: in each xdist worker the first one to take the lock does it."""
+    if not hasattr(config, "workerinput"):
+        ok, tail = warm_kernels()
+    else:
+        d = pathlib.Path(os.environ.get("AM_TEST_WARM_DIR") or tempfile.gettempdir())
+        stamp = d / f"warm-{config.workerinput['testrunuid']}"
+        with open(d / f"warm-{config.workerinput['testrunuid']}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # the others wait here until the first has warmed up
+            if stamp.exists():
+                return
+            ok, tail = warm_kernels()
+            stamp.write_text("ok" if ok else tail)
+    if not ok and tr is not None:
+        tr.write_line(f"warning: the kernel warm-up failed (the tests will say why):\n{tail}", yellow=True)
 
 
 def pytest_collection_finish(session) -> None:
-    if hasattr(session.config, "workerinput") or session.config.option.collectonly:
-        return
-    tests = ROOT / "tests"
-    dirs = {pathlib.Path(item.path).resolve().relative_to(tests).parts[0] for item in session.items
-            if pathlib.Path(item.path).resolve().is_relative_to(tests)}  # fmt: skip
-    if not dirs & set(PROCESS_DIRS):
+    if session.config.option.collectonly or not any(is_process_test(item) for item in session.items):
         return
     tr = session.config.pluginmanager.get_plugin("terminalreporter")
-    if tr is not None:
+    if tr is not None and not hasattr(session.config, "workerinput"):
         tr.write_line("numba kernels: compiling (first run of a checkout) or loading from the cache ...")
-    ok, tail = warm_kernels()
-    if not ok and tr is not None:
-        tr.write_line(f"warning: the kernel warm-up failed (the tests will say why):\n{tail}", yellow=True)
+    _warm_once(session.config, tr)

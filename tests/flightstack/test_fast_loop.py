@@ -232,16 +232,32 @@ def test_the_loop_spins_while_lockstep_runs_fast_and_sleeps_when_the_simulator_p
     spin_ns = run.loop._ws[sc.W_SPIN_NS]
     assert spin_ns == round(1e9 * sc.SPIN_S) > 0
 
+    act = None
+
     def steps(n: int, period_s: float) -> None:
-        for _ in range(n):
-            t0 = time.perf_counter()
-            run.sock.sendall(codec.encode_sensor_frame(wire.sensor_frame(plant), ss))
-            wire.step_with_actuators(plant, codec.actuator_frame_from_payload(run.answer()[-1][4]))
-            while time.perf_counter() - t0 < period_s:
-                time.sleep(0.0002)
+        nonlocal act
+        if period_s == 0.0 and act is not None:
+            # as fast as the peer can: the frames encoded beforehand (the plant stepped on the last answer),
+            # so that the peer's own Python costs little of each step even on a loaded machine
+            frames = []
+            for _ in range(n):
+                frames.append(codec.encode_sensor_frame(wire.sensor_frame(plant), ss))
+                wire.step_with_actuators(plant, act)
+            for data in frames:
+                run.sock.sendall(data)
+                act = codec.actuator_frame_from_payload(run.answer()[-1][4])
+        else:
+            for _ in range(n):
+                t0 = time.perf_counter()
+                run.sock.sendall(codec.encode_sensor_frame(wire.sensor_frame(plant), ss))
+                act = codec.actuator_frame_from_payload(run.answer()[-1][4])
+                wire.step_with_actuators(plant, act)
+                while time.perf_counter() - t0 < period_s:
+                    time.sleep(0.0002)
         time.sleep(0.02)  # the loop is waiting for the next frame, past its Python bookkeeping
 
     try:
+        steps(20, 0.001)  # the first answer, then as fast as the peer can
         steps(100, 0.0)
         assert run.loop.loop_ticks > 0 and run.loop._ws[sc.W_SPIN_NS] == spin_ns
         steps(60, 0.002)  # paced at half real time
