@@ -120,3 +120,14 @@ def flip_quat_array(q):
     import numpy as np  # noqa: PLC0415
 
     return np.asarray(q, dtype=np.float64) * np.asarray(_D_QUAT)
+
+
+def wrap_pi_array(a_rad):
+    """`wrap_pi` element by element on a numpy array of angles in rad: each to (-pi, pi], an angle already
+    there unchanged (to the bit); returns a new float64 array."""
+    import numpy as np  # noqa: PLC0415
+
+    a = np.asarray(a_rad, dtype=np.float64)
+    w = np.fmod(a + np.pi, 2.0 * np.pi)
+    w = np.where(w <= 0.0, w + 2.0 * np.pi, w) - np.pi
+    return np.where((a > -np.pi) & (a <= np.pi), a, w)

@@ -30,7 +30,7 @@ from ground.logs.decimate import envelope_indices
 from ground.logs.reader import TlogData, read_tlog
 from ground.logs.systems import enum_name as _enum_name
 from ground.logs.systems import select_vehicle
-from protocol import ids
+from protocol import frames, ids
 from protocol.frames import flip_vec3_array
 from protocol.mav import dialect, mavutil
 
@@ -86,8 +86,7 @@ def median_period(t: np.ndarray) -> float:
     return float(np.median(d)) if d.size else 0.0
 
 
-def wrap_pi(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
+wrap_pi = frames.wrap_pi_array  # the one wrap_pi (protocol.frames), on arrays
 
 
 def quat_to_euler(q: np.ndarray) -> np.ndarray:
@@ -189,36 +188,7 @@ def _vector_section(t, e, names, t0, t_end, cfg, unit, phases: ph.Phases | None 
 # summary
 
 
-def px4_mode_name(custom_mode: int) -> str:
-    main, sub = ids.px4_mode_split(int(custom_mode))
-    mains = {
-        ids.PX4_MAIN_MANUAL: "MANUAL",
-        ids.PX4_MAIN_ALTCTL: "ALTCTL",
-        ids.PX4_MAIN_POSCTL: "POSCTL",
-        ids.PX4_MAIN_AUTO: "AUTO",
-        ids.PX4_MAIN_ACRO: "ACRO",
-        ids.PX4_MAIN_OFFBOARD: "OFFBOARD",
-        ids.PX4_MAIN_STABILIZED: "STABILIZED",
-        8: "RATTITUDE",
-        9: "TERMINATION",
-    }
-    subs = {
-        ids.PX4_AUTO_READY: "READY",
-        ids.PX4_AUTO_TAKEOFF: "TAKEOFF",
-        ids.PX4_AUTO_LOITER: "LOITER",
-        ids.PX4_AUTO_MISSION: "MISSION",
-        ids.PX4_AUTO_RTL: "RTL",
-        ids.PX4_AUTO_LAND: "LAND",
-        7: "RTGS",
-        8: "FOLLOW_TARGET",
-        9: "PRECLAND",
-        ids.PX4_AUTO_CONTACT: "CONTACT",
-        getattr(ids, "PX4_AUTO_TRAJECTORY", 21): "TRAJECTORY",
-    }
-    name = mains.get(main, f"MAIN{main}")
-    if main == ids.PX4_MAIN_AUTO:
-        name += "." + subs.get(sub, f"SUB{sub}")
-    return name
+px4_mode_name = ids.px4_mode_name  # the one PX4 mode decoder (protocol.ids)
 
 
 def mode_name(autopilot: int, mav_type: int, base_mode: int, custom_mode: int) -> str:

@@ -89,7 +89,7 @@ def test_summary_modes_arming_failsafes(clean):
     _, _, _, res = clean
     s = res.summary
     assert s["duration_s"] == pytest.approx(25.0)
-    assert [m["mode"] for m in s["modes"]] == ["POSCTL", "OFFBOARD", "AUTO.CONTACT", "AUTO.LOITER"]
+    assert [m["mode"] for m in s["modes"]] == ["POSCTL", "OFFBOARD", "CONTACT", "AUTO.LOITER"]
     assert [round(m["t_s"]) for m in s["modes"]] == [0, 1, 15, 22]
     assert [a["armed"] for a in s["arming"]] == [False, True]
     assert s["failsafes"][0]["text"].startswith("Failsafe") and s["failsafes"][0]["t_s"] == pytest.approx(12, abs=0.01)

@@ -94,3 +94,14 @@ def test_wrap_pi_range():
         assert -math.pi < w <= math.pi
         assert abs(math.sin(w) - math.sin(a)) < 1e-9 and abs(math.cos(w) - math.cos(a)) < 1e-9
     assert frames.wrap_pi(-math.pi) == pytest.approx(math.pi)
+
+
+def test_wrap_pi_array_is_wrap_pi_element_by_element():
+    """The array form (log analysis) gives wrap_pi's bits for every element, in range or not."""
+    import numpy as np
+
+    rng = np.random.default_rng(7)
+    a = np.concatenate([rng.uniform(-20.0, 20.0, 500), [math.pi, -math.pi, 0.0, 3 * math.pi, -3 * math.pi, 1e-300]])
+    w = frames.wrap_pi_array(a)
+    assert w.dtype == np.float64 and w.shape == a.shape
+    assert all(w[i] == frames.wrap_pi(float(a[i])) for i in range(a.size))
