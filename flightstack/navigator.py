@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from flightstack import trajectories as tj
 from flightstack.control.gains import gains_vector
 from flightstack.control.ik import ik_solve
-from flightstack.control.records import GAINS
+from flightstack.control.records import GAINS, MODEL_GAINS
 from flightstack.control.types import ArmMode, Setpoint
 from flightstack.params import ParamStore
 from protocol import frames
@@ -44,6 +44,7 @@ Vec3 = tuple[float, float, float]
 SEV_EMERGENCY, SEV_ALERT, SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = 0, 1, 2, 3, 4, 5, 6
 
 CS = dialect  # AM_CONTACT_STATE_* constants live in the generated dialect
+YAW_ACC_RAD_S2 = 2.0  # peak yaw acceleration of generated yaw changes (chosen; the rate bound dominates above 0.3 rad)
 
 
 # --- per-tick view of the vehicle ----------------------------------------------------------------------
@@ -107,13 +108,24 @@ class Arm:
         self.mode, self.q, self.qd, self.qdd, self.tip, self.force = mode, q, qd, qdd, tip, force
 
 
-def make_setpoint(pos: Vec3, vel: Vec3, acc: Vec3, yaw: float, arm: Arm, yaw_rate: float = 0.0) -> Setpoint:
+def make_setpoint(
+    pos: Vec3,
+    vel: Vec3,
+    acc: Vec3,
+    yaw: float,
+    arm: Arm,
+    yaw_rate: float = 0.0,
+    yaw_acc: float = 0.0,
+    normal_w: Vec3 = (0.0, 0.0, 0.0),
+) -> Setpoint:
     return Setpoint(
         pos_w_m=pos,
         vel_w_m_s=vel,
         acc_w_m_s2=acc,
         yaw_rad=yaw,
         yaw_rate_rad_s=yaw_rate,
+        yaw_acc_rad_s2=yaw_acc,
+        contact_normal_w=normal_w,
         force_target_n=arm.force,
         arm_mode=arm.mode,
         q_target_rad=arm.q,
@@ -154,12 +166,20 @@ class Hold(Behaviour):
 
 
 class Move(Behaviour):
-    """Follow a trajectory from its start tick, then hold its end point; `event` is raised once at the end."""
+    """Follow a trajectory from its start tick, then hold its end point; `event` is raised once at the end.
+    With `yaw_move` (trajectories.YawMove) the yaw follows it (yaw, rate and the acceleration feed-forward)
+    and the move ends when both have; `yaw` is then its end."""
 
     name = "move"
 
-    def __init__(self, traj, t0_us: int, yaw: float, event: NavEvent | None = NavEvent.MOVE_DONE) -> None:
+    def __init__(
+        self, traj, t0_us: int, yaw: float, event: NavEvent | None = NavEvent.MOVE_DONE, yaw_move=None
+    ) -> None:
         self.traj, self.t0_us, self.yaw, self.event = traj, t0_us, yaw, event
+        self.yaw_move = yaw_move
+        if yaw_move is not None:
+            self.yaw = yaw_move.end_rad
+        self.duration_s = max(traj.duration_s, yaw_move.duration_s if yaw_move is not None else 0.0)
         self.end = traj.sample(1e9)[0]
         self._key = None
         self._sp = None
@@ -174,10 +194,13 @@ class Move(Behaviour):
             return self._sp
         t = (s.t_us - self.t0_us) * 1e-6
         p, v, a = self.traj.sample(t)
-        if t >= self.traj.duration_s:
+        if t >= self.duration_s:
             self.done = True
             if self.event is not None:
                 nav.events.append(self.event)
+        if self.yaw_move is not None:
+            yaw, yaw_rate, yaw_acc = self.yaw_move.sample(t)
+            return make_setpoint(p, v, a, yaw, nav.arm, yaw_rate, yaw_acc)
         return make_setpoint(p, v, a, self.yaw, nav.arm)
 
 
@@ -287,6 +310,9 @@ class ContactTask(Behaviour):
         self.contact_z = None
         self.move: Move | None = None
         self.retract_goal = None
+        self.normal_w: Vec3 = _Z  # the setpoint's contact normal: (0, 0, 0) pushes along x_A (down), the spec's
+        self.yaw_rate = 0.0
+        self.yaw_acc = 0.0
         # approach with the arm position-held at the IK pose of the nominal tip target; the admittance starts
         # (from a zero offset: the controller resets it outside CONTACT) only once the surface is touched, so no
         # state of an earlier task carries over into where the tip meets the surface
@@ -362,8 +388,8 @@ class ContactTask(Behaviour):
                 if self.ok_since_us is None:
                     self.ok_since_us = s.t_us
                 if (s.t_us - self.ok_since_us) * 1e-6 >= p.get("AM_ENGAGE_T"):
-                    disp = (self.slide[0], self.slide[1], 0.0)
-                    traj = tj.line_toward((self.x, self.y, self.z), disp, self.speed, p.get("AM_SLIDE_RAMP"))
+                    traj = tj.line_toward((self.x, self.y, self.z), self._slide_disp(), self.speed,
+                                          p.get("AM_SLIDE_RAMP"))  # fmt: skip
                     self.move = Move(traj, s.t_us, self.yaw, None)
                     self._goto_state(nav, CS.AM_CONTACT_STATE_SLIDE, s)
                     nav.outbox.text(SEV_INFO, f"Contact: engaged at {s.force_n:.2f} N, sliding")
@@ -374,7 +400,7 @@ class ContactTask(Behaviour):
         elif st == CS.AM_CONTACT_STATE_SLIDE:
             nav.arm.force = self.force_n
             sp = self.move.update(nav, s)
-            self.x, self.y = sp.pos_w_m[0], sp.pos_w_m[1]
+            self._follow_slide(sp.pos_w_m)
             vel, acc = sp.vel_w_m_s, sp.acc_w_m_s2
             if s.force_n < 0.5 * p.get("AM_FORCE_DET"):
                 if self.lost_since_us is None:
@@ -407,7 +433,218 @@ class ContactTask(Behaviour):
                     nav.events.append(NavEvent.CONTACT_FAILED)
                     nav.outbox.text(SEV_WARNING, f"Contact task failed: {self.failed_reason}")
                 self.done = True
-        return make_setpoint((self.x, self.y, self.z), vel, acc, self.yaw, nav.arm)
+        return make_setpoint((self.x, self.y, self.z), vel, acc, self.yaw, nav.arm, self.yaw_rate, self.yaw_acc,
+                             self.normal_w)  # fmt: skip
+
+    def _slide_disp(self) -> Vec3:
+        """The slide's displacement (NWU, m): horizontal on the floor below."""
+        return (self.slide[0], self.slide[1], 0.0)
+
+    def _follow_slide(self, pos: Vec3) -> None:
+        self.x, self.y = pos[0], pos[1]  # the height stays where contact began
+
+
+# --- contact on a plane of any pose (design.md 3) --------------------------------------------------------
+@dataclass(frozen=True)
+class ContactPlane:
+    """The contact plane of a task: a point on it (where the tip is to touch, world NWU, m) and its unit
+    outward normal (towards the vehicle, world NWU)."""
+
+    point_w_m: Vec3
+    normal_w: Vec3
+
+    @staticmethod
+    def from_ned(normal_ned: Vec3, point_ned_m: Vec3) -> ContactPlane:
+        """From MAVLink's local NED (MAV_CMD_AM_SET_CONTACT_PLANE); ValueError for a zero or non-finite normal
+        or a non-finite point."""
+        if not all(math.isfinite(v) for v in (*normal_ned, *point_ned_m)):
+            raise ValueError("the plane's normal and point must be finite")
+        n = frames.ned_to_nwu(normal_ned)
+        r = math.sqrt(sum(v * v for v in n))
+        if r < 1e-6:
+            raise ValueError("the plane's normal must not be zero")
+        return ContactPlane(frames.ned_to_nwu(point_ned_m), tuple(v / r for v in n))
+
+
+#: the tip-force direction (normal) of the plane lies within this of the vertical: a floor or a ceiling (any yaw)
+_VERTICAL_NORMAL = 1e-3
+#: the admittance's working range along the push direction that must stay inside reach and joint limits, m
+#: (the 10 mm of penetration at 5 N and k_e = 500 N/m, the body's position errors, the slide's)
+PUSH_RANGE_M = (-0.03, 0.06)
+#: a rotor may be asked this much of its largest thrust while holding the reaction (the rest is control margin)
+ROTOR_MARGIN = 0.8
+
+
+@dataclass(frozen=True)
+class ContactPlan:
+    """What a contact task on a plane does, worked out before the approach (pure: `plan_contact`)."""
+
+    yaw_rad: float  # body heading: x_B along the horizontal part of -normal (the arm's plane holds the normal)
+    push_a: tuple[float, float]  # push direction in A at level attitude (x_A down, y_A forward), unit
+    tip_a_m: tuple[float, float]  # the tip target P in A, m
+    q_rad: tuple[float, float]  # IK of P
+    tip_w_m: Vec3  # tip offset from the CoM at level attitude and that yaw, world NWU, m
+    start_w_m: Vec3  # CoM where the slow approach starts (tip AM_APPR_DIST off the point), NWU
+    contact_w_m: Vec3  # CoM when the tip touches the point, NWU
+    slide_w_m: Vec3  # slide displacement projected onto the plane, NWU
+    thrust_w_n: Vec3  # thrust vector that holds the weight and the reaction at the target force, NWU, N
+
+
+def plane_yaw(normal_w: Vec3, yaw_now_rad: float) -> float:
+    """Heading (rad, NWU, about +z) that puts x_B along the horizontal part of -normal, so that the arm's
+    x-z plane contains the normal; a floor or a ceiling (normal vertical) keeps yaw_now_rad."""
+    hx, hy = -normal_w[0], -normal_w[1]
+    if math.hypot(hx, hy) < _VERTICAL_NORMAL:
+        return yaw_now_rad
+    return math.atan2(hy, hx)
+
+
+def push_direction_level_a(normal_w: Vec3) -> tuple[float, float]:
+    """Direction into the plane in A (x_A down, y_A forward) at level attitude after plane_yaw:
+    -normal in B is (|n_h|, 0, -n_z), so (x_A, y_A) = (n_z, |n_h|)."""
+    return (normal_w[2], math.hypot(normal_w[0], normal_w[1]))
+
+
+def plan_contact(
+    plane: ContactPlane, yaw_now_rad: float, force_n: float, slide_w_m: Vec3, p: ParamStore, ground_z_m: float
+) -> ContactPlan | str:
+    """The plan of a contact task on `plane`, or the reason it is refused (a string): the arm cannot push
+    along the normal (joint limits ARM_Q1_MAX/ARM_Q2_MAX or the reach IK_REACH (L1 + L2) over the push range
+    PUSH_RANGE_M), the vehicle would be below the ground (ground_z_m + 0.25 m at the CoM), or the force cannot
+    be held (thrust vector beyond the tilt limit POS_TILT_MAX, a rotor beyond ROTOR_MARGIN of its thrust at
+    MIX_W_MAX with the torque of the force at the tip). World NWU, m, N, rad."""
+    n = plane.normal_w
+    yaw = plane_yaw(n, yaw_now_rad)
+    d_a = push_direction_level_a(n)
+    r_nom = math.hypot(p.get("IK_P_X"), p.get("IK_P_Y"))
+    tip = (r_nom * d_a[0], r_nom * d_a[1])
+    k_ik = gains_vector(p)[GAINS.at.ik : GAINS.end.ik]
+    L = p.get("IK_L1") + p.get("IK_L2")
+    rmax = p.get("IK_REACH") * L
+    q = (0.0, 0.0)
+    for dx in (PUSH_RANGE_M[0], 0.0, PUSH_RANGE_M[1]):
+        nx, ny = tip[0] + dx * d_a[0], tip[1] + dx * d_a[1]
+        if math.hypot(nx, ny) > rmax:
+            return (f"the arm cannot reach the plane: a tip {math.hypot(nx, ny):.3f} m from joint 1 is beyond "
+                    f"its reach {rmax:.3f} m")  # fmt: skip
+        q1, q2, *_ = ik_solve(nx, ny, 0.0, 0.0, k_ik)
+        for j, (qj, lim) in enumerate(((q1, p.get("ARM_Q1_MAX")), (q2, p.get("ARM_Q2_MAX")))):
+            if abs(qj) > lim:
+                return (f"the arm cannot push along the plane's normal: joint {j + 1} would need {qj:.2f} rad, "
+                        f"beyond ARM_Q{j + 1}_MAX {lim:.2f} rad")  # fmt: skip
+        if dx == 0.0:
+            q = (q1, q2)
+    # tip offset from the CoM at level attitude: r_0 + (n_y, 0, -n_x) in B (spec 4), then the heading
+    mount_z = -0.05  # r_0 = (0, 0, -0.05) m in B (spec 4, the arm's mount; the flight stack's IK is in A)
+    bx, bz = tip[1], mount_z - tip[0]
+    c, s = math.cos(yaw), math.sin(yaw)
+    tip_w = (c * bx, s * bx, bz)
+    contact = tuple(plane.point_w_m[i] - tip_w[i] for i in range(3))
+    d_appr = p.get("AM_APPR_DIST")
+    start = tuple(contact[i] + d_appr * n[i] for i in range(3))
+    low = min(contact[2], start[2])
+    if low < ground_z_m + 0.25:
+        return (f"the plane cannot be reached: the vehicle would be {low - ground_z_m:.2f} m above the ground "
+                f"(at least 0.25 m)")  # fmt: skip
+    dn = sum(slide_w_m[i] * n[i] for i in range(3))
+    slide = tuple(slide_w_m[i] - dn * n[i] for i in range(3))
+    # the force: thrust U = m g e_z - F n holds the weight and the reaction F n of the surface on the tip
+    gv = gains_vector(p)
+    m = gv[GAINS.at.model + MODEL_GAINS.at.mass_kg]
+    g = gv[GAINS.at.model + MODEL_GAINS.at.g_m_s2]
+    U = (-force_n * n[0], -force_n * n[1], m * g - force_n * n[2])
+    tilt = math.degrees(math.atan2(math.hypot(U[0], U[1]), U[2]))
+    tilt_max = p.get("POS_TILT_MAX")
+    if U[2] <= 0.0 or tilt > tilt_max:
+        return (f"a force of {force_n:g} N cannot be held: the thrust would tilt {tilt:.1f} deg, beyond "
+                f"POS_TILT_MAX {tilt_max:g} deg")  # fmt: skip
+    u1 = math.sqrt(U[0] ** 2 + U[1] ** 2 + U[2] ** 2)
+    # torque of the tip force about the CoM (body axes, level, the vehicle tilted along x_B by `tilt`)
+    f_b = (-force_n * math.hypot(n[0], n[1]), 0.0, force_n * n[2])  # F n in B at the plane's heading (x_B, z_B)
+    tau_pitch = bz * f_b[0] - bx * f_b[2]  # (r x F)_y
+    arm_l = p.get("MIX_D") / math.sqrt(2.0)
+    t_max = p.get("MIX_CF") * p.get("MIX_W_MAX") ** 2
+    t_rotor = u1 / 4.0 + abs(tau_pitch) / (4.0 * arm_l)
+    if t_rotor > ROTOR_MARGIN * t_max:
+        return (f"a force of {force_n:g} N cannot be held: a rotor would need {t_rotor:.2f} N, beyond "
+                f"{ROTOR_MARGIN:.0%} of its {t_max:.2f} N")  # fmt: skip
+    return ContactPlan(yaw, d_a, tip, q, tip_w, start, contact, slide, U)
+
+
+class PlaneContactTask(ContactTask):
+    """The contact task on a plane of any pose (ContactPlan): APPROACH flies to the approach start (tip
+    AM_APPR_DIST off the point along the normal) while turning to the plan's heading and deploying the arm,
+    then moves along -normal at AM_APPR_SPEED until the force exceeds AM_FORCE_DET (FAILED after AM_APPR_MAX);
+    ENGAGE and SLIDE as on the floor, the slide along the plane (the requested displacement projected onto
+    it), the admittance pushing along -normal (Setpoint.contact_normal_w); RETRACT backs off along the normal
+    by max(AM_RETRACT_H, AM_APPR_DIST) and stows the arm."""
+
+    def __init__(self, nav, s, force_n, plan: ContactPlan, plane: ContactPlane, speed_m_s, retract) -> None:
+        super().__init__(nav, s, force_n, (plan.slide_w_m[0], plan.slide_w_m[1]), speed_m_s, retract)
+        self.plan, self.plane = plan, plane
+        self.slide3 = plan.slide_w_m
+        self.normal_w = plane.normal_w
+        self.tip = plan.tip_a_m
+        nav.arm = Arm(ArmMode.HOLD, q=plan.q_rad, tip=self.tip, force=0.0)
+        self.phase = "position"
+        self.move = nav.make_move(s, plan.start_w_m, plan.yaw_rad)
+        self.yaw = plan.yaw_rad
+        self.x, self.y, self.z = self.move.traj.sample(0.0)[0]
+        self.v_appr = 0.0
+        self.travel = 0.0
+
+    def update(self, nav, s):
+        if self.state != CS.AM_CONTACT_STATE_APPROACH:
+            return super().update(nav, s)
+        p = nav.params
+        dt = max(0, s.t_us - self.last_us) * 1e-6
+        self.last_us = s.t_us
+        n = self.plane.normal_w
+        vel, acc = _Z, _Z
+        yaw, yr, ya = self.yaw, 0.0, 0.0
+        if self.phase == "position":
+            sp = self.move.update(nav, s)
+            self.x, self.y, self.z = sp.pos_w_m
+            vel, acc = sp.vel_w_m_s, sp.acc_w_m_s2
+            yaw, yr, ya = sp.yaw_rad, sp.yaw_rate_rad_s, sp.yaw_acc_rad_s2
+            if self.move.done and (s.t_us - self.t_state_us) * 1e-6 >= 1.0:
+                self.phase = "close"
+                nav.outbox.text(SEV_INFO, "Contact: at the approach point, approaching along the normal")
+        else:
+            v_goal = p.get("AM_APPR_SPEED")
+            self.v_appr = min(v_goal, self.v_appr + 1.0 * dt)
+            step = self.v_appr * dt
+            self.travel += step
+            self.x, self.y, self.z = (self.x - step * n[0], self.y - step * n[1], self.z - step * n[2])
+            vel = (-self.v_appr * n[0], -self.v_appr * n[1], -self.v_appr * n[2])
+        if s.force_n > p.get("AM_FORCE_DET"):
+            self.x, self.y, self.z = s.pos_w_m
+            self.contact_z = s.pos_w_m[2]
+            nav.arm = Arm(ArmMode.CONTACT, tip=self.tip, force=0.0)
+            self._goto_state(nav, CS.AM_CONTACT_STATE_ENGAGE, s)
+            self.move = None
+            px, py, pz = frames.nwu_to_ned(s.pos_w_m)
+            nav.outbox.text(SEV_INFO, f"Contact: surface touched, vehicle at NED ({px:.2f}, {py:.2f}, {pz:.2f}) m")
+            return make_setpoint((self.x, self.y, self.z), _Z, _Z, self.yaw, nav.arm, normal_w=self.normal_w)
+        if self.phase == "close" and self.travel > p.get("AM_APPR_MAX"):
+            self.abort(nav, s, f"no surface within {p.get('AM_APPR_MAX'):g} m")
+        return make_setpoint((self.x, self.y, self.z), vel, acc, yaw, nav.arm, yr, ya, self.normal_w)
+
+    def _slide_disp(self) -> Vec3:
+        return self.slide3
+
+    def _follow_slide(self, pos: Vec3) -> None:
+        self.x, self.y, self.z = pos
+
+    def _start_retract(self, nav, s) -> None:
+        self.fd = 0.0
+        nav.arm.force = 0.0
+        n = self.plane.normal_w
+        back = max(nav.params.get("AM_RETRACT_H"), nav.params.get("AM_APPR_DIST"))
+        goal = tuple((self.x, self.y, self.z)[i] + back * n[i] for i in range(3))
+        traj = tj.MinJerkMove.between((self.x, self.y, self.z), goal, 0.5, 1.0, 0.5)
+        self.move = Move(traj, s.t_us, self.yaw, None)
+        self._goto_state(nav, CS.AM_CONTACT_STATE_RETRACT, s)
 
 
 # --- missions --------------------------------------------------------------------------------------------
@@ -448,6 +685,7 @@ OTHER_CMDS = (
     dialect.MAV_CMD_AM_CONTACT_TASK,
     dialect.MAV_CMD_AM_TRAJECTORY,
     dialect.MAV_CMD_AM_CONTACT_RETRACT,
+    dialect.MAV_CMD_AM_SET_CONTACT_PLANE,
 )
 SUPPORTED_MISSION_CMDS = NAV_POSITION_CMDS + OTHER_CMDS
 
@@ -512,10 +750,26 @@ class MissionRun(Behaviour):
         elif c == dialect.MAV_CMD_AM_SET_FORCE_TARGET:
             nav.force_target_n = it.param1
             self._item_reached(nav, s)
+        elif c == dialect.MAV_CMD_AM_SET_CONTACT_PLANE:
+            if round(it.param4) == 1:
+                nav.contact_plane = None
+            else:
+                nav.contact_plane = ContactPlane.from_ned(
+                    (it.param1, it.param2, it.param3), (it.x * 1e-4, it.y * 1e-4, it.z)
+                )  # (the mission service refused an invalid plane when it was stored)
+            self._item_reached(nav, s)
         elif c == dialect.MAV_CMD_AM_CONTACT_TASK:
             f = it.param1 if it.param1 > 0 else nav.force_target_n
             slide = (it.param2, -it.param3)  # NED (north, east) -> NWU (x, y)
-            self.sub = ContactTask(nav, s, f, slide, it.param4, bool(round(_item_param5(it))))
+            task = nav.make_contact_task(s, f, slide, it.param4, bool(round(_item_param5(it))))
+            if isinstance(task, str):
+                nav.events.append(NavEvent.MISSION_PAUSED)
+                nav.outbox.text(SEV_WARNING, f"Mission paused at item {nav.mission_current}: contact task refused: "
+                                f"{task}")  # fmt: skip
+                self.sub = Hold(s.pos_w_m, yaw)
+                self.phase = "paused"
+                return
+            self.sub = task
             self.phase = "task"
         elif c == dialect.MAV_CMD_AM_TRAJECTORY:
             traj = nav.make_trajectory(s, it.param1, it.param2, it.param3, it.param4, _item_param5(it) or 0.0)
@@ -599,6 +853,7 @@ class Navigator:
         self.setpoint_provider = None  # a scenario: the setpoint in force comes from the scheduler
         self._yaw_hold: float | None = None
         self._last_contact: ContactTask | None = None
+        self.contact_plane: ContactPlane | None = None  # MAV_CMD_AM_SET_CONTACT_PLANE; None: the floor below
 
     @property
     def last_setpoint(self) -> Setpoint | None:
@@ -641,6 +896,14 @@ class Navigator:
                 ned = (ned[0], ned[1], cur_ned[2])
         return frames.ned_to_nwu(ned)
 
+    def yaw_move(self, s: NavState, yaw_goal: float) -> tj.YawMove | None:
+        """A minimum-jerk yaw change from the reference's yaw to yaw_goal at MPC_YAWRAUTO_MAX (None if none is
+        needed): the yaw setpoint, its rate and the acceleration feed-forward of the attitude law."""
+        y0 = self.yaw_target(s)
+        if abs(frames.wrap_pi(yaw_goal - y0)) < 1e-6:
+            return None
+        return tj.YawMove.between(y0, yaw_goal, math.radians(self.params.get("MPC_YAWRAUTO_MAX")), YAW_ACC_RAD_S2)
+
     def make_move(self, s: NavState, goal: Vec3, yaw: float, vz: float | None = None) -> Move:
         start = self.last_setpoint.pos_w_m if self.last_setpoint is not None else s.pos_w_m
         # start from where the vehicle is if the last reference is far from it (e.g. after a failsafe)
@@ -649,7 +912,7 @@ class Navigator:
         up = goal[2] > start[2]
         v_z = vz if vz is not None else self.params.get("MPC_Z_V_AUTO_UP" if up else "MPC_Z_V_AUTO_DN")
         traj = tj.MinJerkMove.between(start, goal, self.cruise_speed, self.params.get("MPC_ACC_HOR"), v_z)
-        return Move(traj, s.t_us, yaw)
+        return Move(traj, s.t_us, yaw, yaw_move=self.yaw_move(s, yaw))
 
     def make_trajectory(self, s: NavState, kind: float, size: float, rate: float, p4: float, duration: float):
         start = s.pos_w_m
@@ -660,6 +923,19 @@ class Navigator:
             return tj.circle(start, size, rate, duration)
         length = size if size > 0 else rate * duration
         return tj.line_from_heading(start, p4, length, rate)
+
+    def make_contact_task(
+        self, s: NavState, force_n: float, slide_w_m: tuple[float, float], speed_m_s: float, retract: bool
+    ) -> ContactTask | str:
+        """The contact task on the plane in force (contact_plane), or on the surface below without one; the
+        reason (a string) if the plan is refused before the approach (plan_contact)."""
+        if self.contact_plane is None:
+            return ContactTask(self, s, force_n, slide_w_m, speed_m_s, retract)
+        plan = plan_contact(self.contact_plane, self.yaw_target(s), force_n, (*slide_w_m, 0.0), self.params,
+                            self.home_w()[2])  # fmt: skip
+        if isinstance(plan, str):
+            return plan
+        return PlaneContactTask(self, s, force_n, plan, self.contact_plane, speed_m_s, retract)
 
     # --- behaviour switches (called by the commander) ------------------------------------------------
     def set_behaviour(self, b: Behaviour) -> None:

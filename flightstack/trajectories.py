@@ -10,12 +10,15 @@ holds its end point.
   z = z0 + climb * t, started at the current position (the centre is r to the east, -y in NWU, of it).
 - Circle: the spiral with zero climb.
 - Line: straight segment of a given length along a NED heading at a speed, ramping in and out.
+- YawMove: minimum-jerk yaw change (yaw, rate, acceleration), for yaw setpoints with their feed-forward.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from protocol.frames import wrap_pi
 
 Vec3 = tuple[float, float, float]
 Sample = tuple[Vec3, Vec3, Vec3]
@@ -197,3 +200,36 @@ class FigureEight:
         vel = (a * c1 * thd, 2 * b * c2 * thd, 0.0)
         acc = (a * (c1 * thdd - s1 * thd * thd), 2 * b * (c2 * thdd - 2 * s2 * thd * thd), 0.0)
         return pos, vel, acc
+
+
+@dataclass(frozen=True)
+class YawMove:
+    """Minimum-jerk yaw change (rad, about +z up, NWU) from `start_rad` by `delta_rad` (the short way when
+    built by `between`) over `duration_s`: `sample(t_s) -> (yaw_rad wrapped to (-pi, pi], yaw_rate_rad_s,
+    yaw_acc_rad_s2)`, at rest at both ends; the acceleration is the attitude law's feed-forward psi_dd_d."""
+
+    start_rad: float
+    delta_rad: float
+    duration_s: float
+
+    @classmethod
+    def between(cls, start_rad: float, goal_rad: float, rate_max: float, acc_max: float, min_s: float = 0.0):
+        d = math.remainder(goal_rad - start_rad, 2.0 * math.pi)
+        return cls(start_rad, d, max(move_duration_s(abs(d), rate_max, acc_max), min_s) if d != 0.0 else 0.0)
+
+    @property
+    def end_rad(self) -> float:
+        return wrap_pi(self.start_rad + self.delta_rad)
+
+    def sample(self, t_s: float) -> tuple[float, float, float]:
+        T = self.duration_s
+        if T <= 0.0 or t_s >= T:
+            return self.end_rad, 0.0, 0.0
+        if t_s <= 0.0:
+            return wrap_pi(self.start_rad), 0.0, 0.0
+        u = t_s / T
+        s = u**3 * (10 - 15 * u + 6 * u * u)
+        sd = (30 * u * u - 60 * u**3 + 30 * u**4) / T
+        sdd = (60 * u - 180 * u * u + 120 * u**3) / (T * T)
+        d = self.delta_rad
+        return wrap_pi(self.start_rad + s * d), sd * d, sdd * d

@@ -31,7 +31,35 @@ sys.path.insert(0, str(ROOT))
 from protocol import ids  # noqa: E402
 from protocol.exitcodes import ExitCode  # noqa: E402
 
-SCENARIOS = ("hover", "paper-sim1", "paper-sim2", "paper-sim3")
+# The contact scenarios of issue 22: a mission (ground/missions/) flown from time 0 with its world (the contact
+# plane of the simulator, --sim-set) and parameters; options given after them (--sim-set, --param, --duration)
+# override them. (mission, sim-sets, params, duration s)
+MISSION_SCENARIOS = {
+    # a vertical wall 1 m north of home (outward normal -x, south): approach, hold 5 N 10 s, slide 1 m east, retract
+    "wall-push": ("ground/missions/wall_push.plan",
+                  ["contact.plane_point_w_m=[1.0, 0.0, 0.0]", "contact.plane_normal_w=[-1.0, 0.0, 0.0]"],
+                  ["AM_ENGAGE_T=10", "AM_ENGAGE_TOUT=30"], 60.0),
+    # a plane inclined 30 deg, rising toward the north through (1, 0, 1) m NWU: the same task on it
+    "incline-push": ("ground/missions/incline_push.plan",
+                     ["contact.plane_point_w_m=[1.0, 0.0, 1.0]", "contact.plane_normal_w=[-0.5, 0.0, 0.8660254]"],
+                     ["AM_ENGAGE_T=10", "AM_ENGAGE_TOUT=30"], 60.0),
+}  # fmt: skip
+SCENARIOS = ("hover", "paper-sim1", "paper-sim2", "paper-sim3", *MISSION_SCENARIOS)
+
+
+def apply_mission_scenario(args: argparse.Namespace) -> None:
+    """A contact scenario (MISSION_SCENARIOS) becomes its mission, simulator sets, parameters and duration;
+    `args.scenario` is then None for the processes and `args.scenario_name` keeps the name for run.json."""
+    args.scenario_name = args.scenario
+    if args.scenario not in MISSION_SCENARIOS:
+        return
+    mission, sim_sets, params, duration = MISSION_SCENARIOS[args.scenario]
+    args.mission = str(ROOT / mission)
+    args.sim_set = [*sim_sets, *(args.sim_set or [])]
+    args.param = [*params, *(args.param or [])]
+    if args.duration is None:
+        args.duration = duration
+    args.scenario = None
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -85,6 +113,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                          "them). Lockstep alternates strictly, so one core loses no parallelism and hands "
                          "over in a few us instead of a cross-core wake-up of tens of us (default auto)")
     args = ap.parse_args(argv)
+    apply_mission_scenario(args)
     try:
         args.cpu = pick_cpu(args.cpu, args.instance)
     except ValueError as exc:
@@ -303,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
 
     run = {
         "seed": args.seed,
-        "scenario": args.scenario,
+        "scenario": args.scenario_name,
         "mission": args.mission,
         "instance": n,
         "speed": args.speed,
@@ -340,7 +369,7 @@ def main(argv: list[str] | None = None) -> int:
     procs["flightstack"] = subprocess.Popen(fs_cmd, env=env, start_new_session=True, preexec_fn=setup)
     sysid = ids.vehicle_sysid(n)
     print(f"[start_sitl] instance {n}, system id {sysid}, speed {args.speed:g}, seed {args.seed}, "
-          f"scenario {args.scenario or '-'}, {f'CPU {args.cpu}' if args.cpu is not None else 'not pinned'}",
+          f"scenario {args.scenario_name or '-'}, {f'CPU {args.cpu}' if args.cpu is not None else 'not pinned'}",
           flush=True)
     print(f"[start_sitl] sim link      : {sim_link}", flush=True)
     if args.fs_gcs_urls:

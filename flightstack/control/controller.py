@@ -1,7 +1,8 @@
 """One control step in the order of paper-spec section 10, composed from the laws, over named records.
 
     measurement -> observer estimates (section 7) -> position NTSM (6) -> Eq.14 + tilt limit (8)
-    -> command filter (8) -> attitude NTSM (6) -> allocator with clipping (3) -> observer updates with the
+    -> command filter (8) -> attitude NTSM (6; psi_dd_d = the setpoint's yaw acceleration) -> allocator with
+    clipping (3) -> observer updates with the
     applied wrench -> admittance (9) -> IK (9) -> joint PID (9)
 
 `control_step` is that composition, compiled: the one production path of every tick (the scheduler, the
@@ -21,7 +22,7 @@ import math
 
 import numpy as np
 
-from flightstack.control.admittance import admittance_step
+from flightstack.control.admittance import admittance_step, push_direction_a
 from flightstack.control.allocator import allocate
 from flightstack.control.attitude import attitude_torques
 from flightstack.control.dob import dob_estimate, dob_init, dob_step, known_terms
@@ -141,7 +142,7 @@ def control_step(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
     out[O.errors + 4] = e4
     out[O.errors + 5] = e5
     u2, u3, u4 = attitude_torques(
-        model, phid, thd, psid, phcdd + nu3, thcdd + nu4, 0.0 + nu5, dctl[3], dctl[4], dctl[5]
+        model, phid, thd, psid, phcdd + nu3, thcdd + nu4, sp[S.yaw_acc_rad_s2] + nu5, dctl[3], dctl[4], dctl[5]
     )
     out[O.attitude_ref_rad] = phc
     out[O.attitude_ref_rad + 1] = thc
@@ -191,8 +192,10 @@ def control_step(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
                                        g[G.admittance : GE.admittance], Ts)  # fmt: skip
         x[X.adm] = dx
         x[X.adm + 1] = dxd
+        da_x, da_y = push_direction_a(sp[S.contact_normal_w], sp[S.contact_normal_w + 1],
+                                      sp[S.contact_normal_w + 2], phi, th, psi)  # fmt: skip
         q1t, q2t, qd1t, qd2t, nxc, nyc, clamped = ik_solve(
-            sp[S.tip_target_a_m] + dx, sp[S.tip_target_a_m + 1], dxd, 0.0, kik
+            sp[S.tip_target_a_m] + dx * da_x, sp[S.tip_target_a_m + 1] + dx * da_y, dxd * da_x, dxd * da_y, kik
         )
         bits |= (clamped << SAT_REACH) | (hit << SAT_ADM)
         out[O.tip_target_a_m] = nxc

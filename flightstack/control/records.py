@@ -35,12 +35,16 @@ SETPOINT = record("Setpoint", [
     ("acc_w_m_s2", 3, "m/s^2", "world NWU"),
     ("yaw_rad", 1, "rad", "about +z_W"),
     ("yaw_rate_rad_s", 1, "rad/s", "about +z_W"),
+    ("yaw_acc_rad_s2", 1, "rad/s^2", "about +z_W", "yaw acceleration feed-forward psi_dd_d (spec 6 u4)"),
     ("force_target_n", 1, "N", "", "normal force to press on the surface, >= 0"),
     ("arm_mode", 1, "", "", "ArmMode as a float"),
     ("q_target_rad", 2, "rad", "arm A"),
     ("qd_target_rad_s", 2, "rad/s", "arm A"),
     ("qdd_target_rad_s2", 2, "rad/s^2", "arm A"),
     ("tip_target_a_m", 2, "m", "arm A", "contact tip target P (x_A down, y_A forward)"),
+    ("contact_normal_w", 3, "", "world NWU",
+     "unit outward normal of the contact plane: the admittance offset goes along -normal, seen in A through "
+     "the measured attitude; (0, 0, 0): along x_A (down), the spec's"),
 ])  # fmt: skip
 
 LIMITS = record("SetpointLimits", [

@@ -31,7 +31,9 @@ class ArmMode(IntEnum):
 class Setpoint:
     """Reference of one tick. pos/vel/acc: world NWU (m, m/s, m/s^2); yaw about +z_W (rad, rad/s);
     force_target_n: normal force to press on the surface (N, >= 0); joint targets in rad, rad/s, rad/s^2;
-    tip_target_a_m: contact tip target P in arm frame A (x_A down, y_A forward), m.
+    tip_target_a_m: contact tip target P in arm frame A (x_A down, y_A forward), m; yaw_acc_rad_s2: the yaw
+    acceleration feed-forward (rad/s^2, about +z_W); contact_normal_w: unit outward normal of the contact plane
+    (world NWU), the admittance pushes along its opposite; (0, 0, 0) pushes along x_A as the spec does.
     Non-finite values are not allowed (the scheduler rejects the whole setpoint).
     A value object: build a new one for every change. The scheduler snapshots it (to_vector) when it accepts
     it, so changing an accepted object in place has no effect on the laws. (Not frozen: a frozen dataclass
@@ -42,12 +44,14 @@ class Setpoint:
     acc_w_m_s2: Vec3 = (0.0, 0.0, 0.0)
     yaw_rad: float = 0.0
     yaw_rate_rad_s: float = 0.0
+    yaw_acc_rad_s2: float = 0.0
     force_target_n: float = 0.0
     arm_mode: ArmMode = ArmMode.HOLD
     q_target_rad: Vec2 = (0.0, 0.0)
     qd_target_rad_s: Vec2 = (0.0, 0.0)
     qdd_target_rad_s2: Vec2 = (0.0, 0.0)
     tip_target_a_m: Vec2 = (0.25, 0.0)
+    contact_normal_w: Vec3 = (0.0, 0.0, 0.0)
 
     @staticmethod
     def from_vector(v: np.ndarray) -> Setpoint:
@@ -89,6 +93,8 @@ _GROUPS = (
     (S.qd_target_rad_s, 2, A.qd_max_rad_s, "qd_target_rad_s"),
     (S.qdd_target_rad_s2, 2, A.qdd_max_rad_s2, "qdd_target_rad_s2"),
     (S.tip_target_a_m, 2, A.tip_max_m, "tip_target_a_m"),
+    (S.yaw_acc_rad_s2, 1, -1, "yaw_acc_rad_s2"),
+    (S.contact_normal_w, 3, -1, "contact_normal_w"),
 )
 _N_ARM_MODES = len(ArmMode)
 
@@ -97,7 +103,7 @@ _N_ARM_MODES = len(ArmMode)
 def check_setpoint_vector(sp: np.ndarray, lim: np.ndarray) -> int:
     """0 if the setpoint vector (record SETPOINT) may reach the control laws, else 1 + the index of the first
     offending element. Rules: every value finite; |component| <= its limit; 0 <= force <= limit;
-    arm mode an integer ArmMode value."""
+    arm mode an integer ArmMode value; the contact normal (0, 0, 0) or of unit length within 1e-3."""
     for i in range(_NS):
         if not math.isfinite(sp[i]):
             return 1 + i
@@ -124,6 +130,11 @@ def check_setpoint_vector(sp: np.ndarray, lim: np.ndarray) -> int:
             return 1 + S.qdd_target_rad_s2 + j
         if abs(sp[S.tip_target_a_m + j]) > lim[A.tip_max_m]:
             return 1 + S.tip_target_a_m + j
+    n2 = 0.0
+    for j in range(3):
+        n2 += sp[S.contact_normal_w + j] * sp[S.contact_normal_w + j]
+    if n2 != 0.0 and abs(n2 - 1.0) > 2e-3:
+        return 1 + S.contact_normal_w
     return 0
 
 
@@ -134,6 +145,9 @@ def _reason(code: int, sp: np.ndarray, lim: np.ndarray) -> str:
         name, bound = "force_target_n", f"[0, {lim[A.force_max_n]:g}] N"
     elif i == S.arm_mode:
         name, bound = "arm_mode", f"one of {[m.value for m in ArmMode]}"
+    elif i == S.contact_normal_w and math.isfinite(v):
+        n = [float(x) for x in sp[S.contact_normal_w : S.contact_normal_w + 3]]
+        return f"setpoint field contact_normal_w = {n} is neither (0, 0, 0) nor a unit vector"
     else:
         name, bound = "?", ""
         for first, n, li, fname in _GROUPS:

@@ -102,6 +102,7 @@ class CommandService:
             M.MAV_CMD_AM_CONTACT_TASK: self.contact_task,
             M.MAV_CMD_AM_TRAJECTORY: self.trajectory,
             M.MAV_CMD_AM_CONTACT_RETRACT: self.contact_retract,
+            M.MAV_CMD_AM_SET_CONTACT_PLANE: self.contact_plane,
         }
         self.counts = {"accepted": 0, "refused": 0, "unsupported": 0}
         self._after_ack: list = []
@@ -322,12 +323,51 @@ class CommandService:
             M.AM_CONTACT_STATE_FAILED,
         ):
             return TEMP_REJECTED, "Contact task rejected: a contact task is running"
+        s = v.commander.s
+        if s is not None and v.navigator.contact_plane is not None and v.commander.armed:
+            plan = navmod.plan_contact(v.navigator.contact_plane, v.navigator.yaw_target(s), f, (sn, -se, 0.0),
+                                       v.params, v.navigator.home_w()[2])  # fmt: skip
+            if isinstance(plan, str):  # refused before the approach, with the reason
+                return DENIED, f"Contact task denied: {plan}"
         v.navigator.force_target_n = f
 
         def factory(nav, s):
-            return navmod.ContactTask(nav, s, f, (sn, -se), speed, bool(retract))
+            task = nav.make_contact_task(s, f, (sn, -se), speed, bool(retract))
+            if isinstance(task, str):  # (checked above; the vehicle moved in between) hold instead
+                nav.outbox.text(navmod.SEV_WARNING, f"Contact task refused: {task}")
+                return navmod.Hold(s.pos_w_m, nav.yaw_target(s))
+            return task
 
         return v.commander.start_behaviour(FlightMode.CONTACT, factory, "Contact task")
+
+    def contact_plane(self, c: Cmd, link):
+        """MAV_CMD_AM_SET_CONTACT_PLANE: the plane of the next contact tasks (normal and point, local NED),
+        or param4 = 1 to clear it. Refused if the arm cannot push along the normal (at the force target)."""
+        v = self.v
+        p = c.p
+        clear = _finite(0.0 if math.isnan(p[3]) else p[3], "clear", 0, 1)
+        if clear not in (0.0, 1.0):
+            raise BadParamError("clear must be 0 or 1")
+        if clear == 1.0:
+            v.navigator.contact_plane = None
+            return ACCEPTED, None
+        if v.navigator.contact_task() is not None and v.navigator.contact_state() not in (
+            M.AM_CONTACT_STATE_DONE,
+            M.AM_CONTACT_STATE_FAILED,
+        ):
+            return TEMP_REJECTED, "Contact plane rejected: a contact task is running"
+        try:
+            plane = navmod.ContactPlane.from_ned((p[0], p[1], p[2]), (p[4], p[5], p[6]))
+        except ValueError as exc:
+            raise BadParamError(str(exc)) from None
+        s = v.commander.s
+        yaw = v.navigator.yaw_target(s) if s is not None else 0.0
+        plan = navmod.plan_contact(plane, yaw, v.navigator.force_target_n, (0.0, 0.0, 0.0), v.params,
+                                   v.navigator.home_w()[2])  # fmt: skip
+        if isinstance(plan, str):
+            return DENIED, f"Contact plane denied: {plan}"
+        v.navigator.contact_plane = plane
+        return ACCEPTED, None
 
     def trajectory(self, c: Cmd, link):
         v = self.v

@@ -78,6 +78,16 @@ def validate_item(it: MissionItem, params) -> tuple[int, str | None]:
             return M.MAV_MISSION_INVALID_PARAM4, "slide speed outside [0, 2] m/s"
         if it.x not in (0, 1):
             return M.MAV_MISSION_INVALID_PARAM5_X, "retract must be 0 or 1"
+    if c == M.MAV_CMD_AM_SET_CONTACT_PLANE:
+        if it.param4 not in (0.0, 1.0):
+            return M.MAV_MISSION_INVALID_PARAM4, "clear must be 0 or 1"
+        if it.param4 == 0.0:
+            if it.frame not in navmod.LOCAL_FRAMES:
+                return M.MAV_MISSION_UNSUPPORTED_FRAME, "a contact plane's point is local NED (MAV_FRAME_LOCAL_NED)"
+            try:
+                navmod.ContactPlane.from_ned((it.param1, it.param2, it.param3), (it.x * 1e-4, it.y * 1e-4, it.z))
+            except ValueError as exc:
+                return M.MAV_MISSION_INVALID_PARAM1, str(exc)
     if c == M.MAV_CMD_AM_TRAJECTORY:
         if it.param1 not in (0.0, 1.0, 2.0):
             return M.MAV_MISSION_INVALID_PARAM1, "trajectory type must be 0, 1 or 2"

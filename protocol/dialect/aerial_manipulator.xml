@@ -79,6 +79,16 @@
         <param index="6">Empty.</param>
         <param index="7">Empty.</param>
       </entry>
+      <entry value="39104" name="MAV_CMD_AM_SET_CONTACT_PLANE" hasLocation="false" isDestination="false">
+        <description>Set the contact plane of the next contact tasks (a plane of any pose: floor, wall, ceiling, incline): the task approaches along its normal, turns so that the arm's plane contains the normal, pushes into it. Refused (with the reason) if the arm cannot push along the normal. Param4 = 1 clears it: contact tasks approach the surface below again. In a mission item (MISSION_ITEM_INT, frame MAV_FRAME_LOCAL_NED) x, y are the point's north, east in m * 1e4.</description>
+        <param index="1" label="Normal North">Outward normal of the plane (towards the vehicle), north component (local NED; normalised on board).</param>
+        <param index="2" label="Normal East">Outward normal, east component.</param>
+        <param index="3" label="Normal Down">Outward normal, down component (-1 for a floor, +1 for a ceiling).</param>
+        <param index="4" label="Clear" minValue="0" maxValue="1" increment="1">0: set the plane; 1: clear it (the other params are ignored).</param>
+        <param index="5" label="Point North" units="m">A point on the plane where the tip touches it, north (local NED).</param>
+        <param index="6" label="Point East" units="m">The point, east (local NED).</param>
+        <param index="7" label="Point Down" units="m">The point, down (local NED).</param>
+      </entry>
     </enum>
   </enums>
   <messages>
