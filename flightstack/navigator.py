@@ -511,8 +511,9 @@ def plan_contact(
     """The plan of a contact task on `plane`, or the reason it is refused (a string): the arm cannot push
     along the normal (joint limits ARM_Q1_MAX/ARM_Q2_MAX or the reach IK_REACH (L1 + L2) over the push range
     PUSH_RANGE_M), the vehicle would be below the ground (ground_z_m + 0.25 m at the CoM), or the force cannot
-    be held (thrust vector beyond the tilt limit POS_TILT_MAX, a rotor beyond ROTOR_MARGIN of its thrust at
-    MIX_W_MAX with the torque of the force at the tip). World NWU, m, N, rad."""
+    be held (thrust vector beyond the tilt limit POS_TILT_MAX; the rotor thrusts that the torques of the tip
+    force and of the slide's friction (AM_FRICTION) ask beyond ROTOR_MARGIN of their room to MIX_W_MIN and
+    MIX_W_MAX). World NWU, m, N, rad."""
     n = plane.normal_w
     yaw = plane_yaw(n, yaw_now_rad)
     d_a = push_direction_level_a(n)
@@ -548,26 +549,42 @@ def plan_contact(
                 f"(at least 0.25 m)")  # fmt: skip
     dn = sum(slide_w_m[i] * n[i] for i in range(3))
     slide = tuple(slide_w_m[i] - dn * n[i] for i in range(3))
-    # the force: thrust U = m g e_z - F n holds the weight and the reaction F n of the surface on the tip
+    # the force: the surface pushes the tip with F n, and while sliding with the friction -mu F t (t the slide's
+    # unit direction, mu = AM_FRICTION); the thrust U = m g e_z - F n + mu F t holds both and the weight
     gv = gains_vector(p)
     m = gv[GAINS.at.model + MODEL_GAINS.at.mass_kg]
     g = gv[GAINS.at.model + MODEL_GAINS.at.g_m_s2]
-    U = (-force_n * n[0], -force_n * n[1], m * g - force_n * n[2])
+    ls = math.sqrt(sum(v * v for v in slide))
+    t_dir = tuple(v / ls for v in slide) if ls > 1e-9 else (0.0, 0.0, 0.0)
+    mu = p.get("AM_FRICTION")
+    f_env = tuple(force_n * n[i] - mu * force_n * t_dir[i] for i in range(3))  # on the tip, NWU
+    U = (-f_env[0], -f_env[1], m * g - f_env[2])
     tilt = math.degrees(math.atan2(math.hypot(U[0], U[1]), U[2]))
     tilt_max = p.get("POS_TILT_MAX")
     if U[2] <= 0.0 or tilt > tilt_max:
         return (f"a force of {force_n:g} N cannot be held: the thrust would tilt {tilt:.1f} deg, beyond "
                 f"POS_TILT_MAX {tilt_max:g} deg")  # fmt: skip
     u1 = math.sqrt(U[0] ** 2 + U[1] ** 2 + U[2] ** 2)
-    # torque of the tip force about the CoM (body axes, level, the vehicle tilted along x_B by `tilt`)
-    f_b = (-force_n * math.hypot(n[0], n[1]), 0.0, force_n * n[2])  # F n in B at the plane's heading (x_B, z_B)
-    tau_pitch = bz * f_b[0] - bx * f_b[2]  # (r x F)_y
+    # torque of the tip force about the CoM in B (level, at the plan's heading): r_B x F_B
+    fb = (c * f_env[0] + s * f_env[1], -s * f_env[0] + c * f_env[1], f_env[2])
+    tau = (-bz * fb[1], bz * fb[0] - bx * fb[2], bx * fb[1])
+    # rotor thrusts T0 +- share (the roll, pitch and yaw shares, the worst rotor of the X mixer, spec 3: lever
+    # MIX_D / sqrt 2 about x_B and y_B, drag torque MIX_CM / MIX_CF per newton): T0 + share within ROTOR_MARGIN
+    # of T_max (MIX_W_MAX), share within ROTOR_MARGIN of the room T0 - T_min down to MIX_W_MIN
     arm_l = p.get("MIX_D") / math.sqrt(2.0)
-    t_max = p.get("MIX_CF") * p.get("MIX_W_MAX") ** 2
-    t_rotor = u1 / 4.0 + abs(tau_pitch) / (4.0 * arm_l)
-    if t_rotor > ROTOR_MARGIN * t_max:
-        return (f"a force of {force_n:g} N cannot be held: a rotor would need {t_rotor:.2f} N, beyond "
-                f"{ROTOR_MARGIN:.0%} of its {t_max:.2f} N")  # fmt: skip
+    cf = p.get("MIX_CF")
+    t_max, t_min = cf * p.get("MIX_W_MAX") ** 2, cf * p.get("MIX_W_MIN") ** 2
+    t0 = u1 / 4.0
+    share = (abs(tau[0]) + abs(tau[1])) / (4.0 * arm_l) + abs(tau[2]) * cf / (4.0 * p.get("MIX_CM"))
+    torques = f"the torques of the tip force ({tau[0]:.2f}, {tau[1]:.2f}, {tau[2]:.2f}) N m about x_B, y_B, z_B"
+    if ls > 1e-9 and abs(tau[2]) > 1e-6:
+        torques += f" (z_B: the slide's friction, AM_FRICTION {mu:g})"
+    if t0 + share > ROTOR_MARGIN * t_max:
+        return (f"a force of {force_n:g} N cannot be held: a rotor would need {t0 + share:.2f} N, beyond "
+                f"{ROTOR_MARGIN:.0%} of its {t_max:.2f} N ({torques})")  # fmt: skip
+    if share > ROTOR_MARGIN * (t0 - t_min):
+        return (f"a force of {force_n:g} N cannot be held: {torques} ask {share:.2f} N of a rotor's thrust "
+                f"{t0:.2f} N, beyond {ROTOR_MARGIN:.0%} of its room {t0 - t_min:.2f} N to MIX_W_MIN")  # fmt: skip
     return ContactPlan(yaw, d_a, tip, q, tip_w, start, contact, slide, U)
 
 

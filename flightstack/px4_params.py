@@ -100,6 +100,7 @@ PX4_PARAMS: tuple[ParamDef, ...] = (
     _f("AM_LOST_T", 0.5, 0.01, 10.0, "s", "Contact lost this long while sliding: task fails"),
     _f("AM_RETRACT_H", 0.5, 0.0, 10.0, "m", "Climb above the contact height when retracting"),
     _f("AM_APPR_DIST", 0.3, 0.05, 5.0, "m", "Contact plane: tip-to-plane distance of the slow approach"),
+    _f("AM_FRICTION", 0.3, 0.0, 2.0, "", "Expected friction coefficient of contact planes (task refusals)"),
     _f("MPC_YAWRAUTO_MAX", 45.0, 1.0, 360.0, "deg/s", "Yaw rate of generated yaw changes (PX4 45 deg/s)"),
 )
 

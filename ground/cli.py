@@ -307,8 +307,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = add(
         "contact",
         "contact task: approach the surface, engage at a force, slide, retract",
-        "The contact task (MAV_CMD_AM_CONTACT_TASK): the vehicle approaches the surface below, engages "
-        "at the force target, slides along a direction for a distance holding the force, and retracts.",
+        "The contact task (MAV_CMD_AM_CONTACT_TASK): the vehicle approaches the surface below (or the plane "
+        "set by `contact plane` or --normal/--point: a wall, a ceiling, an incline), engages at the force "
+        "target, slides along a direction for a distance holding the force, and retracts.",
     )
     csub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
     c = csub.add_parser(
@@ -343,6 +344,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="slide speed, m/s (default 0: the vehicle's AM_SLIDE_SPEED)",
     )
     c.add_argument("--stay", action="store_true", help="stay in contact after the slide (no retract)")
+    _plane_args(c, "the plane of this task (sent first, MAV_CMD_AM_SET_CONTACT_PLANE; default: the plane in "
+                   "force, else the surface below)")  # fmt: skip
+    c = csub.add_parser(
+        "plane",
+        help="set (or --clear) the contact plane of the next tasks: a wall, a ceiling, an incline",
+        description="Set the plane of the next contact tasks (MAV_CMD_AM_SET_CONTACT_PLANE): its outward "
+        "normal (towards the vehicle) and a point on it where the tip is to touch, local NED. A task then "
+        "approaches along the normal, turns so that the arm's plane contains it, pushes into the plane and "
+        "slides along it. The vehicle refuses a plane the arm cannot push into (joint limits, reach, the "
+        "ground) and a task whose force it cannot hold (tilt, rotor thrust), with the reason. --clear: "
+        "tasks approach the surface below again.",
+        parents=[common],
+        formatter_class=_Formatter,
+    )
+    _plane_args(c, "the plane")
+    c.add_argument("--clear", action="store_true", help="clear the plane (tasks approach the surface below)")
     c = csub.add_parser(
         "engage",
         help="approach and engage at a force, stay in contact",
@@ -354,6 +371,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument(
         "--force", type=_nonneg, metavar="N", help="force target, newtons (default: current target)"
     )
+    _plane_args(c, "the plane of this task (sent first)")
     csub.add_parser(
         "retract",
         help="leave contact now and climb to the approach height",
@@ -685,12 +703,28 @@ def _prepare(args):
             raise CommandError(Outcome.BAD_FILE, f"{args.file}: cannot read: {e}") from None
         except commands.ParamFileError as e:
             raise CommandError(Outcome.BAD_FILE, f"{e} (nothing set)") from None
+    if args.command == "contact" and args.action in ("task", "engage", "plane"):
+        if getattr(args, "clear", False) and args.normal is not None:
+            raise CommandError(Outcome.BAD_ARGS, "give either --clear or --normal/--point")
+        if (args.normal is None) != (args.point is None) or (args.action == "plane" and args.normal is None
+                                                             and not args.clear):  # fmt: skip
+            raise CommandError(Outcome.BAD_ARGS, "--normal and --point go together")
+        if args.normal is not None and math.hypot(*args.normal) < 1e-6:
+            raise CommandError(Outcome.BAD_ARGS, "--normal must not be (0, 0, 0)")
     if args.command == "contact" and args.action == "task":
         if (args.direction is None) != (args.distance is None):
             raise CommandError(Outcome.BAD_ARGS, "--direction and --distance go together")
         if args.direction is not None and (args.north or args.east):
             raise CommandError(Outcome.BAD_ARGS, "give either --north/--east or --direction/--distance")
     return None
+
+
+def _plane_args(c, what: str) -> None:
+    c.add_argument("--normal", type=_finite, nargs=3, metavar=("N", "E", "D"),
+                   help=f"{what}: outward normal (towards the vehicle), local NED, unit-less (normalised on "
+                        "board); e.g. -1 0 0 for a wall to the north, 0 0 -1 for a floor")  # fmt: skip
+    c.add_argument("--point", type=_finite, nargs=3, metavar=("N", "E", "D"),
+                   help=f"{what}: the point of the plane the tip touches, local NED, metres")  # fmt: skip
 
 
 def _run(args, ctx: Context, prepared, rep: Reporter) -> tuple[Result, str | None]:
@@ -726,6 +760,10 @@ def _run(args, ctx: Context, prepared, rep: Reporter) -> tuple[Result, str | Non
     if cmd == "contact":
         if args.action == "retract":
             return commands.contact_retract(ctx), None
+        if args.action == "plane":
+            return commands.set_contact_plane(ctx, None if args.clear else args.normal, args.point), None
+        if args.normal is not None:
+            commands.set_contact_plane(ctx, args.normal, args.point)
         if args.action == "engage":
             return commands.contact_task(
                 ctx, args.force, 0.0, 0.0, 0.0, retract=False, engage_only=True

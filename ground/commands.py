@@ -659,6 +659,23 @@ def contact_task(
     return ok(f"{what}: slid {st['slid_m']:.3f} m at {data['force_target_n'] or 0:g} N", **data)
 
 
+def set_contact_plane(
+    ctx: Context, normal_ned: tuple[float, float, float] | None, point_ned_m: tuple[float, float, float] | None
+) -> Result:
+    """MAV_CMD_AM_SET_CONTACT_PLANE: the plane of the next contact tasks, its outward normal (towards the
+    vehicle) and a point on it in local NED (m); both None clear it (tasks approach the surface below). The
+    vehicle refuses a plane the arm cannot push into, with the reason (DENIED)."""
+    if normal_ned is None:
+        send_command(ctx, dialect.MAV_CMD_AM_SET_CONTACT_PLANE, (0, 0, 0, 1, 0, 0, 0), what="contact plane clear")
+        return ok("contact plane cleared (contact tasks approach the surface below)")
+    if point_ned_m is None:
+        raise CommandError(Outcome.BAD_ARGS, "a contact plane needs --point with --normal")
+    if math.hypot(*normal_ned) < 1e-6:
+        raise CommandError(Outcome.BAD_ARGS, "the plane's normal must not be zero")
+    send_command(ctx, dialect.MAV_CMD_AM_SET_CONTACT_PLANE, (*normal_ned, 0, *point_ned_m), what="contact plane")
+    return ok("contact plane set", normal_ned=list(normal_ned), point_ned_m=list(point_ned_m))
+
+
 def contact_retract(ctx: Context) -> Result:
     v = ctx.vehicle
     send_command(ctx, dialect.MAV_CMD_AM_CONTACT_RETRACT, (), what="contact retract")

@@ -123,13 +123,23 @@ def test_plane_from_ned_normalises_and_converts():
             nv.ContactPlane.from_ned(n, pt)
 
 
+def test_a_wall_slide_fits_with_less_friction():
+    p = ParamStore()
+    assert p.set("AM_FRICTION", 0.1) is None
+    plan = nv.plan_contact(nv.ContactPlane((1.0, 0.0, 1.5), (-1.0, 0.0, 0.0)), 0.0, 5.0, (0.0, -1.0, 0.0), p, 0.0)
+    assert not isinstance(plan, str), plan
+    assert plan.thrust_w_n == pytest.approx((5.0, -0.5, 2.4 * 9.81))  # the friction 0.5 N held too
+
+
 def test_plan_of_a_wall_to_the_east():
     """Outward normal +y_W (west): heading -pi/2 (east), push forward (0, 1) in A, tip P = (0, 0.25) (the
     nominal 0.25 m turned forward); the tip is 0.25 m ahead of the CoM and 0.05 m under it (the mount),
     so the CoM touches at the point - (0, -0.25, -0.05) and starts AM_APPR_DIST = 0.3 m further out;
-    the slide (2, 0.5, 0) loses its normal part; U = (0, -5, m g)."""
+    the slide (2, 0.5, 0) loses its normal part; without friction (AM_FRICTION 0) U = (0, -5, m g)."""
     pl = nv.ContactPlane((0.0, -1.0, 1.5), (0.0, 1.0, 0.0))
-    plan = nv.plan_contact(pl, 0.4, 5.0, (2.0, 0.5, 0.0), P, 0.0)
+    p = ParamStore()
+    assert p.set("AM_FRICTION", 0.0) is None
+    plan = nv.plan_contact(pl, 0.4, 5.0, (2.0, 0.5, 0.0), p, 0.0)
     assert not isinstance(plan, str)
     assert plan.yaw_rad == pytest.approx(-math.pi / 2)
     assert plan.push_a == pytest.approx((0.0, 1.0))
@@ -164,11 +174,14 @@ def test_plan_of_a_30_degree_incline():
         (nv.ContactPlane((0.0, 0.0, -0.2), (0.0, 0.0, 1.0)), 5.0, {}, "the vehicle would be 0.10 m above the ground"),
         (nv.ContactPlane((1.0, 0.0, 1.5), (-1.0, 0.0, 0.0)), 20.0, {}, "the thrust would tilt 40.3 deg"),
         (nv.ContactPlane((1.0, 0.0, 1.5), (-1.0, 0.0, 0.0)), 5.0, {"MIX_W_MAX": 700.0}, "a rotor would need 6.34 N"),
+        # sliding 1 m along a wall at 5 N with mu = 0.3: 0.25 m x 1.5 N = 0.375 N m of yaw torque
+        (nv.ContactPlane((1.0, 0.0, 1.5), (-1.0, 0.0, 0.0)), 5.0, {}, "0.38) N m about x_B, y_B, z_B (z_B: the slide"),
     ],
 )
 def test_plans_refused_with_the_reason(plane, force, params, reason):
     p = ParamStore()
     for k, v in params.items():
         assert p.set(k, v) is None
-    r = nv.plan_contact(plane, 0.0, force, (0.0, 0.0, 0.0), p, 0.0)
+    slide = (0.0, -1.0, 0.0) if "slide" in reason else (0.0, 0.0, 0.0)
+    r = nv.plan_contact(plane, 0.0, force, slide, p, 0.0)
     assert isinstance(r, str) and reason in r, r
