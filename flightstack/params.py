@@ -168,6 +168,7 @@ def _control_params() -> list[ParamDef]:
         _f("ADM_KD", 0.0, 0.0, 1e5, "N/m", "Admittance stiffness K_d (0: integral force action)"),
         _f("ADM_DX_MAX", 0.2, 0.0, 1.0, "m", "Limit of the admittance offset |dx| (anti-windup)"),
         _f("ADM_F_MAX", 20.0, 0.0, 200.0, "N", "Largest accepted contact-force target"),
+        _i("ADM_F_FF", 1, 0, 1, "", "1: feed the measured force on a contact plane forward (position law, observers)"),
         _f("IK_L1", 0.20, 0.01, 2.0, "m", "Link 1 length known to the IK"),
         _f("IK_L2", 0.15, 0.01, 2.0, "m", "Link 2 length known to the IK"),
         _f("IK_REACH", 0.98, 0.5, 1.0, "", "Reach clamp as a fraction of L1 + L2"),

@@ -42,9 +42,9 @@ MISSION_SCENARIOS = {
                   ["contact.plane_point_w_m=[1.0, 0.0, 0.0]", "contact.plane_normal_w=[-1.0, 0.0, 0.0]",
                    "contact.friction_coeff=0.1"],
                   ["AM_ENGAGE_T=10", "AM_ENGAGE_TOUT=30", "AM_FRICTION=0.1"], 50.0),
-    # a plane inclined 30 deg, rising toward the north through (1, 0, 1) m NWU: the same task on it
+    # a plane inclined 30 deg, rising toward the north through (1.5, 0, 0.3) m NWU (0.57 m below home): the same task
     "incline-push": ("ground/missions/incline_push.plan",
-                     ["contact.plane_point_w_m=[1.0, 0.0, 1.0]", "contact.plane_normal_w=[-0.5, 0.0, 0.8660254]"],
+                     ["contact.plane_point_w_m=[1.5, 0.0, 0.3]", "contact.plane_normal_w=[-0.5, 0.0, 0.8660254]"],
                      ["AM_ENGAGE_T=10", "AM_ENGAGE_TOUT=30"], 60.0),
 }  # fmt: skip
 SCENARIOS = ("hover", "paper-sim1", "paper-sim2", "paper-sim3", *MISSION_SCENARIOS)

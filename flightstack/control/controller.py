@@ -32,6 +32,7 @@ from flightstack.control.joint_pid import joint_pid_step
 from flightstack.control.ntsm import ntsm_law
 from flightstack.control.position import command_filter_step, thrust_attitude, translational_force
 from flightstack.control.records import (
+    ADMITTANCE_GAINS,
     DOB_GAINS,
     GAINS,
     IK_GAINS,
@@ -56,7 +57,7 @@ from protocol.jitcache import njit, refresh_stale_caches
 
 G, GE = GAINS.at, GAINS.end
 M, S, X, O, OE = MEAS.at, SETPOINT.at, STATE.at, OUT.at, OUT.end
-MG, PG, DG, IG = MODEL_GAINS.at, POSITION_GAINS.at, DOB_GAINS.at, IK_GAINS.at
+MG, PG, DG, IG, AG = MODEL_GAINS.at, POSITION_GAINS.at, DOB_GAINS.at, IK_GAINS.at, ADMITTANCE_GAINS.at
 _NTSM_N = NTSM_GAINS.size
 _NX = STATE.size
 _CONTACT = int(ArmMode.CONTACT)
@@ -99,6 +100,14 @@ def control_step(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
         dctl[i] = dh * g[G.dob + DG.enabled + i]
     x[X.dob_init] = 1.0
 
+    # --- the measured contact force on a plane (not in the spec): F_n n_W, fed forward and known to the
+    # observers (ADM_F_FF), so that they estimate only the rest; none without a contact normal ---------------
+    mode = int(sp[S.arm_mode])
+    f_known = np.zeros(3)
+    if mode == _CONTACT and g[G.admittance + AG.f_ff] != 0.0:
+        for i in range(3):
+            f_known[i] = m[M.force_n] * sp[S.contact_normal_w + i]
+
     # --- position NTSM -> U (section 6) -------------------------------------------------------------
     U = np.empty(3)
     for i in range(3):
@@ -107,7 +116,7 @@ def control_step(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
         out[O.sliding_surfaces + i] = s
         out[O.errors + i] = e
         U[i] = translational_force(mass, sp[S.acc_w_m_s2 + i], nu, model[MG.drag_lin_n_s_m + i], m[M.vel_w_m_s + i],
-                                   dctl[i], grav if i == 2 else 0.0)  # fmt: skip
+                                   dctl[i] + f_known[i], grav if i == 2 else 0.0)  # fmt: skip
 
     # --- Eq.14 with floor and tilt limit, command filter (section 8) ----------------------------------
     u1x, u1y, u1z, u1, phi_d, th_d, pflags = thrust_attitude(
@@ -172,9 +181,9 @@ def control_step(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
     cpsi = math.cos(psi)
     spsi = math.sin(psi)
     uin = np.empty(6)
-    uin[0] = a1 * (cpsi * sth * cphi + spsi * sphi)
-    uin[1] = a1 * (spsi * sth * cphi - cpsi * sphi)
-    uin[2] = a1 * cth * cphi
+    uin[0] = a1 * (cpsi * sth * cphi + spsi * sphi) + f_known[0]
+    uin[1] = a1 * (spsi * sth * cphi - cpsi * sphi) + f_known[1]
+    uin[2] = a1 * cth * cphi + f_known[2]
     uin[3] = a2
     uin[4] = a3
     uin[5] = a4
@@ -183,7 +192,6 @@ def control_step(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
         x[X.dob_l + i] = dob_step(x[X.dob_l + i], g[G.dob + DG.K + i], out[O.dob_hat + i], uin[i], gn[i], Ts)
 
     # --- arm: admittance, IK, joint PID (section 9) -----------------------------------------------------
-    mode = int(sp[S.arm_mode])
     kik = g[G.ik : GE.ik]
     qdd_t1 = 0.0
     qdd_t2 = 0.0

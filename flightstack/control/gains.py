@@ -70,7 +70,7 @@ def _gain_sources() -> list[Source]:
     for f, p in (("cf", "MIX_CF"), ("cm", "MIX_CM"), ("d", "MIX_D"), ("w_min", "MIX_W_MIN"), ("w_max", "MIX_W_MAX"),
                  ("mode", "MIX_MODE")):  # fmt: skip
         s.append(_part(G.rotors, ROTOR_GAINS, f, p))
-    for f, p in (("Md", "ADM_MD"), ("Dd", "ADM_DD"), ("Kd", "ADM_KD"), ("dx_max", "ADM_DX_MAX")):
+    for f, p in (("Md", "ADM_MD"), ("Dd", "ADM_DD"), ("Kd", "ADM_KD"), ("dx_max", "ADM_DX_MAX"), ("f_ff", "ADM_F_FF")):
         s.append(_part(G.admittance, ADMITTANCE_GAINS, f, p))
     for f, p in (("L1", "IK_L1"), ("L2", "IK_L2"), ("reach", "IK_REACH"), ("elbow", "IK_ELBOW")):
         s.append(_part(G.ik, IK_GAINS, f, p))

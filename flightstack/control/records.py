@@ -102,6 +102,8 @@ ADMITTANCE_GAINS = record("AdmittanceGains", [
     ("Dd", 1, "N s/m", "", "virtual damping"),
     ("Kd", 1, "N/m", "", "virtual stiffness"),
     ("dx_max", 1, "m", "arm A x", "offset bound"),
+    ("f_ff", 1, "", "", "1.0: the measured normal force along the setpoint's contact normal is fed forward into "
+     "the position law and known to the observers (0: the observers alone)"),
 ])  # fmt: skip
 IK_GAINS = record("IkGains", [
     ("L1", 1, "m", "", "link 1"),
