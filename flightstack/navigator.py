@@ -938,6 +938,10 @@ class Navigator:
             return tj.Spiral(start, size, rate, p4, duration)
         if k == dialect.AM_TRAJECTORY_CIRCLE:
             return tj.circle(start, size, rate, duration)
+        if k == dialect.AM_TRAJECTORY_FIGURE_EIGHT:
+            if p4 > 0.0:  # a peak acceleration, m/s^2: the rate that gives it
+                return tj.FigureEight.for_peak_acc(start, size, p4, duration)
+            return tj.FigureEight(start, size, rate, duration)
         length = size if size > 0 else rate * duration
         return tj.line_from_heading(start, p4, length, rate)
 

@@ -246,7 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add(
         "track",
-        "fly an on-board trajectory (spiral, circle, line) for a duration",
+        "fly an on-board trajectory (spiral, circle, line, figure-eight) for a duration",
         "Fly a trajectory generated on board at 1 kHz (MAV_CMD_AM_TRAJECTORY), starting at the current "
         "position, and wait for its duration on the vehicle's clock.",
     )
@@ -287,6 +287,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="direction, degrees from north clockwise (NED yaw; default 0 = north)",
     )
     t.add_argument("--duration", type=_positive, metavar="S", help="duration, s (default length / speed)")
+    t = tadd("figure8", "horizontal figure-eight centred here: x = a sin(w t), y = (a/2) sin(2 w t)")
+    t.add_argument("--half-width", type=_positive, default=2.0, metavar="M", help="half width a, m (default 2)")
+    t.add_argument("--rate", type=_finite, default=0.0, metavar="RAD/S", help="angular rate w, rad/s")
+    t.add_argument("--peak-acc", type=_nonneg, default=0.0, metavar="M/S2",
+                   help="peak acceleration, m/s^2 (instead of --rate: the vehicle picks w; at most MPC_ACC_HOR)")
+    t.add_argument("--duration", type=_positive, default=60.0, metavar="S", help="duration, s (default 60)")
 
     p = add(
         "force",
@@ -751,6 +757,10 @@ def _run(args, ctx: Context, prepared, rep: Reporter) -> tuple[Result, str | Non
             r = commands.track(ctx, "spiral", args.radius, args.rate, args.climb, args.duration)
         elif args.shape == "circle":
             r = commands.track(ctx, "circle", args.radius, args.rate, 0.0, args.duration)
+        elif args.shape == "figure8":
+            if (args.rate == 0.0) == (args.peak_acc == 0.0):
+                raise CommandError(Outcome.BAD_ARGS, "give one of --rate and --peak-acc")
+            r = commands.track(ctx, "figure8", args.half_width, args.rate, args.peak_acc, args.duration)
         else:
             duration = args.duration if args.duration is not None else args.length / args.speed
             r = commands.track(ctx, "line", args.length, args.speed, math.radians(args.heading), duration)

@@ -423,6 +423,7 @@ TRAJECTORY_TYPES = {
     "spiral": dialect.AM_TRAJECTORY_SPIRAL,
     "circle": dialect.AM_TRAJECTORY_CIRCLE,
     "line": dialect.AM_TRAJECTORY_LINE,
+    "figure8": dialect.AM_TRAJECTORY_FIGURE_EIGHT,
 }
 
 
@@ -430,7 +431,8 @@ def track(ctx: Context, kind: str, size_m: float, rate: float, third: float, dur
     """MAV_CMD_AM_TRAJECTORY; waits duration_s on the vehicle's clock, failing if it disarms.
 
     spiral: size_m radius, rate rad/s, third = climb m/s; circle: radius, rate rad/s; line: size_m length,
-    rate = speed m/s, third = heading rad (NED yaw).
+    rate = speed m/s, third = heading rad (NED yaw); figure8: size_m half width, rate rad/s, third = peak
+    acceleration m/s^2 (0: from the rate).
     """
     v = ctx.vehicle
     if kind not in TRAJECTORY_TYPES:

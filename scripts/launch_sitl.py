@@ -46,6 +46,8 @@ MISSION_SCENARIOS = {
     "incline-push": ("ground/missions/incline_push.plan",
                      ["contact.plane_point_w_m=[1.5, 0.0, 0.3]", "contact.plane_normal_w=[-0.5, 0.0, 0.8660254]"],
                      ["AM_ENGAGE_T=10", "AM_ENGAGE_TOUT=30"], 60.0),
+    # issue 22's aggressive flight: a figure-eight of half width 2 m at MPC_ACC_HOR (3 m/s^2) peak for 60 s, 2 m up
+    "figure-eight": ("ground/missions/figure_eight.plan", [], [], 80.0),
 }  # fmt: skip
 SCENARIOS = ("hover", "paper-sim1", "paper-sim2", "paper-sim3", *MISSION_SCENARIOS)
 

@@ -190,6 +190,8 @@ def control_step(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
     gn = known_terms(model, m[M.vel_w_m_s], m[M.vel_w_m_s + 1], m[M.vel_w_m_s + 2], phid, thd, psid)
     for i in range(6):
         x[X.dob_l + i] = dob_step(x[X.dob_l + i], g[G.dob + DG.K + i], out[O.dob_hat + i], uin[i], gn[i], Ts)
+    for i in range(3):  # reported: the whole external force the law cancels (observed + known), as without it
+        out[O.dob_hat + i] += f_known[i]
 
     # --- arm: admittance, IK, joint PID (section 9) -----------------------------------------------------
     kik = g[G.ik : GE.ik]

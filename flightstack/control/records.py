@@ -154,7 +154,9 @@ OUT = record("ControllerOutput", [
     ("joint_qdd_cmd_rad_s2", 2, "rad/s^2", "arm A", "joint acceleration commands"),
     ("sliding_surfaces", 6, "m, rad", "NWU / ZYX", "s of x, y, z, roll, pitch, yaw"),
     ("errors", 6, "m, rad", "NWU / ZYX", "tracking errors e = r - y"),
-    ("dob_hat", 6, "N, N m", "world NWU / ZYX", "observer estimates f_hat, tau_hat, whether enabled or not"),
+    ("dob_hat", 6, "N, N m", "world NWU / ZYX",
+     "observer estimates f_hat, tau_hat, whether enabled or not (f_hat with the measured contact force the law "
+     "feeds forward, ADM_F_FF, added: the whole external force)"),
     ("wrench_applied", 4, "N, N m", "body FLU", "u1..u4 after rotor clipping"),
     ("wrench_cmd", 4, "N, N m", "body FLU", "u1..u4 before clipping"),
     ("thrust_vector_w_n", 3, "N", "world NWU", "U after the floor and the tilt limit"),

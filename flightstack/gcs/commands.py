@@ -372,9 +372,9 @@ class CommandService:
     def trajectory(self, c: Cmd, link):
         v = self.v
         p = c.p
-        kind = _finite(p[0], "type", 0, 2)
+        kind = _finite(p[0], "type", 0, 3)
         if kind != int(kind):
-            raise BadParamError("type must be 0 (spiral), 1 (circle) or 2 (line)")
+            raise BadParamError("type must be 0 (spiral), 1 (circle), 2 (line) or 3 (figure-eight)")
         kind = int(kind)
         size = _finite(p[1], "radius/length", 0.0, 500.0)
         rate = _finite(p[2], "rate", -10.0, 10.0)
@@ -387,6 +387,20 @@ class CommandService:
                 raise BadParamError(f"speed {abs(size * rate):.1f} m/s above MPC_XY_VEL_MAX")
             if kind == M.AM_TRAJECTORY_SPIRAL and abs(p4) > v.params.get("MPC_Z_V_AUTO_UP"):
                 raise BadParamError("climb rate above MPC_Z_V_AUTO_UP")
+        elif kind == M.AM_TRAJECTORY_FIGURE_EIGHT:
+            if size <= 0 or dur <= 0:
+                raise BadParamError("figure-eight needs a half width > 0 and a duration > 0")
+            if p4 < 0 or p4 > v.params.get("MPC_ACC_HOR"):
+                raise BadParamError(f"figure-eight peak acceleration {p4:g} outside [0, MPC_ACC_HOR]")
+            if p4 == 0.0 and rate == 0.0:
+                raise BadParamError("figure-eight needs a rate or a peak acceleration")
+            f8 = navmod.tj.FigureEight((0.0, 0.0, 0.0), size, rate, dur) if p4 == 0.0 else \
+                navmod.tj.FigureEight.for_peak_acc((0.0, 0.0, 0.0), size, p4, dur)
+            w = abs(f8.rate_rad_s)
+            if size * w * math.sqrt(2.0) > v.params.get("MPC_XY_VEL_MAX"):  # peak speed a w sqrt(2) (at the centre)
+                raise BadParamError(f"figure-eight speed {size * w * math.sqrt(2.0):.1f} m/s above MPC_XY_VEL_MAX")
+            if 2.2 * size * w * w > 1.05 * v.params.get("MPC_ACC_HOR") and p4 == 0.0:
+                raise BadParamError(f"figure-eight acceleration {2.2 * size * w * w:.1f} m/s^2 above MPC_ACC_HOR")
         else:
             if rate <= 0 or rate > v.params.get("MPC_XY_VEL_MAX"):
                 raise BadParamError("line speed must be in (0, MPC_XY_VEL_MAX]")

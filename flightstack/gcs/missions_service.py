@@ -89,8 +89,8 @@ def validate_item(it: MissionItem, params) -> tuple[int, str | None]:
             except ValueError as exc:
                 return M.MAV_MISSION_INVALID_PARAM1, str(exc)
     if c == M.MAV_CMD_AM_TRAJECTORY:
-        if it.param1 not in (0.0, 1.0, 2.0):
-            return M.MAV_MISSION_INVALID_PARAM1, "trajectory type must be 0, 1 or 2"
+        if it.param1 not in (0.0, 1.0, 2.0, 3.0):
+            return M.MAV_MISSION_INVALID_PARAM1, "trajectory type must be 0, 1, 2 or 3"
         for k, val in ((2, it.param2), (3, it.param3), (4, it.param4)):
             if not math.isfinite(val):
                 return M.MAV_MISSION_INVALID_PARAM1 + k - 1, f"param{k} not finite"

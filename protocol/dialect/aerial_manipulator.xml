@@ -37,6 +37,7 @@
       <entry value="0" name="AM_TRAJECTORY_SPIRAL"><description>Paper spiral: x = r sin(w t), y = r cos(w t), z climbs at a rate.</description></entry>
       <entry value="1" name="AM_TRAJECTORY_CIRCLE"><description>Horizontal circle at constant altitude.</description></entry>
       <entry value="2" name="AM_TRAJECTORY_LINE"><description>Straight line at constant speed.</description></entry>
+      <entry value="3" name="AM_TRAJECTORY_FIGURE_EIGHT"><description>Horizontal figure-eight (lemniscate of Gerono) at constant altitude centred on the start: x = a sin(w t), y = (a/2) sin(2 w t).</description></entry>
     </enum>
     <enum name="MAV_CMD">
       <entry value="39100" name="MAV_CMD_AM_SET_FORCE_TARGET" hasLocation="false" isDestination="false">
@@ -62,9 +63,9 @@
       <entry value="39102" name="MAV_CMD_AM_TRAJECTORY" hasLocation="false" isDestination="false">
         <description>Fly a trajectory generated on board at 1 kHz, starting at the current position.</description>
         <param index="1" label="Type" enum="AM_TRAJECTORY_TYPE">Trajectory shape.</param>
-        <param index="2" label="Radius/Length" units="m">Spiral or circle radius; line length.</param>
-        <param index="3" label="Rate" units="rad/s">Angular rate (spiral, circle); line: speed in m/s.</param>
-        <param index="4" label="Climb" units="m/s">Vertical rate (spiral); heading in rad (line, NED yaw).</param>
+        <param index="2" label="Radius/Length" units="m">Spiral or circle radius; line length; figure-eight half width a.</param>
+        <param index="3" label="Rate" units="rad/s">Angular rate (spiral, circle, figure-eight); line: speed in m/s.</param>
+        <param index="4" label="Climb" units="m/s">Vertical rate (spiral); heading in rad (line, NED yaw); figure-eight: peak acceleration in m/s^2 (0: from the rate).</param>
         <param index="5" label="Duration" units="s" minValue="0">Duration.</param>
         <param index="6">Empty.</param>
         <param index="7">Empty.</param>

@@ -387,8 +387,10 @@ AM_TRAJECTORY_CIRCLE = 1
 enums["AM_TRAJECTORY_TYPE"][1] = EnumEntry("AM_TRAJECTORY_CIRCLE", """Horizontal circle at constant altitude.""")
 AM_TRAJECTORY_LINE = 2
 enums["AM_TRAJECTORY_TYPE"][2] = EnumEntry("AM_TRAJECTORY_LINE", """Straight line at constant speed.""")
-AM_TRAJECTORY_TYPE_ENUM_END = 3
-enums["AM_TRAJECTORY_TYPE"][3] = EnumEntry("AM_TRAJECTORY_TYPE_ENUM_END", """""")
+AM_TRAJECTORY_FIGURE_EIGHT = 3
+enums["AM_TRAJECTORY_TYPE"][3] = EnumEntry("AM_TRAJECTORY_FIGURE_EIGHT", """Horizontal figure-eight (lemniscate of Gerono) at constant altitude centred on the start: x = a sin(w t), y = (a/2) sin(2 w t).""")
+AM_TRAJECTORY_TYPE_ENUM_END = 4
+enums["AM_TRAJECTORY_TYPE"][4] = EnumEntry("AM_TRAJECTORY_TYPE_ENUM_END", """""")
 
 # MAV_CMD
 enums["MAV_CMD"] = Enum()
@@ -2611,11 +2613,11 @@ MAV_CMD_AM_TRAJECTORY = 39102
 enums["MAV_CMD"][39102] = EnumEntry("MAV_CMD_AM_TRAJECTORY", """Fly a trajectory generated on board at 1 kHz, starting at the current position.""")
 enums["MAV_CMD"][39102].param[1] = """Trajectory shape."""
 enums["MAV_CMD"][39102].label[1] = """Type"""
-enums["MAV_CMD"][39102].param[2] = """Spiral or circle radius; line length."""
+enums["MAV_CMD"][39102].param[2] = """Spiral or circle radius; line length; figure-eight half width a."""
 enums["MAV_CMD"][39102].label[2] = """Radius/Length"""
-enums["MAV_CMD"][39102].param[3] = """Angular rate (spiral, circle); line: speed in m/s."""
+enums["MAV_CMD"][39102].param[3] = """Angular rate (spiral, circle, figure-eight); line: speed in m/s."""
 enums["MAV_CMD"][39102].label[3] = """Rate"""
-enums["MAV_CMD"][39102].param[4] = """Vertical rate (spiral); heading in rad (line, NED yaw)."""
+enums["MAV_CMD"][39102].param[4] = """Vertical rate (spiral); heading in rad (line, NED yaw); figure-eight: peak acceleration in m/s^2 (0: from the rate)."""
 enums["MAV_CMD"][39102].label[4] = """Climb"""
 enums["MAV_CMD"][39102].param[5] = """Duration."""
 enums["MAV_CMD"][39102].label[5] = """Duration"""
