@@ -43,8 +43,8 @@ def test_wall_contact_and_refusals_before_the_approach():
         # the wall 1 m north, touched at 1.5 m
         ack = command(c, v.sysid, M.MAV_CMD_AM_SET_CONTACT_PLANE, -1, 0, 0, 0, 1.0, 0.0, -1.5)
         assert ack.result == M.MAV_RESULT_ACCEPTED, ack
-        # 20 N against it would tilt the thrust 40 deg
-        _denied_with(c, v.sysid, M.MAV_CMD_AM_CONTACT_TASK, (20.0, 0, 0.2, 0.1, 1), "would tilt 40.3 deg")
+        # 14 N sliding along it: the friction's yaw torque and the pitch torque are more than the rotors have
+        _denied_with(c, v.sysid, M.MAV_CMD_AM_CONTACT_TASK, (14.0, 0, 0.2, 0.1, 1), "14 N cannot be held")
         assert v.navigator.contact_task() is None
         ack = command(c, v.sysid, M.MAV_CMD_AM_CONTACT_TASK, 5.0, 0, 0.2, 0.1, 1)
         assert ack.result == M.MAV_RESULT_ACCEPTED, ack
