@@ -185,3 +185,44 @@ def test_plans_refused_with_the_reason(plane, force, params, reason):
     slide = (0.0, -1.0, 0.0) if "slide" in reason else (0.0, 0.0, 0.0)
     r = nv.plan_contact(plane, 0.0, force, slide, p, 0.0)
     assert isinstance(r, str) and reason in r, r
+
+
+# --- the plane in a mission, the figure-eight on the wire ---------------------------------------------------
+def _item(seq, cmd, p1=0.0, p2=0.0, p3=0.0, p4=0.0, x=0, y=0, z=0.0, frame=None):
+    from protocol.mav import dialect
+
+    fr = dialect.MAV_FRAME_LOCAL_NED if frame is None else frame
+    return nv.MissionItem(seq, fr, cmd, 0, 1, p1, p2, p3, p4, x, y, z)
+
+
+def test_a_mission_sets_the_plane_and_pauses_with_the_reason_when_the_task_is_refused():
+    """Items: the ceiling 1 m above (point 0, 0, -3.5 NED), a contact task: the task is refused (the arm
+    cannot point up), the mission pauses at the task's item and says why."""
+    from protocol.mav import dialect
+
+    p = ParamStore()
+    nav = nv.Navigator(p, None)
+    s = nv.NavState(0, (0.0, 0.0, 2.5), (0.0, 0.0, 0.0), 0.0, 0.0, False)
+    nav.mission = [
+        _item(0, dialect.MAV_CMD_AM_SET_CONTACT_PLANE, 0.0, 0.0, 1.0, 0.0, 0, 0, -3.5),
+        _item(1, dialect.MAV_CMD_AM_CONTACT_TASK, 5.0, 0.0, 0.0, 0.1, 1, frame=dialect.MAV_FRAME_MISSION),
+    ]
+    nav.set_behaviour(nv.MissionRun(nav, s))
+    assert nav.contact_plane == nv.ContactPlane((0.0, 0.0, 3.5), (0.0, 0.0, -1.0))
+    assert nv.NavEvent.MISSION_PAUSED in nav.events
+    texts = [t for _, t in nav.outbox.texts]
+    assert any("Mission paused at item 1: contact task refused" in t and "joint 1" in t for t in texts), texts
+    assert nav.contact_task() is None
+    sp = nav.update(s)  # holding where it is
+    assert sp.pos_w_m == (0.0, 0.0, 2.5)
+
+
+def test_the_figure_eight_kind_flies_the_asked_peak_acceleration():
+    from protocol.mav import dialect
+
+    nav = nv.Navigator(ParamStore(), None)
+    s = nv.NavState(0, (1.0, 2.0, 2.0), (0.0, 0.0, 0.0), 0.0, 0.0, False)
+    tr = nav.make_trajectory(s, dialect.AM_TRAJECTORY_FIGURE_EIGHT, 2.0, 0.0, 3.0, 60.0)
+    peak = max(math.hypot(*tr.sample(0.01 * i)[2][:2]) for i in range(6001))
+    assert peak == pytest.approx(3.0, rel=0.01)
+    assert tr.sample(0.0)[0] == (1.0, 2.0, 2.0)  # centred on the start
