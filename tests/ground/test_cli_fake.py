@@ -385,6 +385,12 @@ class FakeVehicle:
                 if self.retract:
                     self.contact_plan.append((dialect.AM_CONTACT_STATE_RETRACT, 0.5))
             self.custom_mode = auto(ids.PX4_AUTO_CONTACT)
+        elif c == dialect.MAV_CMD_AM_SET_CONTACT_PLANE:
+            if m.param3 > 0.5:  # a ceiling: its outward normal points down (NED +D)
+                self.text(dialect.MAV_SEVERITY_WARNING, "Contact plane denied: the arm cannot push along the "
+                          "plane's normal: joint 1 would need 2.42 rad, beyond ARM_Q1_MAX 1.90 rad")  # fmt: skip
+                self._ack(c, dialect.MAV_RESULT_DENIED)
+                return
         elif c == dialect.MAV_CMD_AM_CONTACT_RETRACT:
             self.contact_plan = [(dialect.AM_CONTACT_STATE_RETRACT, 0.5)]
             self.retract = True
@@ -606,6 +612,30 @@ def test_contact_task_failure(fake, capsys):
 def test_contact_without_force_target_is_denied(fake, capsys):
     rc, _, err = run(fake, "contact", "task", "--north", "1", capsys=capsys)
     assert rc == 4 and "no force target set" in err
+
+
+def test_contact_plane_refused_with_the_vehicles_reason(fake, capsys):
+    rc, _, err = run(fake, "contact", "plane", "--normal", "0", "0", "1", "--point", "0", "0", "-3", capsys=capsys)
+    assert rc == 4 and "joint 1 would need 2.42 rad" in err, err
+
+
+def test_contact_plane_arguments_checked_before_sending(fake, capsys):
+    for args in (("--normal", "0", "0", "0", "--point", "1", "0", "-1"), ("--normal", "-1", "0", "0"), ()):
+        rc, _, err = run(fake, "contact", "plane", *args, capsys=capsys)
+        assert rc == 2, (args, err)
+    assert not [m for m in fake.received if m.command == dialect.MAV_CMD_AM_SET_CONTACT_PLANE]
+
+
+def test_contact_task_on_a_wall_sends_the_plane_first(fake, capsys):
+    run(fake, "arm", capsys=capsys)
+    rc, _, err = run(fake, "contact", "task", "--force", "5", "--east", "1", "--normal", "-1", "0", "0",
+                     "--point", "1", "0", "-1.5", capsys=capsys)  # fmt: skip
+    assert rc == 0, err
+    cmds = [m for m in fake.received if m.command in (dialect.MAV_CMD_AM_SET_CONTACT_PLANE,
+                                                       dialect.MAV_CMD_AM_CONTACT_TASK)]  # fmt: skip
+    assert [m.command for m in cmds] == [dialect.MAV_CMD_AM_SET_CONTACT_PLANE, dialect.MAV_CMD_AM_CONTACT_TASK]
+    pl = cmds[0]
+    assert (pl.param1, pl.param2, pl.param3, pl.param4, pl.param5, pl.param6, pl.param7) == (-1, 0, 0, 0, 1, 0, -1.5)
 
 
 def test_crash_is_a_failure_not_a_timeout(fake, capsys):
