@@ -394,8 +394,11 @@ class CommandService:
                 raise BadParamError(f"figure-eight peak acceleration {p4:g} outside [0, MPC_ACC_HOR]")
             if p4 == 0.0 and rate == 0.0:
                 raise BadParamError("figure-eight needs a rate or a peak acceleration")
-            f8 = navmod.tj.FigureEight((0.0, 0.0, 0.0), size, rate, dur) if p4 == 0.0 else \
-                navmod.tj.FigureEight.for_peak_acc((0.0, 0.0, 0.0), size, p4, dur)
+            f8 = (
+                navmod.tj.FigureEight((0.0, 0.0, 0.0), size, rate, dur)
+                if p4 == 0.0
+                else navmod.tj.FigureEight.for_peak_acc((0.0, 0.0, 0.0), size, p4, dur)
+            )
             w = abs(f8.rate_rad_s)
             if size * w * math.sqrt(2.0) > v.params.get("MPC_XY_VEL_MAX"):  # peak speed a w sqrt(2) (at the centre)
                 raise BadParamError(f"figure-eight speed {size * w * math.sqrt(2.0):.1f} m/s above MPC_XY_VEL_MAX")
