@@ -290,7 +290,7 @@ AIR = [
     Case("cmd-contact-retract-3", cmd(C.MAV_CMD_AM_CONTACT_TASK, 4.0, 0, 0, 0, 3), ack(C.MAV_RESULT_DENIED)),
     Case("cmd-trajectory-type-7", cmd(C.MAV_CMD_AM_TRAJECTORY, 7, 1, 0.5, 0, 10), ack(C.MAV_RESULT_DENIED)),
     Case("cmd-plane-zero-normal", cmd(C.MAV_CMD_AM_SET_CONTACT_PLANE, 0, 0, 0, 0, 1, 0, -1),
-         ack(C.MAV_RESULT_DENIED, "must not be zero")),
+         ack(C.MAV_RESULT_DENIED, "normal must not")),
     Case("cmd-plane-nan-point", cmd(C.MAV_CMD_AM_SET_CONTACT_PLANE, -1, 0, 0, 0, NAN, 0, -1),
          ack(C.MAV_RESULT_DENIED, "finite")),
     Case("cmd-plane-clear-2", cmd(C.MAV_CMD_AM_SET_CONTACT_PLANE, 0, 0, 1, 2, 0, 0, 0), ack(C.MAV_RESULT_DENIED)),
