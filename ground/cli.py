@@ -246,7 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add(
         "track",
-        "fly an on-board trajectory (spiral, circle, line) for a duration",
+        "fly an on-board trajectory (spiral, circle, line, figure-eight) for a duration",
         "Fly a trajectory generated on board at 1 kHz (MAV_CMD_AM_TRAJECTORY), starting at the current "
         "position, and wait for its duration on the vehicle's clock.",
     )
@@ -287,6 +287,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="direction, degrees from north clockwise (NED yaw; default 0 = north)",
     )
     t.add_argument("--duration", type=_positive, metavar="S", help="duration, s (default length / speed)")
+    t = tadd("figure8", "horizontal figure-eight centred here: x = a sin(w t), y = (a/2) sin(2 w t)")
+    t.add_argument("--half-width", type=_positive, default=2.0, metavar="M", help="half width a, m (default 2)")
+    t.add_argument("--rate", type=_finite, default=0.0, metavar="RAD/S", help="angular rate w, rad/s")
+    t.add_argument("--peak-acc", type=_nonneg, default=0.0, metavar="M/S2",
+                   help="peak acceleration, m/s^2 (instead of --rate: the vehicle picks w; at most MPC_ACC_HOR)")
+    t.add_argument("--duration", type=_positive, default=60.0, metavar="S", help="duration, s (default 60)")
 
     p = add(
         "force",
@@ -307,8 +313,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = add(
         "contact",
         "contact task: approach the surface, engage at a force, slide, retract",
-        "The contact task (MAV_CMD_AM_CONTACT_TASK): the vehicle approaches the surface below, engages "
-        "at the force target, slides along a direction for a distance holding the force, and retracts.",
+        "The contact task (MAV_CMD_AM_CONTACT_TASK): the vehicle approaches the surface below (or the plane "
+        "set by `contact plane` or --normal/--point: a wall, a ceiling, an incline), engages at the force "
+        "target, slides along a direction for a distance holding the force, and retracts.",
     )
     csub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
     c = csub.add_parser(
@@ -343,6 +350,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="slide speed, m/s (default 0: the vehicle's AM_SLIDE_SPEED)",
     )
     c.add_argument("--stay", action="store_true", help="stay in contact after the slide (no retract)")
+    _plane_args(c, "the plane of this task (sent first, MAV_CMD_AM_SET_CONTACT_PLANE; default: the plane in "
+                   "force, else the surface below)")  # fmt: skip
+    c = csub.add_parser(
+        "plane",
+        help="set (or --clear) the contact plane of the next tasks: a wall, a ceiling, an incline",
+        description="Set the plane of the next contact tasks (MAV_CMD_AM_SET_CONTACT_PLANE): its outward "
+        "normal (towards the vehicle) and a point on it where the tip is to touch, local NED. A task then "
+        "approaches along the normal, turns so that the arm's plane contains it, pushes into the plane and "
+        "slides along it. The vehicle refuses a plane the arm cannot push into (joint limits, reach, the "
+        "ground) and a task whose force it cannot hold (tilt, rotor thrust), with the reason. --clear: "
+        "tasks approach the surface below again.",
+        parents=[common],
+        formatter_class=_Formatter,
+    )
+    _plane_args(c, "the plane")
+    c.add_argument("--clear", action="store_true", help="clear the plane (tasks approach the surface below)")
     c = csub.add_parser(
         "engage",
         help="approach and engage at a force, stay in contact",
@@ -354,6 +377,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument(
         "--force", type=_nonneg, metavar="N", help="force target, newtons (default: current target)"
     )
+    _plane_args(c, "the plane of this task (sent first)")
     csub.add_parser(
         "retract",
         help="leave contact now and climb to the approach height",
@@ -685,12 +709,28 @@ def _prepare(args):
             raise CommandError(Outcome.BAD_FILE, f"{args.file}: cannot read: {e}") from None
         except commands.ParamFileError as e:
             raise CommandError(Outcome.BAD_FILE, f"{e} (nothing set)") from None
+    if args.command == "contact" and args.action in ("task", "engage", "plane"):
+        if getattr(args, "clear", False) and args.normal is not None:
+            raise CommandError(Outcome.BAD_ARGS, "give either --clear or --normal/--point")
+        if (args.normal is None) != (args.point is None) or (args.action == "plane" and args.normal is None
+                                                             and not args.clear):  # fmt: skip
+            raise CommandError(Outcome.BAD_ARGS, "--normal and --point go together")
+        if args.normal is not None and math.hypot(*args.normal) < 1e-6:
+            raise CommandError(Outcome.BAD_ARGS, "--normal must not be (0, 0, 0)")
     if args.command == "contact" and args.action == "task":
         if (args.direction is None) != (args.distance is None):
             raise CommandError(Outcome.BAD_ARGS, "--direction and --distance go together")
         if args.direction is not None and (args.north or args.east):
             raise CommandError(Outcome.BAD_ARGS, "give either --north/--east or --direction/--distance")
     return None
+
+
+def _plane_args(c, what: str) -> None:
+    c.add_argument("--normal", type=_finite, nargs=3, metavar=("N", "E", "D"),
+                   help=f"{what}: outward normal (towards the vehicle), local NED, unit-less (normalised on "
+                        "board); e.g. -1 0 0 for a wall to the north, 0 0 -1 for a floor")  # fmt: skip
+    c.add_argument("--point", type=_finite, nargs=3, metavar=("N", "E", "D"),
+                   help=f"{what}: the point of the plane the tip touches, local NED, metres")  # fmt: skip
 
 
 def _run(args, ctx: Context, prepared, rep: Reporter) -> tuple[Result, str | None]:
@@ -717,6 +757,10 @@ def _run(args, ctx: Context, prepared, rep: Reporter) -> tuple[Result, str | Non
             r = commands.track(ctx, "spiral", args.radius, args.rate, args.climb, args.duration)
         elif args.shape == "circle":
             r = commands.track(ctx, "circle", args.radius, args.rate, 0.0, args.duration)
+        elif args.shape == "figure8":
+            if (args.rate == 0.0) == (args.peak_acc == 0.0):
+                raise CommandError(Outcome.BAD_ARGS, "give one of --rate and --peak-acc")
+            r = commands.track(ctx, "figure8", args.half_width, args.rate, args.peak_acc, args.duration)
         else:
             duration = args.duration if args.duration is not None else args.length / args.speed
             r = commands.track(ctx, "line", args.length, args.speed, math.radians(args.heading), duration)
@@ -726,6 +770,10 @@ def _run(args, ctx: Context, prepared, rep: Reporter) -> tuple[Result, str | Non
     if cmd == "contact":
         if args.action == "retract":
             return commands.contact_retract(ctx), None
+        if args.action == "plane":
+            return commands.set_contact_plane(ctx, None if args.clear else args.normal, args.point), None
+        if args.normal is not None:
+            commands.set_contact_plane(ctx, args.normal, args.point)
         if args.action == "engage":
             return commands.contact_task(
                 ctx, args.force, 0.0, 0.0, 0.0, retract=False, engage_only=True

@@ -1,7 +1,8 @@
 """One control step in the order of paper-spec section 10, composed from the laws, over named records.
 
     measurement -> observer estimates (section 7) -> position NTSM (6) -> Eq.14 + tilt limit (8)
-    -> command filter (8) -> attitude NTSM (6) -> allocator with clipping (3) -> observer updates with the
+    -> command filter (8) -> attitude NTSM (6; psi_dd_d = the setpoint's yaw acceleration) -> allocator with
+    clipping (3) -> observer updates with the
     applied wrench -> admittance (9) -> IK (9) -> joint PID (9)
 
 `control_step` is that composition, compiled: the one production path of every tick (the scheduler, the
@@ -21,7 +22,7 @@ import math
 
 import numpy as np
 
-from flightstack.control.admittance import admittance_step
+from flightstack.control.admittance import admittance_step, push_direction_a
 from flightstack.control.allocator import allocate
 from flightstack.control.attitude import attitude_torques
 from flightstack.control.dob import dob_estimate, dob_init, dob_step, known_terms
@@ -31,6 +32,7 @@ from flightstack.control.joint_pid import joint_pid_step
 from flightstack.control.ntsm import ntsm_law
 from flightstack.control.position import command_filter_step, thrust_attitude, translational_force
 from flightstack.control.records import (
+    ADMITTANCE_GAINS,
     DOB_GAINS,
     GAINS,
     IK_GAINS,
@@ -55,7 +57,7 @@ from protocol.jitcache import njit, refresh_stale_caches
 
 G, GE = GAINS.at, GAINS.end
 M, S, X, O, OE = MEAS.at, SETPOINT.at, STATE.at, OUT.at, OUT.end
-MG, PG, DG, IG = MODEL_GAINS.at, POSITION_GAINS.at, DOB_GAINS.at, IK_GAINS.at
+MG, PG, DG, IG, AG = MODEL_GAINS.at, POSITION_GAINS.at, DOB_GAINS.at, IK_GAINS.at, ADMITTANCE_GAINS.at
 _NTSM_N = NTSM_GAINS.size
 _NX = STATE.size
 _CONTACT = int(ArmMode.CONTACT)
@@ -98,6 +100,14 @@ def control_step(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
         dctl[i] = dh * g[G.dob + DG.enabled + i]
     x[X.dob_init] = 1.0
 
+    # --- the measured contact force on a plane (not in the spec): F_n n_W, fed forward and known to the
+    # observers (ADM_F_FF), so that they estimate only the rest; none without a contact normal ---------------
+    mode = int(sp[S.arm_mode])
+    f_known = np.zeros(3)
+    if mode == _CONTACT and g[G.admittance + AG.f_ff] != 0.0:
+        for i in range(3):
+            f_known[i] = m[M.force_n] * sp[S.contact_normal_w + i]
+
     # --- position NTSM -> U (section 6) -------------------------------------------------------------
     U = np.empty(3)
     for i in range(3):
@@ -106,7 +116,7 @@ def control_step(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
         out[O.sliding_surfaces + i] = s
         out[O.errors + i] = e
         U[i] = translational_force(mass, sp[S.acc_w_m_s2 + i], nu, model[MG.drag_lin_n_s_m + i], m[M.vel_w_m_s + i],
-                                   dctl[i], grav if i == 2 else 0.0)  # fmt: skip
+                                   dctl[i] + f_known[i], grav if i == 2 else 0.0)  # fmt: skip
 
     # --- Eq.14 with floor and tilt limit, command filter (section 8) ----------------------------------
     u1x, u1y, u1z, u1, phi_d, th_d, pflags = thrust_attitude(
@@ -141,7 +151,7 @@ def control_step(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
     out[O.errors + 4] = e4
     out[O.errors + 5] = e5
     u2, u3, u4 = attitude_torques(
-        model, phid, thd, psid, phcdd + nu3, thcdd + nu4, 0.0 + nu5, dctl[3], dctl[4], dctl[5]
+        model, phid, thd, psid, phcdd + nu3, thcdd + nu4, sp[S.yaw_acc_rad_s2] + nu5, dctl[3], dctl[4], dctl[5]
     )
     out[O.attitude_ref_rad] = phc
     out[O.attitude_ref_rad + 1] = thc
@@ -171,18 +181,19 @@ def control_step(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
     cpsi = math.cos(psi)
     spsi = math.sin(psi)
     uin = np.empty(6)
-    uin[0] = a1 * (cpsi * sth * cphi + spsi * sphi)
-    uin[1] = a1 * (spsi * sth * cphi - cpsi * sphi)
-    uin[2] = a1 * cth * cphi
+    uin[0] = a1 * (cpsi * sth * cphi + spsi * sphi) + f_known[0]
+    uin[1] = a1 * (spsi * sth * cphi - cpsi * sphi) + f_known[1]
+    uin[2] = a1 * cth * cphi + f_known[2]
     uin[3] = a2
     uin[4] = a3
     uin[5] = a4
     gn = known_terms(model, m[M.vel_w_m_s], m[M.vel_w_m_s + 1], m[M.vel_w_m_s + 2], phid, thd, psid)
     for i in range(6):
         x[X.dob_l + i] = dob_step(x[X.dob_l + i], g[G.dob + DG.K + i], out[O.dob_hat + i], uin[i], gn[i], Ts)
+    for i in range(3):  # reported: the whole external force the law cancels (observed + known), as without it
+        out[O.dob_hat + i] += f_known[i]
 
     # --- arm: admittance, IK, joint PID (section 9) -----------------------------------------------------
-    mode = int(sp[S.arm_mode])
     kik = g[G.ik : GE.ik]
     qdd_t1 = 0.0
     qdd_t2 = 0.0
@@ -191,8 +202,10 @@ def control_step(g: np.ndarray, x: np.ndarray, m: np.ndarray, sp: np.ndarray, ou
                                        g[G.admittance : GE.admittance], Ts)  # fmt: skip
         x[X.adm] = dx
         x[X.adm + 1] = dxd
+        da_x, da_y = push_direction_a(sp[S.contact_normal_w], sp[S.contact_normal_w + 1],
+                                      sp[S.contact_normal_w + 2], phi, th, psi)  # fmt: skip
         q1t, q2t, qd1t, qd2t, nxc, nyc, clamped = ik_solve(
-            sp[S.tip_target_a_m] + dx, sp[S.tip_target_a_m + 1], dxd, 0.0, kik
+            sp[S.tip_target_a_m] + dx * da_x, sp[S.tip_target_a_m + 1] + dx * da_y, dxd * da_x, dxd * da_y, kik
         )
         bits |= (clamped << SAT_REACH) | (hit << SAT_ADM)
         out[O.tip_target_a_m] = nxc

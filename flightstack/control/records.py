@@ -35,12 +35,16 @@ SETPOINT = record("Setpoint", [
     ("acc_w_m_s2", 3, "m/s^2", "world NWU"),
     ("yaw_rad", 1, "rad", "about +z_W"),
     ("yaw_rate_rad_s", 1, "rad/s", "about +z_W"),
+    ("yaw_acc_rad_s2", 1, "rad/s^2", "about +z_W", "yaw acceleration feed-forward psi_dd_d (spec 6 u4)"),
     ("force_target_n", 1, "N", "", "normal force to press on the surface, >= 0"),
     ("arm_mode", 1, "", "", "ArmMode as a float"),
     ("q_target_rad", 2, "rad", "arm A"),
     ("qd_target_rad_s", 2, "rad/s", "arm A"),
     ("qdd_target_rad_s2", 2, "rad/s^2", "arm A"),
     ("tip_target_a_m", 2, "m", "arm A", "contact tip target P (x_A down, y_A forward)"),
+    ("contact_normal_w", 3, "", "world NWU",
+     "unit outward normal of the contact plane: the admittance offset goes along -normal, seen in A through "
+     "the measured attitude; (0, 0, 0): along x_A (down), the spec's"),
 ])  # fmt: skip
 
 LIMITS = record("SetpointLimits", [
@@ -98,6 +102,8 @@ ADMITTANCE_GAINS = record("AdmittanceGains", [
     ("Dd", 1, "N s/m", "", "virtual damping"),
     ("Kd", 1, "N/m", "", "virtual stiffness"),
     ("dx_max", 1, "m", "arm A x", "offset bound"),
+    ("f_ff", 1, "", "", "1.0: the measured normal force along the setpoint's contact normal is fed forward into "
+     "the position law and known to the observers (0: the observers alone)"),
 ])  # fmt: skip
 IK_GAINS = record("IkGains", [
     ("L1", 1, "m", "", "link 1"),
@@ -148,7 +154,9 @@ OUT = record("ControllerOutput", [
     ("joint_qdd_cmd_rad_s2", 2, "rad/s^2", "arm A", "joint acceleration commands"),
     ("sliding_surfaces", 6, "m, rad", "NWU / ZYX", "s of x, y, z, roll, pitch, yaw"),
     ("errors", 6, "m, rad", "NWU / ZYX", "tracking errors e = r - y"),
-    ("dob_hat", 6, "N, N m", "world NWU / ZYX", "observer estimates f_hat, tau_hat, whether enabled or not"),
+    ("dob_hat", 6, "N, N m", "world NWU / ZYX",
+     "observer estimates f_hat, tau_hat, whether enabled or not (f_hat with the measured contact force the law "
+     "feeds forward, ADM_F_FF, added: the whole external force)"),
     ("wrench_applied", 4, "N, N m", "body FLU", "u1..u4 after rotor clipping"),
     ("wrench_cmd", 4, "N, N m", "body FLU", "u1..u4 before clipping"),
     ("thrust_vector_w_n", 3, "N", "world NWU", "U after the floor and the tilt limit"),

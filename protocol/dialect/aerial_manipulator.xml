@@ -37,6 +37,7 @@
       <entry value="0" name="AM_TRAJECTORY_SPIRAL"><description>Paper spiral: x = r sin(w t), y = r cos(w t), z climbs at a rate.</description></entry>
       <entry value="1" name="AM_TRAJECTORY_CIRCLE"><description>Horizontal circle at constant altitude.</description></entry>
       <entry value="2" name="AM_TRAJECTORY_LINE"><description>Straight line at constant speed.</description></entry>
+      <entry value="3" name="AM_TRAJECTORY_FIGURE_EIGHT"><description>Horizontal figure-eight (lemniscate of Gerono) at constant altitude centred on the start: x = a sin(w t), y = (a/2) sin(2 w t).</description></entry>
     </enum>
     <enum name="MAV_CMD">
       <entry value="39100" name="MAV_CMD_AM_SET_FORCE_TARGET" hasLocation="false" isDestination="false">
@@ -62,9 +63,9 @@
       <entry value="39102" name="MAV_CMD_AM_TRAJECTORY" hasLocation="false" isDestination="false">
         <description>Fly a trajectory generated on board at 1 kHz, starting at the current position.</description>
         <param index="1" label="Type" enum="AM_TRAJECTORY_TYPE">Trajectory shape.</param>
-        <param index="2" label="Radius/Length" units="m">Spiral or circle radius; line length.</param>
-        <param index="3" label="Rate" units="rad/s">Angular rate (spiral, circle); line: speed in m/s.</param>
-        <param index="4" label="Climb" units="m/s">Vertical rate (spiral); heading in rad (line, NED yaw).</param>
+        <param index="2" label="Radius/Length" units="m">Spiral or circle radius; line length; figure-eight half width a.</param>
+        <param index="3" label="Rate" units="rad/s">Angular rate (spiral, circle, figure-eight); line: speed in m/s.</param>
+        <param index="4" label="Climb" units="m/s">Vertical rate (spiral); heading in rad (line, NED yaw); figure-eight: peak acceleration in m/s^2 (0: from the rate).</param>
         <param index="5" label="Duration" units="s" minValue="0">Duration.</param>
         <param index="6">Empty.</param>
         <param index="7">Empty.</param>
@@ -78,6 +79,16 @@
         <param index="5">Empty.</param>
         <param index="6">Empty.</param>
         <param index="7">Empty.</param>
+      </entry>
+      <entry value="39104" name="MAV_CMD_AM_SET_CONTACT_PLANE" hasLocation="false" isDestination="false">
+        <description>Set the contact plane of the next contact tasks (a plane of any pose: floor, wall, ceiling, incline): the task approaches along its normal, turns so that the arm's plane contains the normal, pushes into it. Refused (with the reason) if the arm cannot push along the normal. Param4 = 1 clears it: contact tasks approach the surface below again. In a mission item (MISSION_ITEM_INT, frame MAV_FRAME_LOCAL_NED) x, y are the point's north, east in m * 1e4.</description>
+        <param index="1" label="Normal North">Outward normal of the plane (towards the vehicle), north component (local NED; normalised on board).</param>
+        <param index="2" label="Normal East">Outward normal, east component.</param>
+        <param index="3" label="Normal Down">Outward normal, down component (-1 for a floor, +1 for a ceiling).</param>
+        <param index="4" label="Clear" minValue="0" maxValue="1" increment="1">0: set the plane; 1: clear it (the other params are ignored).</param>
+        <param index="5" label="Point North" units="m">A point on the plane where the tip touches it, north (local NED).</param>
+        <param index="6" label="Point East" units="m">The point, east (local NED).</param>
+        <param index="7" label="Point Down" units="m">The point, down (local NED).</param>
       </entry>
     </enum>
   </enums>
