@@ -126,6 +126,7 @@ HOT_MESSAGES: tuple[str, ...] = (
     "CONTROLLER_STATUS",
     "DISTURBANCE_TRUTH",
     "FORCE_TARGET",
+    "GROUND_TRUTH",
 )
 
 _HEADER = struct.Struct("<BBBBBBBHB")
@@ -803,18 +804,22 @@ _SENSOR_SET = frozenset(_SENSOR_MSGIDS)
 class SensorFrameAssembler:
     """Builds SimSensorFrames from a stream of parsed frames (the flight stack's side of the sim link).
 
-    `add(frame) -> SimSensorFrame | None`: a HIL_SENSOR starts a step; the step is complete when ODOMETRY,
-    JOINT_STATE, CONTACT_WRENCH and DISTURBANCE_TRUTH with the same time_usec have arrived (in any order).
-    Parts of another time_usec, or parts before any HIL_SENSOR, are dropped and counted in `mismatched`;
-    a HIL_SENSOR that starts a new step before the previous one completed counts in `incomplete`.
-    Messages that are not sensor-frame parts are ignored (return None; the caller handles them).
+    `add(frame) -> SimSensorFrame | None`: a HIL_SENSOR starts a step; the step is complete when JOINT_STATE,
+    CONTACT_WRENCH and DISTURBANCE_TRUTH with the same time_usec have arrived (in any order). ODOMETRY is the
+    pose measurement (design.md section 9: at its own rate, stamped with its capture time): the step takes the
+    last ODOMETRY received before it completes, whatever its time_usec (held over the steps that have none;
+    before the first one, the pose at the origin, level, at rest). Parts of another time_usec, or parts before
+    any HIL_SENSOR, are dropped and counted in `mismatched`; a HIL_SENSOR that starts a new step before the
+    previous one completed counts in `incomplete`. Messages that are not sensor-frame parts (GROUND_TRUTH among
+    them: the flight stack never reads it) are ignored (return None; the caller handles them).
     """
 
-    __slots__ = ("_t", "_parts", "mismatched", "incomplete")
+    __slots__ = ("_t", "_parts", "_odom", "mismatched", "incomplete")
 
     def __init__(self) -> None:
         self._t: int | None = None
         self._parts: dict[int, bytes] = {}
+        self._odom = _odometry_at_rest()
         self.mismatched = 0
         self.incomplete = 0
 
@@ -828,6 +833,9 @@ class SensorFrameAssembler:
         if msgid not in _SENSOR_SET:
             return None
         payload = frame[4]
+        if msgid == MSG_ODOMETRY:
+            self._odom = bytes(payload) + _Z_ODOM[len(payload) :]
+            return None
         if len(payload) >= 8:
             t = _time_usec_of(payload)[0]
         else:  # truncated: time_usec's high zero bytes were cut
@@ -843,15 +851,26 @@ class SensorFrameAssembler:
             return None
         parts = self._parts
         parts[msgid] = payload
-        if len(parts) == 5:
+        if len(parts) == 4:
             self._parts = {}
             self._t = None
+            parts[MSG_ODOMETRY] = _U64.pack(t) + self._odom[8:]  # the held pose, as a part of this step
             return sensor_frame_from_payloads(parts)
         return None
 
 
 _time_usec_of = struct.Struct("<Q").unpack_from
+_U64 = struct.Struct("<Q")
 _Z8 = bytes(8)
+_Z_ODOM = bytes(_CODECS_BY_NAME["ODOMETRY"].size)
+
+
+@functools.cache
+def _odometry_at_rest() -> bytes:
+    """ODOMETRY's payload (full length) of SimSensorFrame(0): at the origin, level, at rest."""
+    data = encode_sensor_frame(SimSensorFrame(0), SeqState(0, 0))
+    odom = next(f[4] for f in FrameParser().feed(data) if f[0] == MSG_ODOMETRY)
+    return bytes(odom) + _Z_ODOM[len(odom) :]
 assert len(_SENSOR_MSGIDS) == 5
 
 

@@ -192,6 +192,7 @@ def message_record(msg: str) -> Record:
 
 
 HIL_STATE = message_record("HIL_STATE_QUATERNION")
+GROUND_TRUTH = message_record("GROUND_TRUTH")
 HIL_GPS = message_record("HIL_GPS")
 HIL_STATE_ENCODER = FastEncoder(("HIL_STATE_QUATERNION",), _xml_source(("HIL_STATE_QUATERNION",))[0], {})
 HIL_GPS_ENCODER = FastEncoder(("HIL_GPS",), _xml_source(("HIL_GPS",))[0], {})
@@ -255,9 +256,11 @@ class FastParser:
 
 
 class SensorFrameParser(FastParser):
-    """The flight stack's fast path: a received chunk that is exactly one sensor frame (its five messages
-    once each, HIL_SENSOR first, one time_usec; HIL_STATE_QUATERNION / HIL_GPS may come along) gives the
-    SimSensorFrame; anything else gives None and goes to the general parser."""
+    """The flight stack's fast path: a received chunk that is exactly one sensor frame (HIL_SENSOR, JOINT_STATE,
+    CONTACT_WRENCH, DISTURBANCE_TRUTH once each and in that order, one time_usec; ODOMETRY, HIL_STATE_QUATERNION,
+    HIL_GPS and GROUND_TRUTH may come along) gives the SimSensorFrame; anything else gives None and goes to the
+    general parser. ODOMETRY is held as protocol.codec.SensorFrameAssembler holds it: the frame has the pose of
+    the last ODOMETRY this parser unpacked (whatever its time_usec), level at the origin before the first."""
 
     def __init__(self) -> None:
         super().__init__(SENSOR_FRAME_MESSAGES)
@@ -272,9 +275,13 @@ class SensorFrameParser(FastParser):
                 for j, f in enumerate(fields):
                     idx[o + j] = self.wire_slot(msg, f)
         self.frame_index = np.array(idx, np.int64)
-        self.time_slots = [self.wire_slot(m, "time_usec") for m in SENSOR_FRAME_MESSAGES]
-        ids = [_CODECS_BY_NAME[m].msgid for m in SENSOR_FRAME_MESSAGES]
-        optional = [_CODECS_BY_NAME[m].msgid for m in ("HIL_STATE_QUATERNION", "HIL_GPS")]
+        # ODOMETRY is the pose measurement at its own rate, stamped with its capture time (design.md section 9):
+        # optional, of any time; a chunk without one keeps the last one's values (vals holds them: hold)
+        required = [m for m in SENSOR_FRAME_MESSAGES if m != "ODOMETRY"]
+        self.time_slots = [self.wire_slot(m, "time_usec") for m in required]
+        ids = [_CODECS_BY_NAME[m].msgid for m in required]
+        optional = [_CODECS_BY_NAME[m].msgid for m in ("ODOMETRY", "HIL_STATE_QUATERNION", "HIL_GPS", "GROUND_TRUTH")]
+        self.vals[self.wire_slot("ODOMETRY", "q")] = 1.0  # before the first pose: level (w = 1), at the origin
         self._sensor_tab = wk.pack_tables(*self._sections, ids, optional, self.time_slots, self.frame_index)
         self._fvec = np.zeros(SENSOR_VECTOR_LEN)
         self.frames = 0  # frames checked by the last successful sensor_frame() call

@@ -38,6 +38,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--sim-config", default=None, help="TOML file of simulator values over the defaults")
     ap.add_argument("--sim-set", action="append", default=[], metavar="KEY=VALUE",
                     help="one simulator value (section.key=value), repeatable")
+    ap.add_argument("--sensors", default="ideal", metavar="NAME",
+                    help="sensor profile: ideal (default: exact values every step), lab, outdoor (sitl/config/sensors/"
+                         "NAME.toml) or a .toml path; --sim-set sensors.SECTION.KEY=VALUE overrides one of its values")
     ap.add_argument("--log-dir", default=None, help="folder for sim.tlog and sim_config.json")
     ap.add_argument("--stall-timeout", type=float, default=2.0,
                     help="wall seconds without an answer before the flight stack counts as stalled")
@@ -108,9 +111,13 @@ def main(argv: list[str] | None = None) -> int:
     from sitl.plant import Plant
     from sitl.runner import EndReason, LockstepRunner, RunnerConfig
 
+    from sitl.sensor_step import SensorProfile, split_sim_set
+
     try:
-        cfg = load_sim_config(args.sim_config, list(args.sim_set))
+        sim_set, profile_set = split_sim_set(args.sim_set)
+        cfg = load_sim_config(args.sim_config, sim_set)
         cfg, state0 = scenarios.setup(args.scenario or "default", cfg)
+        profile = SensorProfile(args.sensors, profile_set)
     except (ConfigError, OSError, ValueError) as exc:
         log.error("configuration: %s", exc)
         return 2
@@ -143,7 +150,8 @@ def main(argv: list[str] | None = None) -> int:
             tlog = TlogWriter(os.path.join(args.log_dir, "sim.tlog"), every_us=log_every_us,
                               max_bytes=None if args.sim_log_max_mb is None else int(args.sim_log_max_mb * 1e6))
             with open(os.path.join(args.log_dir, "sim_config.json"), "w") as f:
-                json.dump({"scenario": args.scenario, "seed": args.seed, "config": _jsonable(cfg)}, f, indent=1)
+                json.dump({"scenario": args.scenario, "seed": args.seed, "config": _jsonable(cfg),
+                           "sensors": profile.as_dict()}, f, indent=1)
         except OSError as exc:
             log.error("cannot write logs in %s: %s (running without sim.tlog)", args.log_dir, exc)
 
@@ -160,6 +168,8 @@ def main(argv: list[str] | None = None) -> int:
              url, args.scenario or "-", args.seed, args.speed)
 
     bridge = SimBridge(link, tlog, sysid=ids.vehicle_sysid(args.instance))
+    bridge.use_profile(profile, plant)
+    log.info("sensor profile %s: %s", profile.name, profile.description)
     runner = LockstepRunner(plant, bridge, RunnerConfig(
         speed=args.speed, duration_us=duration_us, stall_timeout_s=args.stall_timeout,
         start_timeout_s=args.start_timeout))

@@ -23,7 +23,7 @@ from protocol.simlink import N_CONTROLS, SimActuatorFrame
 from protocol.tlog import TlogWriter
 from protocol.tlog import warm_up as tlog_warm_up
 from protocol.wirekernel import frame_length
-from sitl import hil_messages
+from sitl import hil_messages, sensor_step
 from sitl import lockstep_kernel as lk
 
 log = logging.getLogger(__name__)
@@ -44,13 +44,20 @@ class SimBridge:
         self.parser = FrameParser(keep_raw=True)  # the exact bytes of each frame go to sim.tlog
         self._fast = fastcodec.AnswerParser()  # the compiled parser of the usual chunk
         self._t_slot = self._fast.kernel_args()[3]  # where the answer's time_usec lands in its values
-        self._vec = np.zeros(fastcodec.SENSOR_VECTOR_LEN)
+        self._vec = np.zeros(sensor_step.N_STEP_FRAME)  # the step's vector (sitl.sensor_step.STEP_FRAME)
         self._hil_state = np.zeros(hil_messages.N_HIL_STATE)  # HIL_STATE_QUATERNION's fields (sitl.hil_messages)
         self._hil_gps = np.zeros(hil_messages.N_HIL_GPS)
-        # a step's frames: the sensor frame's five messages, HIL_STATE_QUATERNION, HIL_GPS
-        encs = (fastcodec.SENSOR_ENCODER, fastcodec.HIL_STATE_ENCODER, fastcodec.HIL_GPS_ENCODER)
-        self._tx = np.zeros(sum(e.kernel_args()[2].shape[0] for e in encs), np.uint8)
-        self._enc_args = tuple(a for e in encs for a in e.kernel_args()[:2])  # their tables and constants
+        # a step's frames: sitl.sensor_step.STEP_ENCODERS (sensor frame or the profile's parts, GROUND_TRUTH,
+        # HIL_STATE_QUATERNION, HIL_GPS), their tables and constants
+        self._tabs, self._consts, room = sensor_step.encoder_tables()
+        self._tx = np.zeros(room, np.uint8)
+        # the sensor profile (use_profile): ideal until set, no model state, no draws
+        self.profile: sensor_step.SensorProfile | None = None
+        self._mode = 0
+        self._pc = sensor_step.PCFG.zeros()
+        self._ms = sensor_step.MSTATE.zeros()
+        self._pnoise: sensor_step.ProfileNoise | None = None
+        self._zp0 = np.zeros((1, sensor_step.N_PNOISE))
         self.fast_chunks = 0  # received chunks taken as the usual chunk (profiling; not a link counter)
         self._queue: deque = deque()
         self._last_sent: tuple[int, bytes] | None = None
@@ -73,6 +80,30 @@ class SimBridge:
         self._ws = sc.wait_state()  # the compiled loop's waits on the sim link, from one call to the next
         self.compiled_steps = 0  # steps done by the compiled loop (profiling)
 
+    def use_profile(self, profile, plant) -> None:
+        """Sense with this sensor profile (sitl.sensor_step.SensorProfile; ideal: the exact path): its models
+        powered up now, their draws from a generator spawned from the plant's (no draw taken from it)."""
+        self.profile = profile
+        self._mode = profile.mode
+        self._pc = profile.config.copy()
+        if profile.mode:
+            self._pnoise = sensor_step.ProfileNoise(plant.sensors.generator)
+            self._ms = sensor_step.init_state(self._pc, self._pnoise.turn_on())
+        else:
+            self._pnoise = None
+            self._ms = sensor_step.MSTATE.zeros()
+
+    def _profile_rows(self, n: int) -> np.ndarray:
+        if self._pnoise is None:
+            if self._zp0.shape[0] < n:
+                self._zp0 = np.zeros((n, sensor_step.N_PNOISE))
+            return self._zp0
+        return self._pnoise.draw_block(n)
+
+    def _profile_commit(self, k: int) -> None:
+        if self._pnoise is not None:
+            self._pnoise.commit_block(k)
+
     # -- out -------------------------------------------------------------------------------------------
     def send_sensor_frame(self, plant, resend: bool = False) -> None:
         """Send the frame of the plant's current step (re-sending the same bytes when `resend`): the step's
@@ -84,13 +115,16 @@ class SimBridge:
             t0 = time.perf_counter()
             x, _, u, p, xdot, aux, _, sp, noisy = plant.lockstep_kernel_args()
             z = plant.sensors.draw_block(lk.noise_rows(t_us, plant.dt_us, 1))
-            plant.sensors.commit_block(lk.sense(t_us, x, u, p, xdot, aux, z, 0, sp, noisy, self._vec, self._hil_state,
-                                                self._hil_gps))  # fmt: skip
+            zp = self._profile_rows(1)
+            rows, flags = lk.sense(t_us, x, u, p, xdot, aux, z, 0, sp, noisy, self._vec, self._hil_state,
+                                   self._hil_gps, self._mode, self._pc, self._ms, zp, 0)  # fmt: skip
+            plant.sensors.commit_block(rows)
+            self._profile_commit(1)
             t1 = time.perf_counter()
-            n, seq = lk.encode(t_us, self._vec, self._hil_state, self._hil_gps, *self._enc_args, self.ss.seq,
-                               self.ss.sysid, self.ss.compid, self._tx)  # fmt: skip
+            n, seq = lk.encode(t_us, self._mode, flags, self._vec, self._hil_state, self._hil_gps, self._tabs,
+                               self._consts, self.ss.seq, self.ss.sysid, self.ss.compid, self._tx)  # fmt: skip
             if n < 0:
-                self._refused(t_us)
+                self._refused(t_us, flags)
             self.ss.seq = seq
             data = self._tx[:n].tobytes()
             self._last_sent = (t_us, data)
@@ -100,14 +134,18 @@ class SimBridge:
         if self.tlog is not None and not resend:
             self._tlog_buf.extend(self._split(data))
 
-    def _refused(self, t_us: int) -> None:
+    def _refused(self, t_us: int, flags: int) -> None:
         """Raise the CodecError that names the value of step t_us's frame the encoder refuses."""
         ss = codec.SeqState(self.ss.sysid, self.ss.compid)
-        for enc, vec, period in ((fastcodec.SENSOR_ENCODER, self._vec, 1), (fastcodec.HIL_STATE_ENCODER,
-                                 self._hil_state, ids.HIL_STATE_PERIOD_US), (fastcodec.HIL_GPS_ENCODER,
-                                 self._hil_gps, ids.HIL_GPS_PERIOD_US)):  # fmt: skip
-            if t_us % period == 0:
-                enc.encode(vec, ss)
+        st = sensor_step
+        parts = ((st.E_FRAME, self._vec, self._mode == 0), (st.E_TRUTH, self._vec, self._mode == 0),
+                 (st.E_HIL_SENSOR, self._vec, self._mode != 0), (st.E_ODOMETRY, self._vec, self._mode and flags & 1),
+                 (st.E_REST, self._vec, self._mode != 0),
+                 (st.E_HIL_STATE, self._hil_state, t_us % ids.HIL_STATE_PERIOD_US == 0),
+                 (st.E_HIL_GPS, self._hil_gps, (flags & 2) if self._mode else t_us % ids.HIL_GPS_PERIOD_US == 0))  # fmt: skip
+        for k, vec, sent in parts:
+            if sent:
+                st.STEP_ENCODERS[k].encode(vec, ss)
         raise codec.CodecError(f"the frame of t = {t_us} us cannot be encoded")
 
     def _split(self, data: bytes) -> list[bytes]:
@@ -182,10 +220,12 @@ class SimBridge:
         rows = lk.noise_rows(plant.t_us, plant.dt_us, n_max)
         reason, done, rows_used, seq, n_tx, sent, n_rx = self._run_kernel(
             plant, n_max, self.link.peer_fd(), -1 if tlog_fd is None else tlog_fd, max(1, int(poll_s * 1000)),
-            slow_s, sensors.draw_block(rows))  # fmt: skip
+            slow_s, sensors.draw_block(rows), self._profile_rows(n_max))  # fmt: skip
         ist, fst = self._istats, self._fstats
         tx = self._tx
         sensors.commit_block(rows_used)
+        pending = reason in (lk.PENDING_WAIT, lk.PENDING_RX, lk.PENDING_SEND)
+        self._profile_commit(done + (1 if pending else 0))
         plant.advanced_by(done)
         self.ss.seq = seq
         self.compiled_steps += done
@@ -209,7 +249,6 @@ class SimBridge:
                     plant.t_us - plant.dt_us,
                     int(ist[lk.I_AT.bad_controls]),
                 )
-        pending = reason in (lk.PENDING_WAIT, lk.PENDING_RX, lk.PENDING_SEND)
         if pending:
             data = tx[:n_tx].tobytes()
             self._last_sent = (plant.t_us, data)
@@ -232,29 +271,30 @@ class SimBridge:
     def warm_up_compiled(self, plant) -> None:
         """Compile (or load from numba's cache) the compiled loop now, with no step to take: a first-time
         compile takes seconds, longer than a lockstep peer waits."""
-        self._run_kernel(plant, 0, -1, -1, 1, 1.0, np.zeros((1, lk.N_NOISE)))
+        self._run_kernel(plant, 0, -1, -1, 1, 1.0, np.zeros((1, lk.N_NOISE)), np.zeros((1, sensor_step.N_PNOISE)))
         # and the step's halves as the Python steps call them, on copies (the plant is left as it is)
         lk.noise_rows(0, 1000, 0)
         x, x_next, u, p, xdot, aux, use_rk4, sp, noisy = (a.copy() if isinstance(a, np.ndarray) else a
                                                           for a in plant.lockstep_kernel_args())  # fmt: skip
-        lk.sense(0, x, u, p, xdot, aux, np.zeros((3, lk.N_NOISE)), 0, sp, noisy, self._vec.copy(),
-                 self._hil_state.copy(), self._hil_gps.copy())  # fmt: skip
-        lk.encode(0, np.zeros_like(self._vec), self._hil_state.copy(), self._hil_gps.copy(), *self._enc_args, 0, 1, 1,
-                  self._tx.copy())  # fmt: skip
+        for mode in (0, 1):
+            lk.sense(0, x, u, p, xdot, aux, np.zeros((3, lk.N_NOISE)), 0, sp, noisy, self._vec.copy(),
+                     self._hil_state.copy(), self._hil_gps.copy(), mode, self._pc.copy(), self._ms.copy(),
+                     np.zeros((1, sensor_step.N_PNOISE)), 0)  # fmt: skip
+            lk.encode(0, mode, 3, np.zeros_like(self._vec), self._hil_state.copy(), self._hil_gps.copy(), self._tabs,
+                      self._consts, 0, 1, 1, self._tx.copy())  # fmt: skip
         lk.integrate(np.zeros(6), 0, 0, 1000, use_rk4, x, x_next, u, p, aux)
         tlog_warm_up()
 
-    def _run_kernel(self, plant, n_max: int, sock_fd: int, tlog_fd: int, poll_ms: int, slow_s: float, z):
+    def _run_kernel(self, plant, n_max: int, sock_fd: int, tlog_fd: int, poll_ms: int, slow_s: float, z, zp):
         x, x_next, u, p, xdot, aux, use_rk4, sp, noisy = plant.lockstep_kernel_args()
-        enc_tab, enc_consts, hs_tab, hs_consts, gps_tab, gps_consts = self._enc_args
         ans_tab, hdr, vals, t_slot, c_slot = self._fast.kernel_args()
         self._istats[:] = 0
         self._fstats[:] = 0.0
         return lk.run_steps(
             n_max, sock_fd, tlog_fd, poll_ms, self._ws, slow_s, plant.t_us, plant.dt_us, use_rk4, x, x_next, u, p,
             xdot, aux,
-            z, noisy, sp, self._vec, enc_tab, enc_consts, self.ss.seq, self.ss.sysid, self.ss.compid, self._tx,
-            hs_tab, hs_consts, self._hil_state, gps_tab, gps_consts, self._hil_gps, ans_tab, hdr, vals,
+            z, noisy, sp, self._vec, self._tabs, self._consts, self.ss.seq, self.ss.sysid, self.ss.compid, self._tx,
+            self._hil_state, self._hil_gps, self._mode, self._pc, self._ms, zp, ans_tab, hdr, vals,
             self._fast.msgid, codec.MSG_HEARTBEAT, t_slot, c_slot, self._rx, self._log_buf, self._istats, self._fstats,
         )  # fmt: skip
 

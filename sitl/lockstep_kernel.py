@@ -29,7 +29,7 @@ from protocol import wirekernel as wk
 from protocol.jitcache import njit
 from protocol.records import record
 from sitl import _sensor_kernel as sensor_kernel
-from sitl import hil_messages, wire
+from sitl import hil_messages, sensor_step, wire
 from sitl.integrator import euler_step, rk4_step
 from sitl.vec import all_finite, jit, refresh_stale_caches
 
@@ -109,12 +109,16 @@ def answers_step(hdr, k, vals, act_id, t_slot, t_us):
 
 # ---- the step: what every step does, whichever loop moves its bytes ------------------------------------------
 @jit
-def sense(t_us, x, u, p, xdot, aux, z_block, r, sp, noisy, vec, hs, hg):
-    """The step's sensor frame into vec (protocol.simlink.SENSOR_FRAME), and on the steps that send them
-    HIL_STATE_QUATERNION's and HIL_GPS's fields into hs and hg (one GPS fix each), from the noise rows
-    z_block[r:]. Returns the next unused row."""
+def sense(t_us, x, u, p, xdot, aux, z_block, r, sp, noisy, vec, hs, hg, mode, pc, ms, zp, rp):
+    """The step's vector into vec (sitl.sensor_step.STEP_FRAME: the exact sensor frame, GROUND_TRUTH's fields),
+    and on the steps that send them HIL_STATE_QUATERNION's and HIL_GPS's fields into hs and hg (one GPS fix
+    each), from the noise rows z_block[r:]. With a sensor profile (mode 1: its configuration pc, its models'
+    state ms, this step's draws zp[rp]) the models then turn the exact frame into the sensors' readings
+    (sitl.sensor_step.apply_profile; HIL_STATE_QUATERNION stays exact, HIL_GPS is the profile's). Returns (the
+    next unused row, flags: bit 0 ODOMETRY and bit 1 HIL_GPS are sent this step (profile))."""
     sensor_kernel.plant_frame_vector(t_us, x, u, p, xdot, aux, True, z_block[r], sp, noisy, True, vec)
     r += 1
+    sensor_step.truth_into(t_us, x, aux, ms, vec)
     if t_us % _HIL_STATE_PERIOD_US == 0:
         lat, lon, alt = sensor_kernel.gps_values(x, z_block[r], sp)
         r += 1
@@ -122,25 +126,50 @@ def sense(t_us, x, u, p, xdot, aux, z_block, r, sp, noisy, vec, hs, hg):
     if t_us % _HIL_GPS_PERIOD_US == 0:
         lat, lon, alt = sensor_kernel.gps_values(x, z_block[r], sp)
         r += 1
-        hil_messages.hil_gps_vector(vec, lat, lon, alt, hg)
-    return r
+        if mode == 0:
+            hil_messages.hil_gps_vector(vec, lat, lon, alt, hg)
+    flags = 0
+    if mode != 0:
+        flags = sensor_step.apply_profile(t_us, vec, hg, pc, ms, zp, rp, sp)
+        sensor_step.truth_biases_into(ms, vec)
+    return r, flags
 
 
 @jit
-def encode(t_us, vec, hs, hg, enc_tab, enc_consts, hs_tab, hs_consts, gps_tab, gps_consts, seq, sysid, compid, tx):
-    """The step's frames into tx: the sensor frame's messages, then HIL_STATE_QUATERNION and HIL_GPS on their
-    steps (protocol.wirekernel.encode_packed). Returns (bytes, sequence number after), or (a negative count,
-    seq) when the encoder refuses a value (nothing is to be sent then)."""
-    n_tx, seq_after = wk.encode_packed(vec, enc_tab, enc_consts, seq, sysid, compid, tx)
-    if n_tx >= 0 and t_us % _HIL_STATE_PERIOD_US == 0:
-        n2, seq_after = wk.encode_packed(hs, hs_tab, hs_consts, seq_after, sysid, compid, tx[n_tx:])
-        n_tx = n_tx + n2 if n2 >= 0 else n2
-    if n_tx >= 0 and t_us % _HIL_GPS_PERIOD_US == 0:
-        n2, seq_after = wk.encode_packed(hg, gps_tab, gps_consts, seq_after, sysid, compid, tx[n_tx:])
-        n_tx = n_tx + n2 if n2 >= 0 else n2
+def _encode_more(n_tx, seq, vec, tab, consts, sysid, compid, tx):
+    """Append one encoder's frames at tx[n_tx:] (a negative n_tx or count: refused, kept negative)."""
     if n_tx < 0:
         return n_tx, seq
-    return n_tx, seq_after
+    n2, seq2 = wk.encode_packed(vec, tab, consts, seq, sysid, compid, tx[n_tx:])
+    if n2 < 0:
+        return n2, seq
+    return n_tx + n2, seq2
+
+
+@jit
+def encode(t_us, mode, flags, vec, hs, hg, tabs, consts, seq, sysid, compid, tx):
+    """The step's frames into tx (the encoders of sitl.sensor_step.STEP_ENCODERS, their tables and constants in
+    tabs / consts): ideal (mode 0) the sensor frame's five messages and GROUND_TRUTH; a profile HIL_SENSOR,
+    ODOMETRY when flags bit 0, JOINT_STATE, CONTACT_WRENCH, DISTURBANCE_TRUTH, GROUND_TRUTH; then
+    HIL_STATE_QUATERNION on its steps and HIL_GPS on its steps (ideal) or when flags bit 1 (profile). Returns
+    (bytes, sequence number after), or (a negative count, seq) when the encoder refuses a value (nothing is
+    to be sent then)."""
+    n_tx, s2 = 0, seq
+    if mode == 0:
+        n_tx, s2 = _encode_more(n_tx, s2, vec, tabs[0], consts[0], sysid, compid, tx)
+        n_tx, s2 = _encode_more(n_tx, s2, vec, tabs[1], consts[1], sysid, compid, tx)
+    else:
+        n_tx, s2 = _encode_more(n_tx, s2, vec, tabs[2], consts[2], sysid, compid, tx)
+        if flags & 1:
+            n_tx, s2 = _encode_more(n_tx, s2, vec, tabs[3], consts[3], sysid, compid, tx)
+        n_tx, s2 = _encode_more(n_tx, s2, vec, tabs[4], consts[4], sysid, compid, tx)
+    if t_us % _HIL_STATE_PERIOD_US == 0:
+        n_tx, s2 = _encode_more(n_tx, s2, hs, tabs[5], consts[5], sysid, compid, tx)
+    if (mode == 0 and t_us % _HIL_GPS_PERIOD_US == 0) or (mode != 0 and flags & 2):
+        n_tx, s2 = _encode_more(n_tx, s2, hg, tabs[6], consts[6], sysid, compid, tx)
+    if n_tx < 0:
+        return n_tx, seq
+    return n_tx, s2
 
 
 @jit
@@ -179,25 +208,26 @@ def log_step(tlog_fd, log_buf, tx, n_tx, rx, hdr, k, ts):
 @njit  # the GIL released: other threads (a peer in a test) run while it waits
 def run_steps(n_max, sock_fd, tlog_fd, poll_ms, ws, slow_s,
               t_us, dt_us, use_rk4, x, x_next, u, p, xdot, aux, z_block, noisy, sp, vec,
-              enc_tab, enc_consts, seq, sysid, compid, tx, hs_tab, hs_consts, hs, gps_tab, gps_consts, hg,
+              tabs, consts, seq, sysid, compid, tx, hs, hg, mode, pc, ms, zp,
               ans_tab, hdr, vals, act_id, heartbeat_id, t_slot, c_slot, rx, log_buf, istats, fstats):  # fmt: skip
     """Up to n_max lockstep steps from simulated time t_us (see the module docstring).
 
     x, u, p, xdot, aux: the plant's state, held inputs, parameters and scratch (x is advanced in place;
-    x_next is scratch); z_block[i]: the standard-normal draws of the i-th step's sensor sample; tx: the
+    x_next is scratch); z_block[i]: the standard-normal draws of the i-th step's sensor sample; zp[i]: the
+    sensor profile's draws of the i-th step (mode, pc, ms: `sense`); tabs, consts: the encoders'; tx: the
     encoder's output buffer; rx: the receive buffer; log_buf: room for one step's tlog records.
-    Returns (reason, steps done, steps sensed (noise rows used), sequence number after, bytes in tx,
-    bytes sent of them, bytes in rx)."""
+    Returns (reason, steps done, noise rows used, sequence number after, bytes in tx, bytes sent of them,
+    bytes in rx); the profile rows used are the steps sensed: steps done, one more when the step after them
+    is pending, none more on ENCODE_REFUSED."""
     ts = np.zeros(2, np.int64)
     n_tx = 0
     r = 0  # noise rows used
     for i in range(n_max):
         t0 = sc.now_s(ts, sc.CLOCK_MONOTONIC)
         r0 = r
-        r = sense(t_us, x, u, p, xdot, aux, z_block, r, sp, noisy, vec, hs, hg)
+        r, flags = sense(t_us, x, u, p, xdot, aux, z_block, r, sp, noisy, vec, hs, hg, mode, pc, ms, zp, i)
         t_sense = sc.now_s(ts, sc.CLOCK_MONOTONIC)
-        n_tx, seq_after = encode(t_us, vec, hs, hg, enc_tab, enc_consts, hs_tab, hs_consts, gps_tab, gps_consts, seq,
-                                 sysid, compid, tx)  # fmt: skip
+        n_tx, seq_after = encode(t_us, mode, flags, vec, hs, hg, tabs, consts, seq, sysid, compid, tx)
         if n_tx < 0:
             return ENCODE_REFUSED, i, r0, seq, 0, 0, 0
         seq = seq_after

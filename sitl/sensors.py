@@ -96,6 +96,11 @@ class SensorModel:
         d = cfg.disturbance
         self._ext = (tuple(d.force_w_n), tuple(d.torque_b_nm))
 
+    @property
+    def generator(self) -> np.random.Generator:
+        """The seeded generator of every draw (sitl.sensor_step spawns the sensor profile's from it)."""
+        return self._rng
+
     def draw_block(self, n: int) -> np.ndarray:
         """n rows of draws, row i what the i-th of n `draw()` calls would give. `commit_block(k)` must
         follow: it leaves the generator as k `draw()` calls would have (all n rows used: as it is)."""

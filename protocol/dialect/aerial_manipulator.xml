@@ -135,5 +135,20 @@
       <field type="float[3]" name="ext_torque" units="Nm">Configured external torque, FRD.</field>
       <field type="float[3]" name="arm_force" units="N">Arm reaction force on the body, local NED.</field>
     </message>
+    <message id="24906" name="GROUND_TRUTH">
+      <description>The simulator's exact state (sim link, every step), for logs, analysis and tests only: the flight stack never reads it. Kept in sim.tlog with the sensors' measurements, so that an estimate can be judged against it.</description>
+      <field type="uint64_t" name="time_usec" units="us">Simulated time.</field>
+      <field type="float[3]" name="position" units="m">Position, local NED.</field>
+      <field type="float[3]" name="velocity" units="m/s">Velocity, local NED.</field>
+      <field type="float[4]" name="q">Attitude quaternion (w, x, y, z), NED to FRD.</field>
+      <field type="float[3]" name="rates" units="rad/s">Body rates, FRD.</field>
+      <field type="float[2]" name="joint_position" units="rad">Joint angles q1, q2.</field>
+      <field type="float[2]" name="joint_velocity" units="rad/s">Joint rates.</field>
+      <field type="float[3]" name="tip_force" units="N">Environment force on the tip, local NED.</field>
+      <field type="float[3]" name="gyro_bias" units="rad/s">The gyro's true bias (turn-on, random walk and instability), FRD; 0 without a sensor model.</field>
+      <field type="float[3]" name="accel_bias" units="m/s/s">The accelerometer's true bias, FRD; 0 without a sensor model.</field>
+      <field type="float" name="baro_bias" units="m">The barometer's true error as pressure altitude (offset and drift), positive reading high; 0 without a sensor model.</field>
+      <field type="uint8_t" name="in_contact">1 while the tip penetrates the contact surface.</field>
+    </message>
   </messages>
 </mavlink>

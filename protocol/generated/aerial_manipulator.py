@@ -6401,6 +6401,7 @@ MAVLINK_MSG_ID_FORCE_TARGET = 24902
 MAVLINK_MSG_ID_CONTACT_STATUS = 24903
 MAVLINK_MSG_ID_CONTROLLER_STATUS = 24904
 MAVLINK_MSG_ID_DISTURBANCE_TRUTH = 24905
+MAVLINK_MSG_ID_GROUND_TRUTH = 24906
 MAVLINK_MSG_ID_SYS_STATUS = 1
 MAVLINK_MSG_ID_SYSTEM_TIME = 2
 MAVLINK_MSG_ID_PING = 4
@@ -6872,6 +6873,58 @@ class MAVLink_disturbance_truth_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_disturbance_truth_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_ground_truth_message(MAVLink_message):
+    """
+    The simulator's exact state (sim link, every step), for logs,
+    analysis and tests only: the flight stack never reads it. Kept in
+    sim.tlog with the sensors' measurements, so that an estimate can
+    be judged against it.
+    """
+
+    id = MAVLINK_MSG_ID_GROUND_TRUTH
+    msgname = "GROUND_TRUTH"
+    fieldnames = ["time_usec", "position", "velocity", "q", "rates", "joint_position", "joint_velocity", "tip_force", "gyro_bias", "accel_bias", "baro_bias", "in_contact"]
+    ordered_fieldnames = ["time_usec", "position", "velocity", "q", "rates", "joint_position", "joint_velocity", "tip_force", "gyro_bias", "accel_bias", "baro_bias", "in_contact"]
+    fieldtypes = ["uint64_t", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "position": "m", "velocity": "m/s", "rates": "rad/s", "joint_position": "rad", "joint_velocity": "rad/s", "tip_force": "N", "gyro_bias": "rad/s", "accel_bias": "m/s/s", "baro_bias": "m"}
+    native_format = bytearray(b"<QffffffffffB")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]
+    lengths = [1, 3, 3, 4, 3, 2, 2, 3, 3, 3, 1, 1]
+    array_lengths = [0, 3, 3, 4, 3, 2, 2, 3, 3, 3, 0, 0]
+    crc_extra = 255
+    unpacker = struct.Struct("<Q3f3f4f3f2f2f3f3f3ffB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_usec: int, position: Sequence[float], velocity: Sequence[float], q: Sequence[float], rates: Sequence[float], joint_position: Sequence[float], joint_velocity: Sequence[float], tip_force: Sequence[float], gyro_bias: Sequence[float], accel_bias: Sequence[float], baro_bias: float, in_contact: int):
+        MAVLink_message.__init__(self, MAVLink_ground_truth_message.id, MAVLink_ground_truth_message.msgname)
+        self._fieldnames = MAVLink_ground_truth_message.fieldnames
+        self._instance_field = MAVLink_ground_truth_message.instance_field
+        self._instance_offset = MAVLink_ground_truth_message.instance_offset
+        self.time_usec = time_usec
+        self.position = position
+        self.velocity = velocity
+        self.q = q
+        self.rates = rates
+        self.joint_position = joint_position
+        self.joint_velocity = joint_velocity
+        self.tip_force = tip_force
+        self.gyro_bias = gyro_bias
+        self.accel_bias = accel_bias
+        self.baro_bias = baro_bias
+        self.in_contact = in_contact
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.position[0], self.position[1], self.position[2], self.velocity[0], self.velocity[1], self.velocity[2], self.q[0], self.q[1], self.q[2], self.q[3], self.rates[0], self.rates[1], self.rates[2], self.joint_position[0], self.joint_position[1], self.joint_velocity[0], self.joint_velocity[1], self.tip_force[0], self.tip_force[1], self.tip_force[2], self.gyro_bias[0], self.gyro_bias[1], self.gyro_bias[2], self.accel_bias[0], self.accel_bias[1], self.accel_bias[2], self.baro_bias, self.in_contact), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_ground_truth_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_sys_status_message(MAVLink_message):
@@ -16953,6 +17006,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_CONTACT_STATUS: MAVLink_contact_status_message,
     MAVLINK_MSG_ID_CONTROLLER_STATUS: MAVLink_controller_status_message,
     MAVLINK_MSG_ID_DISTURBANCE_TRUTH: MAVLink_disturbance_truth_message,
+    MAVLINK_MSG_ID_GROUND_TRUTH: MAVLink_ground_truth_message,
     MAVLINK_MSG_ID_SYS_STATUS: MAVLink_sys_status_message,
     MAVLINK_MSG_ID_SYSTEM_TIME: MAVLink_system_time_message,
     MAVLINK_MSG_ID_PING: MAVLink_ping_message,
@@ -17732,6 +17786,52 @@ class MAVLink(object):
 
         """
         self.send(self.disturbance_truth_encode(time_usec, lumped_force, lumped_torque, ext_force, ext_torque, arm_force), force_mavlink1=force_mavlink1)
+
+    def ground_truth_encode(self, time_usec: int, position: Sequence[float], velocity: Sequence[float], q: Sequence[float], rates: Sequence[float], joint_position: Sequence[float], joint_velocity: Sequence[float], tip_force: Sequence[float], gyro_bias: Sequence[float], accel_bias: Sequence[float], baro_bias: float, in_contact: int) -> MAVLink_ground_truth_message:
+        """
+        The simulator's exact state (sim link, every step), for logs, analysis
+        and tests only: the flight stack never reads it. Kept in
+        sim.tlog with the sensors' measurements, so that an estimate
+        can be judged against it.
+
+        time_usec                 : Simulated time. [us] (type:uint64_t)
+        position                  : Position, local NED. [m] (type:float)
+        velocity                  : Velocity, local NED. [m/s] (type:float)
+        q                         : Attitude quaternion (w, x, y, z), NED to FRD. (type:float)
+        rates                     : Body rates, FRD. [rad/s] (type:float)
+        joint_position            : Joint angles q1, q2. [rad] (type:float)
+        joint_velocity            : Joint rates. [rad/s] (type:float)
+        tip_force                 : Environment force on the tip, local NED. [N] (type:float)
+        gyro_bias                 : The gyro's true bias (turn-on, random walk and instability), FRD; 0 without a sensor model. [rad/s] (type:float)
+        accel_bias                : The accelerometer's true bias, FRD; 0 without a sensor model. [m/s/s] (type:float)
+        baro_bias                 : The barometer's true error as pressure altitude (offset and drift), positive reading high; 0 without a sensor model. [m] (type:float)
+        in_contact                : 1 while the tip penetrates the contact surface. (type:uint8_t)
+
+        """
+        return MAVLink_ground_truth_message(time_usec, position, velocity, q, rates, joint_position, joint_velocity, tip_force, gyro_bias, accel_bias, baro_bias, in_contact)
+
+    def ground_truth_send(self, time_usec: int, position: Sequence[float], velocity: Sequence[float], q: Sequence[float], rates: Sequence[float], joint_position: Sequence[float], joint_velocity: Sequence[float], tip_force: Sequence[float], gyro_bias: Sequence[float], accel_bias: Sequence[float], baro_bias: float, in_contact: int, force_mavlink1: bool = False) -> None:
+        """
+        The simulator's exact state (sim link, every step), for logs, analysis
+        and tests only: the flight stack never reads it. Kept in
+        sim.tlog with the sensors' measurements, so that an estimate
+        can be judged against it.
+
+        time_usec                 : Simulated time. [us] (type:uint64_t)
+        position                  : Position, local NED. [m] (type:float)
+        velocity                  : Velocity, local NED. [m/s] (type:float)
+        q                         : Attitude quaternion (w, x, y, z), NED to FRD. (type:float)
+        rates                     : Body rates, FRD. [rad/s] (type:float)
+        joint_position            : Joint angles q1, q2. [rad] (type:float)
+        joint_velocity            : Joint rates. [rad/s] (type:float)
+        tip_force                 : Environment force on the tip, local NED. [N] (type:float)
+        gyro_bias                 : The gyro's true bias (turn-on, random walk and instability), FRD; 0 without a sensor model. [rad/s] (type:float)
+        accel_bias                : The accelerometer's true bias, FRD; 0 without a sensor model. [m/s/s] (type:float)
+        baro_bias                 : The barometer's true error as pressure altitude (offset and drift), positive reading high; 0 without a sensor model. [m] (type:float)
+        in_contact                : 1 while the tip penetrates the contact surface. (type:uint8_t)
+
+        """
+        self.send(self.ground_truth_encode(time_usec, position, velocity, q, rates, joint_position, joint_velocity, tip_force, gyro_bias, accel_bias, baro_bias, in_contact), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """
