@@ -267,6 +267,7 @@ for _name in HOT_MESSAGES:
     _CODECS_BY_NAME[_name] = _c
 del _name, _c
 
+
 @functools.cache
 def packer_for(msgid: int) -> MessageCodec | None:
     """The codec of any message of the dialect (common.xml included), built on first use, for packing its
@@ -282,6 +283,7 @@ def packer_for(msgid: int) -> MessageCodec | None:
         return _build_codec(cls.msgname)
     except NotImplementedError:
         return None
+
 
 # CRC_EXTRA of every message of the dialect (common.xml included): the parser checks all of them.
 CRC_EXTRA: dict[int, int] = {mid: cls.crc_extra for mid, cls in dialect.mavlink_map.items()}
@@ -549,9 +551,7 @@ class FrameParser:
                 i += 1
             else:  # unknown id: skip it whole when it is well delimited, else treat the magic as garbage
                 e = i - 2 - flen
-                if (e == n or buf[e] == MAGIC_V2 or buf[e] == MAGIC_V1) and not self._valid_frame_after(
-                    buf, i, e, n
-                ):
+                if (e == n or buf[e] == MAGIC_V2 or buf[e] == MAGIC_V1) and not self._valid_frame_after(buf, i, e, n):
                     self.unknown_id += 1
                     i = e
                 else:
@@ -871,6 +871,8 @@ def _odometry_at_rest() -> bytes:
     data = encode_sensor_frame(SimSensorFrame(0), SeqState(0, 0))
     odom = next(f[4] for f in FrameParser().feed(data) if f[0] == MSG_ODOMETRY)
     return bytes(odom) + _Z_ODOM[len(odom) :]
+
+
 assert len(_SENSOR_MSGIDS) == 5
 
 

@@ -26,32 +26,60 @@ log = logging.getLogger("sitl")
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="am-sitl", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="am-sitl", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--instance", type=int, default=0, help="instance N: port 4560+N, system id N+1")
     ap.add_argument("--speed", type=float, default=1.0, help="simulated s per wall s; 0 = as fast as possible")
     ap.add_argument("--seed", type=int, default=0, help="seed of every random draw")
     ap.add_argument("--scenario", default=None, help="hover, paper-sim1, paper-sim2, paper-sim3")
     ap.add_argument("--duration", type=float, default=None, help="end after this many simulated seconds")
-    ap.add_argument("--sim-link", default=None, help="tcpin:HOST:PORT (default tcpin:127.0.0.1:4560+N) "
-                    "or zenoh:<key prefix>[?connect=..&listen=..]")
+    ap.add_argument(
+        "--sim-link",
+        default=None,
+        help="tcpin:HOST:PORT (default tcpin:127.0.0.1:4560+N) or zenoh:<key prefix>[?connect=..&listen=..]",
+    )
     ap.add_argument("--sim-config", default=None, help="TOML file of simulator values over the defaults")
-    ap.add_argument("--sim-set", action="append", default=[], metavar="KEY=VALUE",
-                    help="one simulator value (section.key=value), repeatable")
-    ap.add_argument("--sensors", default="ideal", metavar="NAME",
-                    help="sensor profile: ideal (default: exact values every step), lab, outdoor (sitl/config/sensors/"
-                         "NAME.toml) or a .toml path; --sim-set sensors.SECTION.KEY=VALUE overrides one of its values")
+    ap.add_argument(
+        "--sim-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="one simulator value (section.key=value), repeatable",
+    )
+    ap.add_argument(
+        "--sensors",
+        default="ideal",
+        metavar="NAME",
+        help="sensor profile: ideal (default: exact values every step), lab, outdoor (sitl/config/sensors/"
+        "NAME.toml) or a .toml path; --sim-set sensors.SECTION.KEY=VALUE overrides one of its values",
+    )
     ap.add_argument("--log-dir", default=None, help="folder for sim.tlog and sim_config.json")
-    ap.add_argument("--stall-timeout", type=float, default=2.0,
-                    help="wall seconds without an answer before the flight stack counts as stalled")
-    ap.add_argument("--start-timeout", type=float, default=120.0,
-                    help="wall seconds to wait for the flight stack's first answer")
-    ap.add_argument("--sim-log-rate", type=float, default=1000.0, metavar="HZ",
-                    help="steps per simulated second whose sim-link messages go into sim.tlog: 1000 (default) "
-                         "keeps every step; lower rates keep each 1000/HZ-th step (HZ must divide 1000)")
-    ap.add_argument("--sim-log-max-mb", type=float, default=None, metavar="MB",
-                    help="stop writing sim.tlog (not the run) when it reaches MB megabytes (default: no limit; "
-                         "a warning every GiB)")
+    ap.add_argument(
+        "--stall-timeout",
+        type=float,
+        default=2.0,
+        help="wall seconds without an answer before the flight stack counts as stalled",
+    )
+    ap.add_argument(
+        "--start-timeout", type=float, default=120.0, help="wall seconds to wait for the flight stack's first answer"
+    )
+    ap.add_argument(
+        "--sim-log-rate",
+        type=float,
+        default=1000.0,
+        metavar="HZ",
+        help="steps per simulated second whose sim-link messages go into sim.tlog: 1000 (default) "
+        "keeps every step; lower rates keep each 1000/HZ-th step (HZ must divide 1000)",
+    )
+    ap.add_argument(
+        "--sim-log-max-mb",
+        type=float,
+        default=None,
+        metavar="MB",
+        help="stop writing sim.tlog (not the run) when it reaches MB megabytes (default: no limit; "
+        "a warning every GiB)",
+    )
     ap.add_argument("--log-level", default="INFO")
     return ap.parse_args(argv)
 
@@ -64,8 +92,10 @@ def sim_log_every_us(rate_hz: float) -> int:
     period_us = 1e6 / rate_hz
     steps = round(period_us / ids.SIM_STEP_US)
     if abs(steps * ids.SIM_STEP_US - period_us) > 1e-6 * period_us:
-        raise ValueError(f"--sim-log-rate {rate_hz:g} Hz: the period must be a whole number of "
-                         f"{ids.SIM_STEP_US} us steps (e.g. 1000, 500, 250, 200, 100, 50, 10, 1 Hz)")
+        raise ValueError(
+            f"--sim-log-rate {rate_hz:g} Hz: the period must be a whole number of "
+            f"{ids.SIM_STEP_US} us steps (e.g. 1000, 500, 250, 200, 100, 50, 10, 1 Hz)"
+        )
     return 0 if steps == 1 else steps * ids.SIM_STEP_US
 
 
@@ -81,8 +111,11 @@ def _jsonable(obj):
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
-                        format="[sitl] %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    logging.basicConfig(
+        level=getattr(logging, str(args.log_level).upper(), logging.INFO),
+        format="[sitl] %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
     if not (args.speed >= 0.0) or args.speed == float("inf"):
         log.error("--speed must be a finite number >= 0")
         return 2
@@ -110,7 +143,6 @@ def main(argv: list[str] | None = None) -> int:
     from sitl.params import ConfigError, load_sim_config
     from sitl.plant import Plant
     from sitl.runner import EndReason, LockstepRunner, RunnerConfig
-
     from sitl.sensor_step import SensorProfile, split_sim_set
 
     try:
@@ -147,11 +179,22 @@ def main(argv: list[str] | None = None) -> int:
     if args.log_dir:
         try:
             os.makedirs(args.log_dir, exist_ok=True)
-            tlog = TlogWriter(os.path.join(args.log_dir, "sim.tlog"), every_us=log_every_us,
-                              max_bytes=None if args.sim_log_max_mb is None else int(args.sim_log_max_mb * 1e6))
+            tlog = TlogWriter(
+                os.path.join(args.log_dir, "sim.tlog"),
+                every_us=log_every_us,
+                max_bytes=None if args.sim_log_max_mb is None else int(args.sim_log_max_mb * 1e6),
+            )
             with open(os.path.join(args.log_dir, "sim_config.json"), "w") as f:
-                json.dump({"scenario": args.scenario, "seed": args.seed, "config": _jsonable(cfg),
-                           "sensors": profile.as_dict()}, f, indent=1)
+                json.dump(
+                    {
+                        "scenario": args.scenario,
+                        "seed": args.seed,
+                        "config": _jsonable(cfg),
+                        "sensors": profile.as_dict(),
+                    },
+                    f,
+                    indent=1,
+                )
         except OSError as exc:
             log.error("cannot write logs in %s: %s (running without sim.tlog)", args.log_dir, exc)
 
@@ -164,15 +207,27 @@ def main(argv: list[str] | None = None) -> int:
     except LinkError as exc:
         log.error("sim link %s: %s", url, exc)
         return 3
-    log.info("sim link %s open; waiting for the flight stack (scenario %s, seed %d, speed %g)",
-             url, args.scenario or "-", args.seed, args.speed)
+    log.info(
+        "sim link %s open; waiting for the flight stack (scenario %s, seed %d, speed %g)",
+        url,
+        args.scenario or "-",
+        args.seed,
+        args.speed,
+    )
 
     bridge = SimBridge(link, tlog, sysid=ids.vehicle_sysid(args.instance))
     bridge.use_profile(profile, plant)
     log.info("sensor profile %s: %s", profile.name, profile.description)
-    runner = LockstepRunner(plant, bridge, RunnerConfig(
-        speed=args.speed, duration_us=duration_us, stall_timeout_s=args.stall_timeout,
-        start_timeout_s=args.start_timeout))
+    runner = LockstepRunner(
+        plant,
+        bridge,
+        RunnerConfig(
+            speed=args.speed,
+            duration_us=duration_us,
+            stall_timeout_s=args.stall_timeout,
+            start_timeout_s=args.start_timeout,
+        ),
+    )
 
     got_signal = {"n": None}
 
@@ -198,8 +253,13 @@ def main(argv: list[str] | None = None) -> int:
     runner.profile_bridge_times()
     runner.profile.extra["fast_chunks"] = bridge.fast_chunks
     runner.profile.extra["compiled_steps"] = bridge.compiled_steps
-    log.info("run ended at t = %.3f s after %d steps: %s; link counters %s",
-             plant.t_us * 1e-6, runner.steps, reason.value, counters)
+    log.info(
+        "run ended at t = %.3f s after %d steps: %s; link counters %s",
+        plant.t_us * 1e-6,
+        runner.steps,
+        reason.value,
+        counters,
+    )
     log.info("step profile %s", json.dumps(runner.profile.as_dict()))
     if reason is EndReason.COMPLETED:
         return 0

@@ -138,11 +138,12 @@ class SimBridge:
         """Raise the CodecError that names the value of step t_us's frame the encoder refuses."""
         ss = codec.SeqState(self.ss.sysid, self.ss.compid)
         st = sensor_step
+        gps = (flags & 2) if self._mode else t_us % ids.HIL_GPS_PERIOD_US == 0
         parts = ((st.E_FRAME, self._vec, self._mode == 0), (st.E_TRUTH, self._vec, self._mode == 0),
                  (st.E_HIL_SENSOR, self._vec, self._mode != 0), (st.E_ODOMETRY, self._vec, self._mode and flags & 1),
                  (st.E_REST, self._vec, self._mode != 0),
                  (st.E_HIL_STATE, self._hil_state, t_us % ids.HIL_STATE_PERIOD_US == 0),
-                 (st.E_HIL_GPS, self._hil_gps, (flags & 2) if self._mode else t_us % ids.HIL_GPS_PERIOD_US == 0))  # fmt: skip
+                 (st.E_HIL_GPS, self._hil_gps, gps))  # fmt: skip
         for k, vec, sent in parts:
             if sent:
                 st.STEP_ENCODERS[k].encode(vec, ss)

@@ -427,8 +427,11 @@ def apply_profile(t_us, vec, hg, c, ms, zp, row, sp):
     if c[C_AT.has + K_MAG] > 0.5:
         if _due(t_us, c, K_MAG):
             for i in range(3):
-                y = vec[V_AT.mag_frd_gauss + i] + ms[M_AT.mag_hard_iron + i] + c[C_AT.mag + MG.noise_std_gauss] * z[
-                    Z_AT.mag + i]
+                y = (
+                    vec[V_AT.mag_frd_gauss + i]
+                    + ms[M_AT.mag_hard_iron + i]
+                    + c[C_AT.mag + MG.noise_std_gauss] * z[Z_AT.mag + i]
+                )
                 ms[M_AT.mag_out + i] = _sat(_quant(y, c[C_AT.mag + MG.quant_step_gauss]), c[C_AT.mag + MG.range_gauss])
             fu |= FIELDS_MAG
         for i in range(3):
