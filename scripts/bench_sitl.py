@@ -155,11 +155,17 @@ def split_step(sp: dict, fp: dict, duration: float) -> dict:
     }
 
 
+RUN_ROOT = ROOT  # the tree whose `sitl` and `flightstack` run (--root)
+SENSORS: str | None = None  # --sensors for the simulator (None: its default)
+
+
 def _popen(module: str, args: list[str], cpu: int | None) -> subprocess.Popen:
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=str(RUN_ROOT))
     pre = (lambda: os.sched_setaffinity(0, {cpu})) if cpu is not None else None
+    if module == "sitl" and SENSORS is not None:
+        args = [*args, "--sensors", SENSORS]
     # cwd: `python -m` puts the working directory first on sys.path, ahead of PYTHONPATH
-    return subprocess.Popen([sys.executable, "-m", module, *args], env=env, cwd=ROOT, stderr=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", module, *args], env=env, cwd=RUN_ROOT, stderr=subprocess.PIPE,
                             text=True, preexec_fn=pre)  # fmt: skip
 
 
@@ -372,6 +378,38 @@ def crc_us_per_step(n: int = 100_000) -> float:
     return 1e6 * (time.perf_counter() - t0) / n
 
 
+def processes_only(args, cpu: int | None) -> int:
+    """--processes-only: each (tree, sensor profile) through the processes, interleaved, --repeat times."""
+    global RUN_ROOT, SENSORS
+    roots = [pathlib.Path(r).resolve() for r in (args.root or [str(ROOT)])]
+    sensors = [s for item in (args.sensors or [None]) for s in ([None] if item is None else item.split(","))]
+    variants = [(r, s) for r in roots for s in sensors]
+    runs: dict = {v: [] for v in variants}
+    for _ in range(args.repeat):
+        for v in variants:
+            RUN_ROOT, SENSORS = v
+            runs[v].append(run_processes(args.scenario, args.duration, args.instance, cpu))
+    out = []
+    for (root, sens), rs in runs.items():
+        med = {k: statistics.median(r[k] for r in rs) for k in rs[0]}
+        keys = ("rtf", "step_us", "sense_us", "encode_us", "decode_us", "control_us")
+        out.append({"root": str(root), "sensors": sens or "default", "rtf_runs": [r["rtf"] for r in rs]}
+                   | {k: med[k] for k in keys})
+    if args.json:
+        print(json.dumps({"scenario": args.scenario, "duration_s": args.duration, "repeat": args.repeat,
+                          "cpu": cpu, "variants": out}, indent=1))  # fmt: skip
+        return 0
+    print(f"scenario {args.scenario}, {args.duration:g} s simulated, through the processes (cpu {cpu}), "
+          f"median of {args.repeat} interleaved runs:")
+    base = out[0]["rtf"]
+    for o in out:
+        runs_txt = ", ".join(f"{x:.1f}" for x in o["rtf_runs"])
+        print(f"  {o['root']} --sensors {o['sensors']}: {o['rtf']:6.1f} x real time ({o['step_us']:.1f} us per step; "
+              f"sense {o['sense_us']:.1f}, encode {o['encode_us']:.1f}, decode {o['decode_us']:.1f}, control "
+              f"{o['control_us']:.1f} us) runs [{runs_txt}]; / first {o['rtf'] / base:.3f}")
+    return 0
+
+
 def main() -> int:
     import launch_sitl
 
@@ -385,8 +423,19 @@ def main() -> int:
     ap.add_argument("--no-compare", action="store_true",
                     help="do not also run them unpinned (--cpu none) for comparison")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--sensors", action="append", default=None, metavar="NAME",
+                    help="the simulator's sensor profile (sitl --sensors); repeatable or comma-separated: with "
+                         "--processes-only each profile is run, interleaved, in the same sitting")
+    ap.add_argument("--root", action="append", default=None, metavar="DIR",
+                    help="run the processes of this source tree (default this one); repeatable: with "
+                         "--processes-only each tree is run, interleaved (an older tree: no --sensors unless given)")
+    ap.add_argument("--processes-only", action="store_true",
+                    help="only the runs through the processes (start_sitl placement), for each --root and "
+                         "--sensors, interleaved --repeat times: medians of the real-time factor and the step")
     args = ap.parse_args()
     cpu = launch_sitl.pick_cpu(args.cpu, args.instance)
+    if args.processes_only:
+        return processes_only(args, cpu)
     placements = {"start_sitl default" if args.cpu == "auto" else f"--cpu {args.cpu}": cpu}
     if cpu is not None and not args.no_compare:
         placements["not pinned (--cpu none)"] = None

@@ -70,6 +70,11 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument("--sim-config", metavar="FILE", default=None, help="TOML file of simulator values")
     ap.add_argument("--sim-set", metavar="KEY=VALUE", action="append", default=[],
                     help="one simulator value, e.g. body.mass_kg=2.1 (repeatable)")
+    ap.add_argument("--sensors", metavar="NAME", default="ideal",
+                    help="sensor profile of sitl/config/sensors/: ideal (default: exact values every step, no "
+                         "delay), lab (motion capture, IMU, encoders, tip F/T) or outdoor (GPS, baro, mag, IMU), or "
+                         "a .toml file; --sim-set sensors.SECTION.KEY=VALUE changes one of its values, e.g. "
+                         "sensors.mocap.latency_s=0.01")
     ap.add_argument("--params", metavar="FILE", default=None, help="flight-stack parameter file (NAME VALUE)")
     ap.add_argument("--param", metavar="NAME=VALUE", action="append", default=[],
                     help="one flight-stack parameter, e.g. DOB_EN=0 (repeatable)")
@@ -166,10 +171,18 @@ def check_config(args: argparse.Namespace) -> str | None:
         load_params(argparse.Namespace(scenario=args.scenario, params=args.params, param=args.param))
     except (OSError, ValueError, KeyError) as exc:
         return f"flight-stack parameters: {exc}"
+    from sitl.sensor_models import ProfileError  # noqa: PLC0415
+    from sitl.sensor_step import SensorProfile, split_sim_set  # noqa: PLC0415
+
+    sim_set, profile_set = split_sim_set(args.sim_set)
     try:
-        load_sim_config(args.sim_config, args.sim_set)
+        load_sim_config(args.sim_config, sim_set)
     except ConfigError as exc:
         return f"simulator configuration: {exc}"
+    try:
+        SensorProfile(args.sensors, profile_set)
+    except ProfileError as exc:
+        return f"sensor profile: {exc}"
     return None
 
 
@@ -285,6 +298,7 @@ def main(argv: list[str] | None = None) -> int:
         sitl_cmd += ["--sim-config", args.sim_config]
     for kv in args.sim_set:
         sitl_cmd += ["--sim-set", kv]
+    sitl_cmd += ["--sensors", args.sensors]
     sitl_cmd += ["--sim-log-rate", repr(args.sim_log_rate)]
     if args.sim_log_max_mb is not None:
         sitl_cmd += ["--sim-log-max-mb", repr(args.sim_log_max_mb)]
@@ -311,6 +325,7 @@ def main(argv: list[str] | None = None) -> int:
         "sim_link": sim_link,
         "sim_config_file": args.sim_config,
         "sim_set": args.sim_set,
+        "sensors": args.sensors,
         "params_file": args.params,
         "param_set": args.param,
         "signing": bool(args.signing_key),
