@@ -148,7 +148,8 @@ def test_sensor_fast_path_takes_only_one_clean_frame():
     bad = {
         "empty": b"",
         "a part missing": b"".join(raw[:4]),
-        "HIL_SENSOR not first": raw[1] + raw[0] + b"".join(raw[2:]),
+        # (ODOMETRY, the pose at its own rate, may come anywhere or not at all: it is held)
+        "HIL_SENSOR not first": raw[2] + raw[0] + raw[1] + b"".join(raw[3:]),
         "two frames": data + codec.encode_sensor_frame(later, ss),
         "parts of two steps": mixed,
         "split across reads": data[:100],
