@@ -14,7 +14,12 @@ each step of a block of 100 steps (every block from the same start, inputs held)
 and `sitl_side`: sensor_frame + encode + step (+ geodetic at its rates) per step, as CPU time
 (time.process_time) per block of 100 steps. The machine may be shared: medians over many calls/blocks.
 
+and with `--profiles`, the compiled step's sensing as the simulator runs it (sitl.lockstep_kernel `sense` +
+`encode`: the exact frame, GROUND_TRUTH, and a sensor profile's models) per sensor profile, interleaved, as
+wall time per step over blocks of 100 steps (the plant stepped between, outside the timing):
+
     .venv/bin/python scripts/bench_sense.py [--blocks 200] [--noise]
+    .venv/bin/python scripts/bench_sense.py --profiles [ideal,lab,outdoor] [--blocks 200]
 """
 
 from __future__ import annotations
@@ -104,11 +109,68 @@ def bench(blocks: int, noise: bool, block: int = 100) -> dict[str, float]:
     return res
 
 
+def bench_profiles(names: list[str], blocks: int, block: int = 100) -> dict[str, float]:
+    """Median wall us per step of lockstep_kernel.sense + encode for each profile (interleaved blocks)."""
+    import numpy as np
+
+    from sitl import lockstep_kernel as lk
+    from sitl import scenarios
+    from sitl.bridge import SimBridge
+    from sitl.params import load_sim_config
+    from sitl.plant import Plant
+    from sitl.sensor_step import SensorProfile
+
+    cfg, state = scenarios.setup("hover", load_sim_config(None, []))
+    plant = Plant(cfg, np.random.default_rng(1))
+    plant.reset(state)
+    bridges = {}
+    for name in names:
+        b = SimBridge(None, None, sysid=1)
+        b.use_profile(SensorProfile(name), plant)
+        bridges[name] = b
+    next(iter(bridges.values())).warm_up_compiled(plant)
+    x, _, u, p, xdot, aux, _, sp, noisy = plant.lockstep_kernel_args()
+    z = np.zeros((3 * block, lk.N_NOISE))
+    per: dict[str, list] = {n: [] for n in names}
+    pc = time.perf_counter
+    for _ in range(blocks):
+        for name, b in bridges.items():
+            zp = b._profile_rows(block)
+            t_sum = 0.0
+            for i in range(block):
+                t_us = plant.t_us + i * plant.dt_us
+                t0 = pc()
+                _, flags = lk.sense(t_us, x, u, p, xdot, aux, z, 0, sp, noisy, b._vec, b._hil_state, b._hil_gps,
+                                    b._mode, b._pc, b._ms, zp, i)  # fmt: skip
+                lk.encode(t_us, b._mode, flags, b._vec, b._hil_state, b._hil_gps, b._tabs, b._consts, 0, 1, 1, b._tx)
+                t_sum += pc() - t0
+            b._profile_commit(block)
+            per[name].append(1e6 * t_sum / block)
+        for _ in range(block):
+            plant.step()
+    return {n: statistics.median(v) for n, v in per.items()}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--blocks", type=int, default=200, help="blocks of 100 steps")
     ap.add_argument("--noise", action="store_true", help="all sensor noise deviations non-zero")
+    ap.add_argument(
+        "--profiles",
+        nargs="?",
+        const="ideal,lab,outdoor",
+        default=None,
+        metavar="NAMES",
+        help="time the compiled step's sense + encode per sensor profile (comma-separated)",
+    )
     args = ap.parse_args()
+    if args.profiles:
+        res = bench_profiles(args.profiles.split(","), max(5, args.blocks))
+        print("hover, compiled sense + encode per step (lockstep_kernel), median us per step over blocks of 100:")
+        base = next(iter(res.values()))
+        for k, v in res.items():
+            print(f"  {k:10s} {v:7.2f} us   ({v / base:.2f} x the first)")
+        return 0
     res = bench(max(5, args.blocks), args.noise)
     print(f"paper-sim3, {'all sensor noise on' if args.noise else 'noiseless'}, median us per call:")
     for k, v in res.items():
