@@ -196,6 +196,10 @@ def test_lab_profile_at_the_wire(tmp_path):
     res = ft[fat.resolution_n : fat.resolution_n + 3]
     assert np.all(np.abs(f - np.round(f / res) * res) <= np.abs(f) * 2.0**-24 + 1e-12)
     assert all(np.all(np.array(truth[t].tip_force) == 0.0) for t in by)
+    # the log analysis reads a log with GROUND_TRUTH and profile frames (it compares with truth later)
+    from ground.logs.analyze import analyze_file
+
+    assert analyze_file(tmp_path / "sim.tlog", keep_series=False, use_cache=False) is not None
     fx = f[:, 0] - np.mean(f[:, 0])
     lo, hi = _std_bounds(math.sqrt(ft[fat.noise_std_n] ** 2 + res[0] ** 2 / 12.0), steps, k=8.0)  # drift: k 8
     assert lo < float(np.std(fx)) < hi
