@@ -383,7 +383,9 @@ def processes_only(args, cpu: int | None) -> int:
     global RUN_ROOT, SENSORS
     roots = [pathlib.Path(r).resolve() for r in (args.root or [str(ROOT)])]
     sensors = [s for item in (args.sensors or [None]) for s in ([None] if item is None else item.split(","))]
-    variants = [(r, s) for r in roots for s in sensors]
+    # a tree whose simulator has no --sensors runs its default only
+    knows = {r: "--sensors" in (r / "sitl" / "__main__.py").read_text() for r in roots}
+    variants = list(dict.fromkeys((r, s if knows[r] else None) for r in roots for s in sensors))
     runs: dict = {v: [] for v in variants}
     for _ in range(args.repeat):
         for v in variants:
