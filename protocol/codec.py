@@ -267,7 +267,6 @@ for _name in HOT_MESSAGES:
     _CODECS_BY_NAME[_name] = _c
 del _name, _c
 
-
 @functools.cache
 def packer_for(msgid: int) -> MessageCodec | None:
     """The codec of any message of the dialect (common.xml included), built on first use, for packing its
@@ -283,7 +282,6 @@ def packer_for(msgid: int) -> MessageCodec | None:
         return _build_codec(cls.msgname)
     except NotImplementedError:
         return None
-
 
 # CRC_EXTRA of every message of the dialect (common.xml included): the parser checks all of them.
 CRC_EXTRA: dict[int, int] = {mid: cls.crc_extra for mid, cls in dialect.mavlink_map.items()}
@@ -551,7 +549,9 @@ class FrameParser:
                 i += 1
             else:  # unknown id: skip it whole when it is well delimited, else treat the magic as garbage
                 e = i - 2 - flen
-                if (e == n or buf[e] == MAGIC_V2 or buf[e] == MAGIC_V1) and not self._valid_frame_after(buf, i, e, n):
+                if (e == n or buf[e] == MAGIC_V2 or buf[e] == MAGIC_V1) and not self._valid_frame_after(
+                    buf, i, e, n
+                ):
                     self.unknown_id += 1
                     i = e
                 else:
