@@ -47,6 +47,7 @@ PROCESS_FILES = (
     "flightstack/test_fast_loop.py",
     "flightstack/test_fs_sim_link_fast.py",
     "sitl/test_sitl_lockstep_kernel.py",
+    "sitl/test_sitl_sensor_profiles.py",
 )
 WARM_INSTANCE = 199  # ports 4759, 14999, 14779, 18769: no test uses them
 WARM_TIMEOUT_S = 1800.0  # a cold compile on a loaded 2-core machine
