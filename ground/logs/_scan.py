@@ -1,4 +1,4 @@
-"""Compiled kernels of the .tlog reader: record scan with CRC check and resync, payload gather.
+"""Compiled kernels of the .tlog reader: record scan with CRC check and resync, columns scattered from payloads.
 
 A .tlog record is an 8-byte big-endian timestamp (Unix microseconds) followed by one raw MAVLink 1 (0xFE)
 or MAVLink 2 (0xFD) packet. `scan_records` walks a byte buffer record by record; when a record does not
@@ -193,37 +193,6 @@ def scan_records(
 
 
 @njit
-def gather_segments(buf, poff, plen, idx, seg_src, seg_dst, seg_len, out):
-    """Like gather_payloads, but copies only byte segments of the payload (the fields asked for):
-    out[r, seg_dst[s] : seg_dst[s] + seg_len[s]] = payload[seg_src[s] : ...], zero past the payload's end."""
-    for r in range(idx.size):
-        i = idx[r]
-        o = poff[i]
-        m = plen[i]
-        for s in range(seg_src.size):
-            a = seg_src[s]
-            cnt = seg_len[s]
-            if a + cnt > m:
-                cnt = m - a
-            if cnt > 0:
-                d = seg_dst[s]
-                out[r, d : d + cnt] = buf[o + a : o + a + cnt]
-
-
-@njit
-def gather_payloads(buf, poff, plen, idx, width, out):
-    """out[r, :] = payload of record idx[r], zero-padded (MAVLink 2 truncates trailing zeros) or cut to
-    `width` bytes (pymavlink ignores bytes past the message's length)."""
-    for r in range(idx.size):
-        i = idx[r]
-        o = poff[i]
-        m = plen[i]
-        if m > width:
-            m = width
-        out[r, :m] = buf[o : o + m]
-
-
-@njit
 def crc_rows(rows, start, stop, extra, out):
     """out[r] = MAVLink CRC of rows[r, start:stop] followed by the CRC extra byte (for writing packets in
     bulk: rows hold equal-length packets, start = 1 skips the magic byte)."""
@@ -246,16 +215,12 @@ def frame_records(
     out_ts,
     out_sys,
     out_comp,
-    out_start,
-    out_extra,
 ):
-    """Fast path of `scan_records` for a buffer that is in sync: framing only, the CRCs are checked
-    afterwards in bulk by `check_crcs`. Returns (rows, stop offset, clean, unknown records); clean is
-    False as soon as a record does not frame (bad magic, implausible unknown record), and the caller then
-    falls back to `scan_records` for the whole buffer. Known records also get out_start (offset of the
-    length byte, where the CRC starts) and out_extra (their CRC extra). `state`, `counters` and
-    `unknown_counts` are scratch copies that the caller keeps only if the buffer is clean and every CRC
-    checks out."""
+    """Fast path of `scan_records` for a buffer that is in sync: framing and CRC (protocol.wirekernel's) in
+    one pass, no resync. Returns (rows, stop offset, clean, unknown records); clean is False as soon as a
+    record does not frame or check out (bad magic, bad CRC, implausible unknown record, an incomplete last
+    record), and the caller then falls back to `scan_records` for the whole buffer. `state`, `counters` and
+    `unknown_counts` are scratch copies that the caller keeps only if the buffer is clean."""
     window = np.uint64(PLAUSIBLE_DT_US)
     have_last = state[1] != 0
     last_ts = np.uint64(state[2])
@@ -291,14 +256,15 @@ def frame_records(
         if msgid < N_IDS:
             extra = crc_extra[msgid]
         if extra >= 0:
+            e = p + 8 + hdr + plen
+            if crc_frame(buf, p + 9, e, extra) != (np.int64(buf[e]) | (np.int64(buf[e + 1]) << 8)):
+                return k, p, False, n_unknown
             out_poff[k] = p + 8 + hdr
             out_plen[k] = plen
             out_msgid[k] = msgid
             out_ts[k] = ts
             out_sys[k] = sysid
             out_comp[k] = compid
-            out_start[k] = p + 9
-            out_extra[k] = extra
             k += 1
             counters[C_KNOWN] += 1
             if magic == MAGIC_V1:
@@ -326,35 +292,54 @@ def frame_records(
 
 
 @njit
-def check_crcs(buf, start, poff, plen, extra, k):
-    """Number of the first k records whose CRC fails. The CRC of record i covers buf[start[i] : poff[i] +
-    plen[i]] plus its extra byte (protocol.wirekernel's CRC, the one of the whole project's compiled code)."""
-    bad = 0
+def count_ids(msgid, sysid, compid, k, id_counts, sys_counts):
+    """id_counts[msgid[i]] += 1 and sys_counts[sysid[i] << 8 | compid[i]] += 1 for the first k rows."""
     for i in range(k):
-        e = poff[i] + plen[i]
-        got = np.int64(buf[e]) | (np.int64(buf[e + 1]) << 8)
-        if crc_frame(buf, start[i], e, extra[i]) != got:
-            bad += 1
-    return bad
+        id_counts[msgid[i]] += 1
+        sys_counts[(np.int64(sysid[i]) << 8) | np.int64(compid[i])] += 1
+
+
+SRC_T_LOG = -1  # scatter_columns' col_src codes of the record's own columns: tlog timestamp (int64 LE, 8 bytes)
+SRC_SYSID = -2  # the packet's system id (1 byte)
+SRC_COMPID = -3  # the packet's component id (1 byte)
 
 
 @njit
-def group_by_id(msgid, k, counts):
-    """Counting sort of the first k ids (all < N_IDS): returns the row order grouped by id, stable.
-    `counts` (int64[N_IDS], zero on entry) holds each id's count on return."""
+def scatter_columns(buf, poff, plen, msgid, ts, sysid, compid, k, plan_of_id, col_start, col_src, col_len, col_base,
+                    rows, arena):  # fmt: skip
+    """Decode the first k scanned records straight into columns: record i of a message id with a plan
+    (j = plan_of_id[id] >= 0) is row r = rows[j] (then rows[j] += 1) of each of its columns c in
+    col_start[j]:col_start[j + 1], whose bytes go to arena[col_base[c] + r * col_len[c]:][:col_len[c]]:
+    payload bytes col_src[c]... (zero past the payload's length: MAVLink 2 cuts trailing zeros), or, for
+    col_src SRC_*, the record's timestamp, system or component id. No per-record Python, no intermediate
+    copy of the payloads."""
     for i in range(k):
-        counts[msgid[i]] += 1
-    starts = np.empty(counts.size, dtype=np.int64)
-    acc = 0
-    for j in range(counts.size):
-        starts[j] = acc
-        acc += counts[j]
-    order = np.empty(k, dtype=np.int64)
-    for i in range(k):
-        m = msgid[i]
-        order[starts[m]] = i
-        starts[m] += 1
-    return order
+        j = plan_of_id[msgid[i]]
+        if j < 0:
+            continue
+        r = rows[j]
+        rows[j] = r + 1
+        o = poff[i]
+        m = plen[i]
+        for c in range(col_start[j], col_start[j + 1]):
+            n = col_len[c]
+            d = col_base[c] + r * n
+            s = col_src[c]
+            if s >= 0:
+                if s + n <= m:
+                    for b in range(n):
+                        arena[d + b] = buf[o + s + b]
+                else:
+                    for b in range(n):
+                        arena[d + b] = buf[o + s + b] if s + b < m else 0
+            elif s == SRC_T_LOG:
+                t = ts[i]
+                for b in range(8):
+                    arena[d + b] = (t >> np.uint64(8 * b)) & np.uint64(0xFF)
+            elif s == SRC_SYSID:
+                arena[d] = sysid[i]
+            else:
+                arena[d] = compid[i]
 
 
 refresh_stale_caches(globals(), "scan")  # its cache follows protocol.wirekernel's CRC

@@ -3,9 +3,10 @@
 A .tlog is, for each message, an 8-byte big-endian Unix-microsecond timestamp followed by the raw MAVLink
 packet, as pymavlink and MAVProxy write it. `read_tlog` reads the file in chunks, scans the records with a
 compiled kernel (CRC check, resync after garbage, truncated last record, unknown ids: all counted in
-`ReadStats`), groups the good records by message id and decodes all payloads of one message type at once
-through a numpy structured dtype built from pymavlink's generated class metadata (wire order, types, array
-lengths, CRC extra), so any message of the dialect (common.xml and ours) is decoded, not a hand-written list.
+`ReadStats`) and decodes the good records of each chunk straight into columns with a second one
+(`_scan.scatter_columns`: the bytes of each field asked for, at its offset in the wire layout built from
+pymavlink's generated class metadata: wire order, types, array lengths, CRC extra), so any message of the
+dialect (common.xml and ours) is decoded, not a hand-written list, and nothing is done per record in Python.
 
 pymavlink stays the reference: tests/ground/test_logs_reader.py checks that both agree on every field of
 every message.
@@ -323,7 +324,8 @@ def read_tlog(
         only counted. columns: per message name, the fields to keep (default all), where an array field may
         be cut as "controls[0:6]"; the message's time field is always kept.
     writer: `writer(schema, estimated_rows)` -> an object with `append(arrays)` (the columns of one chunk of
-        records, arrays keyed by field and "__t_log_us", "__sysid", "__compid") and `finish()`; when given,
+        records, arrays keyed by field and "__t_log_us", "__sysid", "__compid": contiguous views into a buffer
+        that the next chunk reuses, so a writer copies what it keeps) and `finish()`; when given,
         the decoded columns go to it chunk by chunk (ground.logs.cache writes them to disk: bounded memory)
         and the returned TlogData holds what each finish() returned (None: no columns kept in memory).
     on_chunk: called with no argument after each chunk's records went to the writers.
@@ -341,7 +343,6 @@ def read_tlog(
                 raise KeyError(f"unknown message {name!r}")
             want_ids.add(SCHEMA_BY_NAME[name].msgid)
     columns = dict(columns or {})
-    plans: dict[int, list[tuple[str, slice | None]]] = {}
 
     counters = np.zeros(_scan.N_COUNTERS, dtype=np.int64)
     unknown_counts = np.zeros(_scan.N_IDS, dtype=np.int64)
@@ -353,14 +354,10 @@ def read_tlog(
     ts = np.empty(max_rows, dtype=np.uint64)
     sysid = np.empty(max_rows, dtype=np.uint8)
     compid = np.empty(max_rows, dtype=np.uint8)
-    start = np.empty(max_rows, dtype=np.int64)
-    extra = np.empty(max_rows, dtype=np.int32)
     scratch = (np.zeros(_scan.N_IDS, dtype=np.int64), np.zeros(_scan.N_COUNTERS, dtype=np.int64))
-    parts: dict[int, _Growing] = {}
     make = writer if writer is not None else (lambda _schema, est: _Growing(est))
     progress = [0, size]  # bytes read so far, file size: to size the column buffers
-    total_counts: dict[int, int] = {}
-    sys_counts = np.zeros(1 << 16, dtype=np.int64)  # records per (sysid << 8 | compid)
+    dec = _Decoder(want_ids, columns, make, progress)
 
     # one reusable buffer: the bytes carried over from the last chunk (an incomplete record, at most
     # MAX_RECORD + 8 bytes) go to its front, the next chunk is read in after them
@@ -376,43 +373,10 @@ def read_tlog(
             n = n_carry + got
             buf = space[:n]
             progress[0] = done
-            k, stop = _scan_chunk(
-                buf,
-                n,
-                final,
-                state,
-                counters,
-                unknown_counts,
-                scratch,
-                poff,
-                plen,
-                msgid,
-                ts,
-                sysid,
-                compid,
-                start,
-                extra,
-            )
+            k, stop = _scan_chunk(buf, n, final, state, counters, unknown_counts, scratch, poff, plen, msgid, ts,
+                                  sysid, compid)  # fmt: skip
             if k:
-                src = (sysid[:k].astype(np.int32) << 8) | compid[:k]
-                sys_counts += np.bincount(src, minlength=1 << 16)
-                _decode_chunk(
-                    buf,
-                    k,
-                    poff,
-                    plen,
-                    msgid,
-                    ts,
-                    sysid,
-                    compid,
-                    want_ids,
-                    columns,
-                    plans,
-                    parts,
-                    total_counts,
-                    progress,
-                    make,
-                )
+                dec.chunk(buf, k, poff, plen, msgid, ts, sysid, compid)
             if on_chunk is not None:
                 on_chunk()
             if final:
@@ -433,6 +397,7 @@ def read_tlog(
     stats.unknown_ids = {int(i): int(unknown_counts[i]) for i in nz}
     if counters[_scan.C_UNKNOWN_HIGH]:
         stats.unknown_ids[-1] = int(counters[_scan.C_UNKNOWN_HIGH])
+    total_counts, sys_counts, parts = dec.total_counts, dec.sys_counts, dec.parts
     stats.counts = {SCHEMAS[mid].name: c for mid, c in total_counts.items()}
     stats.systems = {(int(i) >> 8, int(i) & 0xFF): int(sys_counts[i]) for i in np.nonzero(sys_counts)[0]}
 
@@ -452,20 +417,16 @@ def read_tlog(
     return TlogData(path=p, stats=stats, messages=out)
 
 
-def _scan_chunk(
-    buf, n, final, state, counters, unknown_counts, scratch, poff, plen, msgid, ts, sysid, compid, start, extra
-):
-    """Scan one buffer: the fast path (framing, then all CRCs in bulk) while the log is clean, the exact
+def _scan_chunk(buf, n, final, state, counters, unknown_counts, scratch, poff, plen, msgid, ts, sysid, compid):
+    """Scan one buffer: the fast path (framing and CRC, no resync) while the log is clean, the exact
     record-by-record scan (resync, bad CRCs, truncation) otherwise. Both give the same rows and counts."""
     if state[0] == 1:
         unk, cnt = scratch
         st = state.copy()
         cnt[:] = 0
         k, stop, clean, n_unknown = _scan.frame_records(
-            buf, n, final, _CRC_EXTRA, st, cnt, unk, poff, plen, msgid, ts, sysid, compid, start, extra
+            buf, n, final, _CRC_EXTRA, st, cnt, unk, poff, plen, msgid, ts, sysid, compid
         )
-        if clean and k:
-            clean = _scan.check_crcs(buf, start, poff, plen, extra, k) == 0
         if clean:
             state[:] = st
             counters += cnt
@@ -476,57 +437,33 @@ def _scan_chunk(
         if n_unknown:
             unk[:] = 0
     return _scan.scan_records(
-        buf,
-        n,
-        final,
-        _CRC_EXTRA,
-        state,
-        counters,
-        unknown_counts,
-        poff,
-        plen,
-        msgid,
-        ts,
-        sysid,
-        compid,
+        buf, n, final, _CRC_EXTRA, state, counters, unknown_counts, poff, plen, msgid, ts, sysid, compid
     )
 
 
 class _Plan:
-    """How to decode one message type: the columns asked for, and the payload byte segments they need
-    (copied into a compact record whose dtype keeps only those fields)."""
+    """How to decode one message type: its columns (those asked for, then the record's timestamp, system and
+    component id), each as the payload bytes it takes (`src`, `nbytes`: scatter_columns' tables), its
+    dtype and the shape of one row."""
 
     def __init__(self, schema: MessageSchema, columns: list[tuple[str, slice | None]]):
-        self.columns = columns
-        names = sorted({n for n, _ in columns}, key=lambda n: schema.dtype.fields[n][1])
-        spans = [(schema.dtype.fields[n][1], schema.dtype.fields[n][0].itemsize) for n in names]
-        segs: list[list[int]] = []  # [src, dst, len], adjacent fields merged
-        dst_of = {}
-        width = 0
-        for n, (off, size) in zip(names, spans, strict=True):
-            if segs and segs[-1][0] + segs[-1][2] == off:
-                segs[-1][2] += size
-            else:
-                segs.append([off, width, size])
-            dst_of[n] = width
-            width += size
-        self.full = width == schema.width
-        if self.full:
-            self.dtype = schema.dtype
-            self.width = schema.width
-        else:
-            self.dtype = np.dtype(
-                {
-                    "names": names,
-                    "formats": [schema.dtype.fields[n][0] for n in names],
-                    "offsets": [dst_of[n] for n in names],
-                    "itemsize": width,
-                }
-            )
-            self.width = width
-        self.seg_src = np.array([g[0] for g in segs], dtype=np.int64)
-        self.seg_dst = np.array([g[1] for g in segs], dtype=np.int64)
-        self.seg_len = np.array([g[2] for g in segs], dtype=np.int64)
+        self.schema = schema
+        self.cols: list[tuple[str, np.dtype, tuple[int, ...], int, int]] = []  # name, dtype, row shape, src, nbytes
+        for name, sl in columns:
+            ft, off = schema.dtype.fields[name][:2]
+            base, shape = ft.base, ft.shape
+            if sl is not None:
+                if not shape:
+                    raise KeyError(f"{schema.name}.{name} is not an array: no [a:b]")
+                a, b, _ = sl.indices(shape[0])
+                b = max(a, b)
+                off += a * base.itemsize
+                shape = (b - a,)
+            nbytes = base.itemsize * int(np.prod(shape, dtype=np.int64))
+            self.cols.append((name, base, tuple(shape), off, nbytes))
+        self.cols += [("__t_log_us", np.dtype("<i8"), (), _scan.SRC_T_LOG, 8),
+                      ("__sysid", np.dtype("u1"), (), _scan.SRC_SYSID, 1),
+                      ("__compid", np.dtype("u1"), (), _scan.SRC_COMPID, 1)]  # fmt: skip
 
 
 class _Growing:
@@ -564,38 +501,76 @@ class _Growing:
         return out
 
 
-def _decode_chunk(
-    buf, k, poff, plen, msgid, ts, sysid, compid, want_ids, columns, plans, parts, total_counts, progress, make
-):
-    id_counts = np.zeros(_scan.N_IDS, dtype=np.int64)
-    order = _scan.group_by_id(msgid, k, id_counts)
-    uniq = np.nonzero(id_counts)[0]
-    counts = id_counts[uniq]
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    for mid, s, c in zip(uniq.tolist(), starts.tolist(), counts.tolist(), strict=True):
-        total_counts[mid] = total_counts.get(mid, 0) + c
-        if want_ids is not None and mid not in want_ids:
-            continue
-        schema = SCHEMAS[mid]
-        plan = plans.get(mid)
-        if plan is None:
-            plan = plans[mid] = _Plan(schema, _parse_columns(schema, columns.get(schema.name)))
-        idx = order[s : s + c]
-        raw = np.zeros((c, plan.width), dtype=np.uint8)
-        if plan.full:
-            _scan.gather_payloads(buf, poff, plen, idx, plan.width, raw)
-        else:
-            _scan.gather_segments(buf, poff, plen, idx, plan.seg_src, plan.seg_dst, plan.seg_len, raw)
-        rec = raw.view(plan.dtype).reshape(c)
-        dest = parts.get(mid)
-        if dest is None:
-            done, size = progress
-            dest = parts[mid] = make(schema, int(c * size / max(done, 1) * 1.02) + 16)
-        arrays = {}
-        for name, sl in plan.columns:
-            col = rec[name]
-            arrays[name] = col[:, sl] if sl is not None else col
-        arrays["__t_log_us"] = ts[idx].view(np.int64)
-        arrays["__sysid"] = sysid[idx]
-        arrays["__compid"] = compid[idx]
-        dest.append(arrays)
+class _Decoder:
+    """The decoding tables of the message types met so far (one _Plan each, numbered in order of first
+    appearance) and the chunk's column arena, reused from chunk to chunk: `chunk` decodes one scanned
+    buffer with two compiled passes (count_ids, scatter_columns) and hands each type's columns (views into
+    the arena, valid until the next chunk) to its destination."""
+
+    def __init__(self, want_ids, columns, make, progress):
+        self.want_ids, self.columns, self.make, self.progress = want_ids, columns, make, progress
+        self.plan_of_id = np.full(_scan.N_IDS, -1, dtype=np.int32)
+        self.plans: list[_Plan] = []
+        self.ids: list[int] = []
+        self.dests: list = []
+        self.parts: dict[int, object] = {}  # msgid -> destination (read_tlog's `parts`)
+        self.total_counts: dict[int, int] = {}
+        self.id_counts = np.zeros(_scan.N_IDS, dtype=np.int64)
+        self.sys_counts = np.zeros(1 << 16, dtype=np.int64)  # records per (sysid << 8 | compid)
+        self._tables()
+        self.arena = np.empty(0, dtype=np.uint8)
+
+    def _tables(self) -> None:
+        cols = [c for p in self.plans for c in p.cols]
+        self.col_start = np.cumsum([0] + [len(p.cols) for p in self.plans]).astype(np.int64)
+        self.col_plan = np.repeat(np.arange(len(self.plans), dtype=np.int64), [len(p.cols) for p in self.plans])
+        self.col_src = np.array([c[3] for c in cols], dtype=np.int64)
+        self.col_len = np.array([c[4] for c in cols], dtype=np.int64)
+
+    def chunk(self, buf, k, poff, plen, msgid, ts, sysid, compid) -> None:
+        ic = self.id_counts
+        ic[:] = 0
+        _scan.count_ids(msgid, sysid, compid, k, ic, self.sys_counts)
+        uniq = np.nonzero(ic)[0].tolist()
+        new = False
+        for mid in uniq:
+            c = int(ic[mid])
+            self.total_counts[mid] = self.total_counts.get(mid, 0) + c
+            if self.plan_of_id[mid] >= 0 or (self.want_ids is not None and mid not in self.want_ids):
+                continue
+            schema = SCHEMAS[mid]
+            plan = _Plan(schema, _parse_columns(schema, self.columns.get(schema.name)))
+            done, size = self.progress
+            self.plan_of_id[mid] = len(self.plans)
+            self.plans.append(plan)
+            self.ids.append(mid)
+            dest = self.make(schema, int(c * size / max(done, 1) * 1.02) + 16)
+            self.dests.append(dest)
+            self.parts[mid] = dest
+            new = True
+        if new:
+            self._tables()
+        if not self.plans:
+            return
+        n_rows = ic[np.asarray(self.ids, dtype=np.int64)]
+        sizes = n_rows[self.col_plan] * self.col_len
+        ends = np.cumsum((sizes + 7) & ~7)  # each column 8-byte aligned in the arena
+        base = ends - ((sizes + 7) & ~7)
+        total = int(ends[-1]) if ends.size else 0
+        if total > self.arena.size:
+            self.arena = np.empty(max(total, int(self.arena.size * 1.25)), dtype=np.uint8)
+        rows = np.zeros(len(self.plans), dtype=np.int64)
+        _scan.scatter_columns(buf, poff, plen, msgid, ts, sysid, compid, k, self.plan_of_id, self.col_start,
+                              self.col_src, self.col_len, base, rows, self.arena)  # fmt: skip
+        arena = self.arena
+        for j, plan in enumerate(self.plans):
+            n = int(n_rows[j])
+            if not n:
+                continue
+            arrays = {}
+            for c, (name, dt, shape, _src, nbytes) in enumerate(plan.cols, start=int(self.col_start[j])):
+                b = int(base[c])
+                arrays[name] = arena[b : b + n * nbytes].view(dt).reshape((n, *shape))
+            self.dests[j].append(arrays)
+
+
