@@ -313,29 +313,36 @@ def scatter_columns(buf, poff, plen, msgid, ts, sysid, compid, k, plan_of_id, co
     payload bytes col_src[c]... (zero past the payload's length: MAVLink 2 cuts trailing zeros), or, for
     col_src SRC_*, the record's timestamp, system or component id. No per-record Python, no intermediate
     copy of the payloads."""
+    # unsigned offsets: numba then skips the negative-index wrap-around of every byte access (about twice
+    # as fast); every operand of the offset arithmetic is uint64 (uint64 with int64 would be float64)
+    one = np.uint64(1)
     for i in range(k):
         j = plan_of_id[msgid[i]]
         if j < 0:
             continue
-        r = rows[j]
-        rows[j] = r + 1
-        o = poff[i]
-        m = plen[i]
+        r = np.uint64(rows[j])
+        rows[j] += 1
+        o = np.uint64(poff[i])
+        m = np.uint64(plen[i])
         for c in range(col_start[j], col_start[j + 1]):
-            n = col_len[c]
-            d = col_base[c] + r * n
+            n = np.uint64(col_len[c])
+            d = np.uint64(col_base[c]) + r * n
             s = col_src[c]
             if s >= 0:
-                if s + n <= m:
-                    for b in range(n):
-                        arena[d + b] = buf[o + s + b]
+                su = np.uint64(s)
+                b = np.uint64(0)
+                if su + n <= m:
+                    while b < n:
+                        arena[d + b] = buf[o + su + b]
+                        b += one
                 else:
-                    for b in range(n):
-                        arena[d + b] = buf[o + s + b] if s + b < m else 0
+                    while b < n:
+                        arena[d + b] = buf[o + su + b] if su + b < m else 0
+                        b += one
             elif s == SRC_T_LOG:
                 t = ts[i]
-                for b in range(8):
-                    arena[d + b] = (t >> np.uint64(8 * b)) & np.uint64(0xFF)
+                for q in range(8):
+                    arena[d + np.uint64(q)] = (t >> np.uint64(8 * q)) & np.uint64(0xFF)
             elif s == SRC_SYSID:
                 arena[d] = sysid[i]
             else:

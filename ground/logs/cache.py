@@ -126,7 +126,7 @@ class _ColumnFiles:
             if f is None:
                 f = self.files[c] = open(os.path.join(self.folder, f"{self.schema.name}.{c}.bin"), "wb")  # noqa: SIM115
                 self.layout[c] = [v.dtype.str, list(v.shape[1:])]
-            f.write(memoryview(np.ascontiguousarray(v)).cast("B"))
+            f.write(memoryview(np.ascontiguousarray(v)).cast("B"))  # the reader's columns: contiguous already
         tl = arrays["__t_log_us"]
         self.n += int(tl.size)
         if tl.size:
@@ -146,8 +146,9 @@ class _ColumnFiles:
             )
             self.last_own = int(own[-1])
             sy = arrays["__sysid"]
-            for s in np.unique(sy).tolist():
-                v = own[sy == s] if s != sy[0] or not np.all(sy == s) else own
+            one = int(sy[0]) if int(sy.min()) == int(sy.max()) else None  # one vehicle (the usual case)
+            for s in [one] if one is not None else np.unique(sy).tolist():
+                v = own if one is not None else own[sy == s]
                 lo, hi = int(v.min()), int(v.max())
                 b = self.bounds.get(s)
                 self.bounds[s] = [lo, hi] if b is None else [min(b[0], lo), max(b[1], hi)]
