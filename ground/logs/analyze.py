@@ -68,6 +68,9 @@ def dedup_times(t: np.ndarray, allow_slice: bool = False):
 def hold(t_src: np.ndarray, v_src: np.ndarray, t_at: np.ndarray, max_age_s: float):
     """Zero-order hold of (t_src, v_src) (sorted, unique times) at t_at: (values, valid mask). A sample
     older than max_age_s does not count."""
+    o = ph.same_times_at(t_src, t_at) if max_age_s >= 0 else -1
+    if o >= 0:  # every t_at is a sample time: held at age 0
+        return v_src[o : o + t_at.size].copy(), np.ones(t_at.size, dtype=bool)
     idx = np.searchsorted(t_src, t_at, side="right") - 1
     valid = idx >= 0
     idx_c = np.clip(idx, 0, max(t_src.size - 1, 0))
@@ -475,6 +478,9 @@ def _align(t_ref, v_ref, t_act, v_act):
     """Reference held at the actual samples' times: (t, ref, act)."""
     if t_ref.size == t_act.size and np.array_equal(t_ref, t_act):
         return t_act, v_ref, v_act
+    o = ph.same_times_at(t_ref, t_act)
+    if o >= 0:  # what hold gives then, without the search and the copies
+        return t_act, v_ref[o : o + t_act.size], v_act
     max_age = 3.0 * max(median_period(t_ref), 1e-6) + 1e-6
     r, ok = hold(t_ref, v_ref, t_act, max_age)
     return t_act[ok], r[ok], v_act[ok]

@@ -964,7 +964,9 @@ class _Timing:
         hac = blk.get("HIL_ACTUATOR_CONTROLS")
         if self.name == "HIL_SENSOR" and hac is not None and "time_usec" in hac:
             self.hac = True
-            th = np.sort(np.asarray(hac["time_usec"]).astype(np.int64))
+            th = np.asarray(hac["time_usec"]).astype(np.int64)
+            if th.size > 1 and not bool(np.all(th[1:] >= th[:-1])):
+                th = np.sort(th)
             cand_th = np.concatenate([self.prev_th, th])  # sorted: the own time never decreases
             old = _member(self.pending_u, cand_th)
             self.unanswered += int(np.count_nonzero(~old))

@@ -34,6 +34,24 @@ FLYING = (AIR, CONTACT)  # phases where the observers and the controller are at 
 _ARMED = dialect.MAV_MODE_FLAG_SAFETY_ARMED
 
 
+def same_times_at(t_src: np.ndarray, t_at: np.ndarray) -> int:
+    """The offset o where t_at (strictly increasing) is exactly t_src[o : o + len(t_at)] and no later sample
+    of t_src has t_at's last time, else -1. Then a hold of t_src's samples at t_at (the last sample at or
+    before each time: searchsorted(side="right") - 1) is that run and needs no search: the usual case of
+    two streams sent at each step, or of a block of the log against the whole."""
+    n = t_at.size
+    if n == 0 or t_src.size < n:
+        return -1
+    o = int(np.searchsorted(t_src, t_at[0], side="left"))
+    if o + n > t_src.size or t_src[o] != t_at[0] or t_src[o + n - 1] != t_at[-1]:
+        return -1
+    if o + n < t_src.size and t_src[o + n] == t_at[-1]:
+        return -1
+    if not np.array_equal(t_src[o : o + n], t_at) or (n > 1 and not bool(np.all(t_at[1:] > t_at[:-1]))):
+        return -1
+    return o
+
+
 @dataclass
 class Signal:
     """A piecewise-constant signal: its sample times (sorted), values, and where it came from."""
@@ -45,6 +63,9 @@ class Signal:
     def at(self, t_s: np.ndarray, default) -> np.ndarray:
         if t_s.size == self.t_s.size and np.array_equal(t_s, self.t_s):  # sampled on its own clock
             return self.v
+        o = same_times_at(self.t_s, t_s)
+        if o >= 0:  # a run of its own sample times (a block of the log): what the search below gives
+            return np.where(True, self.v[o : o + t_s.size], default)
         idx = np.searchsorted(self.t_s, t_s, side="right") - 1
         out = self.v[np.clip(idx, 0, max(self.v.size - 1, 0))] if self.v.size else np.zeros(t_s.shape, self.v.dtype)
         return np.where(idx >= 0, out, default)
