@@ -238,10 +238,7 @@ def write_prefix(path: str, n_msgs: int, out: str) -> int:
     with open(path, "rb") as f:
         data = np.frombuffer(f.read(n_msgs * _scan.MAX_RECORD), dtype=np.uint8)
     rows = data.size // _scan.MIN_RECORD + 1
-    arrs = [
-        np.empty(rows, dtype=t)
-        for t in (np.int64, np.int32, np.int32, np.uint64, np.uint8, np.uint8)
-    ]
+    arrs = [np.empty(rows, dtype=t) for t in (np.int64, np.int32, np.int32, np.uint64, np.uint8, np.uint8)]
     state = np.array([1, 0, 0], dtype=np.uint64)
     k, stop, _, n_unknown = _scan.frame_records(
         data,

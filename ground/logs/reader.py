@@ -572,5 +572,3 @@ class _Decoder:
                 b = int(base[c])
                 arrays[name] = arena[b : b + n * nbytes].view(dt).reshape((n, *shape))
             self.dests[j].append(arrays)
-
-
