@@ -15,6 +15,12 @@ being written, a log cut or replaced), when its version is another (an older rea
 that changes while it is read (still being written) is analysed up to where it was read, and no cache is kept
 for it (its columns live in a temporary folder until the store is closed).
 
+Two processes building the cache of one log at once (two `ground log analyze`) each build into their own
+temporary folder and put it in place with an atomic rename; the one that comes second finds a valid cache
+there and uses it (its own is removed), and a stale one (older version, the log changed) is renamed aside
+before it is removed. A valid cache is never deleted under a reader, and a Store reads through descriptors
+opened with it, so a reader keeps its cache even when the folder is removed or replaced meanwhile.
+
 Where: beside the log (`<log>.cache/`), or under the folder named by `AM_LOG_CACHE` (or `cache_dir`), as
 `<folder>/<log name>-<hash of its absolute path>.cache/`. Raw files and numpy need no new dependency (pyarrow
 would bring ~100 MB for what np.fromfile does here). `clear(path)` and `clear_all(folder)` remove caches.
@@ -22,11 +28,14 @@ would bring ~100 MB for what np.fromfile does here). `clear(path)` and `clear_al
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import hashlib
 import json
 import logging
 import os
 import shutil
+import weakref
 from collections.abc import Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING
 
@@ -163,10 +172,21 @@ class _ColumnFiles:
                 "t_log_sorted": self.t_log_sorted, "own_time_sorted": self.own_sorted}  # fmt: skip
 
 
+def _close_fds(fds: dict) -> None:
+    for fd in fds.values():
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    fds.clear()
+
+
 class Store:
     """An opened columnar cache: what is in it (`meta`), and the columns read on demand: `read` copies a row
-    range into memory (np.fromfile: nothing stays mapped, so the resident memory is what the caller keeps),
-    `memmap` maps a whole column, `tlog_data` gives a TlogData of memory-mapped columns."""
+    range into memory (nothing stays mapped, so the resident memory is what the caller keeps), `memmap` maps
+    a whole column, `tlog_data` gives a TlogData of memory-mapped columns.
+
+    Every column file is opened when the store is: reads go through these descriptors, so a store keeps
+    reading the cache it opened even when the folder is removed (`ground log cache clear`) or replaced by
+    another process's build meanwhile."""
 
     def __init__(self, folder: str, path: str, meta: dict, temporary: bool = False):
         self.folder = folder
@@ -174,6 +194,15 @@ class Store:
         self.meta = meta
         self.temporary = temporary  # a cache of a log still being written: removed by close()
         self.stats = _stats_from_json(meta["stats"])
+        self._fds: dict[tuple[str, str], int] = {}
+        self._finalizer = weakref.finalize(self, _close_fds, self._fds)
+        try:
+            for name, m in meta["messages"].items():
+                for c in m["columns"]:
+                    self._fds[(name, c)] = os.open(os.path.join(folder, f"{name}.{c}.bin"), os.O_RDONLY)
+        except BaseException:
+            _close_fds(self._fds)
+            raise
 
     def names(self) -> list[str]:
         return [n for n, m in self.meta["messages"].items() if m["n"]]
@@ -186,36 +215,46 @@ class Store:
         m = self.meta["messages"].get(name)
         return bool(m) and col in m["columns"]
 
-    def _file(self, name: str, col: str) -> tuple[str, np.dtype, tuple]:
+    def _file(self, name: str, col: str) -> tuple[int, np.dtype, tuple]:
+        """(open descriptor, dtype, shape of a row) of one column."""
         dt, tail = self.meta["messages"][name]["columns"][col]
-        return os.path.join(self.folder, f"{name}.{col}.bin"), np.dtype(dt), tuple(tail)
+        return self._fds[(name, col)], np.dtype(dt), tuple(tail)
+
+    def row_bytes(self, name: str, col: str) -> int:
+        _fd, dt, tail = self._file(name, col)
+        return dt.itemsize * int(np.prod(tail, dtype=np.int64))
 
     def read(self, name: str, col: str, i0: int = 0, i1: int | None = None, step: int = 1) -> np.ndarray:
         """Rows [i0, i1) (every step-th) of one column, in memory."""
-        p, dt, tail = self._file(name, col)
+        fd, dt, tail = self._file(name, col)
         n = self.n(name)
         i1 = n if i1 is None else min(i1, n)
         i0 = max(0, min(i0, i1))
-        row = dt.itemsize * int(np.prod(tail, dtype=np.int64))
+        row = self.row_bytes(name, col)
         if step == 1:
-            a = np.fromfile(p, dtype=np.uint8, count=(i1 - i0) * row, offset=i0 * row)
+            a = np.empty((i1 - i0) * row, dtype=np.uint8)
+            got = 0
+            while got < a.size:  # one pread returns at most ~2 GB
+                k = os.preadv(fd, [memoryview(a)[got:]], i0 * row + got)
+                if k <= 0:
+                    raise OSError(f"{name}.{col}: the cache file is shorter than its meta.json says")
+                got += k
             return a.view(dt).reshape((i1 - i0, *tail))
         # every step-th row, each read on its own: a strided look through a memory map would fault in (and
         # keep resident while mapped) most of the column's pages, as many as the log is long
         rows = range(i0, i1, step)
         buf = bytearray(len(rows) * row)
-        with open(p, "rb", buffering=0) as f:
-            fd = f.fileno()
-            for j, i in enumerate(rows):
-                buf[j * row : (j + 1) * row] = os.pread(fd, row, i * row)
+        for j, i in enumerate(rows):
+            buf[j * row : (j + 1) * row] = os.pread(fd, row, i * row)
         return np.frombuffer(buf, dtype=dt).reshape((len(rows), *tail))
 
     def memmap(self, name: str, col: str) -> np.ndarray:
-        p, dt, tail = self._file(name, col)
+        fd, dt, tail = self._file(name, col)
         n = self.n(name)
         if n == 0:
             return np.zeros((0, *tail), dtype=dt)
-        return np.memmap(p, dtype=dt, mode="r", shape=(n, *tail))
+        with os.fdopen(os.dup(fd), "rb") as f:  # the map holds its own reference to the file
+            return np.memmap(f, dtype=dt, mode="r", shape=(n, *tail))
 
     def search(self, name: str, col: str, values: np.ndarray) -> np.ndarray:
         """Row indices where `values` would go (left) in a column that never decreases (block boundaries)."""
@@ -241,6 +280,8 @@ class Store:
         return _r().TlogData(path=self.path, stats=self.stats, messages=msgs)
 
     def close(self) -> None:
+        """Close the column files (maps made from them stay valid); remove a temporary cache."""
+        self._finalizer()
         if self.temporary:
             shutil.rmtree(self.folder, ignore_errors=True)
 
@@ -264,16 +305,19 @@ def _load(folder: str, path: str, req: dict, fp: dict) -> tuple[Store | None, st
         return None, f"the log changed since the cache was written ({detail})"
     if meta.get("request") != req:
         return None, "cache holds other columns"
+    store = None
     try:
         store = Store(folder, path, meta)
         for name, m in meta["messages"].items():
             if name not in _r().SCHEMA_BY_NAME:
                 raise KeyError(name)
             for c in m["columns"]:
-                p, dt, tail = store._file(name, c)
-                if os.path.getsize(p) != m["n"] * dt.itemsize * int(np.prod(tail, dtype=np.int64)):
-                    raise ValueError(f"{os.path.basename(p)} has the wrong size")
+                fd = store._file(name, c)[0]
+                if os.fstat(fd).st_size != m["n"] * store.row_bytes(name, c):
+                    raise ValueError(f"{name}.{c}.bin has the wrong size")
     except (OSError, ValueError, KeyError, TypeError) as exc:
+        if store is not None:
+            store.close()
         return None, f"cache unreadable ({exc})"
     return store, ""
 
@@ -335,12 +379,50 @@ def open_store(
     if fingerprint(path) != fp:
         store.temporary = True
         return store, f"cache: not kept (the log grew while it was read: still being written; read {fp['size']} bytes)"
-    shutil.rmtree(folder, ignore_errors=True)
-    os.replace(tmp, folder)
+    kept, other = _install(tmp, folder, path, req, fp)
+    if not kept:  # a cache that could not be put in place: use ours until closed
+        store.temporary = True
+        return store, f"cache: not kept (could not move it to {folder})"
+    if other is not None:  # another process built the same cache at the same time and was first: use its copy
+        store.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+        return other, f"cache: built {folder} (another process built it at the same time; its copy is used)"
     store.folder = folder
     if why == "no cache yet":
         return store, f"cache: built {folder}"
     return store, f"cache: rebuilt {folder} ({why})"
+
+
+def _install(tmp: str, folder: str, path: str, req: dict, fp: dict) -> tuple[bool, Store | None]:
+    """Put the cache just built in `tmp` in place as `folder`, safe against other processes doing the same
+    (two `ground log analyze` of one log at once): a rename, which is atomic and fails when the folder
+    exists. When it exists and is a valid cache of this log as it is now (another builder was first), that
+    one stays and is returned: (True, its store). When it is stale (another version, the log changed), it
+    is renamed aside (atomic too) and removed, and the rename tried again. Returns (True, None) when ours
+    was put in place, (False, None) when it could not be (the folder kept changing under us). A valid cache
+    is never removed here: a process reading it keeps its files."""
+    for _ in range(5):
+        try:
+            os.rename(tmp, folder)
+            return True, None
+        except OSError as exc:
+            if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY, errno.EISDIR, errno.ENOTDIR):
+                raise
+        other, _why = _load(folder, path, req, fp)
+        if other is not None:
+            return True, other
+        aside = f"{folder}.old{os.getpid()}"
+        try:
+            os.rename(folder, aside)
+        except FileNotFoundError:
+            continue  # another process moved it first
+        except OSError as exc:
+            if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY):
+                raise
+            shutil.rmtree(aside, ignore_errors=True)  # a leftover of ours in the way: next turn
+            continue
+        shutil.rmtree(aside, ignore_errors=True)
+    return False, None
 
 
 def read_cached(

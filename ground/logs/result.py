@@ -137,11 +137,12 @@ def save_result(folder: str, key: str, res: Analysis) -> None:
         body = {k: _plain(v) for k, v in asdict(res).items() if k not in ("series", "cache")}
         arrays = {f"{k}|{n}": v for k, s in res.series.items() for n, v in s.items() if isinstance(v, np.ndarray)}
         nones = [[k, n] for k, s in res.series.items() for n, v in s.items() if not isinstance(v, np.ndarray)]
-        np.savez(os.path.join(d, key + ".tmp.npz"), **arrays)
-        with open(os.path.join(d, key + ".tmp.json"), "w") as f:
+        tmp = f"{key}.tmp{os.getpid()}"  # two processes saving the same result at once: each its own files
+        np.savez(os.path.join(d, tmp + ".npz"), **arrays)
+        with open(os.path.join(d, tmp + ".json"), "w") as f:
             json.dump({"analysis": body, "series_none": nones}, f)
-        os.replace(os.path.join(d, key + ".tmp.npz"), os.path.join(d, key + ".npz"))
-        os.replace(os.path.join(d, key + ".tmp.json"), os.path.join(d, key + ".json"))
+        os.replace(os.path.join(d, tmp + ".npz"), os.path.join(d, key + ".npz"))
+        os.replace(os.path.join(d, tmp + ".json"), os.path.join(d, key + ".json"))
 
 
 def load_result(folder: str, key: str) -> Analysis | None:

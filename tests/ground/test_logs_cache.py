@@ -153,3 +153,58 @@ def test_unwritable_cache_folder_is_not_an_error(tmp_path, src):
     r = subprocess.run([PY, "-m", "ground", "log", "analyze", str(p), "--cache-dir", str(blocker)], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)  # fmt: skip
     assert r.returncode == 0 and "cache: not kept" in r.stderr and "tracking error" in r.stdout
+
+
+def _analyze_json(p, env=None) -> subprocess.Popen:
+    return subprocess.Popen([PY, "-m", "ground", "log", "analyze", str(p), "--json"], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+
+
+def test_two_processes_building_the_cache_at_once(tmp_path, src):
+    """Two `ground log analyze` of one log without a cache, started together: both build, the renames race;
+    both print the right figures and one valid cache stays (nothing half-built, nothing left over)."""
+    p = tmp_path / "sim.tlog"
+    p.write_bytes(src)
+    ref = _fresh(p)
+    procs = [_analyze_json(p), _analyze_json(p)]
+    outs = [pr.communicate(timeout=300) for pr in procs]
+    for pr, (out, err) in zip(procs, outs, strict=True):
+        assert pr.returncode == 0, err
+        d = json.loads(out)
+        assert d["cache"].startswith(("cache: built", "cache: used")), d["cache"]
+        _same(ref, d)
+    assert sorted(os.listdir(tmp_path)) == ["sim.tlog", "sim.tlog.cache"]  # no temporary folder left over
+    d, note = _cached(p)
+    assert note.startswith("cache: used"), note
+    _same(ref, d)
+
+
+def test_second_builder_uses_the_first_ones_cache_and_replaces_a_stale_one(tmp_path, src):
+    """The end of a build when another process was first (deterministic: both builds made here in turn):
+    a valid cache in place stays and is used; a stale one is replaced; a store keeps reading its cache after
+    the folder is removed."""
+    p = tmp_path / "sim.tlog"
+    p.write_bytes(src)
+    req = (list(an.NEEDED_COLUMNS), {k: v for k, v in an.NEEDED_COLUMNS.items() if v})
+    first, note = cache.open_store(str(p), *req)
+    assert note.startswith("cache: built")
+    folder = cache.cache_path(str(p))
+    fp, rq = cache.fingerprint(str(p)), cache.request_of(*req)
+    tmp = folder + ".tmp-second"
+    second = cache._build(tmp, str(p), *req, rq, fp)
+    kept, other = cache._install(tmp, folder, str(p), rq, fp)
+    assert kept and other is not None and other.folder == folder and os.path.isdir(tmp)  # the caller drops tmp
+    assert (other.read("ODOMETRY", "x") == second.read("ODOMETRY", "x")).all()
+    second.close()
+    other.close()
+    meta_p = pathlib.Path(folder) / "meta.json"
+    meta = json.loads(meta_p.read_text())
+    meta_p.write_text(json.dumps(dict(meta, version=cache.CACHE_VERSION - 1)))  # now stale
+    kept, other = cache._install(tmp, folder, str(p), rq, fp)
+    assert kept and other is None and not os.path.exists(tmp)
+    assert json.loads(meta_p.read_text())["version"] == cache.CACHE_VERSION
+    assert sorted(os.listdir(tmp_path)) == ["sim.tlog", "sim.tlog.cache"]
+    x = first.read("ODOMETRY", "x")
+    assert cache.clear(str(p)) == folder and not os.path.exists(folder)
+    assert (first.read("ODOMETRY", "x") == x).all() and first.memmap("ODOMETRY", "x").shape == x.shape
+    first.close()
