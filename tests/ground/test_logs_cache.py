@@ -8,6 +8,7 @@ import json
 import os
 import pathlib
 import subprocess
+import time
 
 import pytest
 
@@ -75,22 +76,45 @@ def test_log_still_being_written_and_truncated(tmp_path, src):
     assert d2["summary"]["duration_s"] == pytest.approx(4.0) and d1["summary"]["duration_s"] < 3.0
 
 
-def test_log_growing_while_read_keeps_no_cache(tmp_path, src, monkeypatch):
+_WRITER = """
+import sys, time
+src = open(sys.argv[2], "rb").read()
+with open(sys.argv[1], "ab", buffering=0) as f:
+    for i in range(int(sys.argv[3]), len(src), 1000):
+        f.write(src[i : i + 1000])
+        time.sleep(0.002)
+"""
+
+
+def test_log_being_written_by_another_process(tmp_path, src, capsys):
+    """A run still writing its log (a real writer process appending while `ground log analyze` reads): the
+    analysis is of what was read and says so (truncated, cache not kept: still being written); once the
+    writer is done, the cache is built and the figures are the whole log's."""
     p = tmp_path / "sim.tlog"
-    cut = len(src) // 2
+    whole = tmp_path / "whole.tlog"
+    whole.write_bytes(src)
+    cut = len(src) // 3
     p.write_bytes(src[:cut])
-    real = cache.read_tlog
-
-    def read_while_written(*a, **k):
-        out = real(*a, **k)
-        with open(p, "ab") as f:  # the writer appends while we read
-            f.write(src[cut : cut + 1000])
-        return out
-
-    monkeypatch.setattr(cache, "read_tlog", read_while_written)
-    _, note = _cached(p)
-    assert note.startswith("cache: not kept") and "still being written" in note
-    assert not os.path.exists(str(p) + ".cache")
+    w = subprocess.Popen([PY, "-c", _WRITER, str(p), str(whole), str(cut)])
+    try:
+        while os.path.getsize(p) < cut + 20_000:  # the writer is at work
+            assert w.poll() is None, "the writer ended before the analysis started"
+            time.sleep(0.01)
+        assert main(["analyze", str(p), "--json"]) == 0
+        out, err = capsys.readouterr()
+        running = w.poll() is None
+    finally:
+        w.wait(timeout=120)
+    assert running, "the writer ended during the analysis: no growing log seen"
+    d = json.loads(out)
+    assert "cache: not kept" in err and "still being written" in err, err
+    assert d["cache"].startswith("cache: not kept") and not os.path.exists(str(p) + ".cache")
+    assert cut < d["reader"]["file_bytes"] < len(src) and d["summary"]["duration_s"] < 4.0
+    assert p.read_bytes() == src
+    d2, note = _cached(p)
+    assert note.startswith("cache: built"), note
+    _same(_fresh(p), d2)
+    assert d2["summary"]["duration_s"] == pytest.approx(4.0)
 
 
 def test_cache_of_an_older_version_is_rebuilt(tmp_path, src):
