@@ -18,10 +18,12 @@ by interpolation between records that carry both, else seconds since the first r
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import re
 from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -348,42 +350,59 @@ def read_tlog(
     unknown_counts = np.zeros(_scan.N_IDS, dtype=np.int64)
     state = np.array([1, 0, 0], dtype=np.uint64)
     max_rows = (chunk_bytes + _scan.MAX_RECORD) // _scan.MIN_RECORD + 1
-    poff = np.empty(max_rows, dtype=np.int64)
-    plen = np.empty(max_rows, dtype=np.int32)
-    msgid = np.empty(max_rows, dtype=np.int32)
-    ts = np.empty(max_rows, dtype=np.uint64)
-    sysid = np.empty(max_rows, dtype=np.uint8)
-    compid = np.empty(max_rows, dtype=np.uint8)
     scratch = (np.zeros(_scan.N_IDS, dtype=np.int64), np.zeros(_scan.N_COUNTERS, dtype=np.int64))
     make = writer if writer is not None else (lambda _schema, est: _Growing(est))
     progress = [0, size]  # bytes read so far, file size: to size the column buffers
     dec = _Decoder(want_ids, columns, make, progress)
 
-    # one reusable buffer: the bytes carried over from the last chunk (an incomplete record, at most
-    # MAX_RECORD + 8 bytes) go to its front, the next chunk is read in after them
-    space = np.empty(chunk_bytes + 2 * _scan.MAX_RECORD + 16, dtype=np.uint8)
-    mv = memoryview(space)
-    n_carry = 0
-    done = 0
-    with open(p, "rb") as f:
-        while True:
-            got = f.readinto(mv[n_carry : n_carry + chunk_bytes])
-            done += got
-            final = done >= size or got < chunk_bytes
-            n = n_carry + got
-            buf = space[:n]
-            progress[0] = done
-            k, stop = _scan_chunk(buf, n, final, state, counters, unknown_counts, scratch, poff, plen, msgid, ts,
-                                  sysid, compid)  # fmt: skip
-            if k:
-                dec.chunk(buf, k, poff, plen, msgid, ts, sysid, compid)
-            if on_chunk is not None:
-                on_chunk()
-            if final:
-                break
-            n_carry = n - stop
-            if n_carry:
-                space[:n_carry] = space[stop:n].copy()
+    # Two buffers, each with its scan's rows: while the records of one chunk are decoded and written (this
+    # thread), the next chunk is read and scanned (framing and CRC, the larger half of the work) in a
+    # worker thread: the compiled kernels and the file reads release the GIL. The bytes carried over from a
+    # chunk (an incomplete record, at most MAX_RECORD + 8 bytes) go to the front of the next buffer.
+    slots = [_Slot(chunk_bytes, max_rows), _Slot(chunk_bytes, max_rows)]
+
+    def fill(slot: _Slot, prev: _Slot | None, prev_stop: int, prev_n: int, done: int):
+        n_carry = prev_n - prev_stop if prev is not None else 0
+        if n_carry:
+            slot.space[:n_carry] = prev.space[prev_stop:prev_n]
+        got = f.readinto(memoryview(slot.space)[n_carry : n_carry + chunk_bytes])
+        done += got
+        final = done >= size or got < chunk_bytes
+        n = n_carry + got
+        k, stop = _scan_chunk(slot.space[:n], n, final, state, counters, unknown_counts, scratch, *slot.rows)
+        return n, k, stop, final, done
+
+    pool = None
+    try:
+        with open(p, "rb") as f:
+            cur = slots[0]
+            n, k, stop, final, done = fill(cur, None, 0, 0, 0)
+            while True:
+                nxt = None
+                if not final:
+                    if pool is None:
+                        pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tlog-scan")
+                    other = slots[1] if cur is slots[0] else slots[0]
+                    nxt = pool.submit(fill, other, cur, stop, n, done)
+                progress[0] = done
+                try:
+                    if k:
+                        dec.chunk(cur.space[:n], k, *cur.rows)
+                    if on_chunk is not None:
+                        on_chunk()
+                except BaseException:
+                    if nxt is not None:
+                        nxt.cancel()
+                        with contextlib.suppress(BaseException):
+                            nxt.result()
+                    raise
+                if nxt is None:
+                    break
+                n, k, stop, final, done = nxt.result()
+                cur = other
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True)
 
     stats.records = int(counters[_scan.C_KNOWN])
     stats.unknown_records = int(counters[_scan.C_UNKNOWN])
@@ -439,6 +458,15 @@ def _scan_chunk(buf, n, final, state, counters, unknown_counts, scratch, poff, p
     return _scan.scan_records(
         buf, n, final, _CRC_EXTRA, state, counters, unknown_counts, poff, plen, msgid, ts, sysid, compid
     )
+
+
+class _Slot:
+    """A read buffer and the rows its scan gives (payload offset, length, id, tlog time, system, component)."""
+
+    def __init__(self, chunk_bytes: int, max_rows: int):
+        self.space = np.empty(chunk_bytes + 2 * _scan.MAX_RECORD + 16, dtype=np.uint8)
+        self.rows = tuple(np.empty(max_rows, dtype=t) for t in (np.int64, np.int32, np.int32, np.uint64, np.uint8,
+                                                                 np.uint8))  # fmt: skip
 
 
 class _Plan:
