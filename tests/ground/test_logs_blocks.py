@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from ground.logs import analyze as an
 from ground.logs import blocks, cache, synth
+from ground.logs import phases as ph
 
 REQ = dict(messages=list(an.NEEDED_COLUMNS), columns={k: v for k, v in an.NEEDED_COLUMNS.items() if v})
 
@@ -69,3 +71,36 @@ def test_result_kept_in_the_cache_is_read_back(tmp_path):
             assert (v is None and b.series[k][n] is None) or (v == b.series[k][n]).all()
     c = an.analyze_file(p, an.AnalysisConfig(window_s=(0.0, 2.0)))  # another configuration: computed
     assert "analysis kept" not in c.cache and c.tracking["window_s"] == [0.0, 2.0]
+
+
+def _hold_by_search(t_src, v_src, t_at, max_age_s):
+    idx = np.searchsorted(t_src, t_at, side="right") - 1
+    ok = idx >= 0
+    c = np.clip(idx, 0, max(t_src.size - 1, 0))
+    ok &= (t_at - t_src[c]) <= max_age_s
+    return v_src[c], ok
+
+
+def test_hold_at_the_sources_own_times_equals_the_search():
+    """The shortcut of analyze.hold / phases.Signal.at when the times asked for are a run of the source's own
+    sample times (a block against the whole log, two streams of one step) gives what the search gives, and is
+    not taken where it would not (a time between samples, a repeated time at the run's edge)."""
+    t = np.arange(10, dtype=np.float64) * 0.5
+    v = np.arange(10, dtype=np.float64) * 10.0
+    cases = [t[3:7], t, t[:1], t[9:], t[2:5] + 0.1, np.array([1.0, 1.5, 1.5]), t[4:8] - 0.5]
+    dup = np.array([0.0, 0.5, 1.0, 1.0, 1.5])  # a repeated sample time: the search takes the last
+    for src_t, src_v, at in [(t, v, c) for c in cases] + [
+        (dup, np.arange(5.0), dup[1:3]),
+        (dup, np.arange(5.0), dup[:3]),
+    ]:
+        for age in (0.0, 0.4, math.inf):
+            got_v, got_ok = an.hold(src_t, src_v, at, age)
+            ref_v, ref_ok = _hold_by_search(src_t, src_v, at, age)
+            assert (got_ok == ref_ok).all() and (got_v[ref_ok] == ref_v[ref_ok]).all(), (src_t, at, age)
+        sig = ph.Signal("x", src_t, src_v)
+        ref = np.where(
+            np.searchsorted(src_t, at, side="right") - 1 >= 0, _hold_by_search(src_t, src_v, at, 1e9)[0], -1.0
+        )
+        assert (sig.at(at, -1.0) == ref).all()
+    assert ph.same_times_at(t, t[3:7]) == 3 and ph.same_times_at(dup, dup[1:3]) == -1
+    assert ph.same_times_at(t, t[2:5] + 0.1) == -1 and ph.same_times_at(t, np.zeros(0)) == -1
