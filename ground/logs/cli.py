@@ -571,7 +571,7 @@ def main(argv: list[str] | None = None) -> int:
     add_log_parser(sub)
     # also accept `python -m ground.logs analyze FILE` (without the `log` word)
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] in ("analyze", "plot", "report", "cache"):
+    if argv and argv[0] in ("analyze", "plot", "report", "view", "export", "cache"):
         argv = ["log", *argv]
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
