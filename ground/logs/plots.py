@@ -12,6 +12,12 @@ import os
 import matplotlib
 
 matplotlib.use("Agg")
+# Agg draws a line in pieces of this many vertices. The min/max envelope of a signal that oscillates faster
+# than a bucket is a zigzag from its minimum to its maximum and back, each segment across the whole axis:
+# drawn as one path, Agg's memory for it grows with how much of the axis the zigzag covers, so that the
+# figures of a four-hour log took 14 % more memory than those of a one-hour log (issue 23). In pieces, that
+# memory is bounded by one piece; the image is the same but for the joins of the pieces.
+matplotlib.rcParams["agg.path.chunksize"] = 1000
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
