@@ -8,6 +8,7 @@ import json
 import os
 import pathlib
 import subprocess
+import time
 
 import pytest
 
@@ -75,22 +76,45 @@ def test_log_still_being_written_and_truncated(tmp_path, src):
     assert d2["summary"]["duration_s"] == pytest.approx(4.0) and d1["summary"]["duration_s"] < 3.0
 
 
-def test_log_growing_while_read_keeps_no_cache(tmp_path, src, monkeypatch):
+_WRITER = """
+import sys, time
+src = open(sys.argv[2], "rb").read()
+with open(sys.argv[1], "ab", buffering=0) as f:
+    for i in range(int(sys.argv[3]), len(src), 1000):
+        f.write(src[i : i + 1000])
+        time.sleep(0.002)
+"""
+
+
+def test_log_being_written_by_another_process(tmp_path, src, capsys):
+    """A run still writing its log (a real writer process appending while `ground log analyze` reads): the
+    analysis is of what was read and says so (truncated, cache not kept: still being written); once the
+    writer is done, the cache is built and the figures are the whole log's."""
     p = tmp_path / "sim.tlog"
-    cut = len(src) // 2
+    whole = tmp_path / "whole.tlog"
+    whole.write_bytes(src)
+    cut = len(src) // 3
     p.write_bytes(src[:cut])
-    real = cache.read_tlog
-
-    def read_while_written(*a, **k):
-        out = real(*a, **k)
-        with open(p, "ab") as f:  # the writer appends while we read
-            f.write(src[cut : cut + 1000])
-        return out
-
-    monkeypatch.setattr(cache, "read_tlog", read_while_written)
-    _, note = _cached(p)
-    assert note.startswith("cache: not kept") and "still being written" in note
-    assert not os.path.exists(str(p) + ".cache")
+    w = subprocess.Popen([PY, "-c", _WRITER, str(p), str(whole), str(cut)])
+    try:
+        while os.path.getsize(p) < cut + 20_000:  # the writer is at work
+            assert w.poll() is None, "the writer ended before the analysis started"
+            time.sleep(0.01)
+        assert main(["analyze", str(p), "--json"]) == 0
+        out, err = capsys.readouterr()
+        running = w.poll() is None
+    finally:
+        w.wait(timeout=120)
+    assert running, "the writer ended during the analysis: no growing log seen"
+    d = json.loads(out)
+    assert "cache: not kept" in err and "still being written" in err, err
+    assert d["cache"].startswith("cache: not kept") and not os.path.exists(str(p) + ".cache")
+    assert cut < d["reader"]["file_bytes"] < len(src) and d["summary"]["duration_s"] < 4.0
+    assert p.read_bytes() == src
+    d2, note = _cached(p)
+    assert note.startswith("cache: built"), note
+    _same(_fresh(p), d2)
+    assert d2["summary"]["duration_s"] == pytest.approx(4.0)
 
 
 def test_cache_of_an_older_version_is_rebuilt(tmp_path, src):
@@ -153,3 +177,58 @@ def test_unwritable_cache_folder_is_not_an_error(tmp_path, src):
     r = subprocess.run([PY, "-m", "ground", "log", "analyze", str(p), "--cache-dir", str(blocker)], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)  # fmt: skip
     assert r.returncode == 0 and "cache: not kept" in r.stderr and "tracking error" in r.stdout
+
+
+def _analyze_json(p, env=None) -> subprocess.Popen:
+    return subprocess.Popen([PY, "-m", "ground", "log", "analyze", str(p), "--json"], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+
+
+def test_two_processes_building_the_cache_at_once(tmp_path, src):
+    """Two `ground log analyze` of one log without a cache, started together: both build, the renames race;
+    both print the right figures and one valid cache stays (nothing half-built, nothing left over)."""
+    p = tmp_path / "sim.tlog"
+    p.write_bytes(src)
+    ref = _fresh(p)
+    procs = [_analyze_json(p), _analyze_json(p)]
+    outs = [pr.communicate(timeout=300) for pr in procs]
+    for pr, (out, err) in zip(procs, outs, strict=True):
+        assert pr.returncode == 0, err
+        d = json.loads(out)
+        assert d["cache"].startswith(("cache: built", "cache: used")), d["cache"]
+        _same(ref, d)
+    assert sorted(os.listdir(tmp_path)) == ["sim.tlog", "sim.tlog.cache"]  # no temporary folder left over
+    d, note = _cached(p)
+    assert note.startswith("cache: used"), note
+    _same(ref, d)
+
+
+def test_second_builder_uses_the_first_ones_cache_and_replaces_a_stale_one(tmp_path, src):
+    """The end of a build when another process was first (deterministic: both builds made here in turn):
+    a valid cache in place stays and is used; a stale one is replaced; a store keeps reading its cache after
+    the folder is removed."""
+    p = tmp_path / "sim.tlog"
+    p.write_bytes(src)
+    req = (list(an.NEEDED_COLUMNS), {k: v for k, v in an.NEEDED_COLUMNS.items() if v})
+    first, note = cache.open_store(str(p), *req)
+    assert note.startswith("cache: built")
+    folder = cache.cache_path(str(p))
+    fp, rq = cache.fingerprint(str(p)), cache.request_of(*req)
+    tmp = folder + ".tmp-second"
+    second = cache._build(tmp, str(p), *req, rq, fp)
+    kept, other = cache._install(tmp, folder, str(p), rq, fp)
+    assert kept and other is not None and other.folder == folder and os.path.isdir(tmp)  # the caller drops tmp
+    assert (other.read("ODOMETRY", "x") == second.read("ODOMETRY", "x")).all()
+    second.close()
+    other.close()
+    meta_p = pathlib.Path(folder) / "meta.json"
+    meta = json.loads(meta_p.read_text())
+    meta_p.write_text(json.dumps(dict(meta, version=cache.CACHE_VERSION - 1)))  # now stale
+    kept, other = cache._install(tmp, folder, str(p), rq, fp)
+    assert kept and other is None and not os.path.exists(tmp)
+    assert json.loads(meta_p.read_text())["version"] == cache.CACHE_VERSION
+    assert sorted(os.listdir(tmp_path)) == ["sim.tlog", "sim.tlog.cache"]
+    x = first.read("ODOMETRY", "x")
+    assert cache.clear(str(p)) == folder and not os.path.exists(folder)
+    assert (first.read("ODOMETRY", "x") == x).all() and first.memmap("ODOMETRY", "x").shape == x.shape
+    first.close()
