@@ -49,7 +49,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "from 14580+N); repeatable, zenoh:<prefix> allowed",
     )
     ap.add_argument(
-        "--speed", type=float, default=1.0,
+        "--speed",
+        type=float,
+        default=1.0,
         help="the run's speed factor (simulated s per wall s; 0 as fast as possible): above 1 the link-loss "
         "timeouts COM_DL_LOSS_T and COM_OF_LOSS_T count that many simulated seconds per second, as in PX4's SITL",
     )
@@ -75,14 +77,9 @@ def _warm_up() -> None:
     scheduler, so that no tick of the run waits on the compiler."""
     import types
 
-    import numpy as np
-
-    from flightstack.control.records import OUT
-    from flightstack.fast_tick import CompiledTick
     from flightstack.params import ParamStore
     from flightstack.scheduler import Scheduler
     from flightstack.sim_link import SimLinkLoop
-    from flightstack.status import N_STATUS, status_into
     from protocol import fastcodec
     from protocol.codec import SeqState
     from protocol.simlink import SimSensorFrame
@@ -90,9 +87,8 @@ def _warm_up() -> None:
     s = Scheduler(ParamStore())
     s.arm()
     s.on_sensor_frame(SimSensorFrame(0))
+    s.encode_answers(SeqState(1, 1))
     s.on_sensor_vector(fastcodec.sensor_vector(SimSensorFrame(1000)))
-    CompiledTick().run(fastcodec.sensor_vector(SimSensorFrame(2000)), 2000, s, SeqState(1, 1))
-    status_into(0, s.setpoint_vector, np.zeros(OUT.size), True, 0, np.zeros(N_STATUS))
     fastcodec.warm_up()
     SimLinkLoop(None, types.SimpleNamespace(scheduler=s), 1, 1).warm_up_loop()
 

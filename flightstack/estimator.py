@@ -12,9 +12,9 @@ import math
 import numpy as np
 
 from flightstack.control.records import MEAS
-from protocol import frames
+from protocol import fastcodec, frames
 from protocol.jitcache import njit, refresh_stale_caches
-from protocol.simlink import SimSensorFrame
+from protocol.simlink import SENSOR_FRAME, SimSensorFrame
 
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
@@ -70,6 +70,7 @@ for _f in MEAS.fields:  # each field of the record reads as an attribute (vector
     setattr(Measurement, _f.name, _field_property(_f.name, MEAS.slices[_f.name], _f.size))
 
 M = MEAS.at
+F, FE = SENSOR_FRAME.at, SENSOR_FRAME.end
 _NM = MEAS.size
 
 
@@ -115,18 +116,29 @@ def measure_kernel(pos_ned, quat_ned_frd, vel_ned, omega_frd, q, qd, fn: float) 
     return v, ok
 
 
+@njit
+def measure(fvec) -> tuple[np.ndarray, bool]:
+    """The step's measurement (record MEAS) from a sensor vector (record protocol.simlink.SENSOR_FRAME, wire
+    frames), and whether every value is finite: the one function the flight step (flightstack.step) takes
+    its measurement from. Today the simulator's full-state odometry converted; a state estimator fed by
+    the sensors replaces this body."""
+    return measure_kernel(
+        fvec[F.pos_ned_m : FE.pos_ned_m], fvec[F.quat_ned_frd : FE.quat_ned_frd], fvec[F.vel_ned_m_s : FE.vel_ned_m_s],
+        fvec[F.omega_frd_rad_s : FE.omega_frd_rad_s], fvec[F.q_rad : FE.q_rad], fvec[F.qd_rad_s : FE.qd_rad_s],
+        fvec[F.normal_force_n],
+    )  # fmt: skip
+
+
 def measurement_from_frame(frame: SimSensorFrame) -> Measurement:
     """Measurement from one sim-link sensor frame (odometry, joint state, contact wrench).
 
-    A malformed frame (wrong lengths or types) gives an all-NaN measurement, which the scheduler refuses."""
-    f = frame
+    A malformed frame (wrong lengths or types: fastcodec.MALFORMED_FRAME) gives an all-NaN measurement,
+    which the scheduler refuses."""
     try:
-        vec, ok = measure_kernel(
-            f.pos_ned_m, f.quat_ned_frd, f.vel_ned_m_s, f.omega_frd_rad_s, f.q_rad, f.qd_rad_s, float(f.normal_force_n)
-        )
-    except Exception:  # noqa: BLE001
+        vec, ok = measure(fastcodec.sensor_vector(frame))
+    except fastcodec.MALFORMED_FRAME:
         vec, ok = np.full(MEAS.size, np.nan), False
-    return Measurement(f.time_usec, vec, ok)
+    return Measurement(frame.time_usec, vec, ok)
 
 
 refresh_stale_caches(globals(), "estimator", extra=(_flip_vec3, _flip_quat, _quat_to_euler))

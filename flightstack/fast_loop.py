@@ -3,17 +3,18 @@
 Between service ticks (flightstack.vehicle: nine ticks in ten) an armed tick whose setpoint is held, or
 comes from a paper scenario's reference (flightstack.scenarios.trajectory_vector), needs no Python at all.
 `run_ticks` takes those ticks one after the other on the sim link's TCP socket: `recv` (with `poll`) of
-the sensor frame, the compiled parser (protocol.wirekernel.parse_sensor_packed), the compiled tick
-(flightstack.fast_tick.control_tick: estimator, laws, mixer, arm loop, CONTROLLER_STATUS; then
-encode_answer: the encoded answer, as answer_tick) and one `send` (protocol.syscalls), exactly what
-sim_link.SimLinkLoop does for them in Python.
+the sensor frame, the compiled parser (protocol.wirekernel.parse_sensor_packed), the one step
+(flightstack.step.flight_step: measurement, laws, answer vector and its bytes; the same call the
+scheduler's Python tick makes) and one `send` (protocol.syscalls), exactly what sim_link.SimLinkLoop does
+for them in Python.
 
 It stops and hands over to the Python loop where that loop takes over:
     HANDOFF_RX      received bytes that are not exactly one new sensor frame with a finite position
                     (a partial or broken frame, a duplicate): the loop's general path takes them
     TICK_FOR_PYTHON a tick that is not plain (a non-finite measurement, a rejected candidate, a value the
                     encoder refuses, a new contact-force target, the once-a-second FORCE_TARGET): its
-                    results for the Python tick to conclude, encode and send (nothing of it is sent)
+                    step is done (answer vector and bytes), for the Python tick to conclude and send
+                    (nothing of it is sent)
     WAIT            nothing within the poll slice, or the socket closed: the loop's recv says which
     SENT_PARTIAL    a plain tick whose answer went out only in part: the loop sends the rest
     FINISHED        the run's last step is answered
@@ -29,9 +30,9 @@ import math
 import numpy as np
 
 from flightstack.control.records import MEAS, SETPOINT
-from flightstack.fast_tick import control_tick, encode_answer
 from flightstack.link_rules import force_target_due_c, run_ends_c
 from flightstack.scenarios import trajectory_vector
+from flightstack.step import flight_step
 from protocol import fastcodec
 from protocol import syscalls as sc
 from protocol import wirekernel as wk
@@ -56,8 +57,8 @@ _V_POS = fastcodec.SENSOR_VECTOR_SLICES["pos_ned_m"][0]
 @njit
 def run_ticks(n_max, then_frame, fd, poll_ms, ws, last_t, end_us, force_sent, kind, slow_s,
               rx, stab, hdr, vals, fvec, vec_last,
-              g, x, lim, cand, cur, out, out_last, m_last, ans, etab, econsts, seq, sysid, compid, obuf, dob_mask,
-              mode, istats, fstats):  # fmt: skip
+              g, x, lim, cand, cur, out, out_last, held_mask, m_last, ans, etab, econsts, seq, sysid, compid, obuf,
+              dob_mask, istats, fstats):  # fmt: skip
     """Up to n_max armed ticks without services (see the module docstring); then_frame: then receive the
     next frame too (SERVICE_FRAME).
 
@@ -65,8 +66,9 @@ def run_ticks(n_max, then_frame, fd, poll_ms, ws, last_t, end_us, force_sent, ki
     target last sent (NaN: none yet); kind: the scenario's reference (flightstack.scenarios kinds) or -1
     for the held setpoint `cur`; g, x, lim, dob_mask: the scheduler's gains, controller state (advanced in
     place), setpoint limits and observer mask; cand: scratch for the reference's candidate; cur: the
-    setpoint in force (updated in place when a candidate is accepted). After plain ticks, vec_last,
-    out_last and m_last hold the last one's sensor vector, controller output and measurement.
+    setpoint in force (updated in place when a candidate is accepted); out_last, held_mask: the output in
+    force and its observer mask (-1: none; the held command of a non-finite measurement). After plain ticks,
+    vec_last, out_last and m_last hold the last one's sensor vector, controller output and measurement.
 
     Returns (reason, plain ticks done, bytes in rx (HANDOFF_RX), last_t, seq, and for TICK_FOR_PYTHON or
     SENT_PARTIAL: answer bytes in obuf, the sequence number after them, finite, validation code, whether
@@ -98,9 +100,10 @@ def run_ticks(n_max, then_frame, fd, poll_ms, ws, last_t, end_us, force_sent, ki
         new = kind >= 0
         if new:
             trajectory_vector(kind, t * 1e-6, cand)
-        m, finite, code = control_tick(float(t), fvec, g, x, lim, cand if new else cur, cur, out, ans, dob_mask, mode)
+        nb, m, finite, code, seq2 = flight_step(float(t), fvec, g, x, lim, cand if new else cur, cur, True, out,
+                                                out_last, held_mask, dob_mask, ans, True, etab, econsts, seq, sysid,
+                                                compid, obuf)  # fmt: skip
         t_enc = sc.now_s(ts, sc.CLOCK_MONOTONIC)
-        nb, seq2 = encode_answer(ans, etab, econsts, seq, sysid, compid, obuf) if finite else (0, seq)
         accepted = new and code == 0
         force = cand[S.force_target_n] if accepted else cur[S.force_target_n]
         plain = finite and nb > 0 and (code == 0 or not new) and not force_target_due_c(force, force_sent, t)
@@ -124,6 +127,7 @@ def run_ticks(n_max, then_frame, fd, poll_ms, ws, last_t, end_us, force_sent, ki
             istats[I_SLOW] += 1
         vec_last[:] = fvec
         out_last[:] = out
+        held_mask = dob_mask
         m_last[:] = m
         done += 1
         last_t = t

@@ -1,19 +1,25 @@
 """The 1 kHz tick: exactly one control tick per SimSensorFrame, on sensor time, no wall clock.
 
-    frame -> Measurement (estimator) -> setpoint (validated; a rejected one never reaches the laws)
-          -> Controller (paper-spec section 10 order) -> SimActuatorFrame
+    sensor vector -> flightstack.step.flight_step (measurement, setpoint check, control step, answer vector
+    and, for the sim link, its bytes) -> the tick's records here
 
-The actuator frame carries the same time_usec, flags bit 0 (lockstep) and the channel map of the dialect
+The one step is flightstack.step.flight_step; this class is the Python around it: the setpoint sources
+evaluated before the step, the candidate accepted or rejected after it (with a reason, counted), the
+measurement and output in force, arming. A frame object (`on_sensor_frame`: the in-process closed loop,
+tests) is flattened into its sensor vector first (protocol.fastcodec.sensor_vector) and takes the same
+step; a malformed frame (a field of the wrong length or type) becomes an all-NaN vector, which the step
+refuses as a non-finite measurement. Anything else a tick raises is a fault and propagates.
+
+The answer (`answer`, record of protocol.fastcodec.ANSWER_ENCODER: CONTROLLER_STATUS then
+HIL_ACTUATOR_CONTROLS) carries the same time_usec, flags bit 0 (lockstep) and the channel map of the dialect
 XML: controls[0..3] = rotor omega / ROTOR_OMEGA_MAX (0..1), controls[4..5] = joint qdd / JOINT_QDD_MAX
-(-1..1), the rest 0. Disarmed: all controls 0 and the controller held in reset.
+(-1..1), the rest 0. Disarmed: all controls 0 and the controller held in reset. A non-finite measurement is
+not given to the laws: the previous command is held.
 
 Setpoints come from `set_setpoint` (commander, navigator, GCS), or from a callable evaluated every tick
 (trajectories): `setpoint_source(t_us) -> Setpoint`, or the cheaper `setpoint_vector_source(t_us) -> vector`
-(record SETPOINT, e.g. FlightScenario.vector_at_us). Estimator, validation and control step run in one compiled
-call (`_frame_tick`: measure_kernel, check_setpoint_vector, control_step; the normalised controls by
-flightstack.status.actuator_controls). A non-finite or out-of-range setpoint is rejected with a reason; the
-last accepted setpoint stays in force and `rejected_count` counts the rejections. A non-finite measurement
-is not given to the laws either: the previous command is held.
+(record SETPOINT, e.g. FlightScenario.vector_at_us). A non-finite or out-of-range setpoint is rejected with
+a reason; the last accepted setpoint stays in force and `rejected_count` counts the rejections.
 """
 
 from __future__ import annotations
@@ -23,24 +29,22 @@ from collections.abc import Callable
 
 import numpy as np
 
-from flightstack.control.controller import Controller, control_step
+from flightstack.control.controller import Controller
 from flightstack.control.gains import LIMIT_SOURCES, limits_vector
-from flightstack.control.records import MEAS, OUT, SETPOINT
+from flightstack.control.records import OUT, SETPOINT
 from flightstack.control.types import ControllerOutput, Setpoint, check_setpoint_vector, validate_setpoint_vector
-from flightstack.estimator import Measurement, measure_kernel
+from flightstack.estimator import Measurement
 from flightstack.params import ParamStore
-from flightstack.status import actuator_controls, controls_tuple
-from protocol.fastcodec import SENSOR_VECTOR_SLICES
+from flightstack.step import ARMED_MODE, flight_step, new_answer
+from protocol import fastcodec
+from protocol.codec import SeqState
 from protocol.ids import SIM_STEP_US
-from protocol.jitcache import njit, refresh_stale_caches
-from protocol.simlink import LOCKSTEP_FLAG, N_CONTROLS, SimActuatorFrame, SimSensorFrame
+from protocol.simlink import N_CONTROLS, SimActuatorFrame, SimSensorFrame
 
 log = logging.getLogger(__name__)
 
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_MODE_FLAG_HIL_ENABLED = 32
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-ARMED_MODE = MAV_MODE_FLAG_HIL_ENABLED | MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_SAFETY_ARMED
+__all__ = ["ARMED_MODE", "Scheduler", "StepPeriodError", "check_step_period"]
+
 
 class StepPeriodError(Exception):
     """The simulator's step is not the flight stack's control period (protocol.ids.SIM_STEP_US)."""
@@ -55,55 +59,14 @@ def check_step_period(dt_us: int) -> None:
         )
 
 
-_ZERO_CONTROLS = (0.0,) * N_CONTROLS
 _SP_SHAPE = (SETPOINT.size,)
 _NO = OUT.size
+_NO_OUT = np.zeros(_NO)  # the held output when there is none (its mask -1: not used)
+_V_T = fastcodec.SENSOR_VECTOR_SLICES["time_usec"][0]
+_A_TIME, _A_CTRL, _A_MODE, _A_FLAGS = fastcodec.ANSWER_ACTUATOR_SLOTS
 
 SetpointSource = Callable[[int], Setpoint]
 SetpointVectorSource = Callable[[int], np.ndarray]  # t_us -> setpoint vector (record SETPOINT), e.g. FlightScenario
-
-
-@njit
-def _frame_tick(g, x, lim, cand_sp, cur_sp, pos, quat, vel, om, q, qd, fn, armed, out):
-    """One scheduler step in one compiled call: estimator (measure_kernel), setpoint validation
-    (check_setpoint_vector: the candidate is used only if valid, else the setpoint in force), then, armed
-    and with a finite measurement, the control step (control_step). Returns (measurement vector, finite,
-    validation code of the candidate)."""
-    m, finite = measure_kernel(pos, quat, vel, om, q, qd, fn)
-    code = check_setpoint_vector(cand_sp, lim)
-    sp = cand_sp if code == 0 else cur_sp
-    if armed and finite:
-        control_step(g, x, m, sp, out)
-    else:
-        for i in range(_NO):
-            out[i] = 0.0
-    c = np.empty(N_CONTROLS)
-    actuator_controls(out, c)
-    controls = (c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11], c[12], c[13], c[14], c[15])
-    return m, finite, code, controls
-
-
-def _vector_slice(name: str) -> tuple[int, int]:
-    o, n = SENSOR_VECTOR_SLICES[name]
-    return o, o + (n or 1)
-
-
-_V_T = SENSOR_VECTOR_SLICES["time_usec"][0]
-_V_POS, _V_QUAT, _V_VEL, _V_OM, _V_Q, _V_QD = (
-    _vector_slice(k) for k in ("pos_ned_m", "quat_ned_frd", "vel_ned_m_s", "omega_frd_rad_s", "q_rad", "qd_rad_s")
-)
-_V_FN = SENSOR_VECTOR_SLICES["normal_force_n"][0]
-
-
-@njit
-def _vector_tick(g, x, lim, cand_sp, cur_sp, vec, armed, out):
-    """_frame_tick for a frame held in a sensor vector (protocol.fastcodec layout): the same kernels on the
-    same float64 values."""
-    return _frame_tick(
-        g, x, lim, cand_sp, cur_sp, vec[_V_POS[0] : _V_POS[1]], vec[_V_QUAT[0] : _V_QUAT[1]],
-        vec[_V_VEL[0] : _V_VEL[1]], vec[_V_OM[0] : _V_OM[1]], vec[_V_Q[0] : _V_Q[1]], vec[_V_QD[0] : _V_QD[1]],
-        vec[_V_FN], armed, out,
-    )  # fmt: skip
 
 
 class Scheduler:
@@ -131,6 +94,9 @@ class Scheduler:
         params.subscribe(self._on_param)
         self._setpoint = Setpoint()
         self._sp_vec = self._setpoint.to_vector()
+        self.answer = new_answer()  # the last tick's answer vector (flightstack.step), overwritten by the next
+        self.answer_nbytes = 0
+        self.encode_answers(None)
         if setpoint is not None:
             reason = self.set_setpoint(setpoint)
             if reason is not None:
@@ -182,33 +148,72 @@ class Scheduler:
 
     # --- the tick -----------------------------------------------------------------------------------------
     def on_sensor_frame(self, frame: SimSensorFrame) -> SimActuatorFrame:
-        """Run exactly one tick for `frame`; its time_usec is the scheduler's "now"."""
-        f = frame
-        return self._tick(
-            f.time_usec, _frame_tick, f.pos_ned_m, f.quat_ned_frd, f.vel_ned_m_s, f.omega_frd_rad_s, f.q_rad,
-            f.qd_rad_s, float(f.normal_force_n),
-        )  # fmt: skip
+        """Run exactly one tick for `frame`; its time_usec is the scheduler's "now". The frame goes through
+        its sensor vector into the one step (on_sensor_vector); a malformed one ticks as a non-finite
+        measurement."""
+        try:
+            vec = fastcodec.sensor_vector(frame)
+        except fastcodec.MALFORMED_FRAME as exc:
+            log.warning("malformed sensor frame at t = %s us: %s", frame.time_usec, exc)
+            vec = np.full(fastcodec.SENSOR_VECTOR_LEN, np.nan)
+        self.tick(frame.time_usec, vec)
+        return self.actuator_frame()
 
     def on_sensor_vector(self, vec: np.ndarray) -> SimActuatorFrame:
-        """on_sensor_frame for the frame held in a sensor vector (protocol.fastcodec layout, float64, as the
-        sim link's compiled parser leaves it): the same tick, bit for bit, without building the frame."""
-        return self._tick(int(vec[_V_T]), _vector_tick, vec)
+        """One tick for the frame held in sensor vector `vec` (protocol.fastcodec layout, float64, as the sim
+        link's compiled parser leaves it; its time below 2**53)."""
+        self.tick(int(vec[_V_T]), vec)
+        return self.actuator_frame()
 
-    def _tick(self, t_us: int, kernel, *sensed) -> SimActuatorFrame:
-        cand_sp, cand, new, g, x, dob_mask = self.begin_tick(t_us)
+    def encode_answers(self, ss: SeqState | None, encoder: fastcodec.FastEncoder = fastcodec.ANSWER_ENCODER) -> None:
+        """From now on every tick also encodes its answer (sequence numbers from ss, advanced), in the same
+        compiled call: `answer_nbytes` and `answer_bytes()` (the sim link's). None: no encoding."""
+        self.seq_state = ss
+        etab, econsts, obuf = encoder.kernel_args()
+        self._enc = (etab, econsts, np.zeros_like(obuf))  # (a buffer of this scheduler's own)
+        self.encoder = encoder
+
+    def tick(self, t_us: int, vec: np.ndarray) -> None:
+        """One tick at t_us (us) of the frame in sensor vector `vec`: the setpoint sources, the one step
+        (flightstack.step.flight_step: its answer in `answer`, and encoded when `encode_answers` was
+        given a sequence state), then the tick's records (conclude_tick)."""
+        cand_sp, cand, new = self._candidate(t_us)
+        g, x, dob_mask = self.controller.kernel_args()
+        held = self.last_output
+        ss = self.seq_state
+        etab, econsts, obuf = self._enc
         out = np.empty(_NO)
-        try:
-            mvec, finite, code, controls = kernel(g, x, self._lim_vec, cand, self._sp_vec, *sensed, self.armed, out)
-        except Exception:  # noqa: BLE001 - malformed frame: no control from it
-            mvec, finite, code, controls = np.full(MEAS.size, np.nan), False, 0, _ZERO_CONTROLS
-        return self.conclude_tick(t_us, mvec, finite, code, out, cand_sp, cand, new, dob_mask, controls)
+        nb, mvec, finite, code, seq = flight_step(
+            float(t_us), vec, g, x, self._lim_vec, cand, self._sp_vec, self.armed, out,
+            _NO_OUT if held is None else held.vec, -1 if held is None else held.dob_enabled_mask, dob_mask,
+            self.answer, ss is not None, etab, econsts, 0 if ss is None else ss.seq,
+            0 if ss is None else ss.sysid, 0 if ss is None else ss.compid, obuf,
+        )  # fmt: skip
+        self.answer_nbytes = nb
+        if nb > 0:
+            ss.seq = seq
+        self.conclude_tick(t_us, mvec, finite, code, out, cand_sp, cand, new, dob_mask)
 
-    def begin_tick(self, t_us: int) -> tuple:
-        """The first part of a tick at t_us, for a caller that runs the compiled part itself (flightstack.fast_tick:
-        the sim link's tick from bytes to bytes): now and the tick count, the candidate setpoint of the sources.
-        Returns (candidate Setpoint or None, candidate vector, whether it is new, gains, controller state,
-        DOB mask); the kernel then takes the candidate, `setpoint_vector` (the one in force) and `limits_vector`."""
-        self.begin_compiled_tick(t_us)
+    def answer_bytes(self) -> bytes:
+        """The last tick's encoded answer (answer_nbytes > 0; see encode_answers)."""
+        return self._enc[2][: self.answer_nbytes].tobytes()
+
+    def encoder_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(table, constants, output buffer) of the answer's encoding, for a compiled caller of the step
+        (flightstack.fast_loop), which leaves the bytes where answer_bytes() reads them."""
+        return self._enc
+
+    def actuator_frame(self, t_us: int | None = None) -> SimActuatorFrame:
+        """The last tick's actuator frame, from its answer vector (t_us: its exact time, when it is 2**53 or
+        more, which the float64 answer does not hold exactly)."""
+        a = self.answer
+        t = int(a[_A_TIME]) if t_us is None else t_us
+        return SimActuatorFrame(t, tuple(a[_A_CTRL : _A_CTRL + N_CONTROLS].tolist()), int(a[_A_MODE]),
+                                int(a[_A_FLAGS]))  # fmt: skip
+
+    def _candidate(self, t_us: int) -> tuple:
+        """The setpoint sources' candidate at t_us: (candidate Setpoint or None, candidate vector, whether it
+        is new); the step takes the candidate, `setpoint_vector` (the one in force) and `limits_vector`."""
         cand_sp = None
         cand = self._sp_vec
         new = False
@@ -226,13 +231,7 @@ class Scheduler:
             except (TypeError, ValueError, IndexError, AttributeError) as exc:
                 self._reject(f"malformed setpoint: {exc}")
                 cand_sp, cand = None, self._sp_vec
-        g, x, dob_mask = self.controller.kernel_args()
-        return cand_sp, cand, new, g, x, dob_mask
-
-    def begin_compiled_tick(self, t_us: int) -> None:
-        """A tick at t_us starts (its clock and count) whose candidate a compiled caller evaluated itself."""
-        self.now_us = t_us
-        self.tick_count += 1
+        return cand_sp, cand, new
 
     def note_compiled_ticks(self, n: int, t_us: int, mvec, out, dob_mask, sp_vec) -> None:
         """n plain armed ticks that a compiled loop ran whole (flightstack.fast_loop: finite, every candidate
@@ -248,16 +247,16 @@ class Scheduler:
 
     @property
     def limits_vector(self) -> np.ndarray:
-        """The setpoint limits (record LIMITS) the kernels check a candidate against."""
+        """The setpoint limits (record LIMITS) the step checks a candidate against."""
         return self._lim_vec
 
-    def conclude_tick(self, t_us, mvec, finite, code, out, cand_sp, cand, new, dob_mask, controls=None):
-        """The last part of a tick, after the kernel (_frame_tick's results, its output vector `out`):
-        the measurement and output in force, the candidate accepted or rejected, the actuator frame. With
-        `controls` None (an armed tick whose answer the caller has encoded from `out`) a finite tick
-        returns None instead of its actuator frame."""
-        meas = Measurement(t_us, mvec, finite)
-        self.last_measurement = meas
+    def conclude_tick(self, t_us, mvec, finite, code, out, cand_sp, cand, new, dob_mask) -> None:
+        """The records of a tick at t_us after the step (its measurement vector, finiteness, the candidate's
+        validation code, its output vector `out`): the clock and count, the measurement and output in
+        force (a non-finite measurement keeps the held one), the candidate accepted or rejected."""
+        self.now_us = t_us
+        self.tick_count += 1
+        self.last_measurement = Measurement(t_us, mvec, finite)
         rejected = False
         if new:
             if code == 0:
@@ -268,20 +267,8 @@ class Scheduler:
                 rejected = True
         if not self.armed:
             self.last_output = None
-            return SimActuatorFrame(t_us, _ZERO_CONTROLS, MAV_MODE_FLAG_HIL_ENABLED, LOCKSTEP_FLAG)
-        mode = ARMED_MODE
-        if not finite:
+        elif not finite:
             self.bad_measurement_count += 1
             log.warning("non-finite measurement at t=%d us ignored", t_us)
-            prev = self.last_output
-            controls = _ZERO_CONTROLS if prev is None else self._controls(prev)
-            return SimActuatorFrame(t_us, controls, mode, LOCKSTEP_FLAG)
-        self.last_output = ControllerOutput(t_us, out, dob_mask, rejected)
-        return None if controls is None else SimActuatorFrame(t_us, controls, mode, LOCKSTEP_FLAG)
-
-    @staticmethod
-    def _controls(out: ControllerOutput) -> tuple[float, ...]:
-        return controls_tuple(out.vec)  # normalised and clipped to the channel ranges (NaN never passes)
-
-
-refresh_stale_caches(globals(), "scheduler")
+        else:
+            self.last_output = ControllerOutput(t_us, out, dob_mask, rejected)

@@ -25,10 +25,9 @@ import numpy as np
 
 from flightstack import fast_loop as fl
 from flightstack.control.records import MEAS, OUT, SETPOINT
-from flightstack.fast_tick import CompiledTick
 from flightstack.link_rules import force_target_due, run_ends
 from flightstack.scenarios import FlightScenario
-from flightstack.scheduler import ARMED_MODE, StepPeriodError, check_step_period
+from flightstack.scheduler import StepPeriodError, check_step_period
 from flightstack.vehicle import SERVICE_EVERY_TICKS
 from protocol import codec, fastcodec
 from protocol import syscalls as sc
@@ -58,15 +57,17 @@ class SimEndReason(enum.Enum):
     SIM_NEVER_SEEN = "simulator never answered"
     STEP_MISMATCH = "simulator steps at another period"
     INTERRUPTED = "interrupted"
+    FAULT = "flight stack fault"
 
 
 class SimLinkLoop:
     """Runs `app.on_sensor_frame(frame) -> SimActuatorFrame` once per sensor frame, in lockstep.
 
     `app` (a flightstack.vehicle.VehicleApp) also provides `on_sensor_vector(vec)` (the same tick from the
-    compiled parser's sensor vector, taken for a tick without services: `service_due` False),
-    `controller_status_vector()` (the CONTROLLER_STATUS of the tick, wire frames, sent back with every answer
-    so that sim.tlog holds the reference and the observer estimates) and `on_sim_link_lost(reason: str)`.
+    compiled parser's sensor vector), `scheduler` (whose step encodes the tick's answer: CONTROLLER_STATUS +
+    HIL_ACTUATOR_CONTROLS, sent back with every tick so that sim.tlog holds the reference and the observer
+    estimates), `controller_status_fields()` and `on_sim_link_lost(reason: str)`. `compiled_loop`: run the
+    armed ticks between two service ticks in the compiled loop (flightstack.fast_loop) on a TCP link.
     Counters: `duplicates` (frames not after the last tick), `bad_frames` (undecodable parts) and the
     parser's counters (`parser.stats()`)."""
 
@@ -79,7 +80,7 @@ class SimLinkLoop:
         duration_us: int | None = None,
         stall_timeout_s: float = 2.0,
         connect_timeout_s: float = 60.0,
-        compiled_tick: bool = True,
+        compiled_loop: bool = True,
     ) -> None:
         self.link = link
         self.app = app
@@ -87,7 +88,6 @@ class SimLinkLoop:
         self.parser = FrameParser()
         self.asm = SensorFrameAssembler()
         self._fast = fastcodec.SensorFrameParser()  # the usual chunk: exactly one sensor frame, one call
-        self._answer = np.zeros(fastcodec.ANSWER_ENCODER.src_len)
         self.duration_us = duration_us
         self.stall_timeout_s = stall_timeout_s
         self.connect_timeout_s = connect_timeout_s
@@ -106,8 +106,10 @@ class SimLinkLoop:
         self.longest_tick_t_us = 0
         self.slow_ticks = 0  # ticks longer than SLOW_TICK_S (each logged, the first few)
         self.fast_frames = 0  # sensor frames decoded on the fast path (profiling)
-        self.compiled_ticks = 0  # ticks run by the compiled tick (profiling)
-        self._compiled = CompiledTick() if compiled_tick else None
+        self.compiled_ticks = 0  # ticks run by the compiled loop (profiling; = loop_ticks)
+        self._compiled_loop = compiled_loop
+        if app is not None and hasattr(app, "scheduler"):
+            app.scheduler.encode_answers(self.ss)  # every tick's step encodes its answer
         self._force_sent: float | None = None
         self.loop_ticks = 0  # ticks run whole by the compiled loop (flightstack.fast_loop; profiling)
         self._rx = np.zeros(RECV_CHUNK, np.uint8)
@@ -131,6 +133,13 @@ class SimLinkLoop:
             log.error("%s", exc)
             self.app.on_sim_link_lost("simulator step period mismatch")
             return SimEndReason.STEP_MISMATCH
+        except Exception:  # a fault of the flight stack (a bad frame never raises here): the run ends with it
+            log.exception("flight stack fault after t = %s us: the run ends", self.last_t_us)
+            try:
+                self.app.on_sim_link_lost("flight stack fault")
+            except Exception:  # noqa: BLE001 - already ending on a fault; the first one is logged above
+                log.exception("telling the ground stations of the fault failed too")
+            return SimEndReason.FAULT
 
     def _run(self) -> SimEndReason:
         self.link.send(self._heartbeat())
@@ -226,7 +235,7 @@ class SimLinkLoop:
         """How many ticks the compiled loop may take now (0: none), and its setpoint kind (_loop_kind): the
         armed ticks before the next service tick, once in lockstep, with nothing half-parsed, on a TCP link."""
         app = self.app
-        if self._compiled is None or self.ticks < 2 or not app.scheduler.armed:
+        if not self._compiled_loop or self.ticks < 2 or not app.scheduler.armed:
             return 0, -1  # (the second tick checks the step period, in _tick)
         n = (SERVICE_EVERY_TICKS - app.ticks % SERVICE_EVERY_TICKS) % SERVICE_EVERY_TICKS
         if n == 0 or self.parser.pending or not self.asm.idle:
@@ -238,12 +247,16 @@ class SimLinkLoop:
         return n, kind
 
     def _loop_args(self, n_max: int, fd: int, kind: int, cur: np.ndarray, then_frame: bool = False) -> tuple:
-        """fast_loop.run_ticks' arguments (its counters zeroed), with `cur` as the setpoint in force."""
+        """fast_loop.run_ticks' arguments (its counters zeroed), with `cur` as the setpoint in force and the
+        scheduler's output in force as the held one."""
         sched = self.app.scheduler
         g, x, dob_mask = sched.controller.kernel_args()
-        etab, econsts, obuf = self._compiled.encoder.kernel_args()
+        etab, econsts, obuf = sched.encoder_args()
         stab, hdr, vals, fvec = self._fast.kernel_args()
         vec_last, out_last, m_last = self._last
+        held = sched.last_output
+        if held is not None:
+            out_last[:] = held.vec
         self._istats[:] = 0
         self._fstats[:] = 0.0
         return (
@@ -252,14 +265,14 @@ class SimLinkLoop:
             -1 if self.duration_us is None else self.duration_us,
             math.nan if self._force_sent is None else self._force_sent, kind, SLOW_TICK_S,
             self._rx, stab, hdr, vals, fvec, vec_last, g, x, sched.limits_vector, self._cand, cur, self._out,
-            out_last, m_last, self._compiled.answer, etab, econsts, self.ss.seq, self.ss.sysid, self.ss.compid,
-            obuf, dob_mask, ARMED_MODE, self._istats, self._fstats,
+            out_last, -1 if held is None else held.dob_enabled_mask, m_last, sched.answer, etab, econsts,
+            self.ss.seq, self.ss.sysid, self.ss.compid, obuf, dob_mask, self._istats, self._fstats,
         )  # fmt: skip
 
     def warm_up_loop(self) -> None:
         """Compile (or load from numba's cache) the compiled loop now, with no tick to take: a first-time
         compile takes seconds, longer than the simulator waits."""
-        if self._compiled is not None:
+        if self._compiled_loop:
             fl.run_ticks(*self._loop_args(0, -1, -1, self.app.scheduler.setpoint_vector.copy()))
 
     def _run_loop(self, n_max: int, kind: int, then_frame: bool = False) -> tuple[int, bytes, bool]:
@@ -278,7 +291,7 @@ class SimLinkLoop:
             rate = 1e-6 * (last_t - t_sim0) / max(1e-9, time.perf_counter() - t_wall0)
             self._ws[sc.W_SPIN_NS] = self._spin_ns if rate >= SPIN_MIN_RATE else 0
         dob_mask = sched.controller.kernel_args()[2]
-        obuf = self._compiled.encoder.kernel_args()[2]
+        obuf = sched.encoder_args()[2]
         fvec = self._fast.kernel_args()[3]
         vec_last, out_last, m_last = self._last
         ist, fst = self._istats, self._fstats
@@ -315,12 +328,10 @@ class SimLinkLoop:
             self.io_s += time.perf_counter() - t_io
             self._window_end = (time.perf_counter(), self.io_s)
         elif reason == fl.TICK_FOR_PYTHON:
-            # a tick the kernel ran but did not conclude: concluded, encoded and sent as the compiled tick's
-            t = int(fvec[_V_T])
+            # a tick whose step the kernel ran (answer vector and bytes) but did not conclude nor send
             self.fast_frames += 1
-            sched.begin_compiled_tick(t)
             cand = self._cand.copy() if new else sched.setpoint_vector
-            pre = (nb, m, finite, code, self._out.copy(), None, cand, new, dob_mask, seq2)
+            pre = (nb, m, finite, code, self._out.copy(), cand, new, dob_mask, seq2)
             if self._tick(None, fvec, pre):
                 return fl.FINISHED, b"", True
         elif reason == fl.SERVICE_FRAME:  # a frame the kernel parsed (and counted) as _handle would have
@@ -333,8 +344,8 @@ class SimLinkLoop:
 
     def _tick(self, frame: SimSensorFrame | None, vec: np.ndarray | None = None, pre: tuple | None = None) -> bool:
         """One control tick, of a frame or (frame None) of a sensor vector (protocol.fastcodec layout, time
-        below 2**53); True when the run's last step has been answered. A vector's tick without services
-        (VehicleApp.service_due False) and armed is the compiled tick (flightstack.fast_tick) when possible."""
+        below 2**53), and its answer sent; True when the run's last step has been answered. `pre`: the step
+        of the vector's tick already ran in the compiled loop (its results, _run_loop), to conclude here."""
         if frame is not None:
             t, p = frame.time_usec, frame.pos_ned_m
         else:
@@ -348,39 +359,21 @@ class SimLinkLoop:
             log.warning("sensor frame at t = %d us has a non-finite position", t)
         t0 = time.perf_counter()
         app = self.app
-        answer = None
+        sched = app.scheduler
         seq0 = self.ss.seq
-        compiled = False
         if frame is not None:
-            act = app.on_sensor_frame(frame)
-        elif pre is not None:  # the compiled loop's tick, whose kernel part is done (_run_loop)
+            app.on_sensor_frame(frame)
+        elif pre is not None:  # the compiled loop's tick, whose step is done (_run_loop)
+            nb, m, finite, code, out, cand, new, dob_mask, seq2 = pre
             app.note_vector_tick(vec)
-            answer, act = self._compiled.finish(t, app.scheduler, self.ss, *pre)
-            compiled = True
-        elif self._compiled is not None and not app.service_due and app.scheduler.armed:
-            app.note_vector_tick(vec)
-            answer, act = self._compiled.run(vec, t, app.scheduler, self.ss)
-            compiled = True
-        else:  # (a tick with services builds the frame there)
-            act = app.on_sensor_vector(vec)
+            sched.conclude_tick(t, m, finite, code, out, None, cand, new, dob_mask)
+            sched.answer_nbytes = nb
+            if nb > 0:
+                self.ss.seq = seq2
+        else:
+            app.on_sensor_vector(vec)
         t1 = time.perf_counter()
-        data = b""
-        force = float(app.scheduler.setpoint_vector[_FD])  # (not .setpoint: an object built per tick)
-        if force_target_due(force, math.nan if self._force_sent is None else self._force_sent, t):
-            # the contact-force target, whenever it changes and once a second, so that sim.tlog alone
-            # holds everything the force metrics need; it goes first, as its sequence number says
-            if answer is not None:
-                self.ss.seq = seq0
-                answer = None
-                act = None
-            data = codec.encode(self.ss, "FORCE_TARGET", t, 0, 0, force)
-            self._force_sent = force
-        if answer is not None:
-            data = answer
-        elif act is not None:
-            data += self._encode_answer(act)
-        else:  # the compiled tick's answer vector, re-encoded after the FORCE_TARGET
-            data += fastcodec.ANSWER_ENCODER.encode(self._compiled.answer, self.ss)
+        data = self._answer(t, seq0)
         t2 = time.perf_counter()
         self.link.send(data)
         t3 = time.perf_counter()
@@ -390,9 +383,6 @@ class SimLinkLoop:
             self._window = self._window_end
             self._prof0 = self._prof_sums()
         self.prof_tick_s += t1 - t0
-        if compiled:
-            self.compiled_ticks += 1
-            self.prof_compiled_s += t1 - t0
         if t1 - t0 > self.longest_tick_s:
             self.longest_tick_s, self.longest_tick_t_us = t1 - t0, t
         if t1 - t0 > SLOW_TICK_S:
@@ -407,16 +397,31 @@ class SimLinkLoop:
             log.info("first sensor frame at t = %d us: in lockstep", t)
         return run_ends(t, -1 if self.duration_us is None else self.duration_us)
 
-    def _encode_answer(self, act) -> bytes:
-        """CONTROLLER_STATUS + HIL_ACTUATOR_CONTROLS in one compiled call (protocol.fastcodec); by the struct
-        codec for a time_usec of 2**53 or more, which the compiled path's float64 would not carry exactly."""
-        if act.time_usec >= 2**53:
-            return codec.pack_controller_status(self.ss, *self.app.controller_status_fields()) + \
-                codec.encode_actuator_frame(act, self.ss)
-        v = self._answer
-        v[: fastcodec.ANSWER_STATUS_LEN] = self.app.controller_status_vector()
-        fastcodec.put_actuator_frame(v, act)
-        return fastcodec.ANSWER_ENCODER.encode(v, self.ss)
+    def _answer(self, t: int, seq0: int) -> bytes:
+        """The bytes of the tick at t us whose step encoded its answer from sequence number seq0: the step's
+        bytes, or (FORCE_TARGET due, link_rules) FORCE_TARGET first and the answer vector encoded after it;
+        for a time of 2**53 or more, which the step's float64 does not carry exactly, or a value the step's
+        encoder refused (CodecError, naming it), the answer by the general encoder."""
+        sched = self.app.scheduler
+        ss = self.ss
+        data = b""
+        force = float(sched.setpoint_vector[_FD])  # (not .setpoint: an object built per tick)
+        due = force_target_due(force, math.nan if self._force_sent is None else self._force_sent, t)
+        if not due and sched.answer_nbytes > 0 and t < 2**53:
+            return sched.answer_bytes()
+        ss.seq = seq0
+        if due:
+            # the contact-force target, whenever it changes and once a second, so that sim.tlog alone
+            # holds everything the force metrics need; it goes first, as its sequence number says
+            data = codec.encode(ss, "FORCE_TARGET", t, 0, 0, force)
+            self._force_sent = force
+        if t >= 2**53:
+            return (
+                data
+                + codec.pack_controller_status(ss, *self.app.controller_status_fields())
+                + codec.encode_actuator_frame(sched.actuator_frame(t), ss)
+            )
+        return data + sched.encoder.encode(sched.answer, ss)
 
     def _prof_sums(self) -> tuple:
         return (self.prof_decode_s, self.prof_tick_s, self.prof_encode_s, self.prof_send_s, self.prof_compiled_s,
@@ -424,8 +429,8 @@ class SimLinkLoop:
 
     def profile(self) -> dict[str, float]:
         """Mean wall time per tick (us) of decoding, the vehicle tick (control, commander, GCS), encoding
-        and the send call; and of the vehicle tick apart for the compiled ticks (flightstack.fast_tick, most
-        ticks without services; `loop_ticks` of them ran whole in the compiled loop, flightstack.fast_loop)
+        and the send call; and of the vehicle tick apart for the compiled ticks (most ticks without services,
+        which ran whole in the compiled loop, flightstack.fast_loop: `loop_ticks`, = `compiled_ticks`)
         and the others; `wall_s` (and per tick `wall_us`) and `io_us` (inside the sim link's receive and send
         calls, waiting for the frame included). All over the ticks after the first (whose tick sets the run
         up), `ticks` the count of all."""

@@ -9,9 +9,10 @@
 
 The laws run at 1 kHz, the services at 100 Hz, as PX4 runs its rate and attitude loops faster than its
 commander (whose loop runs every 10 ms, COMMANDER_MONITORING_INTERVAL), navigator and mavlink module: a
-setpoint or command takes effect within 10 ms of simulated time, a stream runs at 100 Hz at most. On a
-tick without services the sim link may hand over the sensor vector (on_sensor_vector) instead of a frame:
-the same tick, without building the frame object, or run it in its compiled loop (flightstack.fast_loop).
+setpoint or command takes effect within 10 ms of simulated time, a stream runs at 100 Hz at most. The sim
+link hands over the sensor vector (on_sensor_vector) instead of a frame: the same tick, without building the
+frame object unless the services run; it runs the ticks without services in its compiled loop
+(flightstack.fast_loop) and tells them here (note_vector_tick).
 
 Simulated time (`frame.time_usec`) is the only clock for behaviour: streams, timeouts, failsafes and missions
 run on it. The wall clock is read only for log stamps (tlog), the signing timestamp and SYSTEM_TIME's Unix
@@ -30,7 +31,6 @@ import numpy as np
 
 import flightstack.px4_params  # noqa: F401  (registers the PX4 names before a store is built)
 from flightstack.commander import Commander, FlightMode
-from flightstack.control.records import OUT
 from flightstack.gcs import commands as gcs_commands
 from flightstack.gcs import streams
 from flightstack.gcs.endpoint import GcsEndpoint, default_gcs_urls
@@ -40,8 +40,8 @@ from flightstack.gcs.params_service import ParamService
 from flightstack.navigator import Navigator, Scenario, nav_state_from_frame
 from flightstack.params import ParamStore
 from flightstack.scheduler import Scheduler
-from flightstack.status import N_STATUS, YAW_INDEX, status_into
-from protocol import fastcodec, frames, ids
+from flightstack.status import N_STATUS
+from protocol import fastcodec, ids
 from protocol.geodetic import LocalProjection
 from protocol.mav import dialect
 from protocol.simlink import SimActuatorFrame, SimSensorFrame
@@ -136,9 +136,6 @@ class VehicleApp:
         self.messages_deferred = 0
         self._pending: list = []
         self._last_sp_reject: str | None = None
-        self._cs_tick = -1
-        self._cs_vec = np.zeros(N_STATUS)
-        self._no_out = np.zeros(OUT.size)
         self.faults: dict[str, int] = {}
         self._reported_mode: FlightMode | None = None  # the mode the last CURRENT_MODE told
 
@@ -156,17 +153,16 @@ class VehicleApp:
         return self.ticks % SERVICE_EVERY_TICKS == 0
 
     def on_sensor_vector(self, vec: np.ndarray) -> SimActuatorFrame:
-        """A tick without services (service_due is False) from a sensor vector (protocol.fastcodec layout, as
-        the sim link's compiled parser leaves it): exactly on_sensor_frame of the frame it holds."""
-        if self.service_due:
-            return self.on_sensor_frame(fastcodec.sensor_frame_from_vector(vec))
+        """One tick from a sensor vector (protocol.fastcodec layout, as the sim link's compiled parser leaves
+        it; its time below 2**53): exactly on_sensor_frame of the frame it holds, without building the frame
+        object unless the services run."""
         self.note_vector_tick(vec)
-        return self.scheduler.on_sensor_vector(vec)
+        return self._tick(None, vec)
 
     def note_vector_tick(self, vec: np.ndarray, n: int = 1) -> None:
-        """The vehicle's part of n ticks without services, the last from sensor vector `vec`, whose scheduler
-        ticks the caller runs (on_sensor_vector, or the sim link's compiled tick and loop: flightstack.fast_tick
-        and flightstack.fast_loop)."""
+        """The vehicle's part of n ticks, the last from sensor vector `vec`, whose scheduler ticks the caller
+        runs (on_sensor_vector, or the sim link's compiled loop, flightstack.fast_loop, for ticks without
+        services)."""
         self._frame = None
         self._frame_vec[:] = vec
         self.ticks += n
@@ -175,13 +171,19 @@ class VehicleApp:
     def on_sensor_frame(self, frame: SimSensorFrame) -> SimActuatorFrame:
         """One tick at frame.time_usec (with the services when service_due). Never blocks; GCS input work is
         bounded per service tick."""
-        service = self.service_due
         self._frame = frame
         self.now_us = frame.time_usec
         self.ticks += 1
+        return self._tick(frame, None)
+
+    def _tick(self, frame: SimSensorFrame | None, vec: np.ndarray | None) -> SimActuatorFrame:
+        """The tick counted by the caller: the services around it when it is a service tick (the first tick
+        one of them), the scheduler's tick of the frame or the vector."""
+        sched = self.scheduler
+        service = (self.ticks - 1) % SERVICE_EVERY_TICKS == 0
         if not service:
-            return self.scheduler.on_sensor_frame(frame)
-        s = nav_state_from_frame(frame)
+            return sched.on_sensor_frame(frame) if vec is None else sched.on_sensor_vector(vec)
+        s = nav_state_from_frame(self.frame)
         if self.ticks == 1:
             self.commander.s = s
             self.commander.sensors_ok = True
@@ -199,12 +201,11 @@ class VehicleApp:
             self._handle_gcs_input()
         except Exception:  # noqa: BLE001 - a fault in a service must never stop the control tick
             self._fault("GCS input")
-        sched = self.scheduler
         try:
             self._guidance(s, sched)
         except Exception:  # noqa: BLE001 - the last accepted setpoint stays in force
             self._fault("commander/navigator")
-        out = sched.on_sensor_frame(frame)
+        out = sched.on_sensor_frame(frame) if vec is None else sched.on_sensor_vector(vec)
         try:
             self.missions.update()
             self._send_reports()
@@ -257,18 +258,10 @@ class VehicleApp:
     # --- what the sim link carries back besides actuators -------------------------------------------
     def controller_status_vector(self) -> np.ndarray:
         """The tick's CONTROLLER_STATUS values (flightstack.status: XML field order, arrays flattened, wire
-        frames, non-finite values as 0), computed once per tick; the sim link sends them with every answer.
-        Read-only by convention: the next tick overwrites the array."""
-        if self._cs_tick != self.ticks:
-            out = self.scheduler.last_output
-            if out is None:
-                status_into(self.now_us, self.scheduler.setpoint_vector, self._no_out, False, 0, self._cs_vec)
-            else:
-                status_into(self.now_us, self.scheduler.setpoint_vector, out.vec, True, out.dob_enabled_mask,
-                            self._cs_vec)  # fmt: skip
-                self._cs_vec[YAW_INDEX] = frames.wrap_pi(self._cs_vec[YAW_INDEX])
-            self._cs_tick = self.ticks
-        return self._cs_vec
+        frames, non-finite values as 0): the status part of the scheduler's answer vector, which the step
+        computed; the sim link sends them with every answer. A view, read-only by convention: the next tick
+        overwrites it."""
+        return self.scheduler.answer[:N_STATUS]
 
     def controller_status_fields(self) -> tuple:
         """CONTROLLER_STATUS fields (time_usec, pos_ref, vel_ref, att_ref, sliding, dob_force, dob_torque,

@@ -57,16 +57,27 @@ sensor_frame_from_vector = _build_frame_from_vector()
 sensor_frame_from_vector.__doc__ = "The SimSensorFrame of a sensor vector (float64, SENSOR_VECTOR_LEN values)."
 
 
-def sensor_vector(frame: SimSensorFrame) -> np.ndarray:
-    """The sensor vector of a frame (the inverse of sensor_frame_from_vector)."""
-    out = np.empty(SENSOR_VECTOR_LEN)
-    for name, (o, n) in SENSOR_VECTOR_SLICES.items():
-        v = getattr(frame, name)
+def _build_vector_from_frame():
+    lines, checks = [], []
+    for name, (_, n) in SENSOR_VECTOR_SLICES.items():
+        lines.append(f"    {name} = f.{name}")
         if n:
-            out[o : o + n] = v
-        else:
-            out[o] = v
-    return out
+            checks.append(f"len({name}) != {n}")
+    flat = ", ".join(f"*{name}" if n else name for name, (_, n) in SENSOR_VECTOR_SLICES.items())
+    src = "def sensor_vector(f):\n" + "\n".join(lines) + "\n"
+    src += f"    if {' or '.join(checks)}:\n        raise ValueError('sensor frame field of the wrong length')\n"
+    src += f"    return _array(({flat},), _f64)\n"
+    ns = {"_array": np.array, "_f64": np.float64}
+    exec(compile(src, "<protocol.fastcodec sensor vector>", "exec"), ns)  # noqa: S102 - generated from the table
+    return ns["sensor_vector"]
+
+
+sensor_vector = _build_vector_from_frame()
+sensor_vector.__doc__ = """The sensor vector of a frame (the inverse of sensor_frame_from_vector). A malformed frame
+(a field of the wrong length or type) raises one of MALFORMED_FRAME."""
+
+MALFORMED_FRAME = (TypeError, ValueError, AttributeError)
+"""What sensor_vector raises for a malformed frame (and nothing else: any other exception is a fault)."""
 
 
 # --- layouts ------------------------------------------------------------------------------------------------

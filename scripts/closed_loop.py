@@ -2,7 +2,7 @@
 
 Each step exchanges exactly what the two processes exchange over the sim link:
     plant -> sitl.wire.sensor_frame (SensorSample + DisturbanceTruth in NED/FRD, float32; the bridge's path)
-          -> Scheduler.on_sensor_frame (one control tick) -> SimActuatorFrame -> float32 controls
+          -> Scheduler.on_sensor_vector (the flight stack's one step) -> SimActuatorFrame -> float32 controls
           -> sitl.wire.step_with_actuators (omega = c 1100 rad/s, qdd = c 300 rad/s^2) -> plant.step
 so a run here and a run through the real processes see the same bits.
 
@@ -35,6 +35,7 @@ from flightstack.params import ParamStore  # noqa: E402
 from flightstack.scenarios import CONTROLLER_VARIANTS, get_scenario  # noqa: E402
 from flightstack.scheduler import Scheduler, check_step_period  # noqa: E402
 from protocol import frames  # noqa: E402
+from protocol.simlink import SENSOR_FRAME  # noqa: E402
 from sitl import scenarios as sitl_scenarios  # noqa: E402
 from sitl import wire  # noqa: E402
 from sitl.params import load_sim_config  # noqa: E402
@@ -97,46 +98,51 @@ class ClosedLoop:
         return frame, act
 
     def run(self, duration_s: float, record: bool = True) -> RunLog | None:
+        """`duration_s` of simulated time, step() after step() on the frame's sensor vector (the sim link's
+        own path: sitl.wire.sensor_frame_vector, the same bits as sensor_frame, into
+        Scheduler.on_sensor_vector, the same tick as on_sensor_frame)."""
         n = int(round(duration_s * 1e6 / self.plant.dt_us))
-        frames_, outs, sps = [], [], []
+        vecs, outs, sps = [], [], []
         sched = self.scheduler
         p, with_truth = self.plant, self.with_truth
-        # step() inlined, with the calls bound once (the loop's own overhead is a few us of a ~20 us step)
-        sensor_frame, on_frame, step_plant = wire.sensor_frame, sched.on_sensor_frame, wire.step_with_actuators
+        # step() inlined, with the calls bound once (the loop's own overhead is a few us of a ~10 us step)
+        frame_vector, on_vec, step_plant = wire.sensor_frame_vector, sched.on_sensor_vector, wire.step_with_actuators
+        vec = np.empty(SENSOR_FRAME.size)
         t0 = time.perf_counter()
         if record:
             for _ in range(n):
-                frame = sensor_frame(p, with_truth)
-                step_plant(p, on_frame(frame))
-                frames_.append(frame)
+                frame_vector(p, vec, with_truth)
+                step_plant(p, on_vec(vec))
+                vecs.append(vec.copy())
                 outs.append(sched.last_output)
                 sps.append(sched.setpoint_vector)
         else:
             for _ in range(n):
-                step_plant(p, on_frame(sensor_frame(p, with_truth)))
+                frame_vector(p, vec, with_truth)
+                step_plant(p, on_vec(vec))
         wall = time.perf_counter() - t0
         if not record:
             return None
-        return _make_log(frames_, outs, sps, wall)
+        return _make_log(vecs, outs, sps, wall)
 
 
-def _make_log(frames_, outs, sps, wall) -> RunLog:
-    n = len(frames_)
+def _make_log(vecs, outs, sps, wall) -> RunLog:
+    n = len(vecs)
     zero = np.zeros(OUT.size)
     out = np.stack([o.vec if o is not None else zero for o in outs]) if n else np.zeros((0, OUT.size))
-    pos = frames.flip_vec3_array(np.array([f.pos_ned_m for f in frames_]).reshape(-1, 3))
-    lump = frames.flip_vec3_array(np.array([f.lumped_force_ned_n for f in frames_]).reshape(-1, 3))
+    fv = np.stack(vecs) if n else np.zeros((0, SENSOR_FRAME.size))
+    f = SENSOR_FRAME.slices
     sp = np.stack(sps) if n else np.zeros((0, SETPOINT.size))
     return RunLog(
-        t_s=np.array([f.time_usec for f in frames_]) * 1e-6,
-        pos_w_m=pos,
+        t_s=fv[:, SENSOR_FRAME.at.time_usec] * 1e-6,
+        pos_w_m=frames.flip_vec3_array(fv[:, f["pos_ned_m"]]),
         ref_pos_w_m=sp[:, SETPOINT.slices["pos_w_m"]],
-        force_n=np.array([f.normal_force_n for f in frames_]),
+        force_n=fv[:, SENSOR_FRAME.at.normal_force_n].copy(),
         force_target_n=sp[:, SETPOINT.at.force_target_n],
-        in_contact=np.array([f.in_contact for f in frames_], dtype=bool),
-        q_rad=np.array([f.q_rad for f in frames_]),
+        in_contact=fv[:, SENSOR_FRAME.at.in_contact].astype(bool),
+        q_rad=fv[:, f["q_rad"]].copy(),
         out=out,
-        lumped_force_w_n=lump,
+        lumped_force_w_n=frames.flip_vec3_array(fv[:, f["lumped_force_ned_n"]]),
         wall_s=wall,
     )
 

@@ -28,7 +28,7 @@ from protocol.links import open_link
 from sitl import scenarios, wire
 from sitl.params import load_sim_config
 from sitl.plant import Plant
-from tests.flightstack.test_fast_tick import _step_frame, _warm_plant
+from tests.flightstack.test_fs_sim_link import _step_frame, _warm_plant
 from tests.tcp import PairLink
 
 INST = 138
@@ -65,7 +65,7 @@ class _Run:
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.sock.settimeout(60)
         self.loop = SimLinkLoop(self.link, self.app, ids.vehicle_sysid(INST), ids.VEHICLE_COMPID,
-                                duration_us=STEPS * 1000, compiled_tick=compiled, stall_timeout_s=60.0)  # fmt: skip
+                                duration_us=STEPS * 1000, compiled_loop=compiled, stall_timeout_s=60.0)  # fmt: skip
         self.result = None
         self.thread = threading.Thread(target=lambda: setattr(self, "result", self.loop.run()), daemon=True)
         self.thread.start()
@@ -148,6 +148,7 @@ def test_the_compiled_loop_answers_what_the_python_loop_answers(flown):
     runs, answers = flown
     a, b = runs
     assert a.result is SimEndReason.COMPLETED and b.result is SimEndReason.COMPLETED
+
     # every frame the same: ids, payloads, and the sequence numbers
     def frames(run_answers):
         return [[(f[0], f[3], f[4]) for f in s] for s in run_answers]
@@ -206,7 +207,7 @@ def test_a_new_force_target_hands_the_tick_to_python_and_goes_first():
                                        codec.MSG_HIL_ACTUATOR_CONTROLS]  # fmt: skip
         assert [(f[3] - got[0][3]) % 256 for f in got] == [0, 1, 2]
         assert codec.decode(got[0][0], got[0][4])[-1] == pytest.approx(4.0)
-        assert loop.last_t_us == 2000 and loop.ticks == 3 and loop.loop_ticks == 0 and loop.compiled_ticks == 2
+        assert loop.last_t_us == 2000 and loop.ticks == 3 and loop.loop_ticks == 0
         # and the next tick, with nothing new, runs whole in the loop
         wire.step_with_actuators(plant, codec.actuator_frame_from_payload(got[-1][4]))
         theirs.sendall(codec.encode_sensor_frame(wire.sensor_frame(plant), ss))

@@ -122,6 +122,32 @@ def test_nonfinite_measurement_holds_previous_command():
     assert out == prev and s.bad_measurement_count == 1
 
 
+@pytest.mark.parametrize(
+    "broken",
+    [{"pos_ned_m": (0.0, 0.0)}, {"quat_ned_frd": None}, {"q_rad": ("a", "b")}, {"vel_ned_m_s": (0.0, 0.0, 0.0, 1.0)}],
+    ids=["short", "none", "text", "long"],
+)
+def test_a_malformed_frame_holds_the_previous_command(broken):
+    s = Scheduler(ParamStore(), setpoint=Setpoint(pos_w_m=(0.0, 1.0, 0.0)))
+    s.arm()
+    prev = s.on_sensor_frame(_frame(0)).controls
+    act = s.on_sensor_frame(SimSensorFrame(1000, **broken))
+    assert act.time_usec == 1000 and act.controls == prev and s.bad_measurement_count == 1
+    assert not s.last_measurement.finite and s.tick_count == 2
+
+
+def test_a_fault_in_the_step_is_not_taken_for_a_malformed_frame():
+    """Only what a malformed frame raises becomes a non-finite tick; a fault of the step (here its gain vector
+    replaced by something the compiled step cannot take) propagates, and nothing counts it as a bad frame."""
+    s = Scheduler(ParamStore(), setpoint=Setpoint(pos_w_m=(0.0, 1.0, 0.0)))
+    s.arm()
+    s.on_sensor_frame(_frame(0))
+    s.controller.gains = object()
+    with pytest.raises(TypeError):
+        s.on_sensor_frame(_frame(1000))
+    assert s.bad_measurement_count == 0 and s.tick_count == 1
+
+
 def test_parameter_change_takes_effect_next_tick():
     p = ParamStore()
     s = Scheduler(p, setpoint=Setpoint(pos_w_m=(0.0, 1.0, 0.0), arm_mode=ArmMode.HOLD))

@@ -1,10 +1,10 @@
-"""The flight stack's compiled tick (flightstack.fast_tick) and the 100 Hz services (flightstack.vehicle).
+"""The flight stack's sim-link loop (flightstack.sim_link) around the one step, and the 100 Hz services.
 
-Two sim-link loops fly the same closed loop, one with the compiled tick and one without (every tick through
-Scheduler.on_sensor_vector / VehicleApp.on_sensor_frame and the general encoder): every answer must be the
-same bytes, and the controllers the same state, through the cases the kernel hands back to Python:
-rejected setpoints, non-finite sensor frames (the held command), a contact-force target that changes (its
-FORCE_TARGET goes before the answer), disarming and re-arming.
+A sim-link loop on an in-memory link (so every tick is the Python loop's: the scheduler's call of
+flightstack.step.flight_step, which encodes the answer) flies the paper-sim1 closed loop through the unusual
+cases: rejected setpoints, non-finite sensor frames (the held command), a contact-force target that changes
+(its FORCE_TARGET goes before the answer), disarming and re-arming. A fault of the flight stack (not a bad
+frame) ends the run with its reason instead of being taken for a malformed frame.
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 from flightstack.control.records import SETPOINT
-from flightstack.fast_tick import wrap_pi
 from flightstack.params import ParamStore
 from flightstack.sim_link import SimEndReason, SimLinkLoop
+from flightstack.step import wrap_pi
 from flightstack.vehicle import SERVICE_EVERY_TICKS, VehicleApp
 from protocol import codec, frames, ids
 from protocol.mav import dialect
@@ -84,12 +84,12 @@ class _Hostile:
         return getattr(self._sc, name)
 
 
-def _start(compiled: bool):
+def _start():
     app = VehicleApp(ParamStore(), gcs_urls=[], instance=INST, scenario="paper-sim1")
     app._scenario = _Hostile(app._scenario)  # started at the first tick
     link = _QueueLink()
     loop = SimLinkLoop(link, app, ids.vehicle_sysid(INST), ids.VEHICLE_COMPID, duration_us=STEPS * 1000,
-                       compiled_tick=compiled, stall_timeout_s=60.0)  # fmt: skip
+                       stall_timeout_s=60.0)  # fmt: skip
     # (the test is the simulator, and on a loaded machine may pause longer than a simulator would)
     th = threading.Thread(target=lambda: setattr(loop, "result", loop.run()), daemon=True)
     th.start()
@@ -120,9 +120,9 @@ def _fly():
     plant = Plant(cfg, np.random.default_rng(3))
     plant.reset(state)
     _warm_plant(cfg, state)
-    runs = [_start(True), _start(False)]
+    runs = [_start()]
     ss = codec.SeqState(ids.vehicle_sysid(INST), ids.SIM_COMPID)
-    answers: list[list[bytes]] = [[], []]
+    answers: list[list[bytes]] = [[]]
     parser = codec.FrameParser()
     try:
         for k in range(STEPS):
@@ -136,7 +136,6 @@ def _fly():
             for (_, link, _, _), got in zip(runs, answers, strict=True):
                 link.rx.put(data)
                 got.append(link.tx.get(timeout=60))
-            assert answers[0][-1] == answers[1][-1], f"answers differ at step {k} (t = {plant.t_us} us)"
             act = None
             for fr in parser.feed(answers[0][-1]):
                 if fr[0] == codec.MSG_HIL_ACTUATOR_CONTROLS:
@@ -159,22 +158,21 @@ def flown():
     return _fly()
 
 
-def test_the_compiled_tick_answers_what_the_general_path_answers(flown):
+def test_the_hostile_run_completes_with_its_cases_counted(flown):
     runs, answers = flown
-    (app_a, _, loop_a, _), (app_b, _, loop_b, _) = runs
-    assert loop_a.result is SimEndReason.COMPLETED and loop_b.result is SimEndReason.COMPLETED
-    assert answers[0] == answers[1]
-    # the compiled run did take its path, on most ticks without services; the other never did
-    assert loop_a.compiled_ticks > STEPS // 2 and loop_b.compiled_ticks == 0
-    assert loop_a.counters() == loop_b.counters()
-    sa, sb = app_a.scheduler, app_b.scheduler
-    assert (sa.tick_count, sa.rejected_count, sa.bad_measurement_count) == (
-        sb.tick_count, sb.rejected_count, sb.bad_measurement_count)  # fmt: skip
-    assert sa.rejected_count >= 4 and sa.bad_measurement_count == 3  # the hostile cases happened
-    assert np.array_equal(sa.controller.kernel_args()[1], sb.controller.kernel_args()[1])
-    assert np.array_equal(sa.setpoint_vector, sb.setpoint_vector)
-    assert np.array_equal(app_a.controller_status_vector(), app_b.controller_status_vector())
-    assert app_a.frame == app_b.frame
+    ((app, _, loop, _),) = runs
+    assert loop.result is SimEndReason.COMPLETED and len(answers[0]) == STEPS
+    sched = app.scheduler
+    assert sched.tick_count == STEPS and loop.ticks == STEPS
+    assert sched.rejected_count >= 4 and sched.bad_measurement_count == 3  # the hostile cases happened
+    assert loop.loop_ticks == 0  # (an in-memory link: no compiled loop)
+    # the answer sent last is the scheduler's answer vector, which is also the vehicle's CONTROLLER_STATUS
+    last = {fr[0]: fr for fr in codec.FrameParser().feed(answers[0][-1])}
+    status = codec.decode(
+        codec.codec_for("CONTROLLER_STATUS").msgid, last[codec.codec_for("CONTROLLER_STATUS").msgid][4]
+    )
+    assert status[0] == app.now_us == (STEPS - 1) * 1000
+    assert np.allclose(np.array(status[1], np.float32), np.float32(app.controller_status_vector()[1:4]))
 
 
 def test_a_changed_force_target_goes_before_the_answer(flown):
@@ -220,6 +218,40 @@ def test_services_run_every_ten_ticks():
 
 def test_compiled_wrap_pi_is_protocol_frames_wrap_pi():
     rng = np.random.default_rng(0)
-    vals = [0.0, math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 2 * math.pi, -2 * math.pi, 1e-300, -1e-300, 1e6,
-            float(np.nextafter(math.pi, 4.0)), float(np.nextafter(-math.pi, -4.0)), *rng.normal(0.0, 20.0, 2000)]
+    vals = [
+        0.0,
+        math.pi,
+        -math.pi,
+        3 * math.pi,
+        -3 * math.pi,
+        2 * math.pi,
+        -2 * math.pi,
+        1e-300,
+        -1e-300,
+        1e6,
+        float(np.nextafter(math.pi, 4.0)),
+        float(np.nextafter(-math.pi, -4.0)),
+        *rng.normal(0.0, 20.0, 2000),
+    ]
     assert all(wrap_pi(v) == frames.wrap_pi(v) for v in vals)
+
+
+def test_a_fault_of_the_flight_stack_ends_the_run_with_its_reason(caplog):
+    """A fault in the tick (not a bad frame: here the controller's gain vector replaced by something the
+    compiled step cannot take) is logged with its traceback and ends the run: no endless non-finite ticks."""
+    app = VehicleApp(ParamStore(), gcs_urls=[], instance=INST, scenario="hover")
+    link = _QueueLink()
+    loop = SimLinkLoop(link, app, ids.vehicle_sysid(INST), ids.VEHICLE_COMPID, stall_timeout_s=5.0)
+    ss = codec.SeqState(ids.vehicle_sysid(INST), ids.SIM_COMPID)
+    for k in range(3):
+        link.rx.put(codec.encode_sensor_frame(SimSensorFrame(k * 1000, quat_ned_frd=(1.0, 0.0, 0.0, 0.0)), ss))
+    app.scheduler.controller.gains = object()
+    try:
+        with caplog.at_level("ERROR", logger="flightstack.sim_link"):
+            assert loop.run() is SimEndReason.FAULT
+    finally:
+        app.close()
+    assert any("flight stack fault" in r.getMessage() and r.exc_info for r in caplog.records)
+    assert loop.ticks == 0 and app.scheduler.bad_measurement_count == 0
+    assert [fr[0] for fr in codec.FrameParser().feed(link.tx.get_nowait())] == [codec.MSG_HEARTBEAT]
+    assert link.tx.empty()  # no answer went out of the faulty tick
