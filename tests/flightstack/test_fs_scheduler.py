@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from numba.core.errors import TypingError
 
 from flightstack.control.types import ArmMode, Setpoint
 from flightstack.estimator import euler_rates, measurement_from_frame
@@ -143,7 +144,7 @@ def test_a_fault_in_the_step_is_not_taken_for_a_malformed_frame():
     s.arm()
     s.on_sensor_frame(_frame(0))
     s.controller.gains = object()
-    with pytest.raises(TypeError):
+    with pytest.raises(TypingError):  # numba's: the step cannot be compiled for it
         s.on_sensor_frame(_frame(1000))
     assert s.bad_measurement_count == 0 and s.tick_count == 1
 
