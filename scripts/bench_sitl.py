@@ -16,9 +16,9 @@ ratio, and where a lockstep step's wall time goes, from both processes' own prof
     transport   the step less both processes' own time (their time outside the sim link's socket calls):
                 the socket calls and the hand-over from one process to the other (split_step)
 (The compiled lockstep loops, sitl.lockstep_kernel and flightstack.fast_loop, time the same parts with
-the monotonic clock and report them in the same profiles. A flight-stack tick that flightstack.fast_tick
-runs outside its loop, e.g. not over TCP, encodes its answer inside its one compiled call: counted as
-control.)
+the monotonic clock and report them in the same profiles. The flight stack's one step,
+flightstack.step.flight_step, encodes its answer inside its compiled call, in the loop and outside it:
+counted as control.)
 
 The processes are placed as scripts/start_sitl.sh places them (`--cpu auto`: both on one CPU, where they
 hand over in a few us instead of waking each other across cores in tens of us), and, for comparison in
