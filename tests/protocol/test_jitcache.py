@@ -57,7 +57,8 @@ def test_the_kernels_cover_the_modules_whose_constants_they_freeze():
         assert f in rel, f
     fl = {str(p.relative_to(ROOT)) for p in jitcache.kernel_sources(ROOT / "flightstack" / "fast_loop.py", ROOT)}
     for f in ("protocol/ids.py", "flightstack/control/controller.py", "flightstack/control/records.py",
-              "flightstack/step.py", "flightstack/estimator.py", "flightstack/scenarios.py", "protocol/fastcodec.py"):  # fmt: skip
+              "flightstack/step.py", "flightstack/estimator.py", "flightstack/scenarios.py",
+              "protocol/fastcodec.py"):  # fmt: skip
         assert f in fl, f
     assert not any(f.startswith(("ground/", "tests/", ".venv")) for f in rel | fl)
 
