@@ -64,6 +64,7 @@ _NO = OUT.size
 _NO_OUT = np.zeros(_NO)  # the held output when there is none (its mask -1: not used)
 _V_T = fastcodec.SENSOR_VECTOR_SLICES["time_usec"][0]
 _A_TIME, _A_CTRL, _A_MODE, _A_FLAGS = fastcodec.ANSWER_ACTUATOR_SLOTS
+_C0, _C1, _M, _F = _A_CTRL - _A_TIME, _A_CTRL - _A_TIME + N_CONTROLS, _A_MODE - _A_TIME, _A_FLAGS - _A_TIME
 
 SetpointSource = Callable[[int], Setpoint]
 SetpointVectorSource = Callable[[int], np.ndarray]  # t_us -> setpoint vector (record SETPOINT), e.g. FlightScenario
@@ -183,11 +184,17 @@ class Scheduler:
         ss = self.seq_state
         etab, econsts, obuf = self._enc
         out = np.empty(_NO)
+        if held is None:
+            held_vec, held_mask = _NO_OUT, -1
+        else:
+            held_vec, held_mask = held.vec, held.dob_enabled_mask
+        if ss is None:
+            encode, seq, sysid, compid = False, 0, 0, 0
+        else:
+            encode, seq, sysid, compid = True, ss.seq, ss.sysid, ss.compid
         nb, mvec, finite, code, seq = flight_step(
-            float(t_us), vec, g, x, self._lim_vec, cand, self._sp_vec, self.armed, out,
-            _NO_OUT if held is None else held.vec, -1 if held is None else held.dob_enabled_mask, dob_mask,
-            self.answer, ss is not None, etab, econsts, 0 if ss is None else ss.seq,
-            0 if ss is None else ss.sysid, 0 if ss is None else ss.compid, obuf,
+            float(t_us), vec, g, x, self._lim_vec, cand, self._sp_vec, self.armed, out, held_vec, held_mask,
+            dob_mask, self.answer, encode, etab, econsts, seq, sysid, compid, obuf,
         )  # fmt: skip
         self.answer_nbytes = nb
         if nb > 0:
@@ -206,10 +213,8 @@ class Scheduler:
     def actuator_frame(self, t_us: int | None = None) -> SimActuatorFrame:
         """The last tick's actuator frame, from its answer vector (t_us: its exact time, when it is 2**53 or
         more, which the float64 answer does not hold exactly)."""
-        a = self.answer
-        t = int(a[_A_TIME]) if t_us is None else t_us
-        return SimActuatorFrame(t, tuple(a[_A_CTRL : _A_CTRL + N_CONTROLS].tolist()), int(a[_A_MODE]),
-                                int(a[_A_FLAGS]))  # fmt: skip
+        a = self.answer[_A_TIME:].tolist()  # (time, controls..., mode, flags: the message's XML order)
+        return SimActuatorFrame(int(a[0]) if t_us is None else t_us, tuple(a[_C0:_C1]), int(a[_M]), int(a[_F]))
 
     def _candidate(self, t_us: int) -> tuple:
         """The setpoint sources' candidate at t_us: (candidate Setpoint or None, candidate vector, whether it
