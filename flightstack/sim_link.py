@@ -97,7 +97,7 @@ class SimLinkLoop:
         self.bad_frames = 0
         self.stop_requested = False
         self.prof_decode_s = self.prof_tick_s = self.prof_encode_s = self.prof_send_s = 0.0
-        self.prof_compiled_s = 0.0  # the compiled ticks' share of prof_tick_s
+        self.prof_loop_s = 0.0  # the compiled loop's ticks' share of prof_tick_s
         self.io_s = 0.0  # inside the sim link's receive and send calls (waiting for the next frame included)
         self._window = None  # (wall, io_s) at the end of the first tick: where the profile's window starts
         self._window_end = (0.0, 0.0)  # (wall, io_s) at the end of the last tick
@@ -106,7 +106,6 @@ class SimLinkLoop:
         self.longest_tick_t_us = 0
         self.slow_ticks = 0  # ticks longer than SLOW_TICK_S (each logged, the first few)
         self.fast_frames = 0  # sensor frames decoded on the fast path (profiling)
-        self.compiled_ticks = 0  # ticks run by the compiled loop (profiling; = loop_ticks)
         self._compiled_loop = compiled_loop
         if app is not None and hasattr(app, "scheduler"):
             app.scheduler.encode_answers(self.ss)  # every tick's step encodes its answer
@@ -306,10 +305,9 @@ class SimLinkLoop:
             self.last_t_us = last_t
             self.ticks += done
             self.loop_ticks += done
-            self.compiled_ticks += done
             self.fast_frames += done
             self.prof_tick_s += fst[fl.F_TICK]
-            self.prof_compiled_s += fst[fl.F_TICK]
+            self.prof_loop_s += fst[fl.F_TICK]
             self.prof_send_s += fst[fl.F_SEND]
             self.prof_encode_s += fst[fl.F_ENCODE]
             if fst[fl.F_LONGEST] > self.longest_tick_s:
@@ -424,13 +422,13 @@ class SimLinkLoop:
         return data + sched.encoder.encode(sched.answer, ss)
 
     def _prof_sums(self) -> tuple:
-        return (self.prof_decode_s, self.prof_tick_s, self.prof_encode_s, self.prof_send_s, self.prof_compiled_s,
-                self.compiled_ticks, self.ticks)  # fmt: skip
+        return (self.prof_decode_s, self.prof_tick_s, self.prof_encode_s, self.prof_send_s, self.prof_loop_s,
+                self.loop_ticks, self.ticks)  # fmt: skip
 
     def profile(self) -> dict[str, float]:
         """Mean wall time per tick (us) of decoding, the vehicle tick (control, commander, GCS), encoding
         and the send call; and of the vehicle tick apart for the compiled ticks (most ticks without services,
-        which ran whole in the compiled loop, flightstack.fast_loop: `loop_ticks`, = `compiled_ticks`)
+        which ran whole in the compiled loop, flightstack.fast_loop: `loop_ticks`)
         and the others; `wall_s` (and per tick `wall_us`) and `io_us` (inside the sim link's receive and send
         calls, waiting for the frame included). All over the ticks after the first (whose tick sets the run
         up), `ticks` the count of all."""
@@ -451,9 +449,8 @@ class SimLinkLoop:
             "longest_tick_t_us": self.longest_tick_t_us,
             "slow_ticks": self.slow_ticks,
             "fast_frames": self.fast_frames,
-            "compiled_ticks": self.compiled_ticks,
             "loop_ticks": self.loop_ticks,
-            "compiled_tick_us": 1e6 * comp / max(1, n_comp),
+            "loop_tick_us": 1e6 * comp / max(1, n_comp),
             "other_tick_us": 1e6 * (tick - comp) / max(1, n - n_comp),
         }
 

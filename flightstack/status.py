@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from flightstack.control.records import OUT, SETPOINT
 from protocol import frames
 from protocol.ids import JOINT_QDD_MAX_RAD_S2, ROTOR_OMEGA_MAX_RAD_S
@@ -56,13 +54,6 @@ def actuator_controls(out, dst):
         dst[4 + j] = 0.0 if c != c else (1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
     for i in range(6, N_CONTROLS):
         dst[i] = 0.0
-
-
-def controls_tuple(out) -> tuple[float, ...]:
-    """actuator_controls as a tuple (SimActuatorFrame.controls)."""
-    c = np.empty(N_CONTROLS)
-    actuator_controls(out, c)
-    return tuple(c.tolist())
 
 
 @njit

@@ -155,7 +155,7 @@ def test_the_compiled_loop_answers_what_the_python_loop_answers(flown):
 
     assert frames(answers[0]) == frames(answers[1])
     # the loop took most ticks without services; the Python run never did
-    assert a.loop.loop_ticks > STEPS // 2 and b.loop.loop_ticks == 0 and b.loop.compiled_ticks == 0
+    assert a.loop.loop_ticks > STEPS // 2 and b.loop.loop_ticks == 0
     assert a.loop.counters() == b.loop.counters()
     assert a.loop.counters()["duplicates"] == 1 and a.loop.counters()["garbage_bytes"] > 0
     sa, sb = a.app.scheduler, b.app.scheduler
