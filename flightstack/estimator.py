@@ -90,7 +90,7 @@ def _euler_rates(phi: float, th: float, p: float, q: float, r: float) -> tuple[f
 
 
 @njit
-def measure_kernel(pos_ned, quat_ned_frd, vel_ned, omega_frd, q, qd, fn: float, tau) -> tuple[np.ndarray, bool]:
+def measure_kernel(pos_ned, quat_ned_frd, vel_ned, omega_frd, q, qd, fn: float) -> tuple[np.ndarray, bool]:
     """Measurement vector (record MEAS) from the wire-frame odometry, joint state and normal force, and
     whether every value is finite."""
     v = np.empty(_NM)
@@ -108,7 +108,6 @@ def measure_kernel(pos_ned, quat_ned_frd, vel_ned, omega_frd, q, qd, fn: float, 
     for j in range(2):
         v[M.q_rad + j] = q[j]
         v[M.qd_rad_s + j] = qd[j]
-        v[M.joint_torque_nm + j] = tau[j]
     v[M.force_n] = fn
     ok = True
     for i in range(_NM):
@@ -126,7 +125,7 @@ def measure(fvec) -> tuple[np.ndarray, bool]:
     return measure_kernel(
         fvec[F.pos_ned_m : FE.pos_ned_m], fvec[F.quat_ned_frd : FE.quat_ned_frd], fvec[F.vel_ned_m_s : FE.vel_ned_m_s],
         fvec[F.omega_frd_rad_s : FE.omega_frd_rad_s], fvec[F.q_rad : FE.q_rad], fvec[F.qd_rad_s : FE.qd_rad_s],
-        fvec[F.normal_force_n], fvec[F.joint_torque_nm : FE.joint_torque_nm],
+        fvec[F.normal_force_n],
     )  # fmt: skip
 
 

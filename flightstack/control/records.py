@@ -27,7 +27,6 @@ MEAS = record("Measurement", [
     ("q_rad", 2, "rad", "arm A", "joint angles"),
     ("qd_rad_s", 2, "rad/s", "arm A", "joint rates"),
     ("force_n", 1, "N", "", "measured normal contact force"),
-    ("joint_torque_nm", 2, "N m", "arm A", "measured joint torques"),
 ])  # fmt: skip
 
 SETPOINT = record("Setpoint", [
