@@ -42,6 +42,7 @@ import struct
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
+from protocol import framing
 from protocol.mav import dialect
 from protocol.simlink import N_CONTROLS, SimActuatorFrame, SimSensorFrame
 
@@ -75,12 +76,13 @@ __all__ = [
     "MAGIC_V1",
 ]
 
-MAGIC_V2 = 0xFD
-MAGIC_V1 = 0xFE
-_IFLAG_SIGNED = 0x01
-_SIGNATURE_LEN = 13
-_V2_HEADER_LEN = 10
-_V1_HEADER_LEN = 6
+# the framing rule (header layouts, lengths, signature) is protocol.framing's
+MAGIC_V2 = framing.MAGIC_V2
+MAGIC_V1 = framing.MAGIC_V1
+_IFLAG_SIGNED = framing.IFLAG_SIGNED
+_SIGNATURE_LEN = framing.SIGNATURE_LEN
+_V2_HEADER_LEN = framing.V2_HEADER_LEN
+_V1_HEADER_LEN = framing.V1_HEADER_LEN
 
 # --- CRC-16/MCRF4XX (MAVLink's x25) -----------------------------------------------------------------------
 # The project's one implementation is the compiled protocol.wirekernel.crc_accumulate (the compiled loops and
@@ -266,6 +268,7 @@ for _name in HOT_MESSAGES:
     _CODECS_BY_NAME[_name] = _c
 del _name, _c
 
+
 @functools.cache
 def packer_for(msgid: int) -> MessageCodec | None:
     """The codec of any message of the dialect (common.xml included), built on first use, for packing its
@@ -281,6 +284,7 @@ def packer_for(msgid: int) -> MessageCodec | None:
         return _build_codec(cls.msgname)
     except NotImplementedError:
         return None
+
 
 # CRC_EXTRA of every message of the dialect (common.xml included): the parser checks all of them.
 CRC_EXTRA: dict[int, int] = {mid: cls.crc_extra for mid, cls in dialect.mavlink_map.items()}
@@ -427,41 +431,22 @@ class FrameParser:
         """Look at a frame start at i. Returns (frame length, frame) for a valid frame, (0, None) when
         incomplete, (-1, None) when not a valid frame (bad crc / header), (-2 - length, None) unknown id."""
         m = buf[i]
-        if m == MAGIC_V2:
-            if n - i < _V2_HEADER_LEN:
-                return 0, None
-            plen = buf[i + 1]
-            iflags = buf[i + 2]
-            if iflags & ~_IFLAG_SIGNED:
-                return -3, None
-            end = i + _V2_HEADER_LEN + plen
-            flen = _V2_HEADER_LEN + plen + 2 + (_SIGNATURE_LEN if iflags else 0)
-            if n - i < flen:
-                return 0, None
-            msgid = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
-            ce = self._crc_extra.get(msgid)
-            if ce is None:
-                return -2 - flen, None
-            body = buf[i + 1 : end] + ce
-            if _mcrf4xx(body, 0xFFFF) != (buf[end] | (buf[end + 1] << 8)):
-                return -1, None
-            return flen, (msgid, buf[i + 5], buf[i + 6], buf[i + 4], bytes(buf[i + 10 : end]))
-        # MAVLink 1
-        if n - i < _V1_HEADER_LEN:
+        hlen = _V2_HEADER_LEN if m == MAGIC_V2 else _V1_HEADER_LEN
+        if n - i < hlen:
             return 0, None
-        plen = buf[i + 1]
-        end = i + _V1_HEADER_LEN + plen
-        flen = _V1_HEADER_LEN + plen + 2
+        if m == MAGIC_V2 and buf[i + framing.V2_INCOMPAT] & ~_IFLAG_SIGNED:
+            return -3, None
+        flen = framing.frame_length(buf, i)
         if n - i < flen:
             return 0, None
-        msgid = buf[i + 5]
+        msgid, sysid, compid, seq = framing.header_at(buf, i)
         ce = self._crc_extra.get(msgid)
         if ce is None:
             return -2 - flen, None
-        body = buf[i + 1 : end] + ce
-        if _mcrf4xx(body, 0xFFFF) != (buf[end] | (buf[end + 1] << 8)):
+        end = i + hlen + buf[i + framing.LEN]
+        if _mcrf4xx(buf[i + 1 : end] + ce, 0xFFFF) != (buf[end] | (buf[end + 1] << 8)):
             return -1, None
-        return flen, (msgid, buf[i + 3], buf[i + 4], buf[i + 2], bytes(buf[i + 6 : end]))
+        return flen, (msgid, sysid, compid, seq, bytes(buf[i + hlen : end]))
 
     def _valid_frame_after(self, buf: bytes | bytearray, i: int, stop: int, n: int) -> bool:
         """Whether a complete valid frame (ending within n) starts somewhere in (i, stop)."""
@@ -548,9 +533,7 @@ class FrameParser:
                 i += 1
             else:  # unknown id: skip it whole when it is well delimited, else treat the magic as garbage
                 e = i - 2 - flen
-                if (e == n or buf[e] == MAGIC_V2 or buf[e] == MAGIC_V1) and not self._valid_frame_after(
-                    buf, i, e, n
-                ):
+                if (e == n or buf[e] == MAGIC_V2 or buf[e] == MAGIC_V1) and not self._valid_frame_after(buf, i, e, n):
                     self.unknown_id += 1
                     i = e
                 else:

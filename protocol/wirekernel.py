@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 
+from protocol import framing
 from protocol.jitcache import njit, refresh_stale_caches
 
 T_U8, T_I8, T_U16, T_I16, T_U32, T_I32, T_U64, T_I64, T_F32, T_F64 = range(10)
@@ -37,6 +38,12 @@ STRUCT_TYPE = {
 }
 _F32_MAX = 3.4028234663852886e38
 _EXACT_INT_MAX = 9007199254740992.0  # 2**53: integers below are exact in float64
+
+# the framing rule (protocol.framing), frozen into the kernels as constants
+_MAGIC_V2, _V2_HEADER_LEN, _CRC_LEN = framing.MAGIC_V2, framing.V2_HEADER_LEN, framing.CRC_LEN
+_V2_MIN = _V2_HEADER_LEN + _CRC_LEN
+_LEN, _INCOMPAT, _COMPAT, _SEQ = framing.LEN, framing.V2_INCOMPAT, framing.V2_COMPAT, framing.V2_SEQ
+_SYSID, _COMPID, _MSGID = framing.V2_SYSID, framing.V2_COMPID, framing.V2_MSGID
 
 # parse() results other than a frame count
 NOT_SIMPLE = -1  # something the fast path does not handle (MAVLink 1, signed, partial, unknown id, bad CRC)
@@ -159,16 +166,16 @@ def encode(src, gather, consts, types, nvals, msgids, crc_extra, seq, sysid, com
         while end > p0 + 1 and buf[end - 1] == 0:
             end -= 1
         mid = msgids[m]
-        buf[off] = 0xFD
-        buf[off + 1] = end - p0
-        buf[off + 2] = 0
-        buf[off + 3] = 0
-        buf[off + 4] = seq
-        buf[off + 5] = sysid
-        buf[off + 6] = compid
-        buf[off + 7] = mid & 0xFF
-        buf[off + 8] = (mid >> 8) & 0xFF
-        buf[off + 9] = (mid >> 16) & 0xFF
+        buf[off] = _MAGIC_V2
+        buf[off + _LEN] = end - p0
+        buf[off + _INCOMPAT] = 0
+        buf[off + _COMPAT] = 0
+        buf[off + _SEQ] = seq
+        buf[off + _SYSID] = sysid
+        buf[off + _COMPID] = compid
+        buf[off + _MSGID] = mid & 0xFF
+        buf[off + _MSGID + 1] = (mid >> 8) & 0xFF
+        buf[off + _MSGID + 2] = (mid >> 16) & 0xFF
         crc = _crc_byte(crc_accumulate(buf, off + 1, end, 0xFFFF), crc_extra[m])
         buf[end] = crc & 0xFF
         buf[end + 1] = crc >> 8
@@ -208,13 +215,13 @@ def parse(buf, n, known_ids, known_ce, unpack_ids, types, nvals, start, hdr, val
     i = 0
     k = 0
     while i < n:
-        if n - i < 12 or buf[i] != 0xFD or buf[i + 2] != 0 or k >= hdr.shape[0]:
+        if n - i < _V2_MIN or buf[i] != _MAGIC_V2 or buf[i + _INCOMPAT] != 0 or k >= hdr.shape[0]:
             return NOT_SIMPLE
-        plen = buf[i + 1]
-        end = i + 10 + plen
-        if end + 2 > n:
+        plen = buf[i + _LEN]
+        end = i + _V2_HEADER_LEN + plen
+        if end + _CRC_LEN > n:
             return NOT_SIMPLE
-        mid = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
+        mid = buf[i + _MSGID] | (buf[i + _MSGID + 1] << 8) | (buf[i + _MSGID + 2] << 16)
         ce = -1
         for j in range(known_ids.shape[0]):
             if known_ids[j] == mid:
@@ -226,12 +233,12 @@ def parse(buf, n, known_ids, known_ce, unpack_ids, types, nvals, start, hdr, val
         if crc != (buf[end] | (buf[end + 1] << 8)):
             return NOT_SIMPLE
         hdr[k, 0] = mid
-        hdr[k, 1] = buf[i + 5]
-        hdr[k, 2] = buf[i + 6]
-        hdr[k, 3] = buf[i + 4]
+        hdr[k, 1] = buf[i + _SYSID]
+        hdr[k, 2] = buf[i + _COMPID]
+        hdr[k, 3] = buf[i + _SEQ]
         hdr[k, 4] = i
-        hdr[k, 5] = end + 2 - i
-        base = i + 10  # the payload, read in place: a field (partly) past plen was cut as zeros
+        hdr[k, 5] = end + _CRC_LEN - i
+        base = i + _V2_HEADER_LEN  # the payload, read in place: a field (partly) past plen was cut as zeros
         for j in range(unpack_ids.shape[0]):
             if unpack_ids[j] == mid:
                 o = 0
@@ -338,13 +345,7 @@ def parse_sensor_packed(buf, n, tab, hdr, vals, fvec):
     return k
 
 
-@njit
-def frame_length(buf, i):
-    """Bytes of the MAVLink frame that starts at buf[i]: MAVLink 2 (0xFD) header 10 + payload + CRC 2, and
-    13 more when signed (incompat flag 1); MAVLink 1 (0xFE) header 6 + payload + CRC 2."""
-    if buf[i] == 0xFE:
-        return 8 + buf[i + 1]
-    return 12 + buf[i + 1] + (13 if buf[i + 2] & 1 else 0)
+frame_length = njit(framing.frame_length)  # the one framing rule (protocol.framing), compiled
 
 
 @njit
@@ -354,4 +355,4 @@ def crc_frame(buf, start, end, extra):
     return _crc_byte(crc_accumulate(buf, start, end, 0xFFFF), extra)
 
 
-refresh_stale_caches(globals(), "wirekernel")
+refresh_stale_caches(globals(), "wirekernel", extra=(frame_length,))
