@@ -34,6 +34,7 @@ from flightstack.control.controller import control_step  # noqa: E402
 from flightstack.control.records import OUT  # noqa: E402
 from flightstack.estimator import measurement_from_frame  # noqa: E402
 from flightstack.scenarios import get_scenario  # noqa: E402
+from protocol import fastcodec  # noqa: E402
 from sitl import wire  # noqa: E402
 
 
@@ -77,6 +78,8 @@ def bench(n_ticks: int, loop_s: float) -> dict:
     src = sc.setpoint_at_us
     sched.setpoint_vector_source = sc.vector_at_us
     res["scheduler_us"] = median_us(lambda: sched.on_sensor_frame(frame), n_ticks)
+    fvec = fastcodec.sensor_vector(frame)
+    res["scheduler_vec_us"] = median_us(lambda: sched.on_sensor_vector(fvec), n_ticks)
     sched.setpoint_vector_source = None
     sched.setpoint_source = src
     res["scheduler_obj_us"] = median_us(lambda: sched.on_sensor_frame(frame), n_ticks)
@@ -114,6 +117,7 @@ def bench(n_ticks: int, loop_s: float) -> dict:
         return call
 
     res["sensor_frame_us"] = median_us(fresh(lambda: wire.sensor_frame(p)), n)
+    res["sensor_frame_vector_us"] = median_us(fresh(lambda: wire.sensor_frame_vector(p, fvec)), n)
     res["plant_sample_us"] = median_us(fresh(p.sample), n)
     res["plant_truth_us"] = median_us(fresh(p.truth), n)
     res["wire_sample_to_frame_us"] = median_us(lambda: wire.sample_to_frame(smp, tr), n)
@@ -140,6 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  kernel (compiled tick on flat vectors)        {r['kernel_us']:8.2f}")
     print(f"  controller (Setpoint + Measurement -> output) {r['controller_us']:8.2f}")
     print(f"  scheduler (frame -> actuator frame, Sim 2)    {r['scheduler_us']:8.2f}  (trajectory as a vector)")
+    print(f"    same, from the sensor vector (the loop's)   {r['scheduler_vec_us']:8.2f}")
     print(f"    same, trajectory as Setpoint objects        {r['scheduler_obj_us']:8.2f}")
     print(f"    same, constant setpoint                     {r['scheduler_const_sp_us']:8.2f}")
     print(f"    estimator alone                             {r['estimator_us']:8.2f}")
@@ -153,15 +158,17 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  without DISTURBANCE_TRUTH                     {r['closed_loop_no_truth_rtf']:8.1f}x")
     print("  per step (median us):")
     print(f"    {'sensor frame (wire.sensor_frame: sitl side)':44s}{r['sensor_frame_us']:8.2f}")
+    print(f"    {'  as its vector (wire.sensor_frame_vector)':44s}{r['sensor_frame_vector_us']:8.2f}   (the loop's)")
     print(
         f"      for reference: plant.sample {r['plant_sample_us']:.2f}, plant.truth {r['plant_truth_us']:.2f}, "
         f"wire.sample_to_frame {r['wire_sample_to_frame_us']:.2f}"
     )
     print(f"    {'scheduler tick (flight-stack side)':44s}{r['scheduler_us']:8.2f}")
+    print(f"    {'  from the vector (on_sensor_vector)':44s}{r['scheduler_vec_us']:8.2f}   (the loop's)")
     print(f"    {'actuator frame -> plant inputs':44s}{r['wire_actuators_us']:8.2f}")
     print(f"    {'plant RK4 step':44s}{r['plant_step_us']:8.2f}")
     print(f"    {'both in one (wire.step_with_actuators)':44s}{r['step_with_actuators_us']:8.2f}   (the loop's path)")
-    parts = r["sensor_frame_us"] + r["scheduler_us"] + r["step_with_actuators_us"]
+    parts = r["sensor_frame_vector_us"] + r["scheduler_vec_us"] + r["step_with_actuators_us"]
     print(f"    {'sum of the parts':44s}{parts:8.2f}   (= {1e6 / parts / 1e3:.1f}x real time if nothing else ran)")
     la = os.getloadavg()
     print(
