@@ -1,8 +1,9 @@
 """`ground log view FILE`: replay a .tlog in the browser.
 
-The log is read once (only the view's messages, `track.read_view_log`) and resampled (`track.track_from_log`);
-the page then scrubs, plays and jumps in memory, never reloading. Controls: a time slider (s from the run
-start), play/pause, a speed (simulated seconds per wall second), and a list of events (mode changes, arming,
+The log is read once, through its columnar cache a block at a time (`track.open_view_store`,
+`track.track_from_store`: memory bounded whatever the log's length), and resampled to the view's rate; the
+page then scrubs, plays and jumps in memory, never reloading. Controls: a time slider (s from the run start),
+play/pause, a speed (simulated seconds per wall second), and a list of events (mode changes, arming,
 failsafes, contact and loss of contact) with a jump button. The actual trajectory is drawn up to the current
 time, the reference over the whole run; the plots show the last PLOT_WINDOW_S seconds.
 """
@@ -22,10 +23,12 @@ from ground.view.track import (
     DEFAULT_MAX_SAMPLES,
     Track,
     load_cached_track,
+    open_view_store,
     read_companion,
     read_view_log,
     save_cached_track,
     track_from_log,
+    track_from_store,
 )
 
 log = logging.getLogger(__name__)
@@ -168,12 +171,18 @@ def open_replay(path: str | os.PathLike, host: str = "127.0.0.1", port: int = 80
     t0 = time.monotonic()
     n_max = DEFAULT_MAX_SAMPLES if max_samples is None else max_samples
     track = load_cached_track(path, n_max) if use_cache else None
-    if track is None:
-        logd = read_view_log(path, use_cache=use_cache)
+    if track is None and use_cache:
+        # through the log's columnar cache, a block at a time: memory does not grow with the log's length
+        store = open_view_store(path)
+        try:
+            track = track_from_store(store, companion=read_companion(path), max_samples=n_max)
+        finally:
+            store.close()
+        save_cached_track(path, track, n_max)
+    elif track is None:
+        logd = read_view_log(path, use_cache=False)
         track = track_from_log(logd, companion=read_companion(path), max_samples=n_max)
         del logd
-        if use_cache:
-            save_cached_track(path, track, n_max)
     geom = geometry_for_log(path)
     title = f"replay: {os.path.basename(os.path.dirname(os.path.abspath(path)))}/{os.path.basename(path)}"
     r = Replay(track, geom, title, host=host, port=port).start(play=play)

@@ -1,13 +1,15 @@
 """What the view shows, as time-indexed samples in the spec's frames (world NWU, body FLU, SI units).
 
-`track_from_log` builds a `Track` from a .tlog at a uniform view rate (at most `max_samples` samples, so a
-one-hour 1 kHz sim.tlog becomes about 50 Hz): each field is the last value of its message at or before the
-sample time (a sample-and-hold, so the view never shows a value from the future). Sources, best first:
-pose ODOMETRY, else LOCAL_POSITION_NED + ATTITUDE_QUATERNION; joints JOINT_STATE; tip force CONTACT_WRENCH;
-force target CONTACT_STATUS, else FORCE_TARGET; contact-task state CONTACT_STATUS; reference and DOB force
-estimate CONTROLLER_STATUS, else POSITION_TARGET_LOCAL_NED for the reference; mode and arming the vehicle's
-HEARTBEAT. Events (mode changes, arming, failsafes, first contact and losses of contact) are listed with
-their times. Wire frames are converted by protocol.frames only.
+`track_from_store` (a log's columnar cache, read a block of records at a time: memory bounded by the view's
+samples whatever the log's length) and `track_from_log` (a decoded log) build the same `Track` at a uniform
+view rate (at most `max_samples` samples, so a one-hour 1 kHz sim.tlog becomes 50 Hz, a four-hour one 14 Hz):
+each field is the last value of its message at or before the sample time (a sample-and-hold, so the view never
+shows a value from the future). Sources, best first: pose ODOMETRY, else LOCAL_POSITION_NED +
+ATTITUDE_QUATERNION; joints JOINT_STATE; tip force CONTACT_WRENCH; force target CONTACT_STATUS, else
+FORCE_TARGET; contact-task state CONTACT_STATUS; reference and DOB force estimate CONTROLLER_STATUS, else
+POSITION_TARGET_LOCAL_NED for the reference; mode the vehicle's HEARTBEAT, arming HIL_ACTUATOR_CONTROLS.mode
+else the HEARTBEAT (as `ground log analyze` takes them). Events (mode changes, arming, failsafes, first contact
+and losses of contact) are listed with their times. Wire frames are converted by protocol.frames only.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ VIEW_COLUMNS: dict[str, list[str]] = {
     "FORCE_TARGET": ["force"],
     "CONTROLLER_STATUS": ["pos_ref", "dob_force"],
     "POSITION_TARGET_LOCAL_NED": ["x", "y", "z", "type_mask"],
+    "HIL_ACTUATOR_CONTROLS": ["time_usec", "mode"],  # arming, every step (as `ground log analyze` takes it)
     "HEARTBEAT": [],
     "STATUSTEXT": [],
 }
@@ -145,6 +148,167 @@ def _held(logd, name, t_at, cols):
     return [np.asarray(m[c][order])[idx] for c in cols]
 
 
+class _Decoded:
+    """The view's source: a log decoded into memory (or memory-mapped as a whole)."""
+
+    def __init__(self, logd: TlogData) -> None:
+        self.logd = logd
+        self.path = logd.path
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.logd
+
+    def n(self, name: str) -> int:
+        return len(self.logd[name]) if name in self.logd else 0
+
+    def span_s(self, name: str) -> tuple[float, float]:
+        t, _ = _sorted_times(self.logd, name)
+        return float(t[0]), float(t[-1])
+
+    def held(self, name: str, t_at: np.ndarray, cols: list[str]):
+        return _held(self.logd, name, t_at, cols)
+
+    def run_start(self) -> float:
+        from ground.logs import analyze  # noqa: PLC0415
+
+        return analyze.run_start(self.logd)
+
+    def summarize(self, t0: float) -> dict:
+        from ground.logs import analyze  # noqa: PLC0415
+
+        return analyze.summarize(self.logd, t0)
+
+
+STORE_BLOCK_ROWS = 1 << 20  # records of one message type read at once from the cache (at most ~30 MB)
+# read whole from the cache for the events (the summary): the low-rate messages it looks at
+_EVENT_MESSAGES = ("HEARTBEAT", "STATUSTEXT", "COMMAND_LONG", "COMMAND_ACK")
+
+
+class _Stored:
+    """The view's source: a log's columnar cache (ground.logs.cache.Store), read a block of records at a time,
+    so that memory holds the view's samples and one block whatever the log's length. The held values equal
+    `_Decoded`'s on the same log (records in time order, as the cache notes; a message out of order is read
+    whole)."""
+
+    def __init__(self, store, block_rows: int = STORE_BLOCK_ROWS) -> None:
+        from ground.logs import blocks  # noqa: PLC0415
+
+        self.store = store
+        self.path = store.path
+        self.block_rows = block_rows
+        self.t0, self.t_end, self.span, self.first_us, self.clock = blocks.time_base(store)
+        self._whole: dict[str, TlogData] = {}
+
+    def __contains__(self, name: str) -> bool:
+        return self.store.n(name) > 0
+
+    def n(self, name: str) -> int:
+        return self.store.n(name)
+
+    def _time_field(self, name: str) -> str | None:
+        from ground.logs.reader import SCHEMA_BY_NAME  # noqa: PLC0415
+
+        tf = SCHEMA_BY_NAME[name].time_field
+        m = self.store.meta["messages"][name]
+        ok = tf is not None and tf in m["columns"] and m.get("own_time_sorted", False)
+        return tf if ok else None
+
+    def _own_s(self, name: str, tf: str, i0: int, i1: int, step: int = 1) -> np.ndarray:
+        scale = 1e-6 if tf == "time_usec" else 1e-3
+        return self.store.read(name, tf, i0, i1, step).astype(np.float64) * scale
+
+    def _decoded(self, name: str) -> _Decoded:
+        """One message type read whole (out of time order, or without its own time)."""
+        from ground.logs.reader import TlogData  # noqa: PLC0415
+
+        d = self._whole.get(name)
+        if d is None:
+            d = self._whole[name] = TlogData(path=self.path, stats=self.store.stats,
+                                             messages={name: self.store.message(name)})
+            d._clock = self.clock
+        return _Decoded(d)
+
+    def span_s(self, name: str) -> tuple[float, float]:
+        tf = self._time_field(name)
+        if tf is None:
+            return self._decoded(name).span_s(name)
+        n = self.store.n(name)
+        return float(self._own_s(name, tf, 0, 1)[0]), float(self._own_s(name, tf, n - 1, n)[0])
+
+    def held(self, name: str, t_at: np.ndarray, cols: list[str]):
+        n = self.store.n(name)
+        if n == 0:
+            return None
+        tf = self._time_field(name)
+        if tf is None:
+            return self._decoded(name).held(name, t_at, cols)
+        out = [None] * len(cols)
+        # block k holds the records whose time is in [first time of block k, first time of block k + 1): the
+        # samples in that range are held from it (those before the first record, from record 0)
+        firsts = self._own_s(name, tf, 0, n, self.block_rows)
+        starts = np.searchsorted(t_at, firsts, side="left")
+        starts[0] = 0
+        ends = np.append(starts[1:], t_at.size)
+        for k, (j0, j1) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
+            if j1 <= j0:
+                continue
+            i0, i1 = k * self.block_rows, min(n, (k + 1) * self.block_rows)
+            idx = _hold_idx(self._own_s(name, tf, i0, i1), t_at[j0:j1])
+            r0, r1 = int(idx[0]), int(idx[-1]) + 1  # only the rows the samples take
+            for c, col in enumerate(cols):
+                v = self.store.read(name, col, i0 + r0, i0 + r1)[idx - r0]
+                if out[c] is None:
+                    out[c] = np.empty((t_at.size, *v.shape[1:]), dtype=v.dtype)
+                out[c][j0:j1] = v
+        return out
+
+    def run_start(self) -> float:
+        return self.t0
+
+    def summarize(self, t0: float) -> dict:
+        """analyze.summarize of the low-rate messages, plus the arming signal HIL_ACTUATOR_CONTROLS.mode (every
+        step of a sim.tlog) kept as its changes only: the same modes, arming and failsafes as on the whole log."""
+        from ground.logs import analyze  # noqa: PLC0415
+        from ground.logs.reader import TlogData  # noqa: PLC0415
+
+        names = [n for n in _EVENT_MESSAGES if self.store.n(n)]
+        small = self.store.tlog_data(names, mmap=False)
+        hac = self._mode_changes("HIL_ACTUATOR_CONTROLS")
+        if hac is not None:
+            small.messages["HIL_ACTUATOR_CONTROLS"] = hac
+        small = TlogData(path=small.path, stats=small.stats, messages=small.messages)
+        small._clock = self.clock
+        return analyze.summarize(small, t0, bounds=(self.t0, self.t_end, self.span, self.first_us))
+
+    def _mode_changes(self, name: str):
+        """The records of `name` where its `mode` changes (and the first), block by block, or None."""
+        from ground.logs.reader import SCHEMA_BY_NAME, MessageColumns  # noqa: PLC0415
+
+        st = self.store
+        n = st.n(name)
+        if n == 0 or not st.has(name, "mode"):
+            return None
+        tf = self._time_field(name)
+        if tf is None:
+            return st.message(name)
+        parts: list[dict[str, np.ndarray]] = []
+        last = None
+        for i0 in range(0, n, self.block_rows):
+            i1 = min(n, i0 + self.block_rows)
+            mode = st.read(name, "mode", i0, i1)
+            prev = np.concatenate([mode[:1] if last is None else [last], mode[:-1]])
+            ch = np.flatnonzero(mode != prev)
+            if last is None:
+                ch = np.concatenate([[0], ch[ch > 0]])
+            last = mode[-1]
+            if ch.size:
+                parts.append({c: st.read(name, c, i0, i1)[ch] for c in (tf, "__t_log_us", "__sysid", "__compid")}
+                             | {"mode": mode[ch]})
+        cols = {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
+        return MessageColumns(SCHEMA_BY_NAME[name], {tf: cols[tf], "mode": cols["mode"]}, cols["__t_log_us"],
+                              cols["__sysid"], cols["__compid"])
+
+
 # from the run's gcs.tlog beside a sim.tlog: what the sim link does not carry (modes, arming, STATUSTEXT, the
 # contact task's state); its clock is the same simulated time
 COMPANION_COLUMNS: dict[str, list[str]] = {
@@ -167,6 +331,19 @@ def read_view_log(path: str | os.PathLike, use_cache: bool = True) -> TlogData:
         log.info("%s", note)
     logd.messages = {k: v for k, v in logd.messages.items() if k in VIEW_COLUMNS}
     return logd
+
+
+def open_view_store(path: str | os.PathLike):
+    """The log's columnar cache (ground.logs.cache.open_store with the request `ground log analyze` makes, so that
+    both share one cache: built on the first reading, in one streaming pass), for `track_from_store`; the caller
+    closes it. TlogError for a missing or bad file."""
+    from ground.logs import cache  # noqa: PLC0415
+    from ground.logs.result import NEEDED_COLUMNS  # noqa: PLC0415
+
+    cols = {k: v for k, v in NEEDED_COLUMNS.items() if v}
+    store, note = cache.open_store(os.fspath(path), list(NEEDED_COLUMNS), cols)
+    log.info("%s", note)
+    return store
 
 
 def read_companion(path: str | os.PathLike) -> TlogData | None:
@@ -192,49 +369,56 @@ def track_from_log(
     """Resample a decoded log for the view. `companion`: the run's gcs.tlog (`read_companion`), for modes,
     arming, failsafes and the contact task's state when `logd` lacks them. Raises ValueError when the log has
     no vehicle pose."""
-    from ground.logs import analyze  # noqa: PLC0415 - mode names, run start and events: one implementation
+    return _track(_Decoded(logd), max_samples, max_hz, companion)
 
-    t0 = analyze.run_start(logd)
-    pose = None
-    for name in ("ODOMETRY", "LOCAL_POSITION_NED"):
-        st = _sorted_times(logd, name)
-        if st is not None:
-            pose = name, st
-            break
-    if pose is None:
-        raise ValueError(f"{logd.path}: no vehicle pose (ODOMETRY or LOCAL_POSITION_NED) to show")
-    pname, (tp, _order) = pose
-    t_first, t_last = float(tp[0]), float(tp[-1])
+
+def track_from_store(
+    store, max_samples: int = DEFAULT_MAX_SAMPLES, max_hz: float = MAX_VIEW_HZ, companion: TlogData | None = None,
+    block_rows: int = STORE_BLOCK_ROWS,
+) -> Track:
+    """track_from_log of the log in a columnar cache (ground.logs.cache.open_store), read a block at a time:
+    the same track, in memory bounded by the view's samples and one block, whatever the log's length."""
+    return _track(_Stored(store, block_rows), max_samples, max_hz, companion)
+
+
+def _track(src, max_samples: int, max_hz: float, companion: TlogData | None) -> Track:
+    from ground.logs import analyze  # noqa: PLC0415 - mode names and events: one implementation
+
+    t0 = src.run_start()
+    pname = next((nm for nm in ("ODOMETRY", "LOCAL_POSITION_NED") if nm in src), None)
+    if pname is None:
+        raise ValueError(f"{src.path}: no vehicle pose (ODOMETRY or LOCAL_POSITION_NED) to show")
+    t_first, t_last = src.span_s(pname)
     span = max(t_last - t_first, 1e-3)
     hz = min(max_hz, max(1.0, (max_samples - 1) / span))
     n = max(2, min(max_samples, int(span * hz) + 1))
     t_at = np.linspace(t_first, t_last, n)
     sources = {"pose": pname}
 
-    x, y, z = _held(logd, pname, t_at, ["x", "y", "z"])
+    x, y, z = src.held(pname, t_at, ["x", "y", "z"])
     pos_w = frames.flip_vec3_array(np.stack([x, y, z], axis=1))
     quat = None
     if pname == "ODOMETRY":
-        (q,) = _held(logd, "ODOMETRY", t_at, ["q"])
+        (q,) = src.held("ODOMETRY", t_at, ["q"])
         quat = q
     else:
-        h = _held(logd, "ATTITUDE_QUATERNION", t_at, ["q1", "q2", "q3", "q4"])
+        h = src.held("ATTITUDE_QUATERNION", t_at, ["q1", "q2", "q3", "q4"])
         if h is not None:
             quat = np.stack(h, axis=1)
             sources["attitude"] = "ATTITUDE_QUATERNION"
     quat_w_b = frames.flip_quat_array(quat) if quat is not None else np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
 
-    h = _held(logd, "JOINT_STATE", t_at, ["position"])
+    h = src.held("JOINT_STATE", t_at, ["position"])
     q_rad = h[0].astype(np.float64) if h is not None else np.zeros((n, 2))
     zeros3 = np.zeros((n, 3))
-    h = _held(logd, "CONTACT_WRENCH", t_at, ["force_ned", "normal_force", "in_contact"])
+    h = src.held("CONTACT_WRENCH", t_at, ["force_ned", "normal_force", "in_contact"])
     if h is not None:
         force_tip, fn, inc = frames.flip_vec3_array(h[0]), h[1].astype(np.float64), h[2] != 0
         sources["force"] = "CONTACT_WRENCH"
     else:
         force_tip, fn, inc = zeros3, np.zeros(n), np.zeros(n, bool)
     cst = np.zeros(n, np.int64)
-    h = _held(logd, "CONTACT_STATUS", t_at, ["force_target", "state", "in_contact"])
+    h = src.held("CONTACT_STATUS", t_at, ["force_target", "state", "in_contact"])
     hc = _held(companion, "CONTACT_STATUS", t_at, ["force_target", "state"]) if companion is not None else None
     if h is not None:
         target, cst = h[0].astype(np.float64), h[1].astype(np.int64)
@@ -245,19 +429,19 @@ def track_from_log(
         target, cst = hc[0].astype(np.float64), hc[1].astype(np.int64)
         sources["target"] = "CONTACT_STATUS (gcs.tlog)"
     else:
-        h = _held(logd, "FORCE_TARGET", t_at, ["force"])
+        h = src.held("FORCE_TARGET", t_at, ["force"])
         target = h[0].astype(np.float64) if h is not None else np.zeros(n)
         if h is not None:
             sources["target"] = "FORCE_TARGET"
     has_ref = False
-    h = _held(logd, "CONTROLLER_STATUS", t_at, ["pos_ref", "dob_force"])
+    h = src.held("CONTROLLER_STATUS", t_at, ["pos_ref", "dob_force"])
     if h is not None:
         ref, dob = frames.flip_vec3_array(h[0]), frames.flip_vec3_array(h[1])
         has_ref = True
         sources["reference"] = sources["dob"] = "CONTROLLER_STATUS"
     else:
         dob = zeros3
-        h = _held(logd, "POSITION_TARGET_LOCAL_NED", t_at, ["x", "y", "z"])
+        h = src.held("POSITION_TARGET_LOCAL_NED", t_at, ["x", "y", "z"])
         if h is not None:
             ref = frames.flip_vec3_array(np.stack(h, axis=1))
             has_ref = True
@@ -269,13 +453,11 @@ def track_from_log(
     mode_idx = np.zeros(n, np.int64)
     armed = np.zeros(n, bool)
     events: list[tuple[float, str]] = []
-    ev_log = logd
-    if companion is not None and "HEARTBEAT" in companion and (
-        "HEARTBEAT" not in logd or len(companion["HEARTBEAT"]) > len(logd["HEARTBEAT"])
-    ):
-        ev_log = companion
+    if companion is not None and "HEARTBEAT" in companion and len(companion["HEARTBEAT"]) > src.n("HEARTBEAT"):
+        summary = analyze.summarize(companion, t0)
         sources["events"] = "gcs.tlog"
-    summary = analyze.summarize(ev_log, t0)
+    else:
+        summary = src.summarize(t0)
     if summary["modes"]:
         mode_names = sorted({m["mode"] for m in summary["modes"]})
         tm = np.array([m["t_s"] + t0 for m in summary["modes"]])

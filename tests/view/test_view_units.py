@@ -48,8 +48,10 @@ def test_array_flips_match_the_tuple_flips():
 
 
 def test_replay_track_through_the_columnar_cache_equals_the_decoded_one(tmp_path):
-    """The replay reads the log through the cache `ground log analyze` builds (memory-mapped columns): the
-    same track as decoding the view's messages into memory, built on the first opening, used on the next."""
+    """The replay reads the log through the cache `ground log analyze` builds, a block of records at a time
+    (bounded memory): the same track as decoding the view's messages into memory, whatever the block size (block
+    edges between samples, a block with no sample, one sample per block), built on the first opening, used on
+    the next."""
     from ground.logs import cache, synth  # noqa: PLC0415
     from ground.view import track as tk  # noqa: PLC0415
 
@@ -57,9 +59,16 @@ def test_replay_track_through_the_columnar_cache_equals_the_decoded_one(tmp_path
     synth.write_sim_tlog(p, synth.SynthSpec(duration_s=3.0, rate_hz=200))
     ref = tk.track_from_log(tk.read_view_log(p, use_cache=False))
     assert not os.path.exists(cache.cache_path(str(p)))
-    for _ in range(2):  # built, then used
-        got = tk.track_from_log(tk.read_view_log(p))
-        assert os.path.exists(os.path.join(cache.cache_path(str(p)), "meta.json"))
+    for block_rows in (1 << 20, 997, 64, 3):  # built, then used
+        store = tk.open_view_store(p)
+        try:
+            assert os.path.exists(os.path.join(cache.cache_path(str(p)), "meta.json"))
+            got = tk.track_from_store(store, max_samples=400 if block_rows == 3 else tk.DEFAULT_MAX_SAMPLES,
+                                      block_rows=block_rows)
+        finally:
+            store.close()
+        want = ref if block_rows != 3 else tk.track_from_log(tk.read_view_log(p, use_cache=False), max_samples=400)
         for n in tk._ARRAYS:
-            assert np.array_equal(getattr(ref, n), getattr(got, n)), n
-        assert (ref.events, ref.mode_names, ref.sources) == (got.events, got.mode_names, got.sources)
+            assert np.array_equal(getattr(want, n), getattr(got, n)), (block_rows, n)
+        assert (want.events, want.mode_names, want.sources) == (got.events, got.mode_names, got.sources)
+    assert any(label == "armed" for _, label in ref.events)  # the arming, from HIL_ACTUATOR_CONTROLS.mode
