@@ -19,7 +19,6 @@ column is named with its unit, e.g. `t_s [s]`, `force_ned[2] [N]`.
 
 from __future__ import annotations
 
-import bisect
 import csv
 import json
 import logging
@@ -201,9 +200,10 @@ _NONFINITE = re.compile(r"-?Infinity|NaN")
 
 def _json_column(col: np.ndarray) -> list[str]:
     """Each value of a column as JSON text (NaN and inf as null), encoded in bulk."""
+    nonfinite = col.dtype.kind == "f" and not bool(np.isfinite(col).all())
     if col.ndim == 1:
         txt = json.dumps(col.tolist())
-        if col.dtype.kind == "f":
+        if nonfinite:
             txt = _NONFINITE.sub("null", txt)
         return txt[1:-1].split(", ") if col.size else []
     if not col.size:
@@ -211,7 +211,7 @@ def _json_column(col: np.ndarray) -> list[str]:
     if col.shape[1] == 0:
         return ["[]"] * col.shape[0]
     txt = json.dumps(col.tolist())
-    if col.dtype.kind == "f":
+    if nonfinite:
         txt = _NONFINITE.sub("null", txt)
     return ["[" + r + "]" for r in txt[2:-2].split("], [")]
 
@@ -234,7 +234,7 @@ class _McapSink:
     """read_tlog's writer for the export: each chunk's records become MCAP messages (the pose too), written in
     time order a buffer at a time; nothing of the log is kept beyond the buffer."""
 
-    MAX_HELD = 2_000_000
+    MAX_HELD = 300_000  # rows (~100 MB of JSON)
 
     def __init__(self, w, t0: float, clock, first_us: int, pose_src: str | None):
         self.w, self.t0, self.clock, self.first_us = w, t0, clock, first_us
@@ -242,8 +242,8 @@ class _McapSink:
         self.pose_src = pose_src
         self.channels: dict[str, int] = {}
         self.counts: dict[str, int] = {}
-        self.buf: list[tuple[int, int, bytes]] = []
-        self.seq = 0
+        self.buf: list[tuple[np.ndarray, np.ndarray, list[str]]] = []  # (t_ns, channel, JSON rows) per batch
+        self.n_buf = 0
         self.chunk_max: dict[str, int] = {}  # per topic, the latest time of the current chunk (ns)
         self.later: list = []  # [topic, schema, t_ns, encode(i0, i1) -> rows, next row]: merged in time order
         self.att: tuple[np.ndarray, np.ndarray] | None = None  # ATTITUDE_QUATERNION (t, q) for the LPN pose
@@ -260,10 +260,15 @@ class _McapSink:
 
     def add(self, topic: str, schema: dict, t_ns: np.ndarray, rows: list[str]) -> None:
         ch = self.channel(topic, schema)
-        self.buf.extend(zip(t_ns.tolist(), [ch] * len(rows), [r.encode() for r in rows], strict=True))
+        self._hold(t_ns, ch, rows)
         self.counts[topic] = self.counts.get(topic, 0) + len(rows)
         if len(t_ns):
             self.chunk_max[topic] = max(self.chunk_max.get(topic, 0), int(t_ns.max()))
+
+    def _hold(self, t_ns: np.ndarray, ch: int, rows: list[str]) -> None:
+        if rows:
+            self.buf.append((np.asarray(t_ns, dtype=np.int64), np.full(len(rows), ch, dtype=np.uint16), rows))
+            self.n_buf += len(rows)
 
     def add_later(self, topic: str, schema: dict, t_ns: np.ndarray, encode) -> None:
         """Rows known before the pass (the derived series), encoded and merged in when their time comes."""
@@ -277,7 +282,7 @@ class _McapSink:
         if self.chunk_max:
             # a stream far behind the others (another clock) must not hold everything back: past MAX_HELD rows
             # the buffer is written as it is
-            self.flush(min(self.chunk_max.values()) if len(self.buf) < self.MAX_HELD else None)
+            self.flush(min(self.chunk_max.values()) if self.n_buf < self.MAX_HELD else None)
             self.chunk_max.clear()
 
     def flush(self, upto_ns: int | None = None) -> None:
@@ -287,15 +292,23 @@ class _McapSink:
             if i1 > i0:
                 ch = self.channel(topic, schema)
                 rows = encode(i0, i1)
-                self.buf.extend(zip(t_ns[i0:i1].tolist(), [ch] * len(rows), [r.encode() for r in rows], strict=True))
+                self._hold(t_ns[i0:i1], ch, rows)
                 self.counts[topic] += len(rows)
                 e[4] = i1
-        self.buf.sort(key=lambda r: r[0])
-        n = len(self.buf) if upto_ns is None else bisect.bisect_right(self.buf, (upto_ns, 1 << 62, b""))
-        for tn, ch, data in self.buf[:n]:
-            self.w.add_message(ch, log_time=tn, data=data, publish_time=tn, sequence=self.seq)
-            self.seq += 1
-        del self.buf[:n]
+        if not self.buf:
+            return
+        t = np.concatenate([b[0] for b in self.buf])
+        ch = np.concatenate([b[1] for b in self.buf])
+        rows = [r for b in self.buf for r in b[2]]
+        order = np.argsort(t, kind="stable")  # time order; within one time, the order the records came in
+        ts = t[order]
+        n = ts.size if upto_ns is None else int(np.searchsorted(ts, upto_ns, side="right"))
+        if n:
+            out = order[:n]
+            self.w.add_messages(ch[out], ts[:n].astype(np.uint64), [rows[i].encode() for i in out.tolist()])
+        rest = order[n:]
+        self.buf = [(t[rest], ch[rest], [rows[i] for i in rest.tolist()])] if rest.size else []
+        self.n_buf = int(rest.size)
 
     def writer(self, schema, _estimate):
         return _McapType(self, schema)
@@ -330,11 +343,13 @@ class _McapSink:
 
 
 def _row_encoder(cols: dict[str, np.ndarray]):
-    """encode(indices) -> the JSON rows of those samples of a derived series."""
+    """encode(indices) -> the JSON rows of those samples of a derived series (NaN and inf as null), a column at
+    a time."""
+    template = "{" + ", ".join(f"{json.dumps(c)}: %s" for c in cols) + "}"
 
     def encode(idx: np.ndarray) -> list[str]:
-        lists = {c: v[idx].tolist() for c, v in cols.items()}
-        return [json.dumps({c: _finite(lists[c][i]) for c in lists}, allow_nan=False) for i in range(len(idx))]
+        parts = [_json_column(np.asarray(v)[idx]) for v in cols.values()]
+        return [template % r for r in zip(*parts, strict=True)]
 
     return encode
 
@@ -361,8 +376,7 @@ class _McapType:
 def export_mcap(path: str | os.PathLike, out_path: str | os.PathLike) -> dict:
     """Write the MCAP file in one streaming pass over the log (bounded memory); returns counts per topic.
     TlogError for a bad .tlog."""
-    from mcap.writer import CompressionType, Writer  # noqa: PLC0415
-
+    from ground.logs.mcap_bulk import BulkWriter  # noqa: PLC0415
     from ground.logs.reader import read_tlog  # noqa: PLC0415
 
     path = os.fspath(path)
@@ -371,8 +385,7 @@ def export_mcap(path: str | os.PathLike, out_path: str | os.PathLike) -> dict:
     pose_src = next((n for n in ("ODOMETRY", "LOCAL_POSITION_NED") if counts_all.get(n)), None)
     tmp = f"{out_path}.part"
     with open(tmp, "wb") as f:
-        w = Writer(f, compression=CompressionType.ZSTD)
-        w.start(profile="", library="aerial-manipulator ground log export")
+        w = BulkWriter(f, library="aerial-manipulator ground log export")
         sink = _McapSink(w, t0, clock, first_us, pose_src)
         for key, cols in _derived(res).items():
             schema = {"title": f"am.derived.{key}", "type": "object", "additionalProperties": False,
