@@ -51,49 +51,54 @@ def _env() -> dict:
     return e
 
 
-def _time_to_serve(path: str, port: int, cache: bool = False) -> float:
+def _time_to_serve(path: str, port: int, cache: bool = False) -> tuple[float, float]:
+    """(wall s from the command's start to its "serving" line, peak RSS MB of the command)."""
     t0 = time.monotonic()
-    extra = [] if cache else ["--no-cache"]
+    extra = [] if cache else ["--no-track-cache"]
     p = subprocess.Popen([PY, "-m", "ground", "log", "view", path, "--port", str(port), "--duration", "0.5", *extra],
                          cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     dt = None
     for line in p.stdout:
         if "serving http" in line:
             dt = time.monotonic() - t0
-    p.wait(timeout=120)
+    _pid, _status, ru = os.wait4(p.pid, 0)
+    p.returncode = 0
     if dt is None:
         raise RuntimeError("ground log view did not serve")
-    return dt
+    return dt, ru.ru_maxrss / 1024.0
 
 
 def bench_replay(args) -> dict:
     import bench_log  # noqa: PLC0415
 
+    from ground.logs import cache  # noqa: PLC0415
     from ground.view import replay  # noqa: PLC0415
     from ground.view.geometry import Geometry  # noqa: PLC0415
-    from ground.view.track import read_view_log, track_from_log  # noqa: PLC0415
+    from ground.view.track import open_view_store, track_from_store  # noqa: PLC0415
 
-    d = tempfile.mkdtemp(prefix="am-bench-view-")
-    path = os.path.join(d, "sim.tlog")
+    own = args.file is None
+    d = tempfile.mkdtemp(prefix="am-bench-view-", dir=args.dir) if own else None
+    path = os.path.join(d, "sim.tlog") if own else args.file
     try:
         t0 = time.monotonic()
-        n_msgs = bench_log.write_bench_log(path, args.duration_s)
+        n_msgs = bench_log.write_bench_log(path, args.duration_s) if own else None
         gen_s = time.monotonic() - t0
         size = os.path.getsize(path)
-        serve, read, resample = [], [], []
+        cache.clear(path)
+        cold = _time_to_serve(path, 8179)  # builds the log's columnar cache (as `ground log analyze` does)
+        serve, rss, read = [], [], []
         track = None
         for k in range(args.repeat):
-            serve.append(_time_to_serve(path, 8180 + k))
+            dt, mb = _time_to_serve(path, 8180 + k)
+            serve.append(dt)
+            rss.append(mb)
             t0 = time.monotonic()
-            logd = read_view_log(path)
-            t1 = time.monotonic()
-            track = track_from_log(logd)
-            t2 = time.monotonic()
-            del logd
-            read.append(t1 - t0)
-            resample.append(t2 - t1)
-        _time_to_serve(path, 8184, cache=True)  # fills the cache
-        cached = [_time_to_serve(path, 8185 + k, cache=True) for k in range(args.repeat)]
+            store = open_view_store(path)
+            track = track_from_store(store)
+            store.close()
+            read.append(time.monotonic() - t0)
+        _time_to_serve(path, 8184, cache=True)  # fills the view's track cache
+        cached = [_time_to_serve(path, 8185 + k, cache=True)[0] for k in range(args.repeat)]
         r = replay.Replay(track, Geometry(), "bench", port=8190)
         rng = np.random.default_rng(0)
         jumps = []
@@ -105,15 +110,17 @@ def bench_replay(args) -> dict:
             jumps.append(time.perf_counter() - t0)
         r.stop()
         return {
-            "file_mb": size / 1e6, "messages": n_msgs, "simulated_s": args.duration_s, "generate_s": gen_s,
+            "file_mb": size / 1e6, "messages": n_msgs, "simulated_s": track.duration_s, "generate_s": gen_s,
             "samples": len(track), "view_hz": (len(track) - 1) / track.duration_s,
-            "open_to_serving_s": statistics.median(serve), "open_runs_s": serve,
+            "cold_open_to_serving_s": cold[0], "cold_peak_rss_mb": cold[1],
+            "open_to_serving_s": statistics.median(serve), "open_runs_s": serve, "peak_rss_mb": max(rss),
             "cached_open_to_serving_s": statistics.median(cached),
-            "read_s": statistics.median(read), "resample_s": statistics.median(resample),
+            "read_resample_s": statistics.median(read),
             "scrub_ms": 1e3 * statistics.median(jumps), "scrub_max_ms": 1e3 * max(jumps),
         }
     finally:
-        if not args.keep:
+        if own and not args.keep:
+            cache.clear(path)
             for f in (path, path + ".part"):
                 if os.path.exists(f):
                     os.remove(f)
@@ -132,6 +139,7 @@ def _one_run(args, instance: int, with_view: bool, log_root: str, k: int) -> flo
         cwd=ROOT, env=_env(), stdout=open(out, "wb"), stderr=subprocess.STDOUT, start_new_session=True,  # noqa: SIM115
     )
     view = browser = None
+    sitl_cpu_s = view_cpu_s = float("nan")
     try:
         if with_view:
             view = subprocess.Popen(
@@ -148,13 +156,13 @@ def _one_run(args, instance: int, with_view: bool, log_root: str, k: int) -> flo
 
                 browser = Browser()
                 browser.goto("http://127.0.0.1:8195/")
-        rc = sitl.wait(timeout=600)
+        rc, sitl_cpu_s = _wait_cpu(sitl, 600)
     finally:
         if browser is not None:
             browser.close()
         if view is not None:
             view.terminate()
-            view.wait(timeout=10)
+            view_cpu_s = _wait_cpu(view, 10)[1]
         if sitl.poll() is None:
             os.killpg(sitl.pid, 15)
             sitl.wait(timeout=10)
@@ -163,20 +171,43 @@ def _one_run(args, instance: int, with_view: bool, log_root: str, k: int) -> flo
     if rc != 0 or m is None:
         raise RuntimeError(f"SITL run failed (exit {rc}): {text[-2000:]}")
     prof = json.loads(m.group(1))
-    return prof["steps"] * 1e-3 / prof["wall_s"]
+    return prof["steps"] * 1e-3 / prof["wall_s"], sitl_cpu_s, view_cpu_s
+
+
+def _wait_cpu(p: subprocess.Popen, timeout_s: float) -> tuple[int, float]:
+    """(exit code, CPU seconds of the process and the children it waited for), as os.wait4 reports them."""
+    t_end = time.monotonic() + timeout_s
+    while True:
+        pid, status, ru = os.wait4(p.pid, os.WNOHANG)
+        if pid:
+            p.returncode = os.waitstatus_to_exitcode(status)
+            return p.returncode, ru.ru_utime + ru.ru_stime
+        if time.monotonic() > t_end:
+            raise subprocess.TimeoutExpired(p.args, timeout_s)
+        time.sleep(0.05)
 
 
 def bench_live(args) -> dict:
     root = tempfile.mkdtemp(prefix="am-bench-live-")
-    bare, view = [], []
+    bare, view, cpu_bare, cpu_view, cpu_viewer = [], [], [], [], []
+    load = [os.getloadavg()[0]]
     for k in range(args.repeat):
-        bare.append(_one_run(args, 70, False, root, k))
-        view.append(_one_run(args, 70, True, root, k))
+        r, c, _ = _one_run(args, 70, False, root, k)
+        bare.append(r)
+        cpu_bare.append(c)
+        r, c, cv = _one_run(args, 70, True, root, k)
+        view.append(r)
+        cpu_view.append(c)
+        cpu_viewer.append(cv)
+        load.append(os.getloadavg()[0])
     b, v = statistics.median(bare), statistics.median(view)
     subprocess.run(["rm", "-rf", root], check=False)
     return {"scenario": args.scenario, "simulated_s": args.sim_s, "browser": args.browser,
             "rtf_without_view": b, "rtf_with_view": v, "runs_without": bare, "runs_with": view,
-            "cost_percent": 100.0 * (b - v) / b}
+            "cost_percent": 100.0 * (b - v) / b,
+            "sitl_cpu_s_without": statistics.median(cpu_bare), "sitl_cpu_s_with": statistics.median(cpu_view),
+            "view_cpu_s": statistics.median(cpu_viewer), "cpu_runs_without": cpu_bare, "cpu_runs_with": cpu_view,
+            "load_1min": load}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -189,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip-live", action="store_true")
     ap.add_argument("--browser", action="store_true", help="a headless chromium shows the live page")
     ap.add_argument("--keep", action="store_true", help="keep the generated one-hour log")
+    ap.add_argument("--file", default=None, help="replay this sim.tlog instead of generating one")
+    ap.add_argument("--dir", default=None, help="where the generated log goes (default: the temporary folder)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     out = {}
@@ -197,10 +230,12 @@ def main(argv: list[str] | None = None) -> int:
         if not args.json:
             print(f"replay of a {r['simulated_s']:.0f} s sim.tlog ({r['file_mb']:.0f} MB, {r['messages']} messages; "
                   f"{r['samples']} view samples at {r['view_hz']:.1f} Hz), medians of {args.repeat}:")
+            print(f"  first opening (builds the log's columnar cache): {r['cold_open_to_serving_s']:.2f} s to serving, "
+                  f"peak RSS {r['cold_peak_rss_mb']:.0f} MB")
             print(f"  ground log view: {r['open_to_serving_s']:.2f} s to serving (target <= 10 s; runs "
-                  + ", ".join(f"{x:.2f}" for x in r["open_runs_s"]) + ")")
+                  + ", ".join(f"{x:.2f}" for x in r["open_runs_s"]) + f"), peak RSS {r['peak_rss_mb']:.0f} MB")
             print(f"  again, from the view's track cache: {r['cached_open_to_serving_s']:.2f} s to serving")
-            print(f"  in one process: read {r['read_s']:.2f} s, resample {r['resample_s']:.2f} s")
+            print(f"  in one process: track from the columnar cache {r['read_resample_s']:.2f} s")
             print(f"  scrub (seek + redraw, no reload): {r['scrub_ms']:.1f} ms median, {r['scrub_max_ms']:.1f} ms max")
     if not args.skip_live:
         out["live"] = r = bench_live(args)
@@ -211,6 +246,10 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r['rtf_with_view']:.2f}x: {r['cost_percent']:.1f} % lower (target <= 5 %)")
             print("  runs without: " + ", ".join(f"{x:.2f}" for x in r["runs_without"]) + "; with: "
                   + ", ".join(f"{x:.2f}" for x in r["runs_with"]))
+            print(f"  CPU of the SITL (both processes) per run: {r['sitl_cpu_s_without']:.1f} s without, "
+                  f"{r['sitl_cpu_s_with']:.1f} s with the view; the view itself {r['view_cpu_s']:.1f} s "
+                  "(the browser not counted)")
+            print("  1-min load average during the runs: " + ", ".join(f"{x:.1f}" for x in r["load_1min"]))
     if args.json:
         print(json.dumps(out, indent=2))
     return 0

@@ -48,7 +48,7 @@ def cmd_log_view(args: argparse.Namespace) -> int:
         from ground.view.replay import open_replay  # noqa: PLC0415 - viser loads only for this command
 
         r = open_replay(args.file, host=args.host, port=args.port, max_samples=args.max_samples, play=args.play,
-                        use_cache=not args.no_cache)
+                        use_cache=not args.no_cache, use_track_cache=not args.no_track_cache)
     except (TlogError, ValueError, OSError) as e:
         print(f"ground log view: error: {e}", file=sys.stderr)
         return ExitCode.BAD_FILE
@@ -73,7 +73,10 @@ def add_log_view_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--max-samples", type=int, default=None, metavar="N",
                    help="at most N view samples (default 200000; a one-hour 1 kHz log is shown at 50 Hz)")
     p.add_argument("--no-cache", action="store_true",
-                   help="read the log even if an earlier view cached its track (~/.cache/aerial-manipulator/view)")
+                   help="decode the log into memory: neither its columnar cache (FILE.cache/, as `ground log analyze` "
+                   "keeps it) nor the view's track cache (~/.cache/aerial-manipulator/view)")
+    p.add_argument("--no-track-cache", action="store_true",
+                   help="build the track from the log's columnar cache even if an earlier view cached it")
     p.set_defaults(func=cmd_log_view)
     return p
 

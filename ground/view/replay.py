@@ -164,13 +164,14 @@ class Replay:
 
 
 def open_replay(path: str | os.PathLike, host: str = "127.0.0.1", port: int = 8080, max_samples: int | None = None,
-                play: bool = False, use_cache: bool = True) -> Replay:
-    """Read a .tlog and serve its replay (TlogError for a bad file, ValueError when it has no pose). The resampled
+                play: bool = False, use_cache: bool = True, use_track_cache: bool = True) -> Replay:
+    """Read a .tlog and serve its replay (TlogError for a bad file, ValueError when it has no pose): through the
+    log's columnar cache (built on the first reading), or decoded into memory with use_cache False. The resampled
     track is cached (track.cache_dir(), keyed by the file's path, size and modification time): a second opening
     of the same file skips the reading."""
     t0 = time.monotonic()
     n_max = DEFAULT_MAX_SAMPLES if max_samples is None else max_samples
-    track = load_cached_track(path, n_max) if use_cache else None
+    track = load_cached_track(path, n_max) if use_cache and use_track_cache else None
     if track is None and use_cache:
         # through the log's columnar cache, a block at a time: memory does not grow with the log's length
         store = open_view_store(path)

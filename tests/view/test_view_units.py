@@ -72,3 +72,33 @@ def test_replay_track_through_the_columnar_cache_equals_the_decoded_one(tmp_path
             assert np.array_equal(getattr(want, n), getattr(got, n)), (block_rows, n)
         assert (want.events, want.mode_names, want.sources) == (got.events, got.mode_names, got.sources)
     assert any(label == "armed" for _, label in ref.events)  # the arming, from HIL_ACTUATOR_CONTROLS.mode
+
+
+def test_replay_scrubs_from_memory_without_reading_the_log_again(tmp_path, monkeypatch):
+    """The replay reads the log once: with the log and both caches deleted after opening, seeking to any time
+    still draws that time's sample (the slider's handler calls `seek`; the page only gets the scene's updates)."""
+    import shutil  # noqa: PLC0415
+
+    from ground.logs import cache, synth  # noqa: PLC0415
+    from ground.view import replay  # noqa: PLC0415
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    p = tmp_path / "sim.tlog"
+    synth.write_sim_tlog(p, synth.SynthSpec(duration_s=3.0, rate_hz=200))
+    r = replay.open_replay(p, port=8097)
+    try:
+        shutil.rmtree(cache.cache_path(str(p)))
+        shutil.rmtree(tmp_path / "xdg")
+        os.remove(p)
+        tr = r.track
+        for t in (2.5, 0.3, 1.7, 2.9):
+            r.seek(t)
+            r._slow_at = 0.0
+            r.render()
+            i = tr.index_at(t)
+            p_w = tr.pos_w_m[i]
+            assert r.scene.status.content.startswith(f"t = {tr.t_s[i]:.3f} s"), r.scene.status.content
+            assert f"N {p_w[0]:.3f}, W {p_w[1]:.3f}, U {p_w[2]:.3f} m" in r.scene.status.content
+            assert r.slider.value == round(t, 2)
+    finally:
+        r.stop()
