@@ -139,7 +139,7 @@ def _one_run(args, instance: int, with_view: bool, log_root: str, k: int) -> flo
         cwd=ROOT, env=_env(), stdout=open(out, "wb"), stderr=subprocess.STDOUT, start_new_session=True,  # noqa: SIM115
     )
     view = browser = None
-    sitl_cpu_s = view_cpu_s = float("nan")
+    sitl_cpu_s = view_cpu_s = browser_cpu_s = float("nan")
     try:
         if with_view:
             view = subprocess.Popen(
@@ -159,6 +159,7 @@ def _one_run(args, instance: int, with_view: bool, log_root: str, k: int) -> flo
         rc, sitl_cpu_s = _wait_cpu(sitl, 600)
     finally:
         if browser is not None:
+            browser_cpu_s = _group_cpu_s(browser.proc.pid)
             browser.close()
         if view is not None:
             view.terminate()
@@ -171,7 +172,23 @@ def _one_run(args, instance: int, with_view: bool, log_root: str, k: int) -> flo
     if rc != 0 or m is None:
         raise RuntimeError(f"SITL run failed (exit {rc}): {text[-2000:]}")
     prof = json.loads(m.group(1))
-    return prof["steps"] * 1e-3 / prof["wall_s"], sitl_cpu_s, view_cpu_s
+    return prof["steps"] * 1e-3 / prof["wall_s"], sitl_cpu_s, view_cpu_s, browser_cpu_s
+
+
+def _group_cpu_s(pgid: int) -> float:
+    """CPU seconds so far of the live processes of a process group (/proc: the browser and its renderers)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            f = pathlib.Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(f[2]) == pgid:  # fields after the command: state, ppid, pgrp, ..., utime (12), stime (13)
+            total += int(f[11]) + int(f[12])
+    return total / tick
 
 
 def _wait_cpu(p: subprocess.Popen, timeout_s: float) -> tuple[int, float]:
@@ -189,16 +206,17 @@ def _wait_cpu(p: subprocess.Popen, timeout_s: float) -> tuple[int, float]:
 
 def bench_live(args) -> dict:
     root = tempfile.mkdtemp(prefix="am-bench-live-")
-    bare, view, cpu_bare, cpu_view, cpu_viewer = [], [], [], [], []
+    bare, view, cpu_bare, cpu_view, cpu_viewer, cpu_browser = [], [], [], [], [], []
     load = [os.getloadavg()[0]]
     for k in range(args.repeat):
-        r, c, _ = _one_run(args, 70, False, root, k)
+        r, c, _, _ = _one_run(args, 70, False, root, k)
         bare.append(r)
         cpu_bare.append(c)
-        r, c, cv = _one_run(args, 70, True, root, k)
+        r, c, cv, cb = _one_run(args, 70, True, root, k)
         view.append(r)
         cpu_view.append(c)
         cpu_viewer.append(cv)
+        cpu_browser.append(cb)
         load.append(os.getloadavg()[0])
     b, v = statistics.median(bare), statistics.median(view)
     subprocess.run(["rm", "-rf", root], check=False)
@@ -206,7 +224,8 @@ def bench_live(args) -> dict:
             "rtf_without_view": b, "rtf_with_view": v, "runs_without": bare, "runs_with": view,
             "cost_percent": 100.0 * (b - v) / b,
             "sitl_cpu_s_without": statistics.median(cpu_bare), "sitl_cpu_s_with": statistics.median(cpu_view),
-            "view_cpu_s": statistics.median(cpu_viewer), "cpu_runs_without": cpu_bare, "cpu_runs_with": cpu_view,
+            "view_cpu_s": statistics.median(cpu_viewer), "browser_cpu_s": statistics.median(cpu_browser),
+            "cpu_runs_without": cpu_bare, "cpu_runs_with": cpu_view,
             "load_1min": load}
 
 
@@ -247,8 +266,8 @@ def main(argv: list[str] | None = None) -> int:
             print("  runs without: " + ", ".join(f"{x:.2f}" for x in r["runs_without"]) + "; with: "
                   + ", ".join(f"{x:.2f}" for x in r["runs_with"]))
             print(f"  CPU of the SITL (both processes) per run: {r['sitl_cpu_s_without']:.1f} s without, "
-                  f"{r['sitl_cpu_s_with']:.1f} s with the view; the view itself {r['view_cpu_s']:.1f} s "
-                  "(the browser not counted)")
+                  f"{r['sitl_cpu_s_with']:.1f} s with the view; the view itself {r['view_cpu_s']:.1f} s, "
+                  f"the browser {r['browser_cpu_s']:.1f} s")
             print("  1-min load average during the runs: " + ", ".join(f"{x:.1f}" for x in r["load_1min"]))
     if args.json:
         print(json.dumps(out, indent=2))

@@ -387,14 +387,16 @@ def export_mcap(path: str | os.PathLike, out_path: str | os.PathLike) -> dict:
     with open(tmp, "wb") as f:
         w = BulkWriter(f, library="aerial-manipulator ground log export")
         sink = _McapSink(w, t0, clock, first_us, pose_src)
-        for key, cols in _derived(res).items():
+        derived = _derived(res)
+        metrics = res.to_dict()
+        metrics.pop("series", None)
+        res.series = {}  # the derived columns are copies: the analysis' own series are not kept twice
+        for key, cols in derived.items():
             schema = {"title": f"am.derived.{key}", "type": "object", "additionalProperties": False,
                       "required": sorted(cols),
                       "properties": {c: {"type": ["number", "null"] if v.dtype.kind == "f" else
                                          ("boolean" if v.dtype.kind == "b" else "integer")} for c, v in cols.items()}}
             sink.add_later(f"/derived/{key}", schema, sink.ns(cols["t_s"]), _row_encoder(cols))
-        metrics = res.to_dict()
-        metrics.pop("series", None)
         text = json.dumps(metrics, allow_nan=False)
         sink.add_later("/derived/metrics", {"title": "am.derived.metrics", "type": "object"}, sink.ns(np.zeros(1)),
                        lambda idx: [text] * len(idx))  # fmt: skip
