@@ -72,11 +72,15 @@ def test_log_view_in_chromium_moves_the_vehicle_without_console_errors(recorded_
     procs = Procs()
     b = None
     try:
-        _p, url = _serve(procs, ["log", "view", str(recorded_run), "--play", "--port", "8090"], tmp_path / "srv.err")
+        _p, url = _serve(procs, ["log", "view", str(recorded_run), "--port", "8090"], tmp_path / "srv.err")
         b = Browser()
         b.goto(url)
         b.wait_for("document.body && /t = [0-9.]+ s/.test(document.body.innerText)", 90)
         b.wait_for("document.querySelector('canvas') !== null", 30)
+        # paused at t = 0 until the page is up (on a loaded machine that can take longer than the 8 s run): the
+        # page's own Play button starts it
+        b.eval("[...document.querySelectorAll('button')].find(e => e.textContent.includes('Play / pause')).click()")
+        b.wait_for("parseFloat((document.body.innerText.match(/t = ([0-9.]+) s/)||[0,0])[1]) > 0.2", 60)
         b.pump(1.0)
         t1 = _page_t(b)
         a = b.screenshot(tmp_path / "view_replay_1.png")
