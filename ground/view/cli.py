@@ -17,6 +17,8 @@ from protocol.exitcodes import ExitCode  # the one scheme of every command (grou
 
 log = logging.getLogger(__name__)
 
+SPEEDS = ("0.25", "0.5", "1", "2", "5", "10", "30")  # the replay's playback speeds (simulated s per wall s)
+
 
 
 def _server_options(p: argparse.ArgumentParser) -> None:
@@ -48,7 +50,7 @@ def cmd_log_view(args: argparse.Namespace) -> int:
         from ground.view.replay import open_replay  # noqa: PLC0415 - viser loads only for this command
 
         r = open_replay(args.file, host=args.host, port=args.port, max_samples=args.max_samples, play=args.play,
-                        use_cache=not args.no_cache, use_track_cache=not args.no_track_cache)
+                        use_cache=not args.no_cache, use_track_cache=not args.no_track_cache, speed=args.speed)
     except (TlogError, ValueError, OSError) as e:
         print(f"ground log view: error: {e}", file=sys.stderr)
         return ExitCode.BAD_FILE
@@ -70,6 +72,8 @@ def add_log_view_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("file", metavar="FILE", help="a .tlog (sim.tlog: its gcs.tlog beside it adds modes and events)")
     _server_options(p)
     p.add_argument("--play", action="store_true", help="start playing at once (default: paused at t = 0)")
+    p.add_argument("--speed", default="1", choices=SPEEDS,
+                   help="playback speed at the start, simulated seconds per wall second (default 1)")
     p.add_argument("--max-samples", type=int, default=None, metavar="N",
                    help="at most N view samples (default 200000; a one-hour 1 kHz log is shown at 50 Hz)")
     p.add_argument("--no-cache", action="store_true",

@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 
+from ground.view.cli import SPEEDS
 from ground.view.geometry import geometry_for_log
 from ground.view.scene import Scene, make_server, stop_server
 from ground.view.track import (
@@ -37,7 +38,6 @@ FRAME_HZ = 20.0
 PLOT_WINDOW_S = 20.0
 PATH_POINTS = 1500  # at most this many points per drawn path
 SLOW_HZ = 3.0
-SPEEDS = ("0.25", "0.5", "1", "2", "5", "10", "30")
 
 
 def _decimated(a: np.ndarray, i0: int, i1: int, n_max: int) -> np.ndarray:
@@ -49,7 +49,8 @@ def _decimated(a: np.ndarray, i0: int, i1: int, n_max: int) -> np.ndarray:
 class Replay:
     """A track on a viser server, with the replay controls. `run_forever` serves until interrupted."""
 
-    def __init__(self, track: Track, geom, title: str, host: str = "127.0.0.1", port: int = 8080) -> None:
+    def __init__(self, track: Track, geom, title: str, host: str = "127.0.0.1", port: int = 8080,
+                 speed: str = "1") -> None:
         self.track = track
         self.server = make_server(host, port, "aerial manipulator replay")
         self.scene = Scene(self.server, geom, title)
@@ -63,7 +64,9 @@ class Replay:
         self.slider = gui.add_slider("time [s]", min=0.0, max=round(dur, 3), step=0.01, initial_value=0.0,
                                      order=10)
         self.play = gui.add_button("Play / pause", order=11)
-        self.speed = gui.add_dropdown("speed [x]", SPEEDS, initial_value="1", order=12)
+        if speed not in SPEEDS:
+            raise ValueError(f"speed {speed}: one of {', '.join(SPEEDS)}")
+        self.speed = gui.add_dropdown("speed [x]", SPEEDS, initial_value=speed, order=12)
         labels = [f"{t:9.3f} s  {txt}" for t, txt in track.events[:500]] or ["(no events)"]
         self.event = gui.add_dropdown("event", labels, initial_value=labels[0], order=13)
         self.jump = gui.add_button("Jump to event", order=14)
@@ -164,7 +167,7 @@ class Replay:
 
 
 def open_replay(path: str | os.PathLike, host: str = "127.0.0.1", port: int = 8080, max_samples: int | None = None,
-                play: bool = False, use_cache: bool = True, use_track_cache: bool = True) -> Replay:
+                play: bool = False, use_cache: bool = True, use_track_cache: bool = True, speed: str = "1") -> Replay:
     """Read a .tlog and serve its replay (TlogError for a bad file, ValueError when it has no pose): through the
     log's columnar cache (built on the first reading), or decoded into memory with use_cache False. The resampled
     track is cached (track.cache_dir(), keyed by the file's path, size and modification time): a second opening
@@ -186,7 +189,7 @@ def open_replay(path: str | os.PathLike, host: str = "127.0.0.1", port: int = 80
         del logd
     geom = geometry_for_log(path)
     title = f"replay: {os.path.basename(os.path.dirname(os.path.abspath(path)))}/{os.path.basename(path)}"
-    r = Replay(track, geom, title, host=host, port=port).start(play=play)
+    r = Replay(track, geom, title, host=host, port=port, speed=speed).start(play=play)
     log.info("replay of %s: %d samples over %.1f s, ready in %.2f s", path, len(track), track.duration_s,
              time.monotonic() - t0)
     return r

@@ -72,7 +72,9 @@ def test_log_view_in_chromium_moves_the_vehicle_without_console_errors(recorded_
     procs = Procs()
     b = None
     try:
-        _p, url = _serve(procs, ["log", "view", str(recorded_run), "--port", "8090"], tmp_path / "srv.err")
+        # at a quarter of real time: a screenshot on a loaded machine can take seconds, the run is 8 s long
+        _p, url = _serve(procs, ["log", "view", str(recorded_run), "--port", "8090", "--speed", "0.25"],
+                         tmp_path / "srv.err")
         b = Browser()
         b.goto(url)
         b.wait_for("document.body && /t = [0-9.]+ s/.test(document.body.innerText)", 90)
@@ -84,7 +86,7 @@ def test_log_view_in_chromium_moves_the_vehicle_without_console_errors(recorded_
         b.pump(1.0)
         t1 = _page_t(b)
         a = b.screenshot(tmp_path / "view_replay_1.png")
-        b.wait_for(f"parseFloat((document.body.innerText.match(/t = ([0-9.]+) s/)||[0,0])[1]) > {t1 + 2.5}", 60)
+        b.wait_for(f"parseFloat((document.body.innerText.match(/t = ([0-9.]+) s/)||[0,0])[1]) > {t1 + 2.5}", 90)
         b.pump(0.5)
         t2 = _page_t(b)
         c = b.screenshot(tmp_path / "view_replay_2.png")
