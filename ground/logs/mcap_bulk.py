@@ -10,6 +10,7 @@ footer) are the `mcap` library's own record classes, so the file is what its Wri
 
 from __future__ import annotations
 
+import struct
 import zlib
 from typing import BinaryIO
 
@@ -39,8 +40,9 @@ class BulkWriter:
     """Write an MCAP file to a binary stream: `register_schema`, `register_channel`, `add_messages` (a batch in
     time order; each batch is cut into chunks of about chunk_bytes of records), `finish`."""
 
-    def __init__(self, stream: BinaryIO, library: str, profile: str = "", chunk_bytes: int = 4 << 20,
-                 zstd_level: int = 3) -> None:
+    def __init__(
+        self, stream: BinaryIO, library: str, profile: str = "", chunk_bytes: int = 4 << 20, zstd_level: int = 3
+    ) -> None:
         self.f = stream
         self.chunk_bytes = chunk_bytes
         self._zstd = zstandard.ZstdCompressor(level=zstd_level)
@@ -68,8 +70,9 @@ class BulkWriter:
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
         cid = len(self.channels)
-        self.channels[cid] = c = Channel(id=cid, topic=topic, message_encoding=message_encoding,
-                                         schema_id=schema_id, metadata={})
+        self.channels[cid] = c = Channel(
+            id=cid, topic=topic, message_encoding=message_encoding, schema_id=schema_id, metadata={}
+        )
         self.counts[cid] = 0
         self._put(c)
         return cid
@@ -87,8 +90,9 @@ class BulkWriter:
             base = int(ends[i0 - 1]) if i0 else 0
             i1 = max(i0 + 1, int(np.searchsorted(ends, base + self.chunk_bytes, side="right")))
             i1 = min(i1, n)
-            self._chunk(channel_id[i0:i1], log_time_ns[i0:i1], data[i0:i1], sizes[i0:i1],
-                        ends[i0:i1] - base - rec[i0:i1])
+            self._chunk(
+                channel_id[i0:i1], log_time_ns[i0:i1], data[i0:i1], sizes[i0:i1], ends[i0:i1] - base - rec[i0:i1]
+            )
             i0 = i1
 
     def _chunk(self, ch, t_ns, data, sizes, offsets) -> None:
@@ -111,8 +115,14 @@ class BulkWriter:
         raw = out.tobytes()
         comp = self._zstd.compress(raw)
         t0, t1 = int(t_ns.min()), int(t_ns.max())
-        chunk = Chunk(message_start_time=t0, message_end_time=t1, uncompressed_size=len(raw),
-                      uncompressed_crc=zlib.crc32(raw), compression="zstd", data=comp)
+        chunk = Chunk(
+            message_start_time=t0,
+            message_end_time=t1,
+            uncompressed_size=len(raw),
+            uncompressed_crc=zlib.crc32(raw),
+            compression="zstd",
+            data=comp,
+        )
         start = self.f.tell()
         self._put(chunk)
         idx_start = self.f.tell()
@@ -124,8 +134,7 @@ class BulkWriter:
             e = np.empty(int(sel.sum()), dtype=_INDEX_ENTRY)
             e["t"], e["off"] = t_ns[sel], offsets[sel]
             body = e.tobytes()
-            rec = (np.array([int(Opcode.MESSAGE_INDEX)], "u1").tobytes() + np.array([2 + 4 + len(body)], "<u8").tobytes()
-                   + np.array([c], "<u2").tobytes() + np.array([len(body)], "<u4").tobytes() + body)  # fmt: skip
+            rec = struct.pack("<BQHI", int(Opcode.MESSAGE_INDEX), 2 + 4 + len(body), c, len(body)) + body
             index_offsets[c] = here
             here += len(rec)
             parts.append(rec)
