@@ -16,14 +16,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from protocol import framing
+from protocol.framing import MAGIC_V1, MAGIC_V2, SIGNATURE_LEN
 from protocol.jitcache import njit, refresh_stale_caches
 from protocol.wirekernel import crc_frame
 
-MAGIC_V1 = 0xFE
-MAGIC_V2 = 0xFD
-SIGNATURE_LEN = 13
-MAX_RECORD = 8 + 10 + 255 + 2 + SIGNATURE_LEN  # bytes of the longest possible record
-MIN_RECORD = 8 + 6 + 2  # MAVLink 1, empty payload
+# the framing rule is protocol.framing's: its lengths and offsets, here from the record's first byte (the
+# 8-byte time stamp comes before the magic byte)
+_H2, _H1 = framing.V2_HEADER_LEN, framing.V1_HEADER_LEN
+_LEN = 8 + framing.LEN
+_INC = 8 + framing.V2_INCOMPAT
+_SIGNED = framing.IFLAG_SIGNED
+_MID2, _SYS2, _CMP2 = 8 + framing.V2_MSGID, 8 + framing.V2_SYSID, 8 + framing.V2_COMPID
+_MID1, _SYS1, _CMP1 = 8 + framing.V1_MSGID, 8 + framing.V1_SYSID, 8 + framing.V1_COMPID
+MAX_RECORD = 8 + framing.MAX_FRAME_LEN  # bytes of the longest possible record
+MIN_RECORD = 8 + framing.V1_HEADER_LEN + framing.CRC_LEN  # MAVLink 1, empty payload
 N_IDS = 1 << 16  # ids >= 65536 are counted as unknown without a table entry
 PLAUSIBLE_DT_US = 3 * 24 * 3600 * 1_000_000  # pymavlink's tlog resync window: 3 days
 
@@ -93,25 +100,26 @@ def scan_records(
         total = 0
         if magic == MAGIC_V2 or magic == MAGIC_V1:  # noqa: SIM109 (numba)
             if magic == MAGIC_V2:
-                hdr = 10
+                hdr = _H2
             else:
-                hdr = 6
+                hdr = _H1
             if p + 8 + hdr > n:
                 incomplete = True
             else:
-                plen = np.int64(buf[p + 9])
+                plen = np.int64(buf[p + _LEN])
                 if magic == MAGIC_V2:
-                    inc = buf[p + 10]
-                    sig = SIGNATURE_LEN if (inc & 1) != 0 else 0
-                    msgid = np.int64(buf[p + 15]) | (np.int64(buf[p + 16]) << 8) | (np.int64(buf[p + 17]) << 16)
-                    sysid = buf[p + 13]
-                    compid = buf[p + 14]
+                    inc = buf[p + _INC]
+                    sig = SIGNATURE_LEN if (inc & _SIGNED) != 0 else 0
+                    msgid = (np.int64(buf[p + _MID2]) | (np.int64(buf[p + _MID2 + 1]) << 8)
+                             | (np.int64(buf[p + _MID2 + 2]) << 16))  # fmt: skip
+                    sysid = buf[p + _SYS2]
+                    compid = buf[p + _CMP2]
                 else:
                     sig = 0
-                    msgid = np.int64(buf[p + 13])
-                    sysid = buf[p + 11]
-                    compid = buf[p + 12]
-                total = hdr + plen + 2 + sig
+                    msgid = np.int64(buf[p + _MID1])
+                    sysid = buf[p + _SYS1]
+                    compid = buf[p + _CMP1]
+                total = hdr + plen + framing.CRC_LEN + sig
                 end = p + 8 + total
                 if end > n:
                     incomplete = True
@@ -121,8 +129,8 @@ def scan_records(
                     if msgid < N_IDS:
                         extra = crc_extra[msgid]
                     if extra >= 0:
-                        crc = crc_frame(buf, p + 9, p + 8 + hdr + plen, extra)
-                        got = np.int64(buf[p + 8 + hdr + plen]) | (np.int64(buf[p + 9 + hdr + plen]) << 8)
+                        crc = crc_frame(buf, p + _LEN, p + 8 + hdr + plen, extra)
+                        got = np.int64(buf[p + 8 + hdr + plen]) | (np.int64(buf[p + 8 + hdr + plen + 1]) << 8)
                         if crc == got:
                             ok = True
                             out_poff[k] = p + 8 + hdr
@@ -230,25 +238,26 @@ def frame_records(
     while p + 9 <= n:
         magic = buf[p + 8]
         if magic == MAGIC_V2:
-            hdr = 10
+            hdr = _H2
         elif magic == MAGIC_V1:
-            hdr = 6
+            hdr = _H1
         else:
             return k, p, False, n_unknown
         if p + 8 + hdr > n:
             break
-        plen = np.int64(buf[p + 9])
+        plen = np.int64(buf[p + _LEN])
         if magic == MAGIC_V2:
-            sig = SIGNATURE_LEN if (buf[p + 10] & 1) != 0 else 0
-            msgid = np.int64(buf[p + 15]) | (np.int64(buf[p + 16]) << 8) | (np.int64(buf[p + 17]) << 16)
-            sysid = buf[p + 13]
-            compid = buf[p + 14]
+            sig = SIGNATURE_LEN if (buf[p + _INC] & _SIGNED) != 0 else 0
+            msgid = (np.int64(buf[p + _MID2]) | (np.int64(buf[p + _MID2 + 1]) << 8)
+                     | (np.int64(buf[p + _MID2 + 2]) << 16))  # fmt: skip
+            sysid = buf[p + _SYS2]
+            compid = buf[p + _CMP2]
         else:
             sig = 0
-            msgid = np.int64(buf[p + 13])
-            sysid = buf[p + 11]
-            compid = buf[p + 12]
-        end = p + 8 + hdr + plen + 2 + sig
+            msgid = np.int64(buf[p + _MID1])
+            sysid = buf[p + _SYS1]
+            compid = buf[p + _CMP1]
+        end = p + 8 + hdr + plen + framing.CRC_LEN + sig
         if end > n:
             break
         ts = _ts(buf, p)
@@ -257,7 +266,7 @@ def frame_records(
             extra = crc_extra[msgid]
         if extra >= 0:
             e = p + 8 + hdr + plen
-            if crc_frame(buf, p + 9, e, extra) != (np.int64(buf[e]) | (np.int64(buf[e + 1]) << 8)):
+            if crc_frame(buf, p + _LEN, e, extra) != (np.int64(buf[e]) | (np.int64(buf[e + 1]) << 8)):
                 return k, p, False, n_unknown
             out_poff[k] = p + 8 + hdr
             out_plen[k] = plen
