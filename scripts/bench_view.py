@@ -162,8 +162,11 @@ def _one_run(args, instance: int, with_view: bool, log_root: str, k: int) -> flo
             browser_cpu_s = _group_cpu_s(browser.proc.pid)
             browser.close()
         if view is not None:
-            view.terminate()
-            view_cpu_s = _wait_cpu(view, 10)[1]
+            done = _reap(view)  # the view may have ended with the vehicle; terminate() would reap it unseen
+            if done is None:
+                view.terminate()
+                done = _wait_cpu(view, 10)
+            view_cpu_s = done[1]
         if sitl.poll() is None:
             os.killpg(sitl.pid, 15)
             sitl.wait(timeout=10)
@@ -191,14 +194,22 @@ def _group_cpu_s(pgid: int) -> float:
     return total / tick
 
 
+def _reap(p: subprocess.Popen) -> tuple[int, float] | None:
+    """(exit code, CPU seconds) of a child that has ended, reaped here with its rusage; None while it runs."""
+    pid, status, ru = os.wait4(p.pid, os.WNOHANG)
+    if not pid:
+        return None
+    p.returncode = os.waitstatus_to_exitcode(status)
+    return p.returncode, ru.ru_utime + ru.ru_stime
+
+
 def _wait_cpu(p: subprocess.Popen, timeout_s: float) -> tuple[int, float]:
     """(exit code, CPU seconds of the process and the children it waited for), as os.wait4 reports them."""
     t_end = time.monotonic() + timeout_s
     while True:
-        pid, status, ru = os.wait4(p.pid, os.WNOHANG)
-        if pid:
-            p.returncode = os.waitstatus_to_exitcode(status)
-            return p.returncode, ru.ru_utime + ru.ru_stime
+        done = _reap(p)
+        if done is not None:
+            return done
         if time.monotonic() > t_end:
             raise subprocess.TimeoutExpired(p.args, timeout_s)
         time.sleep(0.05)
