@@ -45,6 +45,7 @@ from protocol.records import Field, Record, record
 from protocol.simlink import SENSOR_FRAME
 from sitl import sensor_models as sm
 from sitl._sensor_kernel import S_AT, flip_quat, flip_vec3, ned_to_global_deg
+from sitl._sensor_kernel import quat_mul as _qmul  # the one Hamilton product of the sensor kernels
 from sitl.dynamics import A_AT
 from sitl.state import X_AT
 from sitl.vec import jit, refresh_stale_caches
@@ -390,16 +391,6 @@ def _isa_p(alt, p0):
 @jit
 def _isa_alt(p, p0):
     return _ISA_T0_K / _ISA_L_K_M * (1.0 - (p / p0) ** (1.0 / _ISA_EXP))
-
-
-@jit
-def _qmul(a, b):
-    return (
-        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
-        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
-        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
-        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
-    )
 
 
 @jit
