@@ -3,8 +3,8 @@
 # Extra arguments go to pytest (e.g. scripts/test.sh -k physics).
 # The session compiles the project's byte code and numba's kernels once before its first test that starts
 # the processes (tests/conftest.py says why).
-# Workers: the tests run in AM_TEST_WORKERS pytest-xdist workers (default: the CPUs this process may use,
-# at least 2, at most 4). Where this user may create network namespaces (root, with unshare and ip), each
+# Workers: the tests run in AM_TEST_WORKERS pytest-xdist workers (default: one more than the CPUs this process
+# may use, at most 4: most tests of the processes wait on wall time, so a third worker on 2 CPUs pays). Where this user may create network namespaces (root, with unshare and ip), each
 # worker runs in a namespace of its own (scripts/netns_python.sh) and the tests spread freely over the
 # workers; elsewhere every test that starts processes or binds their fixed ports runs in one worker
 # (tests/conftest.py, group "processes") and the others beside it. AM_TEST_WORKERS=1, or a -n / --tx /
@@ -18,7 +18,7 @@ echo "[test] ruff check" >&2
 ruff check --quiet .
 # Tests marked flaky (known intermittent failures, each with its reason) are left out of the default run;
 # `scripts/test.sh -m flaky` runs just them, `scripts/test.sh -m ""` runs everything.
-workers=${AM_TEST_WORKERS:-$(python -c 'import os; print(min(4, max(2, len(os.sched_getaffinity(0)))))')}
+workers=${AM_TEST_WORKERS:-$(python -c 'import os; print(min(4, len(os.sched_getaffinity(0)) + 1))')}
 dist=()
 case " $* " in
   *" -n "*|*" -n="*|*" --numprocesses"*|*" --tx"*|*"no:xdist"*|*" --pdb"*) workers=1 ;;
