@@ -1,12 +1,14 @@
-"""Shared helpers of the sitl tests: bare configurations and energy / momentum of body + arm."""
+"""Shared helpers of the sitl tests: bare configurations, energy / momentum of body + arm, and a scripted flight
+stack's view of the sim link."""
 
 from __future__ import annotations
 
 import math
+import socket
 
 import numpy as np
 
-from protocol import frames
+from protocol import codec, frames
 from sitl.arm import kinematics
 from sitl.params import SimConfig, load_sim_config
 from sitl.state import SL_OMEGA, SL_POS, SL_Q, SL_QD, SL_QUAT, SL_VEL
@@ -78,3 +80,31 @@ def hover_omega(cfg: SimConfig) -> float:
     return math.sqrt(
         (cfg.body.mass_kg + sum(cfg.arm.link_mass_kg)) * cfg.world.gravity_m_s2 / (4.0 * cfg.rotors.thrust_coeff_n_s2)
     )
+
+
+def new_sensor_times(port: int, stop):
+    """A scripted flight stack on the simulator's sim link at 127.0.0.1:port: yields (socket, time_usec) once
+    for each new HIL_SENSOR time (a start-up re-send of a time already seen is skipped), until `stop` (a
+    threading.Event) is set or the simulator closes the link; the socket is closed at the end."""
+    s = socket.create_connection(("127.0.0.1", port))
+    s.settimeout(0.2)
+    parser = codec.FrameParser()
+    seen: set = set()
+    try:
+        while not stop.is_set():
+            try:
+                data = s.recv(65536)
+            except TimeoutError:
+                continue
+            if not data:
+                return
+            for fr in parser.feed(data):
+                if fr[0] != codec.MSG_HIL_SENSOR:
+                    continue
+                t = codec.decode(fr[0], fr[4])[0]
+                if t in seen:
+                    continue
+                seen.add(t)
+                yield s, t
+    finally:
+        s.close()

@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 import pytest
+from _sitl_helpers import new_sensor_times
 
 from protocol import codec, fastcodec, ids
 from protocol.links import open_link
@@ -100,33 +101,13 @@ def _records(path) -> list:
 def _peer(stop: threading.Event, late: set, chunks=None, script: dict | None = None) -> None:
     """The scripted flight stack: answers each new HIL_SENSOR time t with chunks(t), by default as
     _answer_chunks says (seeded by t, writing into script)."""
-    s = socket.create_connection(("127.0.0.1", PORT))
-    s.settimeout(0.2)
-    parser = codec.FrameParser()
     ss = codec.SeqState(2, 1)
-    seen: set = set()
-    try:
-        while not stop.is_set():
-            try:
-                data = s.recv(65536)
-            except TimeoutError:
-                continue
-            if not data:
-                return
-            for fr in parser.feed(data):
-                if fr[0] != codec.MSG_HIL_SENSOR:
-                    continue
-                t = codec.decode(fr[0], fr[4])[0]
-                if t in seen:  # a start-up re-send
-                    continue
-                seen.add(t)
-                if t in late:
-                    time.sleep(2 * COMPILED_POLL_S)
-                for c in _answer_chunks(random.Random(t), t, ss, script) if chunks is None else chunks(t):
-                    s.sendall(c)
-                    time.sleep(0.0003)
-    finally:
-        s.close()
+    for s, t in new_sensor_times(PORT, stop):
+        if t in late:
+            time.sleep(2 * COMPILED_POLL_S)
+        for c in _answer_chunks(random.Random(t), t, ss, script) if chunks is None else chunks(t):
+            s.sendall(c)
+            time.sleep(0.0003)
 
 
 def _reference(script: dict) -> tuple[Plant, dict]:

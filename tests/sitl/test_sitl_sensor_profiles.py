@@ -13,11 +13,11 @@ naming the key.
 from __future__ import annotations
 
 import math
-import socket
 import threading
 
 import numpy as np
 import pytest
+from _sitl_helpers import new_sensor_times
 
 from protocol import codec, fastcodec, ids
 from protocol.links import open_link
@@ -47,32 +47,12 @@ def _hover_plant(seed: int) -> tuple[Plant, float]:
 
 def _peer(stop: threading.Event, hover: float) -> None:
     """Answers each new HIL_SENSOR time with the same open-loop controls (rotors at `hover`, joints held)."""
-    s = socket.create_connection(("127.0.0.1", PORT))
-    s.settimeout(0.2)
-    parser = codec.FrameParser()
     ss = codec.SeqState(2, 1)
-    seen: set = set()
     v = np.zeros(fastcodec.ANSWER_ENCODER.src_len)
-    try:
-        while not stop.is_set():
-            try:
-                data = s.recv(65536)
-            except TimeoutError:
-                continue
-            if not data:
-                return
-            for fr in parser.feed(data):
-                if fr[0] != codec.MSG_HIL_SENSOR:
-                    continue
-                t = codec.decode(fr[0], fr[4])[0]
-                if t in seen:
-                    continue
-                seen.add(t)
-                v[0] = t
-                fastcodec.put_actuator_frame(v, SimActuatorFrame(t, (hover,) * 4 + (0.0,) * 12, 0, 1))
-                s.sendall(fastcodec.ANSWER_ENCODER.encode(v, ss))
-    finally:
-        s.close()
+    for s, t in new_sensor_times(PORT, stop):
+        v[0] = t
+        fastcodec.put_actuator_frame(v, SimActuatorFrame(t, (hover,) * 4 + (0.0,) * 12, 0, 1))
+        s.sendall(fastcodec.ANSWER_ENCODER.encode(v, ss))
 
 
 def _fly(tmp_path, profile: str, overrides=(), steps: int = 3000, seed: int = 11) -> list:
